@@ -1,0 +1,1 @@
+//! The `classify` layer (to be implemented).

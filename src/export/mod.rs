@@ -1,0 +1,1 @@
+//! The `export` layer (to be implemented).

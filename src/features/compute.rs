@@ -1,0 +1,1 @@
+//! Computes the registry's features for clusters (to be implemented).

@@ -1,0 +1,163 @@
+//! The feature registry. Every feature a rule may name is declared here once, with its physical
+//! dimension (for unit checking), its physical range (for `rules check` interval analysis) and
+//! its documentation (rendered by `rules doc` and `roadcode features`).
+//!
+//! Values are stored in SI base units: metres, square metres, degrees for angles (the one
+//! exception, because every standard states angles in degrees), points per square metre.
+use serde::Serialize;
+
+/// Physical dimension of a feature; rule literals must carry a compatible unit.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Dim {
+    /// metres (literals: m, cm, mm)
+    Length,
+    /// square metres (literals: m², m2, cm²)
+    Area,
+    /// degrees (literals: deg, °, rad)
+    Angle,
+    /// a pure number (literals: no unit, or %)
+    Ratio,
+    /// a count of things (no unit)
+    Count,
+    /// points per square metre (literal unit: pts/m², /m2)
+    Density,
+    /// raw sensor intensity (no unit)
+    Intensity,
+}
+
+/// Which object a feature describes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scope {
+    /// computed per cluster by the `features` stage
+    Cluster,
+    /// computed per linked chain of collinear lane-line pieces (NaN for clusters in no chain)
+    Chain,
+}
+
+#[derive(Debug, Clone, Copy, Serialize)]
+pub struct FeatureDef {
+    pub name: &'static str,
+    pub dim: Dim,
+    pub scope: Scope,
+    /// Physically possible range (inclusive), for interval analysis of thresholds.
+    pub min: f64,
+    pub max: f64,
+    pub doc: &'static str,
+}
+
+macro_rules! features {
+    ($( $id:ident = $name:literal, $dim:ident, $scope:ident, $min:expr, $max:expr, $doc:literal; )*) => {
+        /// Index constants into `FeatureVector::values`.
+        #[allow(non_upper_case_globals)]
+        pub mod idx {
+            features!(@idx 0usize, $($id,)*);
+        }
+        pub const FEATURES: &[FeatureDef] = &[
+            $( FeatureDef { name: $name, dim: Dim::$dim, scope: Scope::$scope, min: $min, max: $max, doc: $doc }, )*
+        ];
+    };
+    (@idx $n:expr, $id:ident, $($rest:ident,)*) => {
+        pub const $id: usize = $n;
+        features!(@idx $n + 1usize, $($rest,)*);
+    };
+    (@idx $n:expr,) => {};
+}
+
+features! {
+    LENGTH = "length", Length, Cluster, 0.0, 1.0e4, "Long side L of the PCA oriented box of the cluster's plan-view projection (seed 000 eq. 5a).";
+    WIDTH = "width", Length, Cluster, 0.0, 1.0e4, "Short side W of the PCA oriented box (seed 000 eq. 5b).";
+    ASPECT = "aspect", Ratio, Cluster, 1.0, 1.0e6, "L / W of the oriented box (>= 1).";
+    HEADING = "heading", Angle, Cluster, 0.0, 180.0, "Heading of the box's long axis, degrees clockwise from grid north, in [0, 180).";
+    AREA = "area", Area, Cluster, 0.0, 1.0e8, "L x W, the oriented box area.";
+    FILL = "fill_ratio", Ratio, Cluster, 0.0, 1.0, "Occupied 5 cm plan cells x cell area / box area: ~1 for bars, ~0.3-0.5 for arrows and glyphs.";
+    ALONG = "along", Length, Cluster, 0.0, 1.0e4, "Extent of the cluster along the local direction of travel.";
+    ACROSS = "across", Length, Cluster, 0.0, 1.0e4, "Extent of the cluster across the local direction of travel.";
+    ANGLE_TO_TRACK = "angle_to_track", Angle, Cluster, 0.0, 90.0, "Angle between the box's long axis and the direction of travel, folded to [0, 90] degrees.";
+    OFFSET = "lateral_offset", Length, Cluster, -1.0e4, 1.0e4, "Signed lateral offset of the centroid from the trajectory, left positive.";
+    ABS_OFFSET = "abs_offset", Length, Cluster, 0.0, 1.0e4, "Unsigned lateral offset of the centroid from the trajectory (the scan range proxy).";
+    STATION = "station", Length, Cluster, -1.0e4, 1.0e7, "Along-track station of the centroid.";
+    MEAN_INTENSITY = "mean_intensity", Intensity, Cluster, 0.0, 65535.0, "Mean intensity of the cluster's points.";
+    INTENSITY_STD = "intensity_std", Intensity, Cluster, 0.0, 65535.0, "Standard deviation of the cluster's intensity.";
+    CONTRAST = "contrast", Ratio, Cluster, 0.0, 1.0e3, "Mean intensity divided by the mean intensity of the surrounding road surface in the same range band.";
+    POINTS = "points", Count, Cluster, 0.0, 1.0e9, "Number of points in the cluster.";
+    DENSITY = "density", Density, Cluster, 0.0, 1.0e7, "Points per square metre of occupied plan area.";
+    STRIPES = "stripes", Count, Cluster, 0.0, 100.0, "Number of separate parallel stripes across the box (2 for a double line merged into one cluster).";
+    HEIGHT_RANGE = "height_range", Length, Cluster, 0.0, 1.0e3, "Max minus min z of the cluster (flat paint: a few cm).";
+    CHAIN_LENGTH = "chain_length", Length, Chain, 0.0, 1.0e6, "Length of the chain of collinear lane-line pieces this cluster belongs to, first to last end.";
+    CHAIN_PIECES = "chain_pieces", Count, Chain, 0.0, 1.0e6, "Number of pieces in the chain.";
+    DASH_MEAN = "dash_mean", Length, Chain, 0.0, 1.0e6, "Mean length of the chain's pieces.";
+    GAP_MEAN = "gap_mean", Length, Chain, 0.0, 1.0e6, "Mean gap between consecutive pieces of the chain (0 when it is one piece).";
+    GAP_CV = "gap_cv", Ratio, Chain, 0.0, 1.0e3, "Coefficient of variation of the gaps: low for painted dash patterns, high for occlusion gaps.";
+    PAINTED_FRACTION = "painted_fraction", Ratio, Chain, 0.0, 1.0, "Painted length / chain length: ~0.4 for 4 m / 6 m dashes, ~1 for solid lines.";
+    PARALLEL_GAP = "parallel_gap", Length, Chain, 0.0, 1.0e3, "Clear gap to the nearest parallel lane-line chain (NaN when none within 1 m): 0.10 m for double lines.";
+}
+
+/// Number of features in the registry.
+pub const N_FEATURES: usize = FEATURES.len();
+
+/// Looks a feature up by name.
+pub fn lookup(name: &str) -> Option<usize> {
+    FEATURES.iter().position(|f| f.name == name)
+}
+
+/// The feature values of one cluster, indexed by the `idx` constants. Unknown values are NaN,
+/// and every comparison with NaN is false, so a rule over a missing value does not fire.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct FeatureVector {
+    #[serde(serialize_with = "serialize_values")]
+    pub values: [f64; N_FEATURES],
+}
+
+fn serialize_values<S: serde::Serializer>(v: &[f64; N_FEATURES], s: S) -> Result<S::Ok, S::Error> {
+    use serde::ser::SerializeMap;
+    let mut m = s.serialize_map(Some(N_FEATURES))?;
+    for (def, val) in FEATURES.iter().zip(v) {
+        m.serialize_entry(def.name, &if val.is_finite() { Some(*val) } else { None })?;
+    }
+    m.end()
+}
+
+impl Default for FeatureVector {
+    fn default() -> Self {
+        FeatureVector { values: [f64::NAN; N_FEATURES] }
+    }
+}
+
+impl FeatureVector {
+    pub fn get(&self, i: usize) -> f64 {
+        self.values[i]
+    }
+    pub fn set(&mut self, i: usize, v: f64) {
+        self.values[i] = v;
+    }
+    /// Parses `name=value,name=value` (values in the registry's base units), as used by
+    /// `rules explain --features`.
+    pub fn parse_assignments(text: &str) -> Result<Self, String> {
+        let mut f = FeatureVector::default();
+        for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+            let (k, v) = part.split_once('=').ok_or_else(|| format!("`{part}` is not name=value"))?;
+            let i = lookup(k.trim()).ok_or_else(|| format!("unknown feature `{}`", k.trim()))?;
+            f.values[i] = v.trim().parse().map_err(|_| format!("`{}` is not a number", v.trim()))?;
+        }
+        Ok(f)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn registry_is_consistent() {
+        assert_eq!(FEATURES[idx::WIDTH].name, "width");
+        assert_eq!(lookup("parallel_gap"), Some(idx::PARALLEL_GAP));
+        let mut names: Vec<_> = FEATURES.iter().map(|f| f.name).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), N_FEATURES, "duplicate feature name");
+        for f in FEATURES {
+            assert!(f.min < f.max, "{}", f.name);
+        }
+    }
+}

@@ -1,0 +1,287 @@
+//! LAS/LAZ reading and writing over the `las` crate's batch API (so LAZ decoding runs in
+//! parallel). Reading streams the file in chunks into the structure-of-arrays model; an
+//! optional plan-view filter keeps only a tile's points, so memory follows the tile, not the file.
+use crate::error::{Error, Result};
+use crate::model::{Crs, PointCloud};
+use std::path::Path;
+
+/// Points decoded per batch while streaming.
+const CHUNK: u64 = 1 << 20;
+
+/// What a LAS/LAZ header says, without reading points.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct LasInfo {
+    pub version: String,
+    pub point_format: u8,
+    pub points: u64,
+    pub min: [f64; 3],
+    pub max: [f64; 3],
+    pub crs: Option<Crs>,
+    pub compressed: bool,
+    pub has_time: bool,
+}
+
+fn open(path: &Path) -> Result<las::Reader> {
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    las::Reader::new(std::io::BufReader::new(file)).map_err(|e| las_error(path, "header", e))
+}
+
+fn las_error(path: &Path, place: &str, e: las::Error) -> Error {
+    Error::input(path, place, e.to_string())
+}
+
+/// CRS declared by the header: the WKT record wins, else the GeoTIFF projected-CRS key.
+fn header_crs(header: &las::Header) -> Option<Crs> {
+    if let Some(bytes) = header.get_wkt_crs_bytes() {
+        let text = String::from_utf8_lossy(bytes).trim_end_matches('\0').trim().to_string();
+        if !text.is_empty() {
+            return Some(Crs::from_wkt(&text));
+        }
+    }
+    if let Ok(Some(gt)) = header.get_geotiff_crs()
+        && let Some(code) = gt.get_projected_crs_geo_key_value()
+        && (1024..=32766).contains(&code)
+    {
+        return Some(Crs::from_epsg(code as u32));
+    }
+    None
+}
+
+pub fn info(path: &Path) -> Result<LasInfo> {
+    let reader = open(path)?;
+    let h = reader.header();
+    let b = h.bounds();
+    Ok(LasInfo {
+        version: format!("{}.{}", h.version().major, h.version().minor),
+        point_format: h.point_format().to_u8().unwrap_or(0),
+        points: h.number_of_points(),
+        min: [b.min.x, b.min.y, b.min.z],
+        max: [b.max.x, b.max.y, b.max.z],
+        crs: header_crs(h),
+        compressed: h.point_format().is_compressed,
+        has_time: h.point_format().has_gps_time,
+    })
+}
+
+/// Reads every point.
+pub fn read(path: &Path) -> Result<PointCloud> {
+    read_filtered(path, None::<fn(f64, f64) -> bool>)
+}
+
+/// Reads the points for which `keep(x, y)` holds (all when `None`). The local origin is the
+/// header's minimum corner rounded down to a metre, so `f32` offsets stay small.
+pub fn read_filtered(path: &Path, keep: Option<impl Fn(f64, f64) -> bool + Sync>) -> Result<PointCloud> {
+    let mut reader = open(path)?;
+    let header = reader.header().clone();
+    let total = header.number_of_points();
+    let b = header.bounds();
+    let origin = [b.min.x.floor(), b.min.y.floor(), b.min.z.floor()];
+    for (v, name) in origin.iter().zip(["x", "y", "z"]) {
+        if !v.is_finite() {
+            return Err(Error::input(path, "header bounds", format!("minimum {name} is not finite")));
+        }
+    }
+    let mut cloud = PointCloud::with_origin(origin);
+    cloud.crs = header_crs(&header);
+    let has_time = header.point_format().has_gps_time;
+    if keep.is_none() {
+        cloud.xyz.reserve_exact(total as usize);
+        cloud.intensity.reserve_exact(total as usize);
+        cloud.classification.reserve_exact(total as usize);
+        if has_time {
+            cloud.gps_time.reserve_exact(total as usize);
+        }
+    }
+    let mut pd = las::PointDataBuilder::new().for_header(&header).build();
+    let mut read_so_far = 0u64;
+    while read_so_far < total {
+        let n = reader
+            .fill_points(CHUNK.min(total - read_so_far), &mut pd)
+            .map_err(|e| las_error(path, &format!("point {}", read_so_far + 1), e))?;
+        if n == 0 {
+            return Err(Error::input(
+                path,
+                format!("point {}", read_so_far + 1),
+                format!("file ends after {read_so_far} of the {total} points its header declares (truncated?)"),
+            ));
+        }
+        let (xs, ys, zs): (Vec<f64>, Vec<f64>, Vec<f64>) = (pd.x().collect(), pd.y().collect(), pd.z().collect());
+        for (i, ((x, y), z)) in xs.iter().zip(&ys).zip(&zs).enumerate() {
+            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+                return Err(Error::input(path, format!("point {}", read_so_far + i as u64 + 1), "coordinate is not finite"));
+            }
+        }
+        let mask: Option<Vec<bool>> = keep.as_ref().map(|k| xs.iter().zip(&ys).map(|(x, y)| k(*x, *y)).collect());
+        let kept = |i: usize| mask.as_ref().is_none_or(|m| m[i]);
+        for i in 0..xs.len() {
+            if kept(i) {
+                cloud.xyz.push([(xs[i] - origin[0]) as f32, (ys[i] - origin[1]) as f32, (zs[i] - origin[2]) as f32]);
+            }
+        }
+        for (i, v) in pd.intensity().enumerate() {
+            if kept(i) {
+                cloud.intensity.push(v);
+            }
+        }
+        for (i, v) in pd.classification().enumerate() {
+            if kept(i) {
+                cloud.classification.push(v);
+            }
+        }
+        if let Some(times) = pd.gps_time() {
+            for (i, v) in times.enumerate() {
+                if kept(i) {
+                    cloud.gps_time.push(v);
+                }
+            }
+        }
+        read_so_far += n;
+    }
+    Ok(cloud)
+}
+
+/// Streams the file's points in batches to `visit(batch_start_index, xs, ys, zs, intensities)`,
+/// without keeping them; used by passes that only need one look (bounds, tiling, raster).
+pub fn for_each_batch(path: &Path, mut visit: impl FnMut(u64, &[f64], &[f64], &[f64], &[u16]) -> Result<()>) -> Result<()> {
+    let mut reader = open(path)?;
+    let header = reader.header().clone();
+    let total = header.number_of_points();
+    let mut pd = las::PointDataBuilder::new().for_header(&header).build();
+    let mut done = 0u64;
+    while done < total {
+        let n = reader
+            .fill_points(CHUNK.min(total - done), &mut pd)
+            .map_err(|e| las_error(path, &format!("point {}", done + 1), e))?;
+        if n == 0 {
+            return Err(Error::input(path, format!("point {}", done + 1), format!("file ends after {done} of {total} points (truncated?)")));
+        }
+        let xs: Vec<f64> = pd.x().collect();
+        let ys: Vec<f64> = pd.y().collect();
+        let zs: Vec<f64> = pd.z().collect();
+        let is: Vec<u16> = pd.intensity().collect();
+        visit(done, &xs, &ys, &zs, &is)?;
+        done += n;
+    }
+    Ok(())
+}
+
+/// Header for writing `cloud`: LAS 1.4, point format 6 (GPS time, classes up to 255), 1 mm
+/// scale with the cloud's origin as offset, WKT CRS when known.
+pub fn header_for(cloud: &PointCloud, extra_vlrs: Vec<las::Vlr>, compressed: bool) -> Result<las::Header> {
+    let mut b = las::Builder::from((1, 4));
+    b.point_format = las::point::Format::new(6).expect("format 6 exists");
+    b.point_format.is_compressed = compressed;
+    b.generating_software = format!("roadcode {}", env!("CARGO_PKG_VERSION"));
+    b.system_identifier = "roadcode".to_string();
+    let t = |offset: f64| las::Transform { scale: 0.001, offset };
+    b.transforms = las::Vector { x: t(cloud.origin[0]), y: t(cloud.origin[1]), z: t(cloud.origin[2]) };
+    b.vlrs.extend(extra_vlrs);
+    let mut h = b.into_header().map_err(|e| Error::usage(format!("LAS header: {e}")))?;
+    if let Some(wkt) = cloud.crs.as_ref().and_then(|c| c.wkt_text()) {
+        h.set_wkt_crs(wkt.into_bytes()).map_err(|e| Error::usage(format!("LAS WKT record: {e}")))?;
+    }
+    Ok(h)
+}
+
+/// Writes `cloud` as LAS or LAZ (by extension), atomically.
+pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
+    write_with_vlrs(path, cloud, Vec::new())
+}
+
+/// Writes `cloud` with extra VLRs (e.g. a classification lookup), atomically.
+pub fn write_with_vlrs(path: &Path, cloud: &PointCloud, vlrs: Vec<las::Vlr>) -> Result<()> {
+    let header = header_for(cloud, vlrs, crate::io::ext(path) == "laz")?;
+    crate::util::with_atomic(path, |tmp| {
+        let file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
+        let header = header.clone();
+        let mut w = las::Writer::new(std::io::BufWriter::new(file), header).map_err(|e| las_error(tmp, "header", e))?;
+        let has_time = cloud.has_time();
+        for start in (0..cloud.len()).step_by(CHUNK as usize) {
+            let end = (start + CHUNK as usize).min(cloud.len());
+            let points = (start..end).map(|i| {
+                let p = cloud.world(i);
+                las::Point {
+                    x: p[0],
+                    y: p[1],
+                    z: p[2],
+                    intensity: cloud.intensity[i],
+                    gps_time: Some(if has_time { cloud.gps_time[i] } else { 0.0 }),
+                    classification: classification(cloud.classification[i]),
+                    return_number: 1,
+                    number_of_returns: 1,
+                    ..Default::default()
+                }
+            });
+            let pd = las::PointDataBuilder::new()
+                .for_header(w.header())
+                .build_from_points(points)
+                .map_err(|e| las_error(tmp, &format!("point {}", start + 1), e))?;
+            w.write_points(&pd).map_err(|e| las_error(tmp, &format!("point {}", start + 1), e))?;
+        }
+        w.close().map_err(|e| las_error(tmp, "closing", e))
+    })
+}
+
+fn classification(code: u8) -> las::point::Classification {
+    // Code 12 is the legacy overlap flag in LAS 1.4 and cannot be set as a class; write 1.
+    las::point::Classification::new(code).unwrap_or(las::point::Classification::Unclassified)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sample() -> PointCloud {
+        let mut c = PointCloud::with_origin([300_000.0, 2_770_000.0, 10.0]);
+        c.crs = Some(Crs::from_epsg(3826));
+        for i in 0..1000 {
+            let f = i as f64 * 0.01;
+            c.push_world([300_000.0 + f, 2_770_000.0 + 2.0 * f, 10.0 + 0.001 * i as f64], (i % 700) as u16, Some(f), if i % 3 == 0 { 2 } else { 64 });
+        }
+        c
+    }
+
+    #[test]
+    fn las_and_laz_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        for name in ["a.las", "a.laz"] {
+            let p = dir.path().join(name);
+            let c = sample();
+            write(&p, &c).unwrap();
+            let back = read(&p).unwrap();
+            assert_eq!(back.len(), c.len());
+            assert_eq!(back.intensity, c.intensity);
+            assert_eq!(back.classification, c.classification);
+            assert_eq!(back.crs.as_ref().and_then(|c| c.epsg), Some(3826));
+            for i in [0, 500, 999] {
+                let (a, b) = (c.world(i), back.world(i));
+                for k in 0..3 {
+                    assert!((a[k] - b[k]).abs() < 0.0015, "{name} point {i}: {a:?} vs {b:?}");
+                }
+            }
+            let inf = info(&p).unwrap();
+            assert_eq!(inf.points, 1000);
+            assert_eq!(inf.point_format, 6);
+        }
+    }
+
+    #[test]
+    fn truncated_laz_is_an_error_naming_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("t.laz");
+        write(&p, &sample()).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        std::fs::write(&p, &bytes[..bytes.len() * 2 / 3]).unwrap();
+        let e = read(&p).unwrap_err().to_string();
+        assert!(e.contains("t.laz"), "{e}");
+    }
+
+    #[test]
+    fn filtered_read_keeps_tile() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("f.las");
+        write(&p, &sample()).unwrap();
+        let c = read_filtered(&p, Some(|x: f64, _y: f64| x < 300_005.0)).unwrap();
+        assert_eq!(c.len(), 500);
+    }
+}

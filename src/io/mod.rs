@@ -1,0 +1,30 @@
+//! File formats in and out: LAS/LAZ, PCD. Each reader returns the typed model and each error
+//! names the file and the place in it.
+pub mod las;
+pub mod pcd;
+
+use crate::error::{Error, Result};
+use crate::model::PointCloud;
+use std::path::Path;
+
+/// Reads a cloud by extension: `.las`, `.laz` or `.pcd`.
+pub fn read_cloud(path: &Path) -> Result<PointCloud> {
+    match ext(path).as_str() {
+        "las" | "laz" => las::read(path),
+        "pcd" => pcd::read(path),
+        other => Err(Error::input(path, "file name", format!("unsupported cloud format `.{other}` (expected .las, .laz or .pcd)"))),
+    }
+}
+
+/// Writes a cloud by extension, atomically.
+pub fn write_cloud(path: &Path, cloud: &PointCloud) -> Result<()> {
+    match ext(path).as_str() {
+        "las" | "laz" => las::write(path, cloud),
+        "pcd" => pcd::write(path, cloud),
+        other => Err(Error::input(path, "file name", format!("unsupported cloud format `.{other}` (expected .las, .laz or .pcd)"))),
+    }
+}
+
+pub fn ext(path: &Path) -> String {
+    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
+}

@@ -1,0 +1,122 @@
+//! A point cloud in structure-of-arrays form. Coordinates are `f32` relative to a projected
+//! `origin` (`f64`): that keeps millimetre precision over tens of kilometres while halving memory,
+//! and kd-trees and SIMD-friendly loops work on plain `[f32; 3]`.
+use super::Crs;
+
+/// ASPRS classification codes used by roadcode (LAS 1.4 R15, Table 17) and its user classes.
+pub mod class {
+    pub const UNCLASSIFIED: u8 = 1;
+    pub const GROUND: u8 = 2;
+    pub const ROAD_SURFACE: u8 = 11;
+    /// First user-definable class; marking classes are `MARKING_BASE + MarkingClass::index()`.
+    pub const MARKING_BASE: u8 = 64;
+}
+
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PointCloud {
+    /// Projected coordinates of the local frame's origin; `xyz` are offsets from it.
+    pub origin: [f64; 3],
+    pub xyz: Vec<[f32; 3]>,
+    pub intensity: Vec<u16>,
+    /// GPS time per point, or empty when the source had none.
+    pub gps_time: Vec<f64>,
+    /// ASPRS classification per point (always the same length as `xyz`).
+    pub classification: Vec<u8>,
+    pub crs: Option<Crs>,
+}
+
+impl PointCloud {
+    pub fn with_origin(origin: [f64; 3]) -> Self {
+        PointCloud { origin, ..Default::default() }
+    }
+    pub fn len(&self) -> usize {
+        self.xyz.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.xyz.is_empty()
+    }
+    pub fn has_time(&self) -> bool {
+        !self.gps_time.is_empty()
+    }
+    /// Appends one point given in projected (absolute) coordinates.
+    pub fn push_world(&mut self, p: [f64; 3], intensity: u16, time: Option<f64>, class: u8) {
+        self.xyz.push([
+            (p[0] - self.origin[0]) as f32,
+            (p[1] - self.origin[1]) as f32,
+            (p[2] - self.origin[2]) as f32,
+        ]);
+        self.intensity.push(intensity);
+        if let Some(t) = time {
+            self.gps_time.push(t);
+        }
+        self.classification.push(class);
+    }
+    /// Absolute projected coordinates of point `i`.
+    pub fn world(&self, i: usize) -> [f64; 3] {
+        let p = self.xyz[i];
+        [self.origin[0] + p[0] as f64, self.origin[1] + p[1] as f64, self.origin[2] + p[2] as f64]
+    }
+    /// A new cloud holding the points whose `keep` flag is set, in order.
+    pub fn filtered(&self, keep: &[bool]) -> PointCloud {
+        debug_assert_eq!(keep.len(), self.len());
+        let n = keep.iter().filter(|k| **k).count();
+        let mut out = PointCloud { origin: self.origin, crs: self.crs.clone(), ..Default::default() };
+        out.xyz.reserve_exact(n);
+        out.intensity.reserve_exact(n);
+        out.classification.reserve_exact(n);
+        if self.has_time() {
+            out.gps_time.reserve_exact(n);
+        }
+        for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
+            out.xyz.push(self.xyz[i]);
+            out.intensity.push(self.intensity[i]);
+            out.classification.push(self.classification[i]);
+            if self.has_time() {
+                out.gps_time.push(self.gps_time[i]);
+            }
+        }
+        out
+    }
+    /// Moves the local origin (re-expressing every offset) — used when merging tiles.
+    pub fn rebase(&mut self, origin: [f64; 3]) {
+        let d = [
+            (self.origin[0] - origin[0]) as f32,
+            (self.origin[1] - origin[1]) as f32,
+            (self.origin[2] - origin[2]) as f32,
+        ];
+        for p in &mut self.xyz {
+            p[0] += d[0];
+            p[1] += d[1];
+            p[2] += d[2];
+        }
+        self.origin = origin;
+    }
+    /// Appends `other` (rebased into this cloud's origin).
+    pub fn extend(&mut self, other: &PointCloud) {
+        let d = [
+            (other.origin[0] - self.origin[0]) as f32,
+            (other.origin[1] - self.origin[1]) as f32,
+            (other.origin[2] - self.origin[2]) as f32,
+        ];
+        let had_time = self.has_time() || self.is_empty();
+        self.xyz.extend(other.xyz.iter().map(|p| [p[0] + d[0], p[1] + d[1], p[2] + d[2]]));
+        self.intensity.extend_from_slice(&other.intensity);
+        self.classification.extend_from_slice(&other.classification);
+        if had_time && other.has_time() {
+            self.gps_time.extend_from_slice(&other.gps_time);
+        } else {
+            self.gps_time.clear();
+        }
+    }
+    /// Axis-aligned bounds of the local coordinates `(min, max)`, or `None` when empty.
+    pub fn bounds(&self) -> Option<([f32; 3], [f32; 3])> {
+        let first = *self.xyz.first()?;
+        Some(self.xyz.iter().fold((first, first), |(mut lo, mut hi), p| {
+            for k in 0..3 {
+                lo[k] = lo[k].min(p[k]);
+                hi[k] = hi[k].max(p[k]);
+            }
+            (lo, hi)
+        }))
+    }
+}

@@ -1,0 +1,290 @@
+//! The vehicle's INS/GNSS trajectory and a fast index that projects any point onto it, giving
+//! the along-track station, the lateral offset and the local heading.
+use crate::error::{Error, Result};
+use std::path::Path;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectorySample {
+    pub time: f64,
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    /// Degrees clockwise from grid north.
+    pub heading: f64,
+    pub roll: f64,
+    pub pitch: f64,
+}
+
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trajectory {
+    pub samples: Vec<TrajectorySample>,
+}
+
+impl Trajectory {
+    /// Reads a CSV whose header names its columns; at least `time,x,y,z,heading`, optionally
+    /// `roll,pitch`; other columns are ignored. Times must be finite and strictly increasing.
+    pub fn load_csv(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::parse_csv(&text, path)
+    }
+
+    pub fn parse_csv(text: &str, path: &Path) -> Result<Self> {
+        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+        let (_, header) = lines.next().ok_or_else(|| Error::input(path, "line 1", "empty trajectory file"))?;
+        let cols: Vec<String> = header.split(',').map(|c| c.trim().to_ascii_lowercase()).collect();
+        let find = |name: &str| cols.iter().position(|c| c == name);
+        let mut required = [0usize; 5];
+        for (slot, name) in required.iter_mut().zip(["time", "x", "y", "z", "heading"]) {
+            *slot = find(name).ok_or_else(|| {
+                Error::input(path, "line 1", format!("header lacks column `{name}` (need time,x,y,z,heading)"))
+            })?;
+        }
+        let (roll_col, pitch_col) = (find("roll"), find("pitch"));
+        let mut samples = Vec::new();
+        for (ln, line) in lines {
+            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+            let get = |col: usize, name: &str| -> Result<f64> {
+                let raw = fields.get(col).ok_or_else(|| {
+                    Error::input(path, format!("line {}", ln + 1), format!("missing field `{name}`"))
+                })?;
+                let v: f64 = raw.parse().map_err(|_| {
+                    Error::input(path, format!("line {}", ln + 1), format!("field `{name}`: `{raw}` is not a number"))
+                })?;
+                if !v.is_finite() {
+                    return Err(Error::input(path, format!("line {}", ln + 1), format!("field `{name}` is {v}")));
+                }
+                Ok(v)
+            };
+            let s = TrajectorySample {
+                time: get(required[0], "time")?,
+                x: get(required[1], "x")?,
+                y: get(required[2], "y")?,
+                z: get(required[3], "z")?,
+                heading: get(required[4], "heading")?,
+                roll: roll_col.map(|c| get(c, "roll")).transpose()?.unwrap_or(0.0),
+                pitch: pitch_col.map(|c| get(c, "pitch")).transpose()?.unwrap_or(0.0),
+            };
+            if let Some(prev) = samples.last() {
+                let prev: &TrajectorySample = prev;
+                if s.time <= prev.time {
+                    return Err(Error::input(
+                        path,
+                        format!("line {}", ln + 1),
+                        format!("field `time`: {} does not increase (previous {})", s.time, prev.time),
+                    ));
+                }
+            }
+            samples.push(s);
+        }
+        if samples.len() < 2 {
+            return Err(Error::input(path, "rows", "a trajectory needs at least 2 samples"));
+        }
+        Ok(Trajectory { samples })
+    }
+
+    pub fn to_csv(&self) -> String {
+        let mut s = String::from("time,x,y,z,roll,pitch,heading\n");
+        for p in &self.samples {
+            s.push_str(&format!(
+                "{:.6},{:.4},{:.4},{:.4},{:.5},{:.5},{:.5}\n",
+                p.time, p.x, p.y, p.z, p.roll, p.pitch, p.heading
+            ));
+        }
+        s
+    }
+
+    /// Total path length in metres.
+    pub fn length(&self) -> f64 {
+        self.samples.windows(2).map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y)).sum()
+    }
+}
+
+/// Along/across coordinates of a point relative to the trajectory.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackCoord {
+    /// Along-track distance from the first sample (m).
+    pub station: f64,
+    /// Signed lateral offset (m), positive to the left of the direction of travel.
+    pub offset: f64,
+    /// Direction of travel at the foot point, radians counter-clockwise from +x (math angle).
+    pub direction: f64,
+}
+
+/// Projects points onto the trajectory polyline. The polyline is kept in a local frame
+/// (relative to `origin`) and bucketed on a uniform grid of segment bounding boxes, so one
+/// projection touches a handful of segments whatever the trajectory length.
+#[derive(Debug, Clone)]
+pub struct TrackIndex {
+    origin: [f64; 2],
+    /// Vertices (local), stations.
+    verts: Vec<[f64; 2]>,
+    stations: Vec<f64>,
+    cell: f64,
+    grid_min: [f64; 2],
+    grid_dims: [usize; 2],
+    /// For each grid cell, the segments whose (expanded) box touches it.
+    cells: Vec<Vec<u32>>,
+    /// Search radius the grid was built for; points farther than this from every segment fall
+    /// back to a full scan.
+    reach: f64,
+}
+
+impl TrackIndex {
+    /// `reach`: the lateral distance within which projections must be fast (e.g. corridor width).
+    pub fn new(traj: &Trajectory, origin: [f64; 3], reach: f64) -> Self {
+        let origin2 = [origin[0], origin[1]];
+        // Drop repeated positions (a stationary vehicle) so every segment has a direction.
+        let mut verts: Vec<[f64; 2]> = Vec::with_capacity(traj.samples.len());
+        for s in &traj.samples {
+            let p = [s.x - origin2[0], s.y - origin2[1]];
+            if verts.last().is_none_or(|q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) > 1e-3) {
+                verts.push(p);
+            }
+        }
+        if verts.len() == 1 {
+            // Degenerate: a single position; give it a unit segment along the recorded heading.
+            let h = (90.0 - traj.samples[0].heading).to_radians();
+            let p = verts[0];
+            verts.push([p[0] + h.cos(), p[1] + h.sin()]);
+        }
+        let mut stations = vec![0.0; verts.len()];
+        for i in 1..verts.len() {
+            stations[i] = stations[i - 1] + (verts[i][0] - verts[i - 1][0]).hypot(verts[i][1] - verts[i - 1][1]);
+        }
+        let reach = reach.max(1.0);
+        let cell = reach.max(5.0);
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for v in &verts {
+            for k in 0..2 {
+                lo[k] = lo[k].min(v[k] - reach);
+                hi[k] = hi[k].max(v[k] + reach);
+            }
+        }
+        let dims = [(((hi[0] - lo[0]) / cell).ceil() as usize).max(1), (((hi[1] - lo[1]) / cell).ceil() as usize).max(1)];
+        let mut cells = vec![Vec::new(); dims[0] * dims[1]];
+        for s in 0..verts.len() - 1 {
+            let (a, b) = (verts[s], verts[s + 1]);
+            let x0 = ((a[0].min(b[0]) - reach - lo[0]) / cell).floor().max(0.0) as usize;
+            let x1 = (((a[0].max(b[0]) + reach - lo[0]) / cell).floor() as usize).min(dims[0] - 1);
+            let y0 = ((a[1].min(b[1]) - reach - lo[1]) / cell).floor().max(0.0) as usize;
+            let y1 = (((a[1].max(b[1]) + reach - lo[1]) / cell).floor() as usize).min(dims[1] - 1);
+            for gy in y0..=y1 {
+                for gx in x0..=x1 {
+                    cells[gy * dims[0] + gx].push(s as u32);
+                }
+            }
+        }
+        TrackIndex { origin: origin2, verts, stations, cell, grid_min: lo, grid_dims: dims, cells, reach }
+    }
+
+    pub fn length(&self) -> f64 {
+        *self.stations.last().unwrap()
+    }
+
+    /// The frame origin this index was built in.
+    pub fn origin(&self) -> [f64; 2] {
+        self.origin
+    }
+
+    fn project_segment(&self, s: usize, p: [f64; 2]) -> (f64, TrackCoord) {
+        let (a, b) = (self.verts[s], self.verts[s + 1]);
+        let d = [b[0] - a[0], b[1] - a[1]];
+        let len2 = d[0] * d[0] + d[1] * d[1];
+        let t = (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0);
+        let foot = [a[0] + t * d[0], a[1] + t * d[1]];
+        let v = [p[0] - foot[0], p[1] - foot[1]];
+        let dist2 = v[0] * v[0] + v[1] * v[1];
+        let len = len2.sqrt();
+        let cross = (d[0] * (p[1] - a[1]) - d[1] * (p[0] - a[0])) / len;
+        let along = ((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len;
+        // Beyond the ends of the whole path, extrapolate the station linearly.
+        let station = if (s == 0 && along < 0.0) || (s + 2 == self.verts.len() && along > len) {
+            self.stations[s] + along
+        } else {
+            self.stations[s] + t * len
+        };
+        (dist2, TrackCoord { station, offset: cross, direction: d[1].atan2(d[0]) })
+    }
+
+    /// Projects a point given in the index's local frame (projected minus `origin`).
+    pub fn project_local(&self, p: [f64; 2]) -> TrackCoord {
+        let gx = ((p[0] - self.grid_min[0]) / self.cell).floor();
+        let gy = ((p[1] - self.grid_min[1]) / self.cell).floor();
+        let mut best: Option<(f64, TrackCoord)> = None;
+        if gx >= 0.0 && gy >= 0.0 && (gx as usize) < self.grid_dims[0] && (gy as usize) < self.grid_dims[1] {
+            for &s in &self.cells[gy as usize * self.grid_dims[0] + gx as usize] {
+                let r = self.project_segment(s as usize, p);
+                if best.as_ref().is_none_or(|b| r.0 < b.0) {
+                    best = Some(r);
+                }
+            }
+        }
+        match best {
+            Some((d2, c)) if d2 <= self.reach * self.reach => c,
+            _ => {
+                (0..self.verts.len() - 1)
+                    .map(|s| self.project_segment(s, p))
+                    .min_by(|a, b| a.0.total_cmp(&b.0))
+                    .unwrap()
+                    .1
+            }
+        }
+    }
+
+    /// Projects an absolute projected point.
+    pub fn project(&self, x: f64, y: f64) -> TrackCoord {
+        self.project_local([x - self.origin[0], y - self.origin[1]])
+    }
+
+    /// Local-frame position and direction (radians, math angle) at `station`.
+    pub fn point_at(&self, station: f64) -> ([f64; 2], f64) {
+        let s = station.clamp(0.0, self.length());
+        let i = match self.stations.binary_search_by(|v| v.total_cmp(&s)) {
+            Ok(i) => i.min(self.verts.len() - 2),
+            Err(i) => i.saturating_sub(1).min(self.verts.len() - 2),
+        };
+        let (a, b) = (self.verts[i], self.verts[i + 1]);
+        let seg = self.stations[i + 1] - self.stations[i];
+        let t = if seg > 0.0 { (s - self.stations[i]) / seg } else { 0.0 };
+        ([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])], (b[1] - a[1]).atan2(b[0] - a[0]))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn straight() -> Trajectory {
+        Trajectory {
+            samples: (0..11)
+                .map(|i| TrajectorySample { time: i as f64, x: 1000.0 + i as f64 * 10.0, y: 5000.0, z: 0.0, heading: 90.0, roll: 0.0, pitch: 0.0 })
+                .collect(),
+        }
+    }
+
+    #[test]
+    fn projects_left_positive() {
+        let idx = TrackIndex::new(&straight(), [1000.0, 5000.0, 0.0], 20.0);
+        let c = idx.project(1035.0, 5002.0);
+        assert!((c.station - 35.0).abs() < 1e-9);
+        assert!((c.offset - 2.0).abs() < 1e-9);
+        let c = idx.project(1035.0, 4997.0);
+        assert!((c.offset + 3.0).abs() < 1e-9);
+        // Far away: falls back to the full scan, still right.
+        let c = idx.project(1050.0, 5500.0);
+        assert!((c.offset - 500.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn csv_rejects_bad_times() {
+        let p = Path::new("t.csv");
+        let ok = "time,x,y,z,heading\n0,0,0,0,90\n1,1,0,0,90\n";
+        assert_eq!(Trajectory::parse_csv(ok, p).unwrap().samples.len(), 2);
+        let e = Trajectory::parse_csv("time,x,y,z,heading\n1,0,0,0,90\n1,1,0,0,90\n", p).unwrap_err();
+        assert!(e.to_string().contains("line 3") && e.to_string().contains("time"), "{e}");
+        let e = Trajectory::parse_csv("time,x,y,z,heading\nNaN,0,0,0,90\n1,1,0,0,90\n", p).unwrap_err();
+        assert!(e.to_string().contains("time"), "{e}");
+        let e = Trajectory::parse_csv("time,x,y,heading\n0,0,0,90\n", p).unwrap_err();
+        assert!(e.to_string().contains("`z`"), "{e}");
+    }
+}

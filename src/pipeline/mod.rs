@@ -1,0 +1,1 @@
+//! The `pipeline` layer (to be implemented).

@@ -1,0 +1,1 @@
+//! The `rules` layer (to be implemented).

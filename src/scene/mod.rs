@@ -1,0 +1,1 @@
+//! The `scene` layer (to be implemented).
