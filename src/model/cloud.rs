@@ -22,6 +22,8 @@ pub struct PointCloud {
     pub gps_time: Vec<f64>,
     /// ASPRS classification per point (always the same length as `xyz`).
     pub classification: Vec<u8>,
+    /// Optional per-point label (cluster id after the `cluster` stage); empty when unset.
+    pub label: Vec<u32>,
     pub crs: Option<Crs>,
 }
 
@@ -74,6 +76,9 @@ impl PointCloud {
             if self.has_time() {
                 out.gps_time.push(self.gps_time[i]);
             }
+            if !self.label.is_empty() {
+                out.label.push(self.label[i]);
+            }
         }
         out
     }
@@ -91,21 +96,29 @@ impl PointCloud {
         }
         self.origin = origin;
     }
-    /// Appends `other` (rebased into this cloud's origin).
+    /// Appends `other` (rebased into this cloud's origin). Optional columns (time, label)
+    /// survive only when both clouds have them (or this one was empty).
     pub fn extend(&mut self, other: &PointCloud) {
         let d = [
             (other.origin[0] - self.origin[0]) as f32,
             (other.origin[1] - self.origin[1]) as f32,
             (other.origin[2] - self.origin[2]) as f32,
         ];
-        let had_time = self.has_time() || self.is_empty();
+        let was_empty = self.is_empty();
+        let keep_time = (was_empty || self.has_time()) && other.has_time();
+        let keep_label = (was_empty || !self.label.is_empty()) && !other.label.is_empty();
         self.xyz.extend(other.xyz.iter().map(|p| [p[0] + d[0], p[1] + d[1], p[2] + d[2]]));
         self.intensity.extend_from_slice(&other.intensity);
         self.classification.extend_from_slice(&other.classification);
-        if had_time && other.has_time() {
+        if keep_time {
             self.gps_time.extend_from_slice(&other.gps_time);
         } else {
             self.gps_time.clear();
+        }
+        if keep_label {
+            self.label.extend_from_slice(&other.label);
+        } else {
+            self.label.clear();
         }
     }
     /// Axis-aligned bounds of the local coordinates `(min, max)`, or `None` when empty.
