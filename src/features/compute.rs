@@ -1,1 +1,328 @@
-//! Computes the registry's features for clusters (to be implemented).
+//! Computes the registry's cluster-scope features from a cluster's points: the PCA oriented box
+//! of the plan-view projection (seed 000 eqs. 4–5), the trajectory-relative extents, intensity
+//! statistics, density, fill ratio and the stripe count of the cross profile.
+use super::registry::{FeatureVector, idx};
+use crate::model::{PointCloud, TrackIndex};
+use crate::steps::intensity::IntensityModel;
+
+/// Plan cell used for fill ratio and occupied area (m).
+const FILL_CELL: f64 = 0.05;
+/// Bin of the cross profile that counts stripes (m).
+const PROFILE_BIN: f64 = 0.025;
+
+/// Geometry of a cluster in the cloud's local frame.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Shape {
+    pub centroid: [f64; 3],
+    /// Unit vector of the long axis (plan).
+    pub axis: [f64; 2],
+    /// Extents along the axis and across it, relative to the centroid: (min_u, max_u, min_v, max_v).
+    pub extent: [f64; 4],
+    /// Box corners (plan, local frame), counter-clockwise.
+    pub corners: [[f64; 2]; 4],
+    /// Station range of the points (when a trajectory is known).
+    pub station: (f64, f64),
+    /// Lateral offset of the centroid.
+    pub offset: f64,
+    /// Position (in the cross coordinate, relative to the centroid) of the valley between two
+    /// stripes, when the cross profile shows exactly two.
+    pub stripe_split: Option<f64>,
+    /// Whether the cross profile was taken across the track (true) or across the box (false).
+    pub split_by_offset: bool,
+}
+
+/// Computes features and shape of the cluster `members` (indices into `cloud`).
+pub fn compute(
+    cloud: &PointCloud,
+    members: &[u32],
+    track: Option<&TrackIndex>,
+    model: Option<&IntensityModel>,
+) -> (FeatureVector, Shape) {
+    let mut f = FeatureVector::default();
+    let n = members.len().max(1) as f64;
+    let pts = || members.iter().map(|&i| cloud.xyz[i as usize]);
+    let (mut cx, mut cy, mut cz) = (0f64, 0f64, 0f64);
+    for p in pts() {
+        cx += p[0] as f64;
+        cy += p[1] as f64;
+        cz += p[2] as f64;
+    }
+    let (cx, cy, cz) = (cx / n, cy / n, cz / n);
+    // Covariance of the plan projection (eq. 4) and its principal axis (closed form for 2 x 2).
+    let (mut sxx, mut syy, mut sxy) = (0f64, 0f64, 0f64);
+    let (mut zmin, mut zmax) = (f64::MAX, f64::MIN);
+    for p in pts() {
+        let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
+        sxx += dx * dx;
+        syy += dy * dy;
+        sxy += dx * dy;
+        zmin = zmin.min(p[2] as f64);
+        zmax = zmax.max(p[2] as f64);
+    }
+    let theta = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+    let axis = [theta.cos(), theta.sin()];
+    let perp = [-axis[1], axis[0]];
+    // Extents along the axes (eq. 5).
+    let (mut umin, mut umax, mut vmin, mut vmax) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in pts() {
+        let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
+        let (u, v) = (dx * axis[0] + dy * axis[1], dx * perp[0] + dy * perp[1]);
+        umin = umin.min(u);
+        umax = umax.max(u);
+        vmin = vmin.min(v);
+        vmax = vmax.max(v);
+    }
+    let (mut length, mut width) = (umax - umin, vmax - vmin);
+    if width > length {
+        std::mem::swap(&mut length, &mut width);
+    }
+    let corner = |u: f64, v: f64| {
+        [
+            cx + u * axis[0] + v * perp[0],
+            cy + u * axis[1] + v * perp[1],
+        ]
+    };
+    let corners = [
+        corner(umin, vmin),
+        corner(umax, vmin),
+        corner(umax, vmax),
+        corner(umin, vmax),
+    ];
+    f.set(idx::LENGTH, length);
+    f.set(idx::WIDTH, width);
+    f.set(
+        idx::ASPECT,
+        if width > 0.0 {
+            length / width
+        } else {
+            f64::INFINITY
+        },
+    );
+    // Heading of the long axis, clockwise from north, folded to [0, 180).
+    let long = if umax - umin >= vmax - vmin {
+        axis
+    } else {
+        perp
+    };
+    let heading = (90.0 - long[1].atan2(long[0]).to_degrees()).rem_euclid(180.0);
+    f.set(idx::HEADING, heading);
+    f.set(idx::AREA, length * width);
+    f.set(idx::POINTS, members.len() as f64);
+    f.set(idx::HEIGHT_RANGE, zmax - zmin);
+
+    // Occupied plan cells in the box frame: fill ratio and density.
+    let mut cells: Vec<u64> = pts()
+        .map(|p| {
+            let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
+            let u = ((dx * axis[0] + dy * axis[1] - umin) / FILL_CELL) as u64;
+            let v = ((dx * perp[0] + dy * perp[1] - vmin) / FILL_CELL) as u64;
+            (u << 32) | v
+        })
+        .collect();
+    cells.sort_unstable();
+    cells.dedup();
+    let occupied = cells.len() as f64 * FILL_CELL * FILL_CELL;
+    let box_area = ((umax - umin).max(FILL_CELL)) * ((vmax - vmin).max(FILL_CELL));
+    f.set(idx::FILL, (occupied / box_area).min(1.0));
+    f.set(
+        idx::DENSITY,
+        members.len() as f64 / occupied.max(FILL_CELL * FILL_CELL),
+    );
+
+    // Intensity statistics.
+    let mean_i = members
+        .iter()
+        .map(|&i| cloud.intensity[i as usize] as f64)
+        .sum::<f64>()
+        / n;
+    let var_i = members
+        .iter()
+        .map(|&i| (cloud.intensity[i as usize] as f64 - mean_i).powi(2))
+        .sum::<f64>()
+        / n;
+    f.set(idx::MEAN_INTENSITY, mean_i);
+    f.set(idx::INTENSITY_STD, var_i.sqrt());
+
+    // Trajectory-relative extents.
+    let mut shape_station = (f64::NAN, f64::NAN);
+    let mut offset_c = f64::NAN;
+    let mut split_by_offset = false;
+    let mut offsets: Vec<f64> = Vec::new();
+    if let Some(t) = track {
+        let (o, to) = (cloud.origin, t.origin());
+        let local = |x: f64, y: f64| [x + o[0] - to[0], y + o[1] - to[1]];
+        let c = t.project_local(local(cx, cy));
+        let (mut smin, mut smax, mut dmin, mut dmax) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        offsets.reserve(members.len());
+        for p in pts() {
+            let q = t.project_local(local(p[0] as f64, p[1] as f64));
+            smin = smin.min(q.station);
+            smax = smax.max(q.station);
+            dmin = dmin.min(q.offset);
+            dmax = dmax.max(q.offset);
+            offsets.push(q.offset);
+        }
+        f.set(idx::ALONG, smax - smin);
+        f.set(idx::ACROSS, dmax - dmin);
+        let long_angle = long[1].atan2(long[0]);
+        let mut a = (long_angle - c.direction).to_degrees().rem_euclid(180.0);
+        if a > 90.0 {
+            a = 180.0 - a;
+        }
+        f.set(idx::ANGLE_TO_TRACK, a);
+        f.set(idx::OFFSET, c.offset);
+        f.set(idx::ABS_OFFSET, c.offset.abs());
+        f.set(idx::STATION, c.station);
+        shape_station = (smin, smax);
+        offset_c = c.offset;
+        split_by_offset = a < 30.0;
+        if let Some(m) = model {
+            let bg = m.background_at(c.offset.abs());
+            f.set(idx::CONTRAST, mean_i / bg);
+        }
+    } else if let Some(m) = model {
+        f.set(idx::CONTRAST, mean_i / m.background_at(0.0));
+    }
+
+    // Cross profile: across the track for lines along it (curves stay straight there), else
+    // across the box.
+    let cross: Vec<f64> = if split_by_offset {
+        offsets.iter().map(|d| d - offset_c).collect()
+    } else {
+        pts()
+            .map(|p| (p[0] as f64 - cx) * perp[0] + (p[1] as f64 - cy) * perp[1])
+            .collect()
+    };
+    let (stripes, split) = stripe_count(&cross);
+    f.set(idx::STRIPES, stripes as f64);
+
+    let shape = Shape {
+        centroid: [cx, cy, cz],
+        axis,
+        extent: [umin, umax, vmin, vmax],
+        corners,
+        station: shape_station,
+        offset: offset_c,
+        stripe_split: if stripes == 2 { split } else { None },
+        split_by_offset,
+    };
+    (f, shape)
+}
+
+/// Counts separate stripes in a cross profile (coordinates across the line): bins of
+/// `PROFILE_BIN`; stripes are separated by a valley of at least two bins below 15 % of the
+/// typical occupied bin. Returns the count and, for two stripes, the valley's centre.
+pub fn stripe_count(cross: &[f64]) -> (usize, Option<f64>) {
+    if cross.is_empty() {
+        return (0, None);
+    }
+    let lo = cross.iter().cloned().fold(f64::MAX, f64::min);
+    let hi = cross.iter().cloned().fold(f64::MIN, f64::max);
+    let nb = (((hi - lo) / PROFILE_BIN) as usize + 1).min(4000);
+    let mut h = vec![0f64; nb];
+    for v in cross {
+        h[(((v - lo) / PROFILE_BIN) as usize).min(nb - 1)] += 1.0;
+    }
+    // Raw bins (a 5 cm voxel spacing leaves single empty bins inside a stripe, which the
+    // two-bin gap rule ignores); the floor is relative to the typical occupied bin.
+    let occupied: Vec<f64> = h.iter().cloned().filter(|v| *v > 0.0).collect();
+    let typical = occupied.iter().sum::<f64>() / occupied.len().max(1) as f64;
+    let floor = 0.15 * typical;
+    let smooth = h;
+    let mut stripes = 0;
+    let mut gap_run = 0usize;
+    let mut in_stripe = false;
+    let mut valleys: Vec<(usize, usize)> = Vec::new();
+    let mut gap_start = 0usize;
+    for (i, v) in smooth.iter().enumerate() {
+        if *v > floor {
+            if !in_stripe {
+                if stripes > 0 && gap_run < 2 {
+                    // A dip too short to be a gap: same stripe.
+                } else {
+                    if stripes > 0 {
+                        valleys.push((gap_start, i));
+                    }
+                    stripes += 1;
+                }
+                in_stripe = true;
+            }
+            gap_run = 0;
+        } else {
+            if in_stripe {
+                gap_start = i;
+            }
+            in_stripe = false;
+            gap_run += 1;
+        }
+    }
+    let split = if stripes == 2 {
+        valleys
+            .first()
+            .map(|(a, b)| lo + (*a + *b) as f64 * 0.5 * PROFILE_BIN)
+    } else {
+        None
+    };
+    (stripes, split)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn obb_of_a_known_rectangle() {
+        // A 4 m x 0.4 m rectangle rotated 30 degrees, sampled on a 2 cm grid.
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        let a = 30f64.to_radians();
+        for i in 0..=200 {
+            for j in 0..=20 {
+                let (u, v) = (i as f64 * 0.02, j as f64 * 0.02);
+                c.push_world(
+                    [
+                        10.0 + u * a.cos() - v * a.sin(),
+                        5.0 + u * a.sin() + v * a.cos(),
+                        0.0,
+                    ],
+                    100,
+                    None,
+                    2,
+                );
+            }
+        }
+        let members: Vec<u32> = (0..c.len() as u32).collect();
+        let (f, s) = compute(&c, &members, None, None);
+        assert!(
+            (f.get(idx::LENGTH) - 4.0).abs() < 1e-3,
+            "{}",
+            f.get(idx::LENGTH)
+        );
+        assert!((f.get(idx::WIDTH) - 0.4).abs() < 1e-3);
+        assert!((f.get(idx::ASPECT) - 10.0).abs() < 0.05);
+        // Long axis at 30 deg from +x = 60 deg clockwise from north.
+        assert!(
+            (f.get(idx::HEADING) - 60.0).abs() < 0.1,
+            "{}",
+            f.get(idx::HEADING)
+        );
+        assert!(f.get(idx::FILL) > 0.9);
+        assert_eq!(f.get(idx::STRIPES), 1.0);
+        assert!((s.centroid[0] - (10.0 + 2.0 * a.cos() - 0.2 * a.sin())).abs() < 1e-3);
+    }
+
+    #[test]
+    fn two_stripes_are_counted() {
+        // Two 10 cm stripes 10 cm apart, sampled every 2 cm.
+        let cross: Vec<f64> = (0..=5)
+            .chain(10..=15)
+            .map(|k| k as f64 * 0.02)
+            .flat_map(|v| std::iter::repeat_n(v, 20))
+            .collect();
+        let (n, split) = stripe_count(&cross);
+        assert_eq!(n, 2);
+        let s = split.unwrap();
+        assert!(s > 0.1 && s < 0.2, "{s}");
+        let single: Vec<f64> = (0..=10).map(|k| k as f64 * 0.02).collect();
+        assert_eq!(stripe_count(&single).0, 1);
+    }
+}

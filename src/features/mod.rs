@@ -4,4 +4,4 @@
 pub mod compute;
 pub mod registry;
 
-pub use registry::{Dim, FeatureDef, FeatureVector, FEATURES, N_FEATURES};
+pub use registry::{Dim, FEATURES, FeatureDef, FeatureVector, N_FEATURES};

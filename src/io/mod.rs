@@ -12,7 +12,11 @@ pub fn read_cloud(path: &Path) -> Result<PointCloud> {
     match ext(path).as_str() {
         "las" | "laz" => las::read(path),
         "pcd" => pcd::read(path),
-        other => Err(Error::input(path, "file name", format!("unsupported cloud format `.{other}` (expected .las, .laz or .pcd)"))),
+        other => Err(Error::input(
+            path,
+            "file name",
+            format!("unsupported cloud format `.{other}` (expected .las, .laz or .pcd)"),
+        )),
     }
 }
 
@@ -21,10 +25,16 @@ pub fn write_cloud(path: &Path, cloud: &PointCloud) -> Result<()> {
     match ext(path).as_str() {
         "las" | "laz" => las::write(path, cloud),
         "pcd" => pcd::write(path, cloud),
-        other => Err(Error::input(path, "file name", format!("unsupported cloud format `.{other}` (expected .las, .laz or .pcd)"))),
+        other => Err(Error::input(
+            path,
+            "file name",
+            format!("unsupported cloud format `.{other}` (expected .las, .laz or .pcd)"),
+        )),
     }
 }
 
 pub fn ext(path: &Path) -> String {
-    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
+    path.extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default()
 }

@@ -29,14 +29,26 @@ impl Trajectory {
     }
 
     pub fn parse_csv(text: &str, path: &Path) -> Result<Self> {
-        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-        let (_, header) = lines.next().ok_or_else(|| Error::input(path, "line 1", "empty trajectory file"))?;
-        let cols: Vec<String> = header.split(',').map(|c| c.trim().to_ascii_lowercase()).collect();
+        let mut lines = text
+            .lines()
+            .enumerate()
+            .filter(|(_, l)| !l.trim().is_empty());
+        let (_, header) = lines
+            .next()
+            .ok_or_else(|| Error::input(path, "line 1", "empty trajectory file"))?;
+        let cols: Vec<String> = header
+            .split(',')
+            .map(|c| c.trim().to_ascii_lowercase())
+            .collect();
         let find = |name: &str| cols.iter().position(|c| c == name);
         let mut required = [0usize; 5];
         for (slot, name) in required.iter_mut().zip(["time", "x", "y", "z", "heading"]) {
             *slot = find(name).ok_or_else(|| {
-                Error::input(path, "line 1", format!("header lacks column `{name}` (need time,x,y,z,heading)"))
+                Error::input(
+                    path,
+                    "line 1",
+                    format!("header lacks column `{name}` (need time,x,y,z,heading)"),
+                )
             })?;
         }
         let (roll_col, pitch_col) = (find("roll"), find("pitch"));
@@ -45,13 +57,25 @@ impl Trajectory {
             let fields: Vec<&str> = line.split(',').map(str::trim).collect();
             let get = |col: usize, name: &str| -> Result<f64> {
                 let raw = fields.get(col).ok_or_else(|| {
-                    Error::input(path, format!("line {}", ln + 1), format!("missing field `{name}`"))
+                    Error::input(
+                        path,
+                        format!("line {}", ln + 1),
+                        format!("missing field `{name}`"),
+                    )
                 })?;
                 let v: f64 = raw.parse().map_err(|_| {
-                    Error::input(path, format!("line {}", ln + 1), format!("field `{name}`: `{raw}` is not a number"))
+                    Error::input(
+                        path,
+                        format!("line {}", ln + 1),
+                        format!("field `{name}`: `{raw}` is not a number"),
+                    )
                 })?;
                 if !v.is_finite() {
-                    return Err(Error::input(path, format!("line {}", ln + 1), format!("field `{name}` is {v}")));
+                    return Err(Error::input(
+                        path,
+                        format!("line {}", ln + 1),
+                        format!("field `{name}` is {v}"),
+                    ));
                 }
                 Ok(v)
             };
@@ -62,7 +86,10 @@ impl Trajectory {
                 z: get(required[3], "z")?,
                 heading: get(required[4], "heading")?,
                 roll: roll_col.map(|c| get(c, "roll")).transpose()?.unwrap_or(0.0),
-                pitch: pitch_col.map(|c| get(c, "pitch")).transpose()?.unwrap_or(0.0),
+                pitch: pitch_col
+                    .map(|c| get(c, "pitch"))
+                    .transpose()?
+                    .unwrap_or(0.0),
             };
             if let Some(prev) = samples.last() {
                 let prev: &TrajectorySample = prev;
@@ -70,14 +97,21 @@ impl Trajectory {
                     return Err(Error::input(
                         path,
                         format!("line {}", ln + 1),
-                        format!("field `time`: {} does not increase (previous {})", s.time, prev.time),
+                        format!(
+                            "field `time`: {} does not increase (previous {})",
+                            s.time, prev.time
+                        ),
                     ));
                 }
             }
             samples.push(s);
         }
         if samples.len() < 2 {
-            return Err(Error::input(path, "rows", "a trajectory needs at least 2 samples"));
+            return Err(Error::input(
+                path,
+                "rows",
+                "a trajectory needs at least 2 samples",
+            ));
         }
         Ok(Trajectory { samples })
     }
@@ -95,7 +129,10 @@ impl Trajectory {
 
     /// Total path length in metres.
     pub fn length(&self) -> f64 {
-        self.samples.windows(2).map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y)).sum()
+        self.samples
+            .windows(2)
+            .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
+            .sum()
     }
 }
 
@@ -137,7 +174,10 @@ impl TrackIndex {
         let mut verts: Vec<[f64; 2]> = Vec::with_capacity(traj.samples.len());
         for s in &traj.samples {
             let p = [s.x - origin2[0], s.y - origin2[1]];
-            if verts.last().is_none_or(|q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) > 1e-3) {
+            if verts
+                .last()
+                .is_none_or(|q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) > 1e-3)
+            {
                 verts.push(p);
             }
         }
@@ -149,7 +189,8 @@ impl TrackIndex {
         }
         let mut stations = vec![0.0; verts.len()];
         for i in 1..verts.len() {
-            stations[i] = stations[i - 1] + (verts[i][0] - verts[i - 1][0]).hypot(verts[i][1] - verts[i - 1][1]);
+            stations[i] = stations[i - 1]
+                + (verts[i][0] - verts[i - 1][0]).hypot(verts[i][1] - verts[i - 1][1]);
         }
         let reach = reach.max(1.0);
         let cell = reach.max(5.0);
@@ -160,7 +201,10 @@ impl TrackIndex {
                 hi[k] = hi[k].max(v[k] + reach);
             }
         }
-        let dims = [(((hi[0] - lo[0]) / cell).ceil() as usize).max(1), (((hi[1] - lo[1]) / cell).ceil() as usize).max(1)];
+        let dims = [
+            (((hi[0] - lo[0]) / cell).ceil() as usize).max(1),
+            (((hi[1] - lo[1]) / cell).ceil() as usize).max(1),
+        ];
         let mut cells = vec![Vec::new(); dims[0] * dims[1]];
         for s in 0..verts.len() - 1 {
             let (a, b) = (verts[s], verts[s + 1]);
@@ -174,7 +218,16 @@ impl TrackIndex {
                 }
             }
         }
-        TrackIndex { origin: origin2, verts, stations, cell, grid_min: lo, grid_dims: dims, cells, reach }
+        TrackIndex {
+            origin: origin2,
+            verts,
+            stations,
+            cell,
+            grid_min: lo,
+            grid_dims: dims,
+            cells,
+            reach,
+        }
     }
 
     pub fn length(&self) -> f64 {
@@ -203,7 +256,14 @@ impl TrackIndex {
         } else {
             self.stations[s] + t * len
         };
-        (dist2, TrackCoord { station, offset: cross, direction: d[1].atan2(d[0]) })
+        (
+            dist2,
+            TrackCoord {
+                station,
+                offset: cross,
+                direction: d[1].atan2(d[0]),
+            },
+        )
     }
 
     /// Projects a point given in the index's local frame (projected minus `origin`).
@@ -211,7 +271,11 @@ impl TrackIndex {
         let gx = ((p[0] - self.grid_min[0]) / self.cell).floor();
         let gy = ((p[1] - self.grid_min[1]) / self.cell).floor();
         let mut best: Option<(f64, TrackCoord)> = None;
-        if gx >= 0.0 && gy >= 0.0 && (gx as usize) < self.grid_dims[0] && (gy as usize) < self.grid_dims[1] {
+        if gx >= 0.0
+            && gy >= 0.0
+            && (gx as usize) < self.grid_dims[0]
+            && (gy as usize) < self.grid_dims[1]
+        {
             for &s in &self.cells[gy as usize * self.grid_dims[0] + gx as usize] {
                 let r = self.project_segment(s as usize, p);
                 if best.as_ref().is_none_or(|b| r.0 < b.0) {
@@ -245,8 +309,15 @@ impl TrackIndex {
         };
         let (a, b) = (self.verts[i], self.verts[i + 1]);
         let seg = self.stations[i + 1] - self.stations[i];
-        let t = if seg > 0.0 { (s - self.stations[i]) / seg } else { 0.0 };
-        ([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])], (b[1] - a[1]).atan2(b[0] - a[0]))
+        let t = if seg > 0.0 {
+            (s - self.stations[i]) / seg
+        } else {
+            0.0
+        };
+        (
+            [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])],
+            (b[1] - a[1]).atan2(b[0] - a[0]),
+        )
     }
 }
 
@@ -257,7 +328,15 @@ mod tests {
     fn straight() -> Trajectory {
         Trajectory {
             samples: (0..11)
-                .map(|i| TrajectorySample { time: i as f64, x: 1000.0 + i as f64 * 10.0, y: 5000.0, z: 0.0, heading: 90.0, roll: 0.0, pitch: 0.0 })
+                .map(|i| TrajectorySample {
+                    time: i as f64,
+                    x: 1000.0 + i as f64 * 10.0,
+                    y: 5000.0,
+                    z: 0.0,
+                    heading: 90.0,
+                    roll: 0.0,
+                    pitch: 0.0,
+                })
                 .collect(),
         }
     }
@@ -280,9 +359,14 @@ mod tests {
         let p = Path::new("t.csv");
         let ok = "time,x,y,z,heading\n0,0,0,0,90\n1,1,0,0,90\n";
         assert_eq!(Trajectory::parse_csv(ok, p).unwrap().samples.len(), 2);
-        let e = Trajectory::parse_csv("time,x,y,z,heading\n1,0,0,0,90\n1,1,0,0,90\n", p).unwrap_err();
-        assert!(e.to_string().contains("line 3") && e.to_string().contains("time"), "{e}");
-        let e = Trajectory::parse_csv("time,x,y,z,heading\nNaN,0,0,0,90\n1,1,0,0,90\n", p).unwrap_err();
+        let e =
+            Trajectory::parse_csv("time,x,y,z,heading\n1,0,0,0,90\n1,1,0,0,90\n", p).unwrap_err();
+        assert!(
+            e.to_string().contains("line 3") && e.to_string().contains("time"),
+            "{e}"
+        );
+        let e =
+            Trajectory::parse_csv("time,x,y,z,heading\nNaN,0,0,0,90\n1,1,0,0,90\n", p).unwrap_err();
         assert!(e.to_string().contains("time"), "{e}");
         let e = Trajectory::parse_csv("time,x,y,heading\n0,0,0,90\n", p).unwrap_err();
         assert!(e.to_string().contains("`z`"), "{e}");

@@ -5,7 +5,12 @@ use crate::model::PointCloud;
 
 pub struct Ground;
 
-static INFO: StepInfo = StepInfo { name: "ground", summary: "not implemented yet", reference: "", options: &[] as &[OptionSpec] };
+static INFO: StepInfo = StepInfo {
+    name: "ground",
+    summary: "not implemented yet",
+    reference: "",
+    options: &[] as &[OptionSpec],
+};
 
 impl Step for Ground {
     fn info(&self) -> &'static StepInfo {

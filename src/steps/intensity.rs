@@ -1,17 +1,376 @@
-//! The `intensity` stage (to be implemented).
-use super::{OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
-use crate::error::{Error, Result};
-use crate::model::PointCloud;
+//! `intensity`: separates paint from asphalt with Otsu's threshold (Otsu 1979; seed 000 eq. 3)
+//! on the ground points' intensity histogram. Because intensity falls with range and incidence,
+//! the default first divides each point's intensity by the median intensity of its range band
+//! (lateral distance from the trajectory), so one threshold holds across the whole swath; the
+//! threshold, the between-class variance and every band's background level are reported.
+use super::{OptKind, OptValue, OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
+use crate::error::Result;
+use crate::model::cloud::class;
+use crate::model::{PointCloud, TrackIndex};
+use rayon::prelude::*;
+use serde::Serialize;
 
 pub struct Intensity;
 
-static INFO: StepInfo = StepInfo { name: "intensity", summary: "not implemented yet", reference: "", options: &[] as &[OptionSpec] };
+static OPTIONS: &[OptionSpec] = &[
+    OptionSpec {
+        name: "band_width",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(1.0),
+        min: 0.0,
+        max: 1000.0,
+        doc: "Width of the range bands (lateral distance from the trajectory) normalised separately; 0 = one band.",
+    },
+    OptionSpec {
+        name: "normalize",
+        kind: OptKind::Bool,
+        unit: "",
+        default: OptValue::Bool(true),
+        min: 0.0,
+        max: 1.0,
+        doc: "Divide intensity by its band's median before thresholding (false: Otsu on raw intensity per band).",
+    },
+    OptionSpec {
+        name: "min_ratio",
+        kind: OptKind::Float,
+        unit: "",
+        default: OptValue::Float(1.4),
+        min: 1.0,
+        max: 100.0,
+        doc: "Floor on the threshold as a multiple of the band background, so a swath without paint does not split asphalt texture.",
+    },
+    OptionSpec {
+        name: "bins",
+        kind: OptKind::Int,
+        unit: "",
+        default: OptValue::Int(512),
+        min: 16.0,
+        max: 65536.0,
+        doc: "Histogram bins.",
+    },
+];
+
+static INFO: StepInfo = StepInfo {
+    name: "intensity",
+    summary: "Otsu threshold on ground intensity (per range band) keeps the high-reflectance paint points",
+    reference: "Otsu 1979; seed 000 §2.2.1 eq. 3",
+    options: OPTIONS,
+};
+
+/// One range band's statistics.
+#[derive(Debug, Clone, Serialize)]
+pub struct Band {
+    pub from_m: f64,
+    pub to_m: f64,
+    pub points: usize,
+    /// Median intensity of the band (the asphalt background, since paint is a small share).
+    pub background: f64,
+    /// The raw-intensity threshold this band uses.
+    pub threshold: f64,
+}
+
+/// Result of the intensity analysis.
+#[derive(Debug, Clone, Serialize)]
+pub struct IntensityModel {
+    /// Otsu threshold in the histogram's units (ratio to background when normalised).
+    pub otsu_threshold: f64,
+    /// Between-class variance at the threshold (σ_B², same units squared).
+    pub between_class_variance: f64,
+    /// Threshold actually applied (after the `min_ratio` floor), same units.
+    pub applied_threshold: f64,
+    pub normalized: bool,
+    pub band_width: f64,
+    pub bands: Vec<Band>,
+}
+
+impl IntensityModel {
+    fn band_index(&self, abs_offset: f64) -> usize {
+        if self.band_width <= 0.0 {
+            0
+        } else {
+            ((abs_offset / self.band_width) as usize).min(self.bands.len().saturating_sub(1))
+        }
+    }
+    /// Background (asphalt) intensity at a lateral distance.
+    pub fn background_at(&self, abs_offset: f64) -> f64 {
+        self.bands
+            .get(self.band_index(abs_offset))
+            .map(|b| b.background)
+            .unwrap_or(f64::NAN)
+    }
+    /// Raw threshold at a lateral distance.
+    pub fn threshold_at(&self, abs_offset: f64) -> f64 {
+        self.bands
+            .get(self.band_index(abs_offset))
+            .map(|b| b.threshold)
+            .unwrap_or(f64::INFINITY)
+    }
+}
+
+/// Otsu's method on a histogram: the bin index `t` maximising σ_B²(t) = ω0 ω1 (μ0 − μ1)², where
+/// class 0 holds bins `..=t`. Returns `(t, σ_B²)` in bin units; `None` for fewer than two
+/// non-empty bins.
+pub fn otsu(hist: &[u64]) -> Option<(usize, f64)> {
+    let total: u64 = hist.iter().sum();
+    if hist.iter().filter(|c| **c > 0).count() < 2 {
+        return None;
+    }
+    let sum_all: f64 = hist
+        .iter()
+        .enumerate()
+        .map(|(i, c)| i as f64 * *c as f64)
+        .sum();
+    let (mut w0, mut sum0) = (0f64, 0f64);
+    let mut best = (0usize, -1f64);
+    for (t, &c) in hist.iter().enumerate() {
+        w0 += c as f64;
+        sum0 += t as f64 * c as f64;
+        let w1 = total as f64 - w0;
+        if w0 == 0.0 || w1 == 0.0 {
+            continue;
+        }
+        let (mu0, mu1) = (sum0 / w0, (sum_all - sum0) / w1);
+        let var = (w0 / total as f64) * (w1 / total as f64) * (mu0 - mu1).powi(2);
+        if var > best.1 {
+            best = (t, var);
+        }
+    }
+    Some(best)
+}
+
+fn median(values: &mut [u16]) -> f64 {
+    if values.is_empty() {
+        return f64::NAN;
+    }
+    let mid = values.len() / 2;
+    *values.select_nth_unstable(mid).1 as f64
+}
+
+/// Whether a point takes part in the analysis: bare ground or road surface.
+fn is_ground(c: u8) -> bool {
+    c == class::GROUND || c == class::ROAD_SURFACE
+}
+
+/// Lateral distance of every point from the trajectory (0 without one).
+pub fn abs_offsets(cloud: &PointCloud, track: Option<&TrackIndex>) -> Vec<f64> {
+    match track {
+        None => vec![0.0; cloud.len()],
+        Some(t) => {
+            let (o, to) = (cloud.origin, t.origin());
+            cloud
+                .xyz
+                .par_iter()
+                .map(|p| {
+                    t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]])
+                        .offset
+                        .abs()
+                })
+                .collect()
+        }
+    }
+}
+
+/// Analyses the ground points' intensity and returns the model and the paint mask.
+pub fn analyse(
+    cloud: &PointCloud,
+    track: Option<&TrackIndex>,
+    options: &Options,
+) -> (IntensityModel, Vec<bool>) {
+    let band_width = if track.is_some() {
+        options.f64("band_width")
+    } else {
+        0.0
+    };
+    let normalized = options.bool("normalize");
+    let min_ratio = options.f64("min_ratio");
+    let bins = options.usize("bins");
+    let offsets = abs_offsets(cloud, track);
+    let band_of = |off: f64| {
+        if band_width > 0.0 {
+            (off / band_width) as usize
+        } else {
+            0
+        }
+    };
+    let n_bands = offsets
+        .iter()
+        .zip(&cloud.classification)
+        .filter(|(_, c)| is_ground(**c))
+        .map(|(o, _)| band_of(*o) + 1)
+        .max()
+        .unwrap_or(1);
+    let mut per_band: Vec<Vec<u16>> = vec![Vec::new(); n_bands];
+    for ((o, c), v) in offsets
+        .iter()
+        .zip(&cloud.classification)
+        .zip(&cloud.intensity)
+    {
+        if is_ground(*c) {
+            per_band[band_of(*o)].push(*v);
+        }
+    }
+    let mut bands: Vec<Band> = per_band
+        .iter_mut()
+        .enumerate()
+        .map(|(b, vals)| Band {
+            from_m: b as f64 * band_width,
+            to_m: if band_width > 0.0 {
+                (b + 1) as f64 * band_width
+            } else {
+                f64::INFINITY
+            },
+            points: vals.len(),
+            background: median(vals).max(1.0),
+            threshold: f64::INFINITY,
+        })
+        .collect();
+    // Sparse bands (far range) borrow the background of the nearest well-populated band.
+    for b in 0..bands.len() {
+        if bands[b].points < 50 {
+            let donor = (0..bands.len())
+                .filter(|d| bands[*d].points >= 50)
+                .min_by_key(|d| d.abs_diff(b));
+            if let Some(d) = donor {
+                bands[b].background = bands[d].background;
+            }
+        }
+    }
+    // Histogram of the analysed quantity.
+    let max_value = if normalized {
+        8.0
+    } else {
+        cloud.intensity.iter().copied().max().unwrap_or(1) as f64 + 1.0
+    };
+    let value = |i: usize| -> f64 {
+        let v = cloud.intensity[i] as f64;
+        if normalized {
+            v / bands[band_of(offsets[i])].background
+        } else {
+            v
+        }
+    };
+    let mut hist = vec![0u64; bins];
+    for i in 0..cloud.len() {
+        if is_ground(cloud.classification[i]) {
+            let b = ((value(i) / max_value) * bins as f64) as usize;
+            hist[b.min(bins - 1)] += 1;
+        }
+    }
+    let bin_width = max_value / bins as f64;
+    let (t_bin, var) = otsu(&hist).unwrap_or((bins - 1, 0.0));
+    // Class 0 holds bins ..= t, so the threshold value is the upper edge of bin t.
+    let otsu_threshold = (t_bin + 1) as f64 * bin_width;
+    let between = var * bin_width * bin_width;
+    let applied = if normalized {
+        otsu_threshold.max(min_ratio)
+    } else {
+        otsu_threshold
+    };
+    for b in &mut bands {
+        b.threshold = if normalized {
+            applied * b.background
+        } else {
+            applied.max(min_ratio * b.background)
+        };
+    }
+    let mask: Vec<bool> = (0..cloud.len())
+        .into_par_iter()
+        .map(|i| {
+            is_ground(cloud.classification[i])
+                && cloud.intensity[i] as f64 > bands[band_of(offsets[i])].threshold
+        })
+        .collect();
+    let model = IntensityModel {
+        otsu_threshold,
+        between_class_variance: between,
+        applied_threshold: applied,
+        normalized,
+        band_width,
+        bands,
+    };
+    (model, mask)
+}
 
 impl Step for Intensity {
     fn info(&self) -> &'static StepInfo {
         &INFO
     }
-    fn run(&self, _input: StepInput<'_>, _options: &Options) -> Result<(PointCloud, StepReport)> {
-        Err(Error::usage("stage `intensity` is not implemented yet"))
+    fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
+        let cloud = input.cloud;
+        let (model, mask) = analyse(&cloud, input.track, options);
+        let out = cloud.filtered(&mask);
+        let report = StepReport {
+            points_in: cloud.len(),
+            points_out: out.len(),
+            figures: vec![
+                ("otsu_threshold".into(), model.otsu_threshold),
+                (
+                    "between_class_variance".into(),
+                    model.between_class_variance,
+                ),
+                ("applied_threshold".into(), model.applied_threshold),
+            ],
+        };
+        Ok((out, report))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn otsu_splits_a_bimodal_histogram() {
+        // Two Gaussian-ish modes at bins 20 and 80.
+        let mut h = vec![0u64; 100];
+        for (i, c) in h.iter_mut().enumerate() {
+            let x = i as f64;
+            *c = (1000.0 * (-((x - 20.0) / 5.0).powi(2)).exp()
+                + 300.0 * (-((x - 80.0) / 5.0).powi(2)).exp()) as u64;
+        }
+        let (t, var) = otsu(&h).unwrap();
+        assert!((40..=60).contains(&t), "threshold bin {t}");
+        assert!(var > 0.0);
+        assert!(otsu(&[0, 5, 0]).is_none());
+    }
+
+    #[test]
+    fn paint_kept_with_range_falloff() {
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        // Asphalt 100 at 0-5 m and 50 beyond; paint 3x background in each band.
+        for i in 0..4000 {
+            let y = (i % 100) as f64 * 0.1; // lateral 0..10 m
+            let bg = if y < 5.0 { 100.0 } else { 50.0 };
+            let paint = i % 17 == 0;
+            c.push_world(
+                [(i / 100) as f64 * 0.1, y, 0.0],
+                (bg * if paint { 3.0 } else { 1.0 }) as u16,
+                None,
+                class::GROUND,
+            );
+        }
+        let traj = crate::model::Trajectory {
+            samples: (0..3)
+                .map(|k| crate::model::TrajectorySample {
+                    time: k as f64,
+                    x: k as f64 * 10.0,
+                    y: 0.0,
+                    z: 0.0,
+                    heading: 90.0,
+                    roll: 0.0,
+                    pitch: 0.0,
+                })
+                .collect(),
+        };
+        let idx = TrackIndex::new(&traj, [0.0; 3], 20.0);
+        let opts = Options::defaults("intensity", OPTIONS);
+        let (model, mask) = analyse(&c, Some(&idx), &opts);
+        let expected: Vec<bool> = (0..4000).map(|i| i % 17 == 0).collect();
+        assert_eq!(mask, expected);
+        assert!(
+            model.otsu_threshold > 1.0 && model.otsu_threshold < 3.0,
+            "{}",
+            model.otsu_threshold
+        );
     }
 }

@@ -1,17 +1,136 @@
-//! The `outliers` stage (to be implemented).
-use super::{OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
-use crate::error::{Error, Result};
+//! `outliers`: statistical outlier removal (Rusu et al. 2008, as in PCL's
+//! StatisticalOutlierRemoval): a point is dropped when its mean distance to its k nearest
+//! neighbours exceeds the cloud-wide mean of that statistic by more than `std_mult` standard
+//! deviations. Neighbours come from an exact grid k-NN (see `grid`), in parallel.
+use super::grid::Grid2;
+use super::{OptKind, OptValue, OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
+use crate::error::Result;
 use crate::model::PointCloud;
+use rayon::prelude::*;
 
 pub struct Outliers;
 
-static INFO: StepInfo = StepInfo { name: "outliers", summary: "not implemented yet", reference: "", options: &[] as &[OptionSpec] };
+static OPTIONS: &[OptionSpec] = &[
+    OptionSpec {
+        name: "k",
+        kind: OptKind::Int,
+        unit: "",
+        default: OptValue::Int(8),
+        min: 1.0,
+        max: 256.0,
+        doc: "Neighbours per point (PCL meanK).",
+    },
+    OptionSpec {
+        name: "std_mult",
+        kind: OptKind::Float,
+        unit: "",
+        default: OptValue::Float(2.0),
+        min: 0.0,
+        max: 100.0,
+        doc: "Standard-deviation multiplier (PCL stddevMulThresh).",
+    },
+    OptionSpec {
+        name: "max_search",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(5.0),
+        min: 0.01,
+        max: 1000.0,
+        doc: "Neighbours farther than this are not searched: a point with fewer than k within it is an outlier.",
+    },
+];
+
+static INFO: StepInfo = StepInfo {
+    name: "outliers",
+    summary: "Statistical outlier removal: mean k-NN distance above mean + std_mult x std is dropped",
+    reference: "Rusu et al. 2008; PCL StatisticalOutlierRemoval; seed 000 §2.2.1",
+    options: OPTIONS,
+};
 
 impl Step for Outliers {
     fn info(&self) -> &'static StepInfo {
         &INFO
     }
-    fn run(&self, _input: StepInput<'_>, _options: &Options) -> Result<(PointCloud, StepReport)> {
-        Err(Error::usage("stage `outliers` is not implemented yet"))
+    fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
+        let cloud = input.cloud;
+        let keep = inliers(
+            &cloud.xyz,
+            options.usize("k"),
+            options.f64("std_mult") as f32,
+            options.f64("max_search") as f32,
+        );
+        let out = cloud.filtered(&keep);
+        let removed = cloud.len() - out.len();
+        let report = StepReport {
+            points_in: cloud.len(),
+            points_out: out.len(),
+            figures: vec![("removed".into(), removed as f64)],
+        };
+        Ok((out, report))
+    }
+}
+
+/// Inlier mask by statistical outlier removal.
+pub fn inliers(xyz: &[[f32; 3]], k: usize, std_mult: f32, max_search: f32) -> Vec<bool> {
+    if xyz.len() <= k {
+        return vec![true; xyz.len()];
+    }
+    // A cell of about the expected k-NN radius keeps rings small; estimate it from density.
+    let (lo, hi) = xyz
+        .iter()
+        .fold(([f32::MAX; 2], [f32::MIN; 2]), |(mut lo, mut hi), p| {
+            for d in 0..2 {
+                lo[d] = lo[d].min(p[d]);
+                hi[d] = hi[d].max(p[d]);
+            }
+            (lo, hi)
+        });
+    let area = ((hi[0] - lo[0]).max(0.01) * (hi[1] - lo[1]).max(0.01)) as f64;
+    let cell = ((area / xyz.len() as f64 * k as f64).sqrt() as f32).clamp(0.01, max_search);
+    let grid = Grid2::new(xyz, cell);
+    let mean_dist: Vec<f32> = (0..xyz.len())
+        .into_par_iter()
+        .map_init(
+            || Vec::with_capacity(k + 1),
+            |buf, i| {
+                grid.knn(xyz, i, k, max_search, buf);
+                if buf.len() < k {
+                    return f32::INFINITY;
+                }
+                buf.iter().map(|(d2, _)| d2.sqrt()).sum::<f32>() / k as f32
+            },
+        )
+        .collect();
+    let finite: Vec<f64> = mean_dist
+        .iter()
+        .filter(|d| d.is_finite())
+        .map(|d| *d as f64)
+        .collect();
+    if finite.is_empty() {
+        return vec![false; xyz.len()];
+    }
+    let mean = finite.iter().sum::<f64>() / finite.len() as f64;
+    let var =
+        finite.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (finite.len().max(2) - 1) as f64;
+    let limit = (mean + std_mult as f64 * var.sqrt()) as f32;
+    mean_dist.iter().map(|d| *d <= limit).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn removes_isolated_points() {
+        let mut pts: Vec<[f32; 3]> = Vec::new();
+        for i in 0..50 {
+            for j in 0..50 {
+                pts.push([i as f32 * 0.05, j as f32 * 0.05, 0.0]);
+            }
+        }
+        pts.push([1.2, 1.2, 1.5]); // in the air above the patch
+        pts.push([10.0, 10.0, 0.0]); // far away
+        let keep = inliers(&pts, 8, 2.0, 5.0);
+        assert!(!keep[pts.len() - 1] && !keep[pts.len() - 2]);
+        assert_eq!(keep.iter().filter(|k| **k).count(), 2500);
     }
 }

@@ -1,17 +1,154 @@
-//! The `voxel` stage (to be implemented).
-use super::{OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
+//! `voxel`: replaces the points of each cubic voxel by their centroid (seed 000 eq. 2), keeping
+//! the mean intensity and time and the first point's class. Voxels are found by sorting packed
+//! integer keys in parallel, so the output order (by voxel key) is deterministic.
+use super::{OptKind, OptValue, OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
 use crate::error::{Error, Result};
 use crate::model::PointCloud;
+use rayon::prelude::*;
 
 pub struct Voxel;
 
-static INFO: StepInfo = StepInfo { name: "voxel", summary: "not implemented yet", reference: "", options: &[] as &[OptionSpec] };
+static OPTIONS: &[OptionSpec] = &[OptionSpec {
+    name: "edge",
+    kind: OptKind::Float,
+    unit: "m",
+    default: OptValue::Float(0.05),
+    min: 0.001,
+    max: 100.0,
+    doc: "Voxel edge length v (seed 000 uses 0.05 m).",
+}];
+
+static INFO: StepInfo = StepInfo {
+    name: "voxel",
+    summary: "Voxel down-sampling: one centroid per occupied cubic voxel, with mean intensity",
+    reference: "seed 000 §2.2.1 eq. 2",
+    options: OPTIONS,
+};
+
+/// Bits per axis in the packed key: 2^21 voxels per axis (105 km at 5 cm).
+const BITS: u32 = 21;
 
 impl Step for Voxel {
     fn info(&self) -> &'static StepInfo {
         &INFO
     }
-    fn run(&self, _input: StepInput<'_>, _options: &Options) -> Result<(PointCloud, StepReport)> {
-        Err(Error::usage("stage `voxel` is not implemented yet"))
+    fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
+        let n = input.cloud.len();
+        let out = downsample(&input.cloud, options.f64("edge") as f32)?;
+        let report = StepReport {
+            points_in: n,
+            points_out: out.len(),
+            figures: vec![],
+        };
+        Ok((out, report))
+    }
+}
+
+/// Packed voxel key of every point, relative to the cloud's minimum corner.
+pub fn voxel_keys(cloud: &PointCloud, edge: f32) -> Result<Vec<u64>> {
+    let Some((lo, hi)) = cloud.bounds() else {
+        return Ok(Vec::new());
+    };
+    for k in 0..3 {
+        if ((hi[k] - lo[k]) / edge) as u64 >= (1 << BITS) {
+            return Err(Error::option(
+                "voxel",
+                "edge",
+                format!(
+                    "{edge} m voxels over a {:.0} m extent exceed 2^{BITS} per axis; tile the cloud or use a larger edge",
+                    hi[k] - lo[k]
+                ),
+            ));
+        }
+    }
+    Ok(cloud.xyz.par_iter().map(|p| key_of(p, lo, edge)).collect())
+}
+
+#[inline]
+fn key_of(p: &[f32; 3], lo: [f32; 3], edge: f32) -> u64 {
+    let ix = ((p[0] - lo[0]) / edge) as u64;
+    let iy = ((p[1] - lo[1]) / edge) as u64;
+    let iz = ((p[2] - lo[2]) / edge) as u64;
+    (iy << (2 * BITS)) | (ix << BITS) | iz
+}
+
+/// The down-sampled cloud.
+pub fn downsample(cloud: &PointCloud, edge: f32) -> Result<PointCloud> {
+    let keys = voxel_keys(cloud, edge)?;
+    let mut order: Vec<(u64, u32)> = keys
+        .iter()
+        .enumerate()
+        .map(|(i, k)| (*k, i as u32))
+        .collect();
+    order.par_sort_unstable();
+    // Run boundaries of equal keys.
+    let mut runs: Vec<(u32, u32)> = Vec::new();
+    let mut start = 0usize;
+    for i in 1..=order.len() {
+        if i == order.len() || order[i].0 != order[start].0 {
+            runs.push((start as u32, i as u32));
+            start = i;
+        }
+    }
+    let has_time = cloud.has_time();
+    let has_label = !cloud.label.is_empty();
+    let reduced: Vec<([f32; 3], u16, f64, u8, u32)> = runs
+        .par_iter()
+        .map(|&(a, b)| {
+            let members = &order[a as usize..b as usize];
+            let (mut sx, mut sy, mut sz, mut si, mut st) = (0f64, 0f64, 0f64, 0f64, 0f64);
+            for &(_, i) in members {
+                let p = cloud.xyz[i as usize];
+                sx += p[0] as f64;
+                sy += p[1] as f64;
+                sz += p[2] as f64;
+                si += cloud.intensity[i as usize] as f64;
+                if has_time {
+                    st += cloud.gps_time[i as usize];
+                }
+            }
+            let m = members.len() as f64;
+            let first = members[0].1 as usize;
+            (
+                [(sx / m) as f32, (sy / m) as f32, (sz / m) as f32],
+                (si / m).round() as u16,
+                st / m,
+                cloud.classification[first],
+                if has_label { cloud.label[first] } else { 0 },
+            )
+        })
+        .collect();
+    let mut out = PointCloud {
+        origin: cloud.origin,
+        crs: cloud.crs.clone(),
+        ..Default::default()
+    };
+    out.xyz = reduced.iter().map(|r| r.0).collect();
+    out.intensity = reduced.iter().map(|r| r.1).collect();
+    if has_time {
+        out.gps_time = reduced.iter().map(|r| r.2).collect();
+    }
+    out.classification = reduced.iter().map(|r| r.3).collect();
+    if has_label {
+        out.label = reduced.iter().map(|r| r.4).collect();
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    #[test]
+    fn centroid_per_voxel() {
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        // Two points in voxel (0,0,0), one in voxel (2,0,0) with 0.05 m edge.
+        c.push_world([0.01, 0.01, 0.01], 100, None, 2);
+        c.push_world([0.03, 0.02, 0.01], 200, None, 2);
+        c.push_world([0.11, 0.01, 0.01], 50, None, 2);
+        let out = downsample(&c, 0.05).unwrap();
+        assert_eq!(out.len(), 2);
+        assert!((out.xyz[0][0] - 0.02).abs() < 1e-6 && (out.xyz[0][1] - 0.015).abs() < 1e-6);
+        assert_eq!(out.intensity, vec![150, 50]);
+        assert!(downsample(&PointCloud::default(), 0.05).unwrap().is_empty());
     }
 }
