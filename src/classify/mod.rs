@@ -1,1 +1,275 @@
-//! The `classify` layer (to be implemented).
+//! From clusters to candidate features: cuts clusters into pieces (double lines into their
+//! stripes, long lines into station-aligned pieces so curves stay box-shaped), classifies every
+//! piece with the rule program, links lane-line pieces into chains along the track (whose dash /
+//! gap statistics give the line style), merges the fragments of solid lines, and builds the
+//! published geometry (centre lines for lane lines, oriented-box footprints otherwise).
+pub mod chains;
+pub mod engine;
+
+pub use engine::{ClassMeta, RuleEngine};
+
+use crate::features::compute::{compute, Shape};
+use crate::features::{registry::idx, FeatureVector};
+use crate::model::{Candidate, Geometry, MarkingClass, PointCloud, TrackIndex};
+use crate::steps::intensity::IntensityModel;
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// Options of the classification and assembly step (the `classify` table of a profile).
+#[derive(Debug, Clone, Serialize)]
+pub struct AssembleOptions {
+    /// Clusters longer than this along the track are cut into pieces (m).
+    pub split_length: f64,
+    /// Piece length on the station grid (m); pieces of one cut line meet at multiples of it.
+    pub piece_length: f64,
+    /// Largest gap between two pieces of one chain (m).
+    pub link_max_gap: f64,
+    /// Lateral tolerance when linking pieces (m, plus 2 % of the gap).
+    pub link_lateral: f64,
+    /// Pieces of a dashed chain closer than this are one dash broken by a scan gap (m).
+    pub join_gap: f64,
+    /// Gaps up to this in a solid chain are bridged (occlusion, worn paint) (m).
+    pub bridge_gap: f64,
+    /// Spacing of centre-line vertices (m).
+    pub vertex_step: f64,
+}
+
+impl Default for AssembleOptions {
+    fn default() -> Self {
+        AssembleOptions { split_length: 10.0, piece_length: 5.0, link_max_gap: 14.0, link_lateral: 0.15, join_gap: 1.0, bridge_gap: 14.0, vertex_step: 1.0 }
+    }
+}
+
+/// A classified piece of a cluster.
+#[derive(Debug, Clone)]
+pub struct Piece {
+    pub cluster: u32,
+    pub features: FeatureVector,
+    pub shape: Shape,
+    /// Indices into the marking cloud.
+    pub members: Vec<u32>,
+    /// (class index in the rule program, confidence)
+    pub decision: Option<(usize, f64)>,
+}
+
+/// Cuts clusters into pieces and computes their features.
+pub fn make_pieces(cloud: &PointCloud, labels: &[u32], n_clusters: usize, track: Option<&TrackIndex>, model: Option<&IntensityModel>, opts: &AssembleOptions) -> Vec<Piece> {
+    let mut members: Vec<Vec<u32>> = vec![Vec::new(); n_clusters];
+    for (i, l) in labels.iter().enumerate() {
+        if (*l as usize) < n_clusters {
+            members[*l as usize].push(i as u32);
+        }
+    }
+    let mut pieces: Vec<Piece> = members
+        .into_par_iter()
+        .enumerate()
+        .flat_map_iter(|(c, m)| split_cluster(cloud, c as u32, m, track, model, opts))
+        .collect();
+    pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
+    pieces
+}
+
+fn piece(cloud: &PointCloud, cluster: u32, members: Vec<u32>, track: Option<&TrackIndex>, model: Option<&IntensityModel>) -> Piece {
+    let (features, shape) = compute(cloud, &members, track, model);
+    Piece { cluster, features, shape, members, decision: None }
+}
+
+fn split_cluster(cloud: &PointCloud, cluster: u32, members: Vec<u32>, track: Option<&TrackIndex>, model: Option<&IntensityModel>, opts: &AssembleOptions) -> Vec<Piece> {
+    if members.is_empty() {
+        return Vec::new();
+    }
+    let whole = piece(cloud, cluster, members, track, model);
+    let f = &whole.features;
+    // Long along the track: cut on the global station grid, so the same line cut in two tiles
+    // gives the same pieces, and a curved line becomes nearly straight pieces.
+    if let Some(t) = track
+        && f.get(idx::ALONG) > opts.split_length
+        && f.get(idx::ANGLE_TO_TRACK) < 30.0
+    {
+        let (o, to) = (cloud.origin, t.origin());
+        let mut bins: std::collections::BTreeMap<i64, Vec<u32>> = Default::default();
+        for &i in &whole.members {
+            let p = cloud.xyz[i as usize];
+            let s = t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).station;
+            bins.entry((s / opts.piece_length).floor() as i64).or_default().push(i);
+        }
+        return bins.into_values().filter(|m| m.len() >= 3).flat_map(|m| split_stripes(piece(cloud, cluster, m, track, model), cloud, track, model)).collect();
+    }
+    split_stripes(whole, cloud, track, model)
+}
+
+/// A narrow piece whose cross profile shows two stripes (a double line merged by clustering)
+/// becomes two pieces, one per stripe.
+fn split_stripes(p: Piece, cloud: &PointCloud, track: Option<&TrackIndex>, model: Option<&IntensityModel>) -> Vec<Piece> {
+    let Some(valley) = p.shape.stripe_split else { return vec![p] };
+    if p.features.get(idx::WIDTH) > 0.8 {
+        return vec![p];
+    }
+    let cross = |i: u32| -> f64 {
+        let q = cloud.xyz[i as usize];
+        match (p.shape.split_by_offset, track) {
+            (true, Some(t)) => {
+                let (o, to) = (cloud.origin, t.origin());
+                t.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]]).offset - p.shape.offset
+            }
+            _ => {
+                let perp = [-p.shape.axis[1], p.shape.axis[0]];
+                (q[0] as f64 - p.shape.centroid[0]) * perp[0] + (q[1] as f64 - p.shape.centroid[1]) * perp[1]
+            }
+        }
+    };
+    let (a, b): (Vec<u32>, Vec<u32>) = p.members.iter().partition(|i| cross(**i) < valley);
+    if a.len() < 3 || b.len() < 3 {
+        return vec![p];
+    }
+    vec![piece(cloud, p.cluster, a, track, model), piece(cloud, p.cluster, b, track, model)]
+}
+
+/// Classifies every piece.
+pub fn classify_pieces(pieces: &mut [Piece], rules: &dyn RuleEngine) {
+    pieces.par_iter_mut().for_each(|p| p.decision = rules.decide(&p.features));
+}
+
+/// Assembles candidates from classified pieces. `origin` converts local to projected coordinates.
+pub fn assemble(pieces: &mut [Piece], cloud: &PointCloud, track: Option<&TrackIndex>, rules: &dyn RuleEngine, opts: &AssembleOptions) -> Vec<Candidate> {
+    let metas: Vec<ClassMeta> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
+    let is_lane = |p: &Piece| p.decision.is_some_and(|(c, _)| metas[c].output == MarkingClass::LaneLine);
+    let lane_idx: Vec<usize> = (0..pieces.len()).filter(|i| is_lane(&pieces[*i])).collect();
+    let chains = chains::link(pieces, &lane_idx, track, opts);
+    chains::fill_chain_features(pieces, &chains);
+    let standard = rules.standard();
+    let mut out = Vec::new();
+    // Lane lines, chain by chain.
+    for chain in &chains {
+        let attrs_of = |i: usize| {
+            let (c, _) = pieces[i].decision.unwrap();
+            rules.attributes(c, &pieces[i].features)
+        };
+        // Style of the chain: the attribute most of its pieces derive.
+        let style = majority(chain.iter().map(|&i| attr(&attrs_of(i), "style")));
+        let color = majority(chain.iter().map(|&i| attr(&attrs_of(i), "color")));
+        let merge_gap = if style.as_deref() == Some("dashed") { opts.join_gap } else { opts.bridge_gap };
+        for run in chains::runs(pieces, chain, merge_gap) {
+            let (c, _) = pieces[run[0]].decision.unwrap();
+            out.push(lane_candidate(pieces, &run, cloud, track, &metas[c], &standard, style.clone(), color.clone(), opts));
+        }
+    }
+    // Everything else, piece by piece.
+    for p in pieces.iter().filter(|p| p.decision.is_some() && !is_lane(p)) {
+        let (c, conf) = p.decision.unwrap();
+        out.push(footprint_candidate(p, cloud, &metas[c], &standard, conf));
+    }
+    assign_ids(&mut out);
+    out.sort_by(|a, b| a.class.cmp(&b.class).then(a.station.total_cmp(&b.station)).then(a.id.cmp(&b.id)));
+    out
+}
+
+fn attr(attrs: &[(String, String)], key: &str) -> Option<String> {
+    attrs.iter().find(|(k, _)| k == key).map(|(_, v)| v.clone())
+}
+
+/// The most frequent value (ties: the smallest), `None` when no piece gives one.
+fn majority(values: impl Iterator<Item = Option<String>>) -> Option<String> {
+    let mut counts: std::collections::BTreeMap<String, usize> = Default::default();
+    for v in values.flatten() {
+        *counts.entry(v).or_default() += 1;
+    }
+    counts.into_iter().max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0))).map(|(k, _)| k)
+}
+
+fn world(cloud: &PointCloud, p: [f64; 3]) -> [f64; 3] {
+    [cloud.origin[0] + p[0], cloud.origin[1] + p[1], cloud.origin[2] + p[2]]
+}
+
+fn footprint_candidate(p: &Piece, cloud: &PointCloud, meta: &ClassMeta, standard: &str, confidence: f64) -> Candidate {
+    let z = p.shape.centroid[2];
+    let mut ring: Vec<[f64; 3]> = p.shape.corners.iter().map(|c| world(cloud, [c[0], c[1], z])).collect();
+    ring.push(ring[0]);
+    let f = &p.features;
+    Candidate {
+        id: String::new(),
+        class: meta.output,
+        layer: meta.layer.clone(),
+        confidence,
+        rule: meta.rule_id.clone(),
+        standard: standard.to_string(),
+        length: f.get(idx::LENGTH),
+        width: f.get(idx::WIDTH),
+        aspect: f.get(idx::ASPECT),
+        heading_deg: f.get(idx::HEADING),
+        points: p.members.len() as u64,
+        mean_intensity: f.get(idx::MEAN_INTENSITY),
+        style: None,
+        color: None,
+        geometry: Geometry::Polygon(ring),
+        station: nan0(f.get(idx::STATION)),
+        offset: nan0(f.get(idx::OFFSET)),
+    }
+}
+
+fn nan0(v: f64) -> f64 {
+    if v.is_finite() { v } else { 0.0 }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn lane_candidate(pieces: &[Piece], run: &[usize], cloud: &PointCloud, track: Option<&TrackIndex>, meta: &ClassMeta, standard: &str, style: Option<String>, color: Option<String>, opts: &AssembleOptions) -> Candidate {
+    let line = chains::centre_line(pieces, run, cloud, track, opts.vertex_step);
+    let world_line: Vec<[f64; 3]> = line.iter().map(|p| world(cloud, *p)).collect();
+    let length: f64 = line.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+    let points: usize = run.iter().map(|&i| pieces[i].members.len()).sum();
+    let weight = |i: usize| pieces[i].members.len() as f64;
+    let wavg = |k: usize| run.iter().map(|&i| pieces[i].features.get(k) * weight(i)).sum::<f64>() / points.max(1) as f64;
+    let confidence = run.iter().map(|&i| pieces[i].decision.unwrap().1 * weight(i)).sum::<f64>() / points.max(1) as f64;
+    let width = wavg(idx::WIDTH);
+    let (first, last) = (world_line[0], *world_line.last().unwrap());
+    let heading = (90.0 - (last[1] - first[1]).atan2(last[0] - first[0]).to_degrees()).rem_euclid(180.0);
+    Candidate {
+        id: String::new(),
+        class: meta.output,
+        layer: meta.layer.clone(),
+        confidence,
+        rule: meta.rule_id.clone(),
+        standard: standard.to_string(),
+        length,
+        width,
+        aspect: if width > 0.0 { length / width } else { 0.0 },
+        heading_deg: heading,
+        points: points as u64,
+        mean_intensity: wavg(idx::MEAN_INTENSITY),
+        style,
+        color,
+        geometry: Geometry::LineString(world_line),
+        station: nan0(wavg(idx::STATION)),
+        offset: nan0(wavg(idx::OFFSET)),
+    }
+}
+
+/// Stable ids: class plus a hash of the geometry rounded to 5 cm, so a re-run on the same input
+/// gives the same ids, and a feature that moves less than the rounding keeps its id.
+pub fn assign_ids(cands: &mut [Candidate]) {
+    let mut seen: std::collections::BTreeMap<String, usize> = Default::default();
+    for c in cands.iter_mut() {
+        let mut key = String::from(c.class.as_str());
+        let pts = c.geometry.points();
+        let mid = pts[pts.len() / 2];
+        for p in [pts[0], mid, *pts.last().unwrap()] {
+            key.push_str(&format!(";{:.0},{:.0}", p[0] * 20.0, p[1] * 20.0));
+        }
+        let h = crate::util::hash_bytes(key.as_bytes());
+        let base = format!("{}-{}", short_class(c.class), &h[..10]);
+        let n = seen.entry(base.clone()).or_default();
+        c.id = if *n == 0 { base.clone() } else { format!("{base}-{n}") };
+        *n += 1;
+    }
+}
+
+fn short_class(c: MarkingClass) -> &'static str {
+    match c {
+        MarkingClass::LaneLine => "ll",
+        MarkingClass::StopLine => "sl",
+        MarkingClass::CrosswalkLine => "cw",
+        MarkingClass::GuidingLine => "gl",
+        MarkingClass::Arrow => "ar",
+        MarkingClass::Text => "tx",
+    }
+}

@@ -268,31 +268,39 @@ impl TrackIndex {
 
     /// Projects a point given in the index's local frame (projected minus `origin`).
     pub fn project_local(&self, p: [f64; 2]) -> TrackCoord {
+        self.project_within(p).unwrap_or_else(|| {
+            (0..self.verts.len() - 1)
+                .map(|s| self.project_segment(s, p))
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .unwrap()
+                .1
+        })
+    }
+
+    /// Like `project_local`, but `None` (cheaply) for points farther than the index's reach
+    /// from every segment.
+    pub fn project_within(&self, p: [f64; 2]) -> Option<TrackCoord> {
         let gx = ((p[0] - self.grid_min[0]) / self.cell).floor();
         let gy = ((p[1] - self.grid_min[1]) / self.cell).floor();
+        if gx < 0.0 || gy < 0.0 || gx as usize >= self.grid_dims[0] || gy as usize >= self.grid_dims[1] {
+            return None;
+        }
         let mut best: Option<(f64, TrackCoord)> = None;
-        if gx >= 0.0
-            && gy >= 0.0
-            && (gx as usize) < self.grid_dims[0]
-            && (gy as usize) < self.grid_dims[1]
-        {
-            for &s in &self.cells[gy as usize * self.grid_dims[0] + gx as usize] {
-                let r = self.project_segment(s as usize, p);
-                if best.as_ref().is_none_or(|b| r.0 < b.0) {
-                    best = Some(r);
-                }
+        for &s in &self.cells[gy as usize * self.grid_dims[0] + gx as usize] {
+            let r = self.project_segment(s as usize, p);
+            if best.as_ref().is_none_or(|b| r.0 < b.0) {
+                best = Some(r);
             }
         }
         match best {
-            Some((d2, c)) if d2 <= self.reach * self.reach => c,
-            _ => {
-                (0..self.verts.len() - 1)
-                    .map(|s| self.project_segment(s, p))
-                    .min_by(|a, b| a.0.total_cmp(&b.0))
-                    .unwrap()
-                    .1
-            }
+            Some((d2, c)) if d2 <= self.reach * self.reach => Some(c),
+            _ => None,
         }
+    }
+
+    /// The reach this index was built for (m).
+    pub fn reach(&self) -> f64 {
+        self.reach
     }
 
     /// Projects an absolute projected point.
@@ -300,24 +308,24 @@ impl TrackIndex {
         self.project_local([x - self.origin[0], y - self.origin[1]])
     }
 
-    /// Local-frame position and direction (radians, math angle) at `station`.
+    /// Local-frame position and direction (radians, math angle) at `station`; beyond the
+    /// ends the first or last segment is extended, matching `project`'s extrapolated stations.
     pub fn point_at(&self, station: f64) -> ([f64; 2], f64) {
-        let s = station.clamp(0.0, self.length());
-        let i = match self.stations.binary_search_by(|v| v.total_cmp(&s)) {
-            Ok(i) => i.min(self.verts.len() - 2),
-            Err(i) => i.saturating_sub(1).min(self.verts.len() - 2),
+        let last = self.verts.len() - 2;
+        let i = if station <= 0.0 {
+            0
+        } else if station >= self.length() {
+            last
+        } else {
+            match self.stations.binary_search_by(|v| v.total_cmp(&station)) {
+                Ok(i) => i.min(last),
+                Err(i) => i.saturating_sub(1).min(last),
+            }
         };
         let (a, b) = (self.verts[i], self.verts[i + 1]);
         let seg = self.stations[i + 1] - self.stations[i];
-        let t = if seg > 0.0 {
-            (s - self.stations[i]) / seg
-        } else {
-            0.0
-        };
-        (
-            [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])],
-            (b[1] - a[1]).atan2(b[0] - a[0]),
-        )
+        let t = if seg > 0.0 { (station - self.stations[i]) / seg } else { 0.0 };
+        ([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])], (b[1] - a[1]).atan2(b[0] - a[0]))
     }
 }
 

@@ -44,12 +44,17 @@ impl Step for Voxel {
     }
 }
 
-/// Packed voxel key of every point, relative to the cloud's minimum corner.
-pub fn voxel_keys(cloud: &PointCloud, edge: f32) -> Result<Vec<u64>> {
-    let Some((lo, hi)) = cloud.bounds() else {
+/// Packed voxel key of every point, on a grid anchored at `lo` (the cloud's minimum corner
+/// when `None`). Anchoring lets a later pass find the voxel of any full-resolution point.
+pub fn voxel_keys(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> Result<Vec<u64>> {
+    let Some((min, hi)) = cloud.bounds() else {
         return Ok(Vec::new());
     };
+    let lo = lo.unwrap_or(min);
     for k in 0..3 {
+        if min[k] < lo[k] {
+            return Err(Error::usage(format!("voxel grid anchor {lo:?} is not below the cloud's minimum {min:?}")));
+        }
         if ((hi[k] - lo[k]) / edge) as u64 >= (1 << BITS) {
             return Err(Error::option(
                 "voxel",
@@ -65,16 +70,21 @@ pub fn voxel_keys(cloud: &PointCloud, edge: f32) -> Result<Vec<u64>> {
 }
 
 #[inline]
-fn key_of(p: &[f32; 3], lo: [f32; 3], edge: f32) -> u64 {
+pub fn key_of(p: &[f32; 3], lo: [f32; 3], edge: f32) -> u64 {
     let ix = ((p[0] - lo[0]) / edge) as u64;
     let iy = ((p[1] - lo[1]) / edge) as u64;
     let iz = ((p[2] - lo[2]) / edge) as u64;
     (iy << (2 * BITS)) | (ix << BITS) | iz
 }
 
-/// The down-sampled cloud.
+/// The down-sampled cloud (grid anchored at the cloud's minimum corner).
 pub fn downsample(cloud: &PointCloud, edge: f32) -> Result<PointCloud> {
-    let keys = voxel_keys(cloud, edge)?;
+    downsample_from(cloud, edge, None)
+}
+
+/// The down-sampled cloud on a grid anchored at `lo`.
+pub fn downsample_from(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> Result<PointCloud> {
+    let keys = voxel_keys(cloud, edge, lo)?;
     let mut order: Vec<(u64, u32)> = keys
         .iter()
         .enumerate()

@@ -1,0 +1,24 @@
+//! What assembly needs from a rule program, as a small trait: the classifier stays independent
+//! of the rule compiler's internals, and tests can drive it with a hand-written engine.
+use crate::features::FeatureVector;
+use crate::model::MarkingClass;
+
+/// Output metadata of one rule-file class.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClassMeta {
+    pub name: String,
+    pub output: MarkingClass,
+    pub layer: String,
+    pub rule_id: String,
+}
+
+pub trait RuleEngine: Sync {
+    /// Standard id written into every candidate (e.g. `TW-MOTC`).
+    fn standard(&self) -> String;
+    fn class_count(&self) -> usize;
+    fn class_meta(&self, class: usize) -> ClassMeta;
+    /// The winning class and its confidence, or `None` when no class matches.
+    fn decide(&self, f: &FeatureVector) -> Option<(usize, f64)>;
+    /// Derived attributes (e.g. `style`, `color`) of a piece of `class`.
+    fn attributes(&self, class: usize, f: &FeatureVector) -> Vec<(String, String)>;
+}
