@@ -163,12 +163,19 @@ pub fn read_filtered(
     Ok(cloud)
 }
 
-/// Streams the file's points in batches to `visit(batch_start_index, xs, ys, zs, intensities)`,
-/// without keeping them; used by passes that only need one look (bounds, tiling, raster).
-pub fn for_each_batch(
-    path: &Path,
-    mut visit: impl FnMut(u64, &[f64], &[f64], &[f64], &[u16]) -> Result<()>,
-) -> Result<()> {
+/// One decoded batch of points (columns); `time` is empty when the format has none.
+pub struct Batch<'a> {
+    pub start: u64,
+    pub x: &'a [f64],
+    pub y: &'a [f64],
+    pub z: &'a [f64],
+    pub intensity: &'a [u16],
+    pub time: &'a [f64],
+}
+
+/// Streams the file's points in batches to `visit`, without keeping them; used by passes that
+/// only need one look (tiling, raster). Non-finite coordinates are an error naming the point.
+pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<()>) -> Result<()> {
     let mut reader = open(path)?;
     let header = reader.header().clone();
     let total = header.number_of_points();
@@ -189,7 +196,13 @@ pub fn for_each_batch(
         let ys: Vec<f64> = pd.y().collect();
         let zs: Vec<f64> = pd.z().collect();
         let is: Vec<u16> = pd.intensity().collect();
-        visit(done, &xs, &ys, &zs, &is)?;
+        let ts: Vec<f64> = pd.gps_time().map(|t| t.collect()).unwrap_or_default();
+        for (i, ((x, y), z)) in xs.iter().zip(&ys).zip(&zs).enumerate() {
+            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
+                return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
+            }
+        }
+        visit(&Batch { start: done, x: &xs, y: &ys, z: &zs, intensity: &is, time: &ts })?;
         done += n;
     }
     Ok(())
