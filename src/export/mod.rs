@@ -37,6 +37,12 @@ pub fn validate(candidate: &Candidate) -> Result<(), String> {
             return Err(format!("field `{name}` is not a finite number ({value})"));
         }
     }
+    if !(0.0..=1.0).contains(&candidate.confidence) {
+        return Err(format!(
+            "field `confidence` must be within 0–1, found {}",
+            candidate.confidence
+        ));
+    }
     if candidate.id.is_empty() {
         return Err("field `id` is empty".to_string());
     }

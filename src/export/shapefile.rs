@@ -179,7 +179,13 @@ pub fn write_layers(
     let prj = crs.and_then(Crs::wkt_text);
 
     std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
-    let staging = dir.join(format!(".roadcode-shapefiles.tmp{}", std::process::id()));
+    // Unique per process and call, so concurrent exports (threads, tests) never share a staging dir.
+    static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let staging = dir.join(format!(
+        ".roadcode-shapefiles.tmp{}-{call}",
+        std::process::id()
+    ));
     let _ = std::fs::remove_dir_all(&staging);
     std::fs::create_dir(&staging).map_err(|e| Error::io(&staging, e))?;
     let result = stage_and_publish(dir, &staging, &built, prj.as_deref());

@@ -23,6 +23,8 @@ use std::path::Path;
 const CHUNK: usize = 1 << 20;
 /// Marker of the origin comment line.
 const ORIGIN_TAG: &str = "roadcode origin";
+/// Longest header line accepted.
+const MAX_HEADER_LINE: usize = 64 * 1024;
 /// Bytes per written point: four `f32`.
 const WRITTEN_POINT_BYTES: usize = 16;
 
@@ -197,7 +199,10 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
     let mut raw = Vec::new();
     loop {
         raw.clear();
+        // Bounded, so a binary non-PCD file is not slurped whole looking for a newline.
         let n = reader
+            .by_ref()
+            .take(MAX_HEADER_LINE as u64)
             .read_until(b'\n', &mut raw)
             .map_err(|e| Error::io(path, e))?;
         line_no += 1;
@@ -206,6 +211,13 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
                 path,
                 line_no,
                 "file ends before the `DATA` line (not a PCD file, or truncated)",
+            ));
+        }
+        if n == MAX_HEADER_LINE && raw.last() != Some(&b'\n') {
+            return Err(header_err(
+                path,
+                line_no,
+                format!("header line longer than {MAX_HEADER_LINE} bytes (not a PCD file?)"),
             ));
         }
         let line = std::str::from_utf8(&raw)
@@ -460,7 +472,8 @@ struct Assembler {
     /// The origin the file's coordinates are relative to (zero without an origin comment).
     file_origin: Option<[f64; 3]>,
     origin_set: bool,
-    intensity: Vec<f64>,
+    /// Raw intensities (f32 halves the temporary memory; they end as u16 anyway).
+    intensity: Vec<f32>,
 }
 
 impl Assembler {
@@ -497,20 +510,20 @@ impl Assembler {
                 (p[2] - o[2]) as f32,
             ]);
         }
-        self.intensity.push(intensity);
+        self.intensity.push(intensity as f32);
     }
 
     fn finish(mut self, intensity_is_float: bool) -> PointCloud {
         let normalised = intensity_is_float
             && self.intensity.iter().all(|v| (0.0..=1.0).contains(v))
             && self.intensity.iter().any(|v| v.fract() != 0.0);
-        let scale = if normalised { u16::MAX as f64 } else { 1.0 };
+        let scale = if normalised { u16::MAX as f32 } else { 1.0 };
         self.cloud.intensity = self
             .intensity
             .par_iter()
             .map(|v| {
                 if v.is_finite() {
-                    (v * scale).round().clamp(0.0, u16::MAX as f64) as u16
+                    (v * scale).round().clamp(0.0, u16::MAX as f32) as u16
                 } else {
                     0
                 }
