@@ -220,6 +220,8 @@ pub fn header_for(
     b.point_format.is_compressed = compressed;
     b.generating_software = format!("roadcode {}", env!("CARGO_PKG_VERSION"));
     b.system_identifier = "roadcode".to_string();
+    // No creation date: the same input must give byte-identical output on any day.
+    b.date = None;
     let t = |offset: f64| las::Transform {
         scale: 0.001,
         offset,
@@ -279,6 +281,56 @@ pub fn write_with_vlrs(path: &Path, cloud: &PointCloud, vlrs: Vec<las::Vlr>) -> 
         }
         w.close().map_err(|e| las_error(tmp, "closing", e))
     })
+}
+
+/// A LAS/LAZ file written in pieces (tile by tile): the caller writes into a staging path and
+/// renames it when the whole run succeeded.
+pub struct LasStream {
+    path: std::path::PathBuf,
+    writer: las::Writer<std::io::BufWriter<std::fs::File>>,
+}
+
+impl LasStream {
+    /// Creates `path` (LAZ when it ends in `.laz`) for points around `origin`.
+    pub fn create(path: &Path, origin: [f64; 3], crs: Option<Crs>, vlrs: Vec<las::Vlr>) -> Result<Self> {
+        let template = PointCloud { origin, crs, ..Default::default() };
+        let header = header_for(&template, vlrs, crate::io::ext(path) == "laz")?;
+        let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+        let writer = las::Writer::new(std::io::BufWriter::new(file), header).map_err(|e| las_error(path, "header", e))?;
+        Ok(LasStream { path: path.to_path_buf(), writer })
+    }
+
+    /// Appends the points `select` of `cloud` with the classes `classes` (one per selected point).
+    pub fn write(&mut self, cloud: &PointCloud, select: &[u32], classes: &[u8]) -> Result<()> {
+        let has_time = cloud.has_time();
+        for (chunk, cls) in select.chunks(CHUNK as usize).zip(classes.chunks(CHUNK as usize)) {
+            let points = chunk.iter().zip(cls).map(|(&i, &c)| {
+                let i = i as usize;
+                let p = cloud.world(i);
+                las::Point {
+                    x: p[0],
+                    y: p[1],
+                    z: p[2],
+                    intensity: cloud.intensity[i],
+                    gps_time: Some(if has_time { cloud.gps_time[i] } else { 0.0 }),
+                    classification: classification(c),
+                    return_number: 1,
+                    number_of_returns: 1,
+                    ..Default::default()
+                }
+            });
+            let pd = las::PointDataBuilder::new()
+                .for_header(self.writer.header())
+                .build_from_points(points)
+                .map_err(|e| las_error(&self.path, "points", e))?;
+            self.writer.write_points(&pd).map_err(|e| las_error(&self.path, "points", e))?;
+        }
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> Result<()> {
+        self.writer.close().map_err(|e| las_error(&self.path, "closing", e))
+    }
 }
 
 fn classification(code: u8) -> las::point::Classification {
