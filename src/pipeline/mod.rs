@@ -3,6 +3,9 @@
 //! one candidate model.
 pub mod cache;
 pub mod profile;
+pub mod report;
+pub mod run;
 pub mod tiles;
 
 pub use profile::Profile;
+pub use run::{plan, run, Plan, RulesIdentity, RunOutcome, RunRequest};

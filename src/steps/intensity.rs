@@ -8,7 +8,7 @@ use crate::error::Result;
 use crate::model::cloud::class;
 use crate::model::{PointCloud, TrackIndex};
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 pub struct Intensity;
 
@@ -59,7 +59,7 @@ static INFO: StepInfo = StepInfo {
 };
 
 /// One range band's statistics.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Band {
     pub from_m: f64,
     pub to_m: f64,
@@ -71,7 +71,7 @@ pub struct Band {
 }
 
 /// Result of the intensity analysis.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct IntensityModel {
     /// Otsu threshold in the histogram's units (ratio to background when normalised).
     pub otsu_threshold: f64,
@@ -222,7 +222,7 @@ pub fn analyse(
             },
             points: vals.len(),
             background: median(vals).max(1.0),
-            threshold: f64::INFINITY,
+            threshold: f64::MAX,
         })
         .collect();
     // Sparse bands (far range) borrow the background of the nearest well-populated band.

@@ -1,0 +1,563 @@
+//! `roadcode run`: the whole Path A job over one survey. Streams the cloud into tiles along the
+//! trajectory, runs the profile's stage chain per tile (ground and cluster results cached),
+//! keeps each tile's features by centroid (stitching across borders), assembles lane-line
+//! chains over the whole survey, and writes every output into a staging folder that is renamed
+//! into place only when everything succeeded.
+use super::cache::{Cache, Dec, Enc};
+use super::profile::Profile;
+use super::report::{InputReport, RulesReport, RunReport, StageReport};
+use super::tiles::{self, Tile};
+use crate::classify::{self, Piece, RuleEngine};
+use crate::error::{Error, Result};
+use crate::model::cloud::class;
+use crate::model::{Candidate, Crs, PointCloud, TrackIndex, Trajectory};
+use crate::steps::intensity::IntensityModel;
+use crate::steps::{self, voxel, StepInput};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Everything `run` needs besides the rules.
+#[derive(Debug, Clone)]
+pub struct RunRequest {
+    pub cloud: PathBuf,
+    pub trajectory: PathBuf,
+    pub out: PathBuf,
+    pub profile: Profile,
+    /// `--crs`: asserted CRS; an error when the file declares another, unless `assign_crs`.
+    pub crs_flag: Option<Crs>,
+    pub assign_crs: bool,
+    /// Cache folder (`None`: no cache).
+    pub cache_dir: Option<PathBuf>,
+    pub show_progress: bool,
+}
+
+/// Rule-file identity for the report.
+#[derive(Debug, Clone)]
+pub struct RulesIdentity {
+    pub path: PathBuf,
+    pub id: String,
+    pub version: String,
+    pub hash: String,
+}
+
+pub struct RunOutcome {
+    pub report: RunReport,
+    pub candidates: Vec<Candidate>,
+}
+
+/// What `--dry-run` resolves without touching the points.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Plan {
+    pub cloud: crate::io::las::LasInfo,
+    pub crs: Option<String>,
+    pub trajectory_samples: usize,
+    pub trajectory_length_m: f64,
+    pub tiles: Vec<Tile>,
+    pub chain: Vec<String>,
+    pub stages: BTreeMap<String, crate::steps::Options>,
+    pub outputs: Vec<String>,
+    pub warnings: Vec<String>,
+}
+
+/// Resolves the CRS from the file and the flag; `warnings` collects the missing-CRS case.
+fn resolve_crs(req: &RunRequest, file_crs: Option<Crs>, warnings: &mut Vec<String>) -> Result<Option<Crs>> {
+    match (file_crs, &req.crs_flag) {
+        (Some(f), Some(flag)) if f.epsg.is_some() && f.epsg != flag.epsg && !req.assign_crs => Err(Error::input(
+            &req.cloud,
+            "CRS record",
+            format!("the file declares {} but --crs says {} (use --assign-crs to override the file)", f.name(), flag.name()),
+        )),
+        (_, Some(flag)) => Ok(Some(flag.clone())),
+        (Some(f), None) => Ok(Some(f)),
+        (None, None) => {
+            warnings.push(format!("{}: no CRS record and no --crs; outputs will carry no CRS", req.cloud.display()));
+            Ok(None)
+        }
+    }
+}
+
+fn output_names(p: &Profile) -> Vec<String> {
+    let mut v = vec!["features.geojson".to_string(), "report.json".to_string()];
+    if p.outputs.classified_cloud != "none" {
+        v.push(format!("cloud.{}", p.outputs.classified_cloud));
+    }
+    if p.outputs.pcd {
+        v.push("ground.pcd".into());
+        v.push("markings.pcd".into());
+    }
+    if p.outputs.shapefile {
+        v.push("shp/<layer>.shp".into());
+    }
+    v
+}
+
+fn check_overlap(req: &RunRequest, info: &crate::io::las::LasInfo, traj: &Trajectory) -> Result<()> {
+    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+    for s in &traj.samples {
+        lo = [lo[0].min(s.x), lo[1].min(s.y)];
+        hi = [hi[0].max(s.x), hi[1].max(s.y)];
+    }
+    let reach = req.profile.stage("corridor").f64("max_offset");
+    let disjoint = info.max[0] < lo[0] - reach || info.min[0] > hi[0] + reach || info.max[1] < lo[1] - reach || info.min[1] > hi[1] + reach;
+    if disjoint {
+        return Err(Error::input(
+            &req.trajectory,
+            "x,y",
+            format!(
+                "the trajectory ({:.1}..{:.1}, {:.1}..{:.1}) does not overlap the cloud {} ({:.1}..{:.1}, {:.1}..{:.1}); same CRS?",
+                lo[0],
+                hi[0],
+                lo[1],
+                hi[1],
+                req.cloud.display(),
+                info.min[0],
+                info.max[0],
+                info.min[1],
+                info.max[1]
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Validates inputs, profile and CRS and returns the plan, reading only headers.
+pub fn plan(req: &RunRequest) -> Result<Plan> {
+    let info = crate::io::las::info(&req.cloud)?;
+    if info.points == 0 {
+        return Err(Error::input(&req.cloud, "header", "the cloud has no points"));
+    }
+    let traj = Trajectory::load_csv(&req.trajectory)?;
+    let mut warnings = Vec::new();
+    let crs = resolve_crs(req, info.crs.clone(), &mut warnings)?;
+    check_overlap(req, &info, &traj)?;
+    let tiling = &req.profile.tiling;
+    let tiles = tiles::plan(traj.length(), tiling.f64("tile_length"), tiling.f64("overlap"));
+    Ok(Plan {
+        cloud: info,
+        crs: crs.map(|c| c.name()),
+        trajectory_samples: traj.samples.len(),
+        trajectory_length_m: traj.length(),
+        tiles,
+        chain: req.profile.chain.clone(),
+        stages: req.profile.chain.iter().map(|s| (s.clone(), req.profile.stage(s).clone())).collect(),
+        outputs: output_names(&req.profile),
+        warnings,
+    })
+}
+
+/// Per-stage accumulated statistics.
+#[derive(Default)]
+struct StageStats {
+    stats: BTreeMap<String, StageReport>,
+}
+
+impl StageStats {
+    fn add(&mut self, name: &str, seconds: f64, points_in: usize, points_out: usize, cache: Option<bool>) {
+        let e = self.stats.entry(name.to_string()).or_insert_with(|| StageReport { name: name.to_string(), ..Default::default() });
+        e.seconds += seconds;
+        e.points_in += points_in as u64;
+        e.points_out += points_out as u64;
+        match cache {
+            Some(true) => e.cache_hits += 1,
+            Some(false) => e.cache_misses += 1,
+            None => {}
+        }
+    }
+}
+
+/// The per-tile product of the point stages (what the cluster cache holds).
+struct TileWork {
+    /// Voxel grid anchor of the tile (local frame).
+    anchor: [f32; 3],
+    edge: f32,
+    /// Ground work cloud after the chain's point stages (voxels, class 2 or 11).
+    work: PointCloud,
+    /// Indices into `work` of the paint points, and their cluster labels.
+    marking: Vec<u32>,
+    labels: Vec<u32>,
+    clusters: usize,
+    model: IntensityModel,
+}
+
+impl TileWork {
+    fn encode(&self) -> Vec<u8> {
+        let mut e = Enc::default();
+        e.f64(self.anchor[0] as f64).f64(self.anchor[1] as f64).f64(self.anchor[2] as f64).f64(self.edge as f64);
+        e.xyz(&self.work.xyz).u16s(&self.work.intensity).bytes(&self.work.classification);
+        e.u32s(&self.marking).u32s(&self.labels).u64(self.clusters as u64);
+        e.bytes(&serde_json::to_vec(&self.model).expect("model serialises"));
+        e.0
+    }
+    fn decode(bytes: &[u8], origin: [f64; 3], crs: Option<Crs>) -> Option<Self> {
+        let mut d = Dec::new(bytes);
+        let anchor = [d.f64()? as f32, d.f64()? as f32, d.f64()? as f32];
+        let edge = d.f64()? as f32;
+        let mut work = PointCloud::with_origin(origin);
+        work.crs = crs;
+        work.xyz = d.xyz()?;
+        work.intensity = d.u16s()?;
+        work.classification = d.bytes()?;
+        let marking = d.u32s()?;
+        let labels = d.u32s()?;
+        let clusters = d.u64()? as usize;
+        let model: IntensityModel = serde_json::from_slice(&d.bytes()?).ok()?;
+        let n = work.xyz.len();
+        (work.intensity.len() == n && work.classification.len() == n && marking.len() == labels.len() && marking.iter().all(|m| (*m as usize) < n))
+            .then_some(TileWork { anchor, edge, work, marking, labels, clusters, model })
+    }
+}
+
+/// Runs the job. `rules` classifies; `identity` goes into the report.
+pub fn run(req: &RunRequest, rules: &dyn RuleEngine, identity: &RulesIdentity) -> Result<RunOutcome> {
+    let started = Instant::now();
+    let plan = plan(req)?;
+    let mut warnings = plan.warnings.clone();
+    let traj = Trajectory::load_csv(&req.trajectory)?;
+    let profile = &req.profile;
+    let corridor = profile.stage("corridor").f64("max_offset");
+    let info = plan.cloud.clone();
+    let crs = resolve_crs(req, info.crs.clone(), &mut Vec::new())?;
+
+    let t0 = Instant::now();
+    let cloud_hash = crate::util::hash_file(&req.cloud)?;
+    let traj_hash = crate::util::hash_file(&req.trajectory)?;
+    let hash_seconds = t0.elapsed().as_secs_f64();
+
+    std::fs::create_dir_all(&req.out).map_err(|e| Error::io(&req.out, e))?;
+    let staging = req.out.join(format!(".staging-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&staging);
+    std::fs::create_dir_all(&staging).map_err(|e| Error::io(&staging, e))?;
+    let result = run_staged(req, rules, identity, &plan, &traj, corridor, crs, &cloud_hash, &traj_hash, &staging, &mut warnings, started, hash_seconds);
+    match result {
+        Ok(outcome) => {
+            publish(&staging, &req.out)?;
+            Ok(outcome)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&staging);
+            Err(e)
+        }
+    }
+}
+
+/// Moves every staged file into `out` (each rename atomic), then removes the staging folder.
+fn publish(staging: &Path, out: &Path) -> Result<()> {
+    fn walk(dir: &Path, rel: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
+        for e in std::fs::read_dir(dir)? {
+            let e = e?;
+            let r = rel.join(e.file_name());
+            if e.file_type()?.is_dir() {
+                walk(&e.path(), &r, out)?;
+            } else {
+                out.push(r);
+            }
+        }
+        Ok(())
+    }
+    let mut files = Vec::new();
+    walk(staging, Path::new(""), &mut files).map_err(|e| Error::io(staging, e))?;
+    files.sort();
+    // report.json last: its presence means the run's outputs are complete.
+    files.sort_by_key(|f| f.as_os_str() == "report.json");
+    for f in files {
+        let (from, to) = (staging.join(&f), out.join(&f));
+        if let Some(parent) = to.parent() {
+            std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
+        }
+        std::fs::rename(&from, &to).map_err(|e| Error::io(&to, e))?;
+    }
+    std::fs::remove_dir_all(staging).map_err(|e| Error::io(staging, e))
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_staged(
+    req: &RunRequest,
+    rules: &dyn RuleEngine,
+    identity: &RulesIdentity,
+    plan: &Plan,
+    traj: &Trajectory,
+    corridor: f64,
+    crs: Option<Crs>,
+    cloud_hash: &str,
+    traj_hash: &str,
+    staging: &Path,
+    warnings: &mut Vec<String>,
+    started: Instant,
+    hash_seconds: f64,
+) -> Result<RunOutcome> {
+    let profile = &req.profile;
+    let cache = Cache::new(req.cache_dir.clone());
+    let mut stats = StageStats::default();
+    stats.add("hash_inputs", hash_seconds, 0, 0, None);
+
+    // Tiling: one streaming pass.
+    let t = Instant::now();
+    let origin_guess = [plan.cloud.min[0].floor(), plan.cloud.min[1].floor(), plan.cloud.min[2].floor()];
+    let track = TrackIndex::new(traj, origin_guess, corridor + profile.tiling.f64("overlap"));
+    let spill_dir = req.cache_dir.clone().unwrap_or_else(|| staging.to_path_buf());
+    let spill = tiles::distribute(&req.cloud, &track, plan.tiles.clone(), &spill_dir)?;
+    stats.add("tiling", t.elapsed().as_secs_f64(), spill.total as usize, spill.total as usize, None);
+    if spill.far == spill.total {
+        return Err(Error::input(&req.trajectory, "x,y", format!("no point of {} lies within {corridor} m of the trajectory", req.cloud.display())));
+    }
+
+    let tiling_key = format!("{};{}", profile.tiling.cache_key(), plan.tiles.len());
+    let mut las_out = match profile.outputs.classified_cloud.as_str() {
+        "none" => None,
+        ext => {
+            let vlr = crate::export::las::lookup_vlr(&crate::export::las::class_table()).map_err(Error::usage)?;
+            Some(crate::io::las::LasStream::create(&staging.join(format!("cloud.{ext}")), spill.origin, crs.clone(), vec![vlr])?)
+        }
+    };
+    let metas: Vec<_> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
+    let mut all_pieces: Vec<Piece> = Vec::new();
+    let mut markings = PointCloud::with_origin(spill.origin);
+    markings.crs = crs.clone();
+    let mut ground_pcd = PointCloud::with_origin(spill.origin);
+    ground_pcd.crs = crs.clone();
+    let mut otsu: Vec<IntensityModel> = Vec::new();
+    let opts = profile.assemble_options();
+    let bar = progress(req.show_progress, plan.tiles.len() as u64);
+
+    for tile in &plan.tiles {
+        let (mut cloud, core) = spill.load(tile.index)?;
+        if cloud.is_empty() {
+            bar.inc(1);
+            continue;
+        }
+        cloud.crs = crs.clone();
+        let tile_key = format!("{cloud_hash};{traj_hash};{tiling_key};tile{}", tile.index);
+        // Ground (cached).
+        let ground_key = Cache::key(&[&tile_key, "ground", &stage_key(profile, "ground")]);
+        let t = Instant::now();
+        let classes = match profile.has("ground").then(|| cache.get("ground", &ground_key)).flatten().filter(|c| c.len() == cloud.len()) {
+            Some(c) => {
+                stats.add("ground", t.elapsed().as_secs_f64(), cloud.len(), c.iter().filter(|v| **v == class::GROUND).count(), Some(true));
+                c
+            }
+            None if profile.has("ground") => {
+                let step = steps::find("ground")?;
+                let (out, _) = step.run(StepInput { cloud: cloud.clone(), track: Some(&track) }, profile.stage("ground"))?;
+                if out.len() != cloud.len() {
+                    return Err(Error::usage("stage `ground` must keep every point"));
+                }
+                cache.put("ground", &ground_key, &out.classification)?;
+                stats.add("ground", t.elapsed().as_secs_f64(), cloud.len(), out.classification.iter().filter(|v| **v == class::GROUND).count(), Some(false));
+                out.classification
+            }
+            None => vec![class::GROUND; cloud.len()],
+        };
+        cloud.classification = classes;
+        let anchor = cloud.bounds().map(|b| b.0).unwrap_or([0.0; 3]);
+
+        // Point stages up to clustering (cached as one unit).
+        let work_key = Cache::key(&[&ground_key, &profile.chain.join(","), &["corridor", "voxel", "outliers", "kerb", "intensity", "cluster"].map(|s| stage_key(profile, s)).join("|")]);
+        let t = Instant::now();
+        let work = match cache.get("cluster", &work_key).and_then(|b| TileWork::decode(&b, cloud.origin, crs.clone())) {
+            Some(w) => {
+                stats.add("cluster", t.elapsed().as_secs_f64(), w.work.len(), w.marking.len(), Some(true));
+                w
+            }
+            None => {
+                let w = point_stages(&cloud, anchor, &track, profile, &mut stats)?;
+                cache.put("cluster", &work_key, &w.encode())?;
+                w
+            }
+        };
+        otsu.push(work.model.clone());
+
+        // Pieces of this tile, kept by centroid station in the core range.
+        let t = Instant::now();
+        let mut mcloud = work.work.filtered(&{
+            let mut m = vec![false; work.work.len()];
+            work.marking.iter().for_each(|i| m[*i as usize] = true);
+            m
+        });
+        // `filtered` keeps index order; marking indices are ascending, so labels line up.
+        let mut order: Vec<(u32, u32)> = work.marking.iter().copied().zip(work.labels.iter().copied()).collect();
+        order.sort_unstable();
+        mcloud.label = order.iter().map(|(_, l)| *l).collect();
+        let mut pieces = classify::make_pieces(&mcloud, &mcloud.label, work.clusters, Some(&track), Some(&work.model), &opts);
+        pieces.retain(|p| {
+            let s = p.features.get(crate::features::registry::idx::STATION);
+            s >= tile.core.0 && s < tile.core.1
+        });
+        classify::classify_pieces(&mut pieces, rules);
+        stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
+
+        // Full-resolution classes of the tile's core points.
+        let t = Instant::now();
+        let core_idx: Vec<u32> = (0..cloud.len() as u32).filter(|i| core[*i as usize]).collect();
+        if let Some(w) = las_out.as_mut() {
+            let classes = full_resolution_classes(&cloud, &core_idx, &work, &mcloud, &pieces, &metas)?;
+            w.write(&cloud, &core_idx, &classes)?;
+        }
+        stats.add("classified_cloud", t.elapsed().as_secs_f64(), core_idx.len(), core_idx.len(), None);
+
+        // Ground voxels of the core for the PCD.
+        if profile.outputs.pcd {
+            let to = track.origin();
+            let o = work.work.origin;
+            let keep: Vec<bool> = work
+                .work
+                .xyz
+                .par_iter()
+                .map(|p| {
+                    let s = track.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).station;
+                    s >= tile.core.0 && s < tile.core.1
+                })
+                .collect();
+            ground_pcd.extend(&work.work.filtered(&keep));
+        }
+        // Move the kept, classified pieces' points into the survey-wide marking cloud.
+        for mut p in pieces.into_iter().filter(|p| p.decision.is_some()) {
+            let base = markings.len() as u32;
+            let sub = mcloud.filtered(&{
+                let mut m = vec![false; mcloud.len()];
+                p.members.iter().for_each(|i| m[*i as usize] = true);
+                m
+            });
+            let mut sorted = p.members.clone();
+            sorted.sort_unstable();
+            let remap: BTreeMap<u32, u32> = sorted.iter().enumerate().map(|(k, i)| (*i, base + k as u32)).collect();
+            p.members = p.members.iter().map(|i| remap[i]).collect();
+            markings.extend(&sub);
+            all_pieces.push(p);
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    // Far points go to the classified cloud as unclassified.
+    if let Some(mut w) = las_out.take() {
+        if spill.far > 0 {
+            let (far, _) = spill.load(plan.tiles.len())?;
+            let idx: Vec<u32> = (0..far.len() as u32).collect();
+            w.write(&far, &idx, &vec![class::UNCLASSIFIED; far.len()])?;
+        }
+        w.finish()?;
+    }
+
+    // Survey-wide assembly: chains across tile borders.
+    let t = Instant::now();
+    markings.label.clear();
+    let candidates = classify::assemble(&mut all_pieces, &markings, Some(&track), rules, &opts);
+    stats.add("classify", t.elapsed().as_secs_f64(), all_pieces.len(), candidates.len(), None);
+
+    // Outputs.
+    let t = Instant::now();
+    crate::export::geojson::write(&staging.join("features.geojson"), &candidates, crs.as_ref())?;
+    if profile.outputs.shapefile {
+        let dir = staging.join("shp");
+        std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+        crate::export::shapefile::write_layers(&dir, &candidates, crs.as_ref())?;
+    }
+    if profile.outputs.pcd {
+        crate::io::pcd::write(&staging.join("ground.pcd"), &ground_pcd)?;
+        crate::io::pcd::write(&staging.join("markings.pcd"), &markings)?;
+    }
+    stats.add("write_outputs", t.elapsed().as_secs_f64(), candidates.len(), candidates.len(), None);
+
+    let mut counts: BTreeMap<String, u64> = crate::model::MarkingClass::ALL.iter().map(|c| (c.as_str().to_string(), 0)).collect();
+    for c in &candidates {
+        *counts.get_mut(c.class.as_str()).unwrap() += 1;
+    }
+    let report = RunReport {
+        tool: format!("roadcode {}", env!("CARGO_PKG_VERSION")),
+        cloud: InputReport { path: req.cloud.display().to_string(), hash: cloud_hash.to_string(), points: spill.total, crs: crs.as_ref().map(|c| c.name()) },
+        trajectory: InputReport { path: req.trajectory.display().to_string(), hash: traj_hash.to_string(), points: traj.samples.len() as u64, crs: None },
+        rules: RulesReport { path: identity.path.display().to_string(), id: identity.id.clone(), version: identity.version.clone(), hash: identity.hash.clone() },
+        profile: profile.clone(),
+        tiles: plan.tiles.len(),
+        far_points: spill.far,
+        stages: stats.stats.into_values().collect(),
+        intensity: otsu,
+        counts,
+        features: candidates.len(),
+        seconds: started.elapsed().as_secs_f64(),
+        points_per_second: spill.total as f64 / started.elapsed().as_secs_f64(),
+        warnings: warnings.clone(),
+        cache_dir: req.cache_dir.as_ref().map(|d| d.display().to_string()),
+    };
+    let json = serde_json::to_vec_pretty(&report).expect("report serialises");
+    crate::util::write_atomic(&staging.join("report.json"), &json)?;
+    Ok(RunOutcome { report, candidates })
+}
+
+fn stage_key(profile: &Profile, stage: &str) -> String {
+    if profile.has(stage) { profile.stage(stage).cache_key() } else { format!("{stage}:off") }
+}
+
+fn progress(show: bool, n: u64) -> indicatif::ProgressBar {
+    if !show {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::with_draw_target(Some(n), indicatif::ProgressDrawTarget::stderr());
+    bar.set_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} tiles {elapsed}").unwrap().progress_chars("=> "));
+    bar.set_prefix("roadcode run");
+    bar
+}
+
+/// Runs corridor → voxel → outliers → kerb → intensity → cluster on the tile's ground points.
+fn point_stages(cloud: &PointCloud, anchor: [f32; 3], track: &TrackIndex, profile: &Profile, stats: &mut StageStats) -> Result<TileWork> {
+    let ground: Vec<bool> = cloud.classification.iter().map(|c| *c == class::GROUND).collect();
+    let mut work = cloud.filtered(&ground);
+    let edge = if profile.has("voxel") { profile.stage("voxel").f64("edge") as f32 } else { 0.05 };
+    for name in ["corridor", "voxel", "outliers", "kerb"] {
+        if !profile.has(name) {
+            continue;
+        }
+        let t = Instant::now();
+        let n = work.len();
+        work = if name == "voxel" {
+            // Anchored on the tile so full-resolution points find their voxel later.
+            voxel::downsample_from(&work, edge, Some(anchor))?
+        } else {
+            steps::find(name)?.run(StepInput { cloud: work, track: Some(track) }, profile.stage(name))?.0
+        };
+        stats.add(name, t.elapsed().as_secs_f64(), n, work.len(), None);
+    }
+    let t = Instant::now();
+    let (model, mask) = crate::steps::intensity::analyse(&work, Some(track), profile.stage("intensity"));
+    let marking: Vec<u32> = (0..work.len() as u32).filter(|i| mask[*i as usize]).collect();
+    stats.add("intensity", t.elapsed().as_secs_f64(), work.len(), marking.len(), None);
+    let t = Instant::now();
+    let c = profile.stage("cluster");
+    let pts: Vec<[f32; 3]> = marking.iter().map(|i| work.xyz[*i as usize]).collect();
+    let (labels, clusters) = crate::steps::cluster::euclidean(&pts, c.f64("tolerance") as f32, c.usize("min_points"), c.usize("max_points"), c.bool("planar"));
+    // Only clustered paint points are kept.
+    let (marking, labels): (Vec<u32>, Vec<u32>) = marking.iter().zip(&labels).filter(|(_, l)| **l != crate::steps::cluster::NOISE).map(|(m, l)| (*m, *l)).unzip();
+    stats.add("cluster", t.elapsed().as_secs_f64(), pts.len(), marking.len(), Some(false));
+    Ok(TileWork { anchor, edge, work, marking, labels, clusters, model })
+}
+
+/// Classes of the core points: marking class where the point's voxel belongs to a classified
+/// piece, road surface (11) where its voxel is carriageway, ground (2), else unclassified.
+fn full_resolution_classes(cloud: &PointCloud, core: &[u32], work: &TileWork, mcloud: &PointCloud, pieces: &[Piece], metas: &[classify::ClassMeta]) -> Result<Vec<u8>> {
+    let key = |p: &[f32; 3]| -> Option<u64> {
+        (p[0] >= work.anchor[0] && p[1] >= work.anchor[1] && p[2] >= work.anchor[2]).then(|| voxel::key_of(p, work.anchor, work.edge))
+    };
+    let mut road: Vec<u64> = work.work.xyz.iter().zip(&work.work.classification).filter(|(_, c)| **c == class::ROAD_SURFACE).filter_map(|(p, _)| key(p)).collect();
+    road.par_sort_unstable();
+    let mut paint: Vec<(u64, u8)> = pieces
+        .iter()
+        .filter_map(|p| p.decision.map(|(c, _)| (p, metas[c].output.las_class())))
+        .flat_map(|(p, code)| p.members.iter().filter_map(move |m| key(&mcloud.xyz[*m as usize]).map(|k| (k, code))))
+        .collect();
+    paint.par_sort_unstable();
+    Ok(core
+        .par_iter()
+        .map(|&i| {
+            let i = i as usize;
+            if cloud.classification[i] != class::GROUND {
+                return class::UNCLASSIFIED;
+            }
+            let Some(k) = key(&cloud.xyz[i]) else { return class::GROUND };
+            if let Ok(pos) = paint.binary_search_by(|e| e.0.cmp(&k)) {
+                return paint[pos].1;
+            }
+            if road.binary_search(&k).is_ok() { class::ROAD_SURFACE } else { class::GROUND }
+        })
+        .collect())
+}
