@@ -218,7 +218,7 @@ pub fn analyse(
             to_m: if band_width > 0.0 {
                 (b + 1) as f64 * band_width
             } else {
-                f64::INFINITY
+                f64::MAX
             },
             points: vals.len(),
             background: median(vals).max(1.0),
