@@ -5,7 +5,12 @@ use crate::model::PointCloud;
 
 pub struct Kerb;
 
-static INFO: StepInfo = StepInfo { name: "kerb", summary: "not implemented yet", reference: "", options: &[] as &[OptionSpec] };
+static INFO: StepInfo = StepInfo {
+    name: "kerb",
+    summary: "not implemented yet",
+    reference: "",
+    options: &[] as &[OptionSpec],
+};
 
 impl Step for Kerb {
     fn info(&self) -> &'static StepInfo {
