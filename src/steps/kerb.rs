@@ -1,22 +1,584 @@
-//! The `kerb` stage (to be implemented).
-use super::{OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
+//! The `kerb` stage: finds the carriageway edges from local elevation gradients of the ground
+//! points, so later stages only see markings on the road surface (seed 000 §2.2.1, after
+//! Yang et al. 2013's kerb detection from elevation jumps in cross-sections).
+//!
+//! Ground points (class 2, or 11 from an earlier run) are projected onto the trajectory and
+//! rasterised into cross-sections: one profile per along-track station bin and side, with a
+//! fine lateral cell. Walking outward from the trajectory on each side, the first place where
+//! the surface rises by `min_step`..`max_step` within `step_width` above the local road plane
+//! (a line fitted through the cells just inside, so crossfall and superelevation do not count
+//! as steps) and stays up is a kerb; a higher rise (a wall, an embankment) ends the carriageway
+//! too. Raw edges are median-filtered along track, gaps up to `max_gap` (parked cars, driveways)
+//! are bridged linearly, and sides with no edge nearby fall back to `max_half_width` (roads
+//! without kerbs, sparse automotive lidar). Ground points between the edges become class 11
+//! (road surface), the others stay class 2; `drop_outside` keeps only the road surface.
+use super::{OptKind, OptValue, OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
 use crate::error::{Error, Result};
-use crate::model::PointCloud;
+use crate::model::cloud::class;
+use crate::model::{PointCloud, TrackIndex};
+use rayon::prelude::*;
+use std::sync::atomic::{AtomicI64, AtomicU32, Ordering};
 
 pub struct Kerb;
 
+/// Largest cross-section raster (cells); beyond it the run must be tiled or coarsened.
+pub const MAX_PROFILE_CELLS: usize = 50_000_000;
+/// Length of road surface inside a candidate step that the local road plane is fitted to.
+const REFERENCE_LENGTH: f64 = 1.0;
+/// Road cross slopes are never steeper than this; a steeper fitted plane is clamped.
+const MAX_CROSS_SLOPE: f64 = 0.12;
+/// Floor of the point noise used in the significance test (survey-grade scanners).
+const MIN_POINT_NOISE: f64 = 0.005;
+/// Heights are summed in fixed point (0.1 mm) so the parallel sums are order-free.
+const Z_UNITS: f64 = 1e4;
+
+static OPTIONS: &[OptionSpec] = &[
+    OptionSpec {
+        name: "cell",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.1),
+        min: 0.01,
+        max: 1.0,
+        doc: "Lateral cell of the cross-section profiles; the edge is located to about half of it (sub-cell interpolation does better on vertical kerbs).",
+    },
+    OptionSpec {
+        name: "station_bin",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(1.0),
+        min: 0.05,
+        max: 100.0,
+        doc: "Along-track length of one cross-section.",
+    },
+    OptionSpec {
+        name: "min_step",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.05),
+        min: 0.005,
+        max: 5.0,
+        doc: "Smallest rise above the road plane that counts as a kerb.",
+    },
+    OptionSpec {
+        name: "max_step",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.30),
+        min: 0.01,
+        max: 10.0,
+        doc: "Largest kerb height; a higher rise (wall, embankment) also ends the carriageway but is not counted as a kerb.",
+    },
+    OptionSpec {
+        name: "step_width",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.3),
+        min: 0.01,
+        max: 5.0,
+        doc: "Horizontal distance over which the rise must happen (kerb face plus chamfer); slower rises are slopes, not kerbs.",
+    },
+    OptionSpec {
+        name: "max_half_width",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(15.0),
+        min: 0.5,
+        max: 200.0,
+        doc: "Search limit on each side of the trajectory, and the edge used where no kerb is found.",
+    },
+    OptionSpec {
+        name: "smooth_length",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(5.0),
+        min: 0.0,
+        max: 1000.0,
+        doc: "Along-track window of the median filter on the detected edges (rejects isolated false steps).",
+    },
+    OptionSpec {
+        name: "max_gap",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(6.0),
+        min: 0.0,
+        max: 1000.0,
+        doc: "Longest along-track run without a detected edge that is bridged by interpolation (parked cars, driveways); longer runs (junction mouths) use max_half_width.",
+    },
+    OptionSpec {
+        name: "drop_outside",
+        kind: OptKind::Bool,
+        unit: "",
+        default: OptValue::Bool(true),
+        min: 0.0,
+        max: 0.0,
+        doc: "Keep only the road-surface points (class 11); otherwise keep every point, ground beyond the edges as class 2.",
+    },
+];
+
 static INFO: StepInfo = StepInfo {
     name: "kerb",
-    summary: "not implemented yet",
-    reference: "",
-    options: &[] as &[OptionSpec],
+    summary: "Road edges from elevation steps in trajectory cross-sections; ground between the kerbs becomes road surface (class 11), the rest is dropped or kept as class 2",
+    reference: "seed 000 §2.2.1 (curb detection from local elevation gradients, after Yang B. et al. 2013, Semi-automated extraction and delineation of 3D roads of street scene from mobile laser scanning point clouds, ISPRS J. 79:80-93)",
+    options: OPTIONS,
 };
+
+/// Kerb-stage parameters (see the option docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct KerbParams {
+    pub cell: f64,
+    pub station_bin: f64,
+    pub min_step: f64,
+    pub max_step: f64,
+    pub step_width: f64,
+    pub max_half_width: f64,
+    pub smooth_length: f64,
+    pub max_gap: f64,
+    pub drop_outside: bool,
+}
+
+impl Default for KerbParams {
+    fn default() -> Self {
+        KerbParams::from_options(&Options::defaults(INFO.name, OPTIONS))
+    }
+}
+
+impl KerbParams {
+    pub fn from_options(o: &Options) -> Self {
+        KerbParams {
+            cell: o.f64("cell"),
+            station_bin: o.f64("station_bin"),
+            min_step: o.f64("min_step"),
+            max_step: o.f64("max_step"),
+            step_width: o.f64("step_width"),
+            max_half_width: o.f64("max_half_width"),
+            smooth_length: o.f64("smooth_length"),
+            max_gap: o.f64("max_gap"),
+            drop_outside: o.bool("drop_outside"),
+        }
+    }
+}
+
+/// The carriageway edges along the trajectory: per station bin, the distance from the
+/// trajectory to the left and right edge (both positive).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RoadEdges {
+    /// Station of the start of bin 0.
+    pub station0: f64,
+    pub bin: f64,
+    pub left: Vec<f64>,
+    pub right: Vec<f64>,
+    /// Raw (unsmoothed) detections, for diagnostics: `None` where no edge was found.
+    pub raw_left: Vec<Option<f64>>,
+    pub raw_right: Vec<Option<f64>>,
+    /// Bins that held ground points on that side.
+    pub has_data_left: Vec<bool>,
+    pub has_data_right: Vec<bool>,
+    /// Raw detections that were kerbs (not higher walls).
+    pub kerbs_left: usize,
+    pub kerbs_right: usize,
+}
+
+impl RoadEdges {
+    /// Left and right edge distance at `station`, linear between bin centres.
+    pub fn at(&self, station: f64) -> (f64, f64) {
+        let n = self.left.len();
+        let f = ((station - self.station0) / self.bin - 0.5).clamp(0.0, (n - 1) as f64);
+        let i = (f.floor() as usize).min(n - 1);
+        let j = (i + 1).min(n - 1);
+        let t = f - i as f64;
+        (
+            self.left[i] + (self.left[j] - self.left[i]) * t,
+            self.right[i] + (self.right[j] - self.right[i]) * t,
+        )
+    }
+}
+
+fn is_ground(c: u8) -> bool {
+    c == class::GROUND || c == class::ROAD_SURFACE
+}
+
+/// Median of a small slice (sorted in place); `None` when empty.
+fn median(v: &mut [f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    v.sort_unstable_by(f64::total_cmp);
+    let m = v.len() / 2;
+    Some(if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        0.5 * (v[m - 1] + v[m])
+    })
+}
+
+/// The first edge outward along one profile (`z[k]`: mean height of lateral cell k from `n[k]`
+/// points, NaN when empty; cell k spans `[k, k+1) * cell` from the trajectory). Returns the edge
+/// distance and whether it is a kerb (rather than a higher wall).
+///
+/// A candidate rise must clear `min_step` and also stand out of the noise: four standard errors
+/// of the difference between the high side's mean and the fitted road plane, with the noise
+/// measured from the plane fit's residuals — sparse profiles (a point or two per cell) would
+/// otherwise show 5 cm "kerbs" by chance.
+fn first_edge(z: &[f64], n: &[u32], p: &KerbParams) -> Option<(f64, bool)> {
+    let cell = p.cell;
+    let gap = ((p.step_width / cell).round() as usize).max(1);
+    let reference = ((REFERENCE_LENGTH / cell).round() as usize).max(3);
+    let line_at = |fit: (f64, f64), k: usize| fit.0 + fit.1 * (k as f64 + 0.5) * cell;
+    for k in (reference + gap)..z.len() {
+        if z[k].is_nan() {
+            continue;
+        }
+        // Point-weighted least-squares line through the road cells just inside the candidate.
+        let inside = (k + 1 - gap - reference)..(k + 1 - gap);
+        let (mut cells, mut w, mut sx, mut sy, mut sxx, mut sxy, mut syy) =
+            (0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        for j in inside.clone().filter(|&j| n[j] > 0) {
+            let (x, v, wj) = ((j as f64 + 0.5) * cell, z[j], n[j] as f64);
+            cells += 1;
+            w += wj;
+            sx += wj * x;
+            sy += wj * v;
+            sxx += wj * x * x;
+            sxy += wj * x * v;
+            syy += wj * v * v;
+        }
+        if cells < 3 {
+            continue;
+        }
+        let det = w * sxx - sx * sx;
+        let slope = if det > 1e-12 {
+            ((w * sxy - sx * sy) / det).clamp(-MAX_CROSS_SLOPE, MAX_CROSS_SLOPE)
+        } else {
+            0.0
+        };
+        let fit = ((sy - slope * sx) / w, slope);
+        if z[k] - line_at(fit, k) < p.min_step {
+            continue;
+        }
+        // The high side must persist over the next step_width: its pooled mean above the plane.
+        let (mut hw, mut hsum, mut hx, mut hz) = (0.0, 0.0, 0.0, 0.0);
+        for j in (k..(k + gap).min(z.len())).filter(|&j| n[j] > 0) {
+            hw += n[j] as f64;
+            hsum += n[j] as f64 * (z[j] - line_at(fit, j));
+            hx += n[j] as f64 * (j as f64 + 0.5) * cell;
+            hz += n[j] as f64 * z[j];
+        }
+        let (rise, hx) = (hsum / hw, hx / hw);
+        // Guard against a plane tilted by a few noisy cells: the high side must also stand
+        // above the plain mean of the road cells by half a step.
+        if hz / hw - sy / w < 0.5 * p.min_step {
+            continue;
+        }
+        // Point noise from the fit: a cell mean of n points scatters by sigma/sqrt(n), so the
+        // point-weighted mean squared residual is about cells * sigma^2 / w.
+        let residual = (syy - 2.0 * fit.0 * sy - 2.0 * fit.1 * sxy
+            + fit.0 * fit.0 * w
+            + 2.0 * fit.0 * fit.1 * sx
+            + fit.1 * fit.1 * sxx)
+            / w;
+        let sigma = (residual.max(0.0) * w / (cells as f64 - 2.0).max(1.0))
+            .sqrt()
+            .max(MIN_POINT_NOISE);
+        // Standard error of (high-side mean − plane extrapolated there): the plane's
+        // prediction error grows with the distance from the fitted cells' centre.
+        let spread = (sxx - sx * sx / w).max(1e-12);
+        let lever = hx - sx / w;
+        let noise = sigma * (1.0 / hw + 1.0 / w + lever * lever / spread).sqrt();
+        if rise < p.min_step || rise < 4.0 * noise {
+            continue;
+        }
+        // Locate the face: the first cell after the road that is partly up, with the fraction
+        // of it that is up interpolated from its mean height.
+        let first = (k + 1 - gap..=k)
+            .find(|&j| n[j] > 0 && z[j] - line_at(fit, j) > 0.1 * rise)
+            .unwrap_or(k);
+        let up = ((z[first] - line_at(fit, first)) / rise).clamp(0.0, 1.0);
+        return Some(((first as f64 + 1.0 - up) * cell, rise <= p.max_step));
+    }
+    None
+}
+
+/// Median filter (window in bins) over the detections, then linear bridging of gaps up to
+/// `max_gap_bins`, then the fallback.
+fn smooth_side(raw: &[Option<f64>], window: usize, max_gap_bins: usize, fallback: f64) -> Vec<f64> {
+    let half = window / 2;
+    let filtered: Vec<Option<f64>> = (0..raw.len())
+        .into_par_iter()
+        .map_init(Vec::new, |buf: &mut Vec<f64>, i| {
+            raw[i]?;
+            buf.clear();
+            buf.extend(
+                raw[i.saturating_sub(half)..(i + half + 1).min(raw.len())]
+                    .iter()
+                    .flatten(),
+            );
+            median(buf)
+        })
+        .collect();
+    let mut out = vec![fallback; raw.len()];
+    let mut last: Option<(usize, f64)> = None;
+    for i in 0..raw.len() {
+        if let Some(v) = filtered[i] {
+            out[i] = v;
+            if let Some((j, w)) = last
+                && i - j > 1
+                && i - j - 1 <= max_gap_bins
+            {
+                for (g, slot) in out.iter_mut().enumerate().take(i).skip(j + 1) {
+                    *slot = w + (v - w) * (g - j) as f64 / (i - j) as f64;
+                }
+            }
+            last = Some((i, v));
+        }
+    }
+    out
+}
+
+/// Projections of the ground points onto the track: (station, offset) in f32, NaN for others.
+pub fn project_ground(cloud: &PointCloud, track: &TrackIndex) -> Vec<[f32; 2]> {
+    let o = track.origin();
+    let shift = [cloud.origin[0] - o[0], cloud.origin[1] - o[1]];
+    cloud
+        .xyz
+        .par_iter()
+        .zip(cloud.classification.par_iter())
+        .map(|(p, &c)| {
+            if !is_ground(c) || !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
+                return [f32::NAN; 2];
+            }
+            let t = track.project_local([p[0] as f64 + shift[0], p[1] as f64 + shift[1]]);
+            [t.station as f32, t.offset as f32]
+        })
+        .collect()
+}
+
+/// Finds the road edges of `cloud`'s ground points along `track`; `None` when no ground point
+/// lies within `max_half_width` of the track.
+/// `coords` are the points' track coordinates from [`project_ground`].
+pub fn find_edges(
+    cloud: &PointCloud,
+    coords: &[[f32; 2]],
+    p: &KerbParams,
+) -> Result<Option<RoadEdges>> {
+    let half = p.max_half_width;
+    let (lo, hi) = coords
+        .par_iter()
+        .filter(|c| !c[0].is_nan() && c[1].abs() < half as f32)
+        .fold(
+            || (f64::INFINITY, f64::NEG_INFINITY),
+            |(lo, hi), c| (lo.min(c[0] as f64), hi.max(c[0] as f64)),
+        )
+        .reduce(
+            || (f64::INFINITY, f64::NEG_INFINITY),
+            |a, b| (a.0.min(b.0), a.1.max(b.1)),
+        );
+    if lo > hi {
+        return Ok(None);
+    }
+    let bins_f = ((hi - lo) / p.station_bin).floor() + 1.0;
+    let ncell = (half / p.cell).ceil().max(1.0);
+    if bins_f * 2.0 * ncell > MAX_PROFILE_CELLS as f64 {
+        return Err(Error::option(
+            "stage `kerb`",
+            "station_bin",
+            format!(
+                "the ground spans {:.0} m along the trajectory, which needs {:.0} profile cells at station_bin {} m and cell {} m (limit {MAX_PROFILE_CELLS}); coarsen them or process the survey in tiles",
+                hi - lo,
+                bins_f * 2.0 * ncell,
+                p.station_bin,
+                p.cell
+            ),
+        ));
+    }
+    let (bins, ncell) = (bins_f as usize, ncell as usize);
+    let sums: Vec<AtomicI64> = (0..bins * 2 * ncell).map(|_| AtomicI64::new(0)).collect();
+    let counts: Vec<AtomicU32> = (0..bins * 2 * ncell).map(|_| AtomicU32::new(0)).collect();
+    coords
+        .par_iter()
+        .zip(cloud.xyz.par_iter())
+        .for_each(|(c, xyz)| {
+            if c[0].is_nan() {
+                return;
+            }
+            let k = (c[1].abs() as f64 / p.cell) as usize;
+            if k >= ncell {
+                return;
+            }
+            let b = (((c[0] as f64 - lo) / p.station_bin) as usize).min(bins - 1);
+            let side = usize::from(c[1] < 0.0);
+            let i = (b * 2 + side) * ncell + k;
+            sums[i].fetch_add((xyz[2] as f64 * Z_UNITS).round() as i64, Ordering::Relaxed);
+            counts[i].fetch_add(1, Ordering::Relaxed);
+        });
+    // Detect per (bin, side) in parallel.
+    let detections: Vec<(bool, Option<(f64, bool)>)> = (0..bins * 2)
+        .into_par_iter()
+        .map_init(
+            || (vec![f64::NAN; ncell], vec![0u32; ncell]),
+            |(profile, points), bs| {
+                let mut any = false;
+                for k in 0..ncell {
+                    let n = counts[bs * ncell + k].load(Ordering::Relaxed);
+                    points[k] = n;
+                    profile[k] = if n == 0 {
+                        f64::NAN
+                    } else {
+                        any = true;
+                        sums[bs * ncell + k].load(Ordering::Relaxed) as f64 / Z_UNITS / n as f64
+                    };
+                }
+                (
+                    any,
+                    if any {
+                        first_edge(profile, points, p)
+                    } else {
+                        None
+                    },
+                )
+            },
+        )
+        .collect();
+    let side = |s: usize| -> (Vec<Option<f64>>, Vec<bool>, usize) {
+        let raw: Vec<Option<f64>> = (0..bins)
+            .map(|b| detections[b * 2 + s].1.map(|d| d.0))
+            .collect();
+        let data = (0..bins).map(|b| detections[b * 2 + s].0).collect();
+        let kerbs = (0..bins)
+            .filter(|b| matches!(detections[b * 2 + s].1, Some((_, true))))
+            .count();
+        (raw, data, kerbs)
+    };
+    let (raw_left, has_data_left, kerbs_left) = side(0);
+    let (raw_right, has_data_right, kerbs_right) = side(1);
+    let window = ((p.smooth_length / p.station_bin).round() as usize).max(1);
+    let max_gap_bins = (p.max_gap / p.station_bin).floor() as usize;
+    Ok(Some(RoadEdges {
+        station0: lo,
+        bin: p.station_bin,
+        left: smooth_side(&raw_left, window, max_gap_bins, half),
+        right: smooth_side(&raw_right, window, max_gap_bins, half),
+        raw_left,
+        raw_right,
+        has_data_left,
+        has_data_right,
+        kerbs_left,
+        kerbs_right,
+    }))
+}
 
 impl Step for Kerb {
     fn info(&self) -> &'static StepInfo {
         &INFO
     }
-    fn run(&self, _input: StepInput<'_>, _options: &Options) -> Result<(PointCloud, StepReport)> {
-        Err(Error::usage("stage `kerb` is not implemented yet"))
+
+    fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
+        let track = input.track.ok_or_else(|| {
+            Error::usage("stage `kerb` needs the vehicle trajectory to search outward from (give --trajectory TRAJ.csv)")
+        })?;
+        if options.f64("min_step") >= options.f64("max_step") {
+            return Err(Error::option(
+                "stage `kerb`",
+                "min_step",
+                format!(
+                    "min_step {} must be below max_step {}",
+                    options.f64("min_step"),
+                    options.f64("max_step")
+                ),
+            ));
+        }
+        let p = KerbParams::from_options(options);
+        let mut cloud = input.cloud;
+        cloud
+            .classification
+            .resize(cloud.xyz.len(), class::UNCLASSIFIED);
+        let points_in = cloud.len();
+        let coords = project_ground(&cloud, track);
+        let edges = find_edges(&cloud, &coords, &p)?;
+        let road_points = match &edges {
+            Some(e) => cloud
+                .classification
+                .par_iter_mut()
+                .zip(coords.par_iter())
+                .map(|(c, t)| {
+                    if t[0].is_nan() {
+                        return 0;
+                    }
+                    let (left, right) = e.at(t[0] as f64);
+                    let o = t[1] as f64;
+                    let road = o <= left && -o <= right;
+                    *c = if road {
+                        class::ROAD_SURFACE
+                    } else {
+                        class::GROUND
+                    };
+                    usize::from(road)
+                })
+                .sum(),
+            None => {
+                // No ground near the track: nothing is road surface.
+                cloud.classification.par_iter_mut().for_each(|c| {
+                    if *c == class::ROAD_SURFACE {
+                        *c = class::GROUND;
+                    }
+                });
+                0
+            }
+        };
+        drop(coords);
+        if p.drop_outside {
+            let keep: Vec<bool> = cloud
+                .classification
+                .par_iter()
+                .map(|c| *c == class::ROAD_SURFACE)
+                .collect();
+            cloud = cloud.filtered(&keep);
+        }
+        let fraction = |kerbs: usize, data: &[bool]| {
+            let with_data = data.iter().filter(|d| **d).count();
+            if with_data == 0 {
+                0.0
+            } else {
+                kerbs as f64 / with_data as f64
+            }
+        };
+        let mut figures = vec![("road_points".to_string(), road_points as f64)];
+        if let Some(e) = &edges {
+            let bins_with_data: Vec<usize> = (0..e.left.len())
+                .filter(|&b| e.has_data_left[b] || e.has_data_right[b])
+                .collect();
+            let mean_width = if bins_with_data.is_empty() {
+                0.0
+            } else {
+                bins_with_data
+                    .iter()
+                    .map(|&b| e.left[b] + e.right[b])
+                    .sum::<f64>()
+                    / bins_with_data.len() as f64
+            };
+            figures.push((
+                "kerb_found_left".into(),
+                fraction(e.kerbs_left, &e.has_data_left),
+            ));
+            figures.push((
+                "kerb_found_right".into(),
+                fraction(e.kerbs_right, &e.has_data_right),
+            ));
+            figures.push(("mean_width".into(), mean_width));
+            figures.push(("stations".into(), e.left.len() as f64));
+        } else {
+            figures.extend([
+                ("kerb_found_left".into(), 0.0),
+                ("kerb_found_right".into(), 0.0),
+                ("mean_width".into(), 0.0),
+                ("stations".into(), 0.0),
+            ]);
+        }
+        let report = StepReport {
+            points_in,
+            points_out: cloud.len(),
+            figures,
+        };
+        Ok((cloud, report))
     }
 }
