@@ -795,3 +795,94 @@ impl Step for Ground {
         Ok((cloud, report))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn run(xyz: Vec<[f32; 3]>) -> Result<(PointCloud, StepReport)> {
+        let n = xyz.len();
+        let cloud = PointCloud {
+            xyz,
+            intensity: vec![0; n],
+            classification: vec![0; n],
+            ..Default::default()
+        };
+        Ground.run(
+            StepInput { cloud, track: None },
+            &Options::defaults("ground", OPTIONS),
+        )
+    }
+
+    #[test]
+    fn ordered_keys_preserve_float_order() {
+        let values = [-1e30f32, -2.5, -0.0, 0.0, 1e-20, 3.25, 7e12];
+        for w in values.windows(2) {
+            assert!(ordered_key(w[0]) <= ordered_key(w[1]), "{w:?}");
+        }
+        for v in values {
+            assert_eq!(from_ordered_key(ordered_key(v)), v);
+            assert_ne!(ordered_key(v), 0, "0 is the empty-cell sentinel");
+        }
+    }
+
+    #[test]
+    fn degenerate_clouds_do_not_panic() {
+        let (out, report) = run(Vec::new()).unwrap();
+        assert!(out.is_empty() && report.points_out == 0);
+        let (out, _) = run(vec![[1.0, 2.0, 3.0]]).unwrap();
+        assert_eq!(out.classification, vec![class::GROUND]);
+        let (out, _) = run(vec![[5.0, 5.0, 1.0]; 1000]).unwrap();
+        assert!(out.classification.iter().all(|c| *c == class::GROUND));
+        // Non-finite points are kept, unclassified, and do not disturb the others.
+        let (out, _) = run(vec![
+            [0.0, 0.0, 0.0],
+            [f32::NAN, 0.0, 0.0],
+            [1.0, 0.0, f32::INFINITY],
+            [1.0, 1.0, 0.0],
+        ])
+        .unwrap();
+        assert_eq!(
+            out.classification,
+            vec![
+                class::GROUND,
+                class::UNCLASSIFIED,
+                class::UNCLASSIFIED,
+                class::GROUND
+            ]
+        );
+        let (out, _) = run(vec![[f32::NAN; 3]; 3]).unwrap();
+        assert_eq!(out.classification, vec![class::UNCLASSIFIED; 3]);
+    }
+
+    #[test]
+    fn an_absurd_extent_is_a_clear_error() {
+        let e = run(vec![[0.0, 0.0, 0.0], [1.0e6, 1.0e6, 0.0]])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("cloth_resolution") && e.contains("tiles"), "{e}");
+    }
+
+    #[test]
+    fn flat_plane_with_a_box_is_split_exactly() {
+        // A 20 m plane sampled every 0.1 m, and a 2 m cube standing on it (top only).
+        let mut xyz = Vec::new();
+        for i in 0..200 {
+            for j in 0..200 {
+                let (x, y) = (i as f32 * 0.1, j as f32 * 0.1);
+                let on_box = (8.0..10.0).contains(&x) && (8.0..10.0).contains(&y);
+                xyz.push([x, y, if on_box { 2.0 } else { 0.0 }]);
+            }
+        }
+        let (out, report) = run(xyz.clone()).unwrap();
+        for (p, c) in xyz.iter().zip(&out.classification) {
+            let expect = if p[2] > 1.0 {
+                class::UNCLASSIFIED
+            } else {
+                class::GROUND
+            };
+            assert_eq!(*c, expect, "{p:?}");
+        }
+        assert_eq!(report.figures[0].1 as usize, 200 * 200 - 20 * 20);
+    }
+}
