@@ -8,8 +8,8 @@ pub mod engine;
 
 pub use engine::{ClassMeta, RuleEngine};
 
-use crate::features::compute::{compute, Shape};
-use crate::features::{registry::idx, FeatureVector};
+use crate::features::compute::{Shape, compute};
+use crate::features::{FeatureVector, registry::idx};
 use crate::model::{Candidate, Geometry, MarkingClass, PointCloud, TrackIndex};
 use crate::steps::intensity::IntensityModel;
 use rayon::prelude::*;
@@ -36,7 +36,15 @@ pub struct AssembleOptions {
 
 impl Default for AssembleOptions {
     fn default() -> Self {
-        AssembleOptions { split_length: 10.0, piece_length: 5.0, link_max_gap: 14.0, link_lateral: 0.15, join_gap: 1.0, bridge_gap: 14.0, vertex_step: 1.0 }
+        AssembleOptions {
+            split_length: 10.0,
+            piece_length: 5.0,
+            link_max_gap: 14.0,
+            link_lateral: 0.15,
+            join_gap: 1.0,
+            bridge_gap: 14.0,
+            vertex_step: 1.0,
+        }
     }
 }
 
@@ -53,7 +61,14 @@ pub struct Piece {
 }
 
 /// Cuts clusters into pieces and computes their features.
-pub fn make_pieces(cloud: &PointCloud, labels: &[u32], n_clusters: usize, track: Option<&TrackIndex>, model: Option<&IntensityModel>, opts: &AssembleOptions) -> Vec<Piece> {
+pub fn make_pieces(
+    cloud: &PointCloud,
+    labels: &[u32],
+    n_clusters: usize,
+    track: Option<&TrackIndex>,
+    model: Option<&IntensityModel>,
+    opts: &AssembleOptions,
+) -> Vec<Piece> {
     let mut members: Vec<Vec<u32>> = vec![Vec::new(); n_clusters];
     for (i, l) in labels.iter().enumerate() {
         if (*l as usize) < n_clusters {
@@ -69,12 +84,31 @@ pub fn make_pieces(cloud: &PointCloud, labels: &[u32], n_clusters: usize, track:
     pieces
 }
 
-fn piece(cloud: &PointCloud, cluster: u32, members: Vec<u32>, track: Option<&TrackIndex>, model: Option<&IntensityModel>) -> Piece {
+fn piece(
+    cloud: &PointCloud,
+    cluster: u32,
+    members: Vec<u32>,
+    track: Option<&TrackIndex>,
+    model: Option<&IntensityModel>,
+) -> Piece {
     let (features, shape) = compute(cloud, &members, track, model);
-    Piece { cluster, features, shape, members, decision: None }
+    Piece {
+        cluster,
+        features,
+        shape,
+        members,
+        decision: None,
+    }
 }
 
-fn split_cluster(cloud: &PointCloud, cluster: u32, members: Vec<u32>, track: Option<&TrackIndex>, model: Option<&IntensityModel>, opts: &AssembleOptions) -> Vec<Piece> {
+fn split_cluster(
+    cloud: &PointCloud,
+    cluster: u32,
+    members: Vec<u32>,
+    track: Option<&TrackIndex>,
+    model: Option<&IntensityModel>,
+    opts: &AssembleOptions,
+) -> Vec<Piece> {
     if members.is_empty() {
         return Vec::new();
     }
@@ -90,18 +124,35 @@ fn split_cluster(cloud: &PointCloud, cluster: u32, members: Vec<u32>, track: Opt
         let mut bins: std::collections::BTreeMap<i64, Vec<u32>> = Default::default();
         for &i in &whole.members {
             let p = cloud.xyz[i as usize];
-            let s = t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).station;
-            bins.entry((s / opts.piece_length).floor() as i64).or_default().push(i);
+            let s = t
+                .project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]])
+                .station;
+            bins.entry((s / opts.piece_length).floor() as i64)
+                .or_default()
+                .push(i);
         }
-        return bins.into_values().filter(|m| m.len() >= 3).flat_map(|m| split_stripes(piece(cloud, cluster, m, track, model), cloud, track, model)).collect();
+        return bins
+            .into_values()
+            .filter(|m| m.len() >= 3)
+            .flat_map(|m| {
+                split_stripes(piece(cloud, cluster, m, track, model), cloud, track, model)
+            })
+            .collect();
     }
     split_stripes(whole, cloud, track, model)
 }
 
 /// A narrow piece whose cross profile shows two stripes (a double line merged by clustering)
 /// becomes two pieces, one per stripe.
-fn split_stripes(p: Piece, cloud: &PointCloud, track: Option<&TrackIndex>, model: Option<&IntensityModel>) -> Vec<Piece> {
-    let Some(valley) = p.shape.stripe_split else { return vec![p] };
+fn split_stripes(
+    p: Piece,
+    cloud: &PointCloud,
+    track: Option<&TrackIndex>,
+    model: Option<&IntensityModel>,
+) -> Vec<Piece> {
+    let Some(valley) = p.shape.stripe_split else {
+        return vec![p];
+    };
     if p.features.get(idx::WIDTH) > 0.8 {
         return vec![p];
     }
@@ -110,11 +161,14 @@ fn split_stripes(p: Piece, cloud: &PointCloud, track: Option<&TrackIndex>, model
         match (p.shape.split_by_offset, track) {
             (true, Some(t)) => {
                 let (o, to) = (cloud.origin, t.origin());
-                t.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]]).offset - p.shape.offset
+                t.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]])
+                    .offset
+                    - p.shape.offset
             }
             _ => {
                 let perp = [-p.shape.axis[1], p.shape.axis[0]];
-                (q[0] as f64 - p.shape.centroid[0]) * perp[0] + (q[1] as f64 - p.shape.centroid[1]) * perp[1]
+                (q[0] as f64 - p.shape.centroid[0]) * perp[0]
+                    + (q[1] as f64 - p.shape.centroid[1]) * perp[1]
             }
         }
     };
@@ -122,18 +176,34 @@ fn split_stripes(p: Piece, cloud: &PointCloud, track: Option<&TrackIndex>, model
     if a.len() < 3 || b.len() < 3 {
         return vec![p];
     }
-    vec![piece(cloud, p.cluster, a, track, model), piece(cloud, p.cluster, b, track, model)]
+    vec![
+        piece(cloud, p.cluster, a, track, model),
+        piece(cloud, p.cluster, b, track, model),
+    ]
 }
 
 /// Classifies every piece.
 pub fn classify_pieces(pieces: &mut [Piece], rules: &dyn RuleEngine) {
-    pieces.par_iter_mut().for_each(|p| p.decision = rules.decide(&p.features));
+    pieces
+        .par_iter_mut()
+        .for_each(|p| p.decision = rules.decide(&p.features));
 }
 
 /// Assembles candidates from classified pieces. `origin` converts local to projected coordinates.
-pub fn assemble(pieces: &mut [Piece], cloud: &PointCloud, track: Option<&TrackIndex>, rules: &dyn RuleEngine, opts: &AssembleOptions) -> Vec<Candidate> {
-    let metas: Vec<ClassMeta> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
-    let is_lane = |p: &Piece| p.decision.is_some_and(|(c, _)| metas[c].output == MarkingClass::LaneLine);
+pub fn assemble(
+    pieces: &mut [Piece],
+    cloud: &PointCloud,
+    track: Option<&TrackIndex>,
+    rules: &dyn RuleEngine,
+    opts: &AssembleOptions,
+) -> Vec<Candidate> {
+    let metas: Vec<ClassMeta> = (0..rules.class_count())
+        .map(|c| rules.class_meta(c))
+        .collect();
+    let is_lane = |p: &Piece| {
+        p.decision
+            .is_some_and(|(c, _)| metas[c].output == MarkingClass::LaneLine)
+    };
     let lane_idx: Vec<usize> = (0..pieces.len()).filter(|i| is_lane(&pieces[*i])).collect();
     let chains = chains::link(pieces, &lane_idx, track, opts);
     chains::fill_chain_features(pieces, &chains);
@@ -148,19 +218,41 @@ pub fn assemble(pieces: &mut [Piece], cloud: &PointCloud, track: Option<&TrackIn
         // Style of the chain: the attribute most of its pieces derive.
         let style = majority(chain.iter().map(|&i| attr(&attrs_of(i), "style")));
         let color = majority(chain.iter().map(|&i| attr(&attrs_of(i), "color")));
-        let merge_gap = if style.as_deref() == Some("dashed") { opts.join_gap } else { opts.bridge_gap };
+        let merge_gap = if style.as_deref() == Some("dashed") {
+            opts.join_gap
+        } else {
+            opts.bridge_gap
+        };
         for run in chains::runs(pieces, chain, merge_gap) {
             let (c, _) = pieces[run[0]].decision.unwrap();
-            out.push(lane_candidate(pieces, &run, cloud, track, &metas[c], &standard, style.clone(), color.clone(), opts));
+            out.push(lane_candidate(
+                pieces,
+                &run,
+                cloud,
+                track,
+                &metas[c],
+                &standard,
+                style.clone(),
+                color.clone(),
+                opts,
+            ));
         }
     }
     // Everything else, piece by piece.
-    for p in pieces.iter().filter(|p| p.decision.is_some() && !is_lane(p)) {
+    for p in pieces
+        .iter()
+        .filter(|p| p.decision.is_some() && !is_lane(p))
+    {
         let (c, conf) = p.decision.unwrap();
         out.push(footprint_candidate(p, cloud, &metas[c], &standard, conf));
     }
     assign_ids(&mut out);
-    out.sort_by(|a, b| a.class.cmp(&b.class).then(a.station.total_cmp(&b.station)).then(a.id.cmp(&b.id)));
+    out.sort_by(|a, b| {
+        a.class
+            .cmp(&b.class)
+            .then(a.station.total_cmp(&b.station))
+            .then(a.id.cmp(&b.id))
+    });
     out
 }
 
@@ -174,16 +266,34 @@ fn majority(values: impl Iterator<Item = Option<String>>) -> Option<String> {
     for v in values.flatten() {
         *counts.entry(v).or_default() += 1;
     }
-    counts.into_iter().max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0))).map(|(k, _)| k)
+    counts
+        .into_iter()
+        .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0)))
+        .map(|(k, _)| k)
 }
 
 fn world(cloud: &PointCloud, p: [f64; 3]) -> [f64; 3] {
-    [cloud.origin[0] + p[0], cloud.origin[1] + p[1], cloud.origin[2] + p[2]]
+    [
+        cloud.origin[0] + p[0],
+        cloud.origin[1] + p[1],
+        cloud.origin[2] + p[2],
+    ]
 }
 
-fn footprint_candidate(p: &Piece, cloud: &PointCloud, meta: &ClassMeta, standard: &str, confidence: f64) -> Candidate {
+fn footprint_candidate(
+    p: &Piece,
+    cloud: &PointCloud,
+    meta: &ClassMeta,
+    standard: &str,
+    confidence: f64,
+) -> Candidate {
     let z = p.shape.centroid[2];
-    let mut ring: Vec<[f64; 3]> = p.shape.corners.iter().map(|c| world(cloud, [c[0], c[1], z])).collect();
+    let mut ring: Vec<[f64; 3]> = p
+        .shape
+        .corners
+        .iter()
+        .map(|c| world(cloud, [c[0], c[1], z]))
+        .collect();
     ring.push(ring[0]);
     let f = &p.features;
     Candidate {
@@ -212,17 +322,40 @@ fn nan0(v: f64) -> f64 {
 }
 
 #[allow(clippy::too_many_arguments)]
-fn lane_candidate(pieces: &[Piece], run: &[usize], cloud: &PointCloud, track: Option<&TrackIndex>, meta: &ClassMeta, standard: &str, style: Option<String>, color: Option<String>, opts: &AssembleOptions) -> Candidate {
+fn lane_candidate(
+    pieces: &[Piece],
+    run: &[usize],
+    cloud: &PointCloud,
+    track: Option<&TrackIndex>,
+    meta: &ClassMeta,
+    standard: &str,
+    style: Option<String>,
+    color: Option<String>,
+    opts: &AssembleOptions,
+) -> Candidate {
     let line = chains::centre_line(pieces, run, cloud, track, opts.vertex_step);
     let world_line: Vec<[f64; 3]> = line.iter().map(|p| world(cloud, *p)).collect();
-    let length: f64 = line.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+    let length: f64 = line
+        .windows(2)
+        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+        .sum();
     let points: usize = run.iter().map(|&i| pieces[i].members.len()).sum();
     let weight = |i: usize| pieces[i].members.len() as f64;
-    let wavg = |k: usize| run.iter().map(|&i| pieces[i].features.get(k) * weight(i)).sum::<f64>() / points.max(1) as f64;
-    let confidence = run.iter().map(|&i| pieces[i].decision.unwrap().1 * weight(i)).sum::<f64>() / points.max(1) as f64;
+    let wavg = |k: usize| {
+        run.iter()
+            .map(|&i| pieces[i].features.get(k) * weight(i))
+            .sum::<f64>()
+            / points.max(1) as f64
+    };
+    let confidence = run
+        .iter()
+        .map(|&i| pieces[i].decision.unwrap().1 * weight(i))
+        .sum::<f64>()
+        / points.max(1) as f64;
     let width = wavg(idx::WIDTH);
     let (first, last) = (world_line[0], *world_line.last().unwrap());
-    let heading = (90.0 - (last[1] - first[1]).atan2(last[0] - first[0]).to_degrees()).rem_euclid(180.0);
+    let heading =
+        (90.0 - (last[1] - first[1]).atan2(last[0] - first[0]).to_degrees()).rem_euclid(180.0);
     Candidate {
         id: String::new(),
         class: meta.output,
@@ -258,7 +391,11 @@ pub fn assign_ids(cands: &mut [Candidate]) {
         let h = crate::util::hash_bytes(key.as_bytes());
         let base = format!("{}-{}", short_class(c.class), &h[..10]);
         let n = seen.entry(base.clone()).or_default();
-        c.id = if *n == 0 { base.clone() } else { format!("{base}-{n}") };
+        c.id = if *n == 0 {
+            base.clone()
+        } else {
+            format!("{base}-{n}")
+        };
         *n += 1;
     }
 }

@@ -199,10 +199,21 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
         let ts: Vec<f64> = pd.gps_time().map(|t| t.collect()).unwrap_or_default();
         for (i, ((x, y), z)) in xs.iter().zip(&ys).zip(&zs).enumerate() {
             if !(x.is_finite() && y.is_finite() && z.is_finite()) {
-                return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
+                return Err(Error::input(
+                    path,
+                    format!("point {}", done + i as u64 + 1),
+                    "coordinate is not finite",
+                ));
             }
         }
-        visit(&Batch { start: done, x: &xs, y: &ys, z: &zs, intensity: &is, time: &ts })?;
+        visit(&Batch {
+            start: done,
+            x: &xs,
+            y: &ys,
+            z: &zs,
+            intensity: &is,
+            time: &ts,
+        })?;
         done += n;
     }
     Ok(())
@@ -292,18 +303,34 @@ pub struct LasStream {
 
 impl LasStream {
     /// Creates `path` (LAZ when it ends in `.laz`) for points around `origin`.
-    pub fn create(path: &Path, origin: [f64; 3], crs: Option<Crs>, vlrs: Vec<las::Vlr>) -> Result<Self> {
-        let template = PointCloud { origin, crs, ..Default::default() };
+    pub fn create(
+        path: &Path,
+        origin: [f64; 3],
+        crs: Option<Crs>,
+        vlrs: Vec<las::Vlr>,
+    ) -> Result<Self> {
+        let template = PointCloud {
+            origin,
+            crs,
+            ..Default::default()
+        };
         let header = header_for(&template, vlrs, crate::io::ext(path) == "laz")?;
         let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
-        let writer = las::Writer::new(std::io::BufWriter::new(file), header).map_err(|e| las_error(path, "header", e))?;
-        Ok(LasStream { path: path.to_path_buf(), writer })
+        let writer = las::Writer::new(std::io::BufWriter::new(file), header)
+            .map_err(|e| las_error(path, "header", e))?;
+        Ok(LasStream {
+            path: path.to_path_buf(),
+            writer,
+        })
     }
 
     /// Appends the points `select` of `cloud` with the classes `classes` (one per selected point).
     pub fn write(&mut self, cloud: &PointCloud, select: &[u32], classes: &[u8]) -> Result<()> {
         let has_time = cloud.has_time();
-        for (chunk, cls) in select.chunks(CHUNK as usize).zip(classes.chunks(CHUNK as usize)) {
+        for (chunk, cls) in select
+            .chunks(CHUNK as usize)
+            .zip(classes.chunks(CHUNK as usize))
+        {
             let points = chunk.iter().zip(cls).map(|(&i, &c)| {
                 let i = i as usize;
                 let p = cloud.world(i);
@@ -323,13 +350,17 @@ impl LasStream {
                 .for_header(self.writer.header())
                 .build_from_points(points)
                 .map_err(|e| las_error(&self.path, "points", e))?;
-            self.writer.write_points(&pd).map_err(|e| las_error(&self.path, "points", e))?;
+            self.writer
+                .write_points(&pd)
+                .map_err(|e| las_error(&self.path, "points", e))?;
         }
         Ok(())
     }
 
     pub fn finish(mut self) -> Result<()> {
-        self.writer.close().map_err(|e| las_error(&self.path, "closing", e))
+        self.writer
+            .close()
+            .map_err(|e| las_error(&self.path, "closing", e))
     }
 }
 

@@ -282,7 +282,11 @@ impl TrackIndex {
     pub fn project_within(&self, p: [f64; 2]) -> Option<TrackCoord> {
         let gx = ((p[0] - self.grid_min[0]) / self.cell).floor();
         let gy = ((p[1] - self.grid_min[1]) / self.cell).floor();
-        if gx < 0.0 || gy < 0.0 || gx as usize >= self.grid_dims[0] || gy as usize >= self.grid_dims[1] {
+        if gx < 0.0
+            || gy < 0.0
+            || gx as usize >= self.grid_dims[0]
+            || gy as usize >= self.grid_dims[1]
+        {
             return None;
         }
         let mut best: Option<(f64, TrackCoord)> = None;
@@ -324,8 +328,15 @@ impl TrackIndex {
         };
         let (a, b) = (self.verts[i], self.verts[i + 1]);
         let seg = self.stations[i + 1] - self.stations[i];
-        let t = if seg > 0.0 { (station - self.stations[i]) / seg } else { 0.0 };
-        ([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])], (b[1] - a[1]).atan2(b[0] - a[0]))
+        let t = if seg > 0.0 {
+            (station - self.stations[i]) / seg
+        } else {
+            0.0
+        };
+        (
+            [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])],
+            (b[1] - a[1]).atan2(b[0] - a[0]),
+        )
     }
 }
 

@@ -8,4 +8,4 @@ pub mod run;
 pub mod tiles;
 
 pub use profile::Profile;
-pub use run::{plan, run, Plan, RulesIdentity, RunOutcome, RunRequest};
+pub use run::{Plan, RulesIdentity, RunOutcome, RunRequest, plan, run};

@@ -10,27 +10,113 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The stages a chain may use, in the only order that makes sense for Path A.
-pub const STAGE_ORDER: &[&str] = &["ground", "corridor", "voxel", "outliers", "kerb", "intensity", "cluster"];
+pub const STAGE_ORDER: &[&str] = &[
+    "ground",
+    "corridor",
+    "voxel",
+    "outliers",
+    "kerb",
+    "intensity",
+    "cluster",
+];
 
 /// Options of the assembly (`[classify]` table).
 pub static CLASSIFY_OPTIONS: &[OptionSpec] = &[
-    spec("split_length", "m", 10.0, 0.5, 1000.0, "Clusters longer than this along the track are cut into pieces."),
-    spec("piece_length", "m", 5.0, 0.5, 1000.0, "Length of the station-grid pieces long clusters are cut into."),
-    spec("link_max_gap", "m", 14.0, 0.0, 1000.0, "Largest gap between two pieces of one lane-line chain."),
-    spec("link_lateral", "m", 0.15, 0.0, 10.0, "Lateral tolerance when linking lane-line pieces (plus 2 % of the gap)."),
-    spec("join_gap", "m", 1.0, 0.0, 100.0, "Pieces of a dashed line closer than this are one dash broken by a scan gap."),
-    spec("bridge_gap", "m", 14.0, 0.0, 1000.0, "Gaps up to this in a solid line are bridged (occlusion, worn paint)."),
-    spec("vertex_step", "m", 1.0, 0.05, 100.0, "Spacing of lane-line centre-line vertices."),
+    spec(
+        "split_length",
+        "m",
+        10.0,
+        0.5,
+        1000.0,
+        "Clusters longer than this along the track are cut into pieces.",
+    ),
+    spec(
+        "piece_length",
+        "m",
+        5.0,
+        0.5,
+        1000.0,
+        "Length of the station-grid pieces long clusters are cut into.",
+    ),
+    spec(
+        "link_max_gap",
+        "m",
+        14.0,
+        0.0,
+        1000.0,
+        "Largest gap between two pieces of one lane-line chain.",
+    ),
+    spec(
+        "link_lateral",
+        "m",
+        0.15,
+        0.0,
+        10.0,
+        "Lateral tolerance when linking lane-line pieces (plus 2 % of the gap).",
+    ),
+    spec(
+        "join_gap",
+        "m",
+        1.0,
+        0.0,
+        100.0,
+        "Pieces of a dashed line closer than this are one dash broken by a scan gap.",
+    ),
+    spec(
+        "bridge_gap",
+        "m",
+        14.0,
+        0.0,
+        1000.0,
+        "Gaps up to this in a solid line are bridged (occlusion, worn paint).",
+    ),
+    spec(
+        "vertex_step",
+        "m",
+        1.0,
+        0.05,
+        100.0,
+        "Spacing of lane-line centre-line vertices.",
+    ),
 ];
 
 /// Tiling options (`[tiling]` table).
 pub static TILING_OPTIONS: &[OptionSpec] = &[
-    spec("tile_length", "m", 250.0, 10.0, 1.0e6, "Along-track length of a processing tile; memory follows it, not the survey."),
-    spec("overlap", "m", 25.0, 0.0, 1000.0, "Overlap on each side of a tile; features are kept by the tile holding their centroid."),
+    spec(
+        "tile_length",
+        "m",
+        250.0,
+        10.0,
+        1.0e6,
+        "Along-track length of a processing tile; memory follows it, not the survey.",
+    ),
+    spec(
+        "overlap",
+        "m",
+        25.0,
+        0.0,
+        1000.0,
+        "Overlap on each side of a tile; features are kept by the tile holding their centroid.",
+    ),
 ];
 
-const fn spec(name: &'static str, unit: &'static str, default: f64, min: f64, max: f64, doc: &'static str) -> OptionSpec {
-    OptionSpec { name, kind: OptKind::Float, unit, default: OptValue::Float(default), min, max, doc }
+const fn spec(
+    name: &'static str,
+    unit: &'static str,
+    default: f64,
+    min: f64,
+    max: f64,
+    doc: &'static str,
+) -> OptionSpec {
+    OptionSpec {
+        name,
+        kind: OptKind::Float,
+        unit,
+        default: OptValue::Float(default),
+        min,
+        max,
+        doc,
+    }
 }
 
 /// Which outputs `run` writes (`[outputs]` table).
@@ -44,7 +130,11 @@ pub struct Outputs {
 
 impl Default for Outputs {
     fn default() -> Self {
-        Outputs { classified_cloud: "laz".into(), pcd: true, shapefile: true }
+        Outputs {
+            classified_cloud: "laz".into(),
+            pcd: true,
+            shapefile: true,
+        }
     }
 }
 
@@ -66,7 +156,15 @@ pub struct Profile {
 impl Profile {
     /// Every stage with its defaults, the full chain, no rule file.
     pub fn builtin() -> Self {
-        let stages = steps::registry().iter().map(|s| (s.info().name.to_string(), Options::defaults(s.info().name, s.info().options))).collect();
+        let stages = steps::registry()
+            .iter()
+            .map(|s| {
+                (
+                    s.info().name.to_string(),
+                    Options::defaults(s.info().name, s.info().options),
+                )
+            })
+            .collect();
         Profile {
             path: None,
             name: "builtin".into(),
@@ -98,11 +196,20 @@ impl Profile {
         })?;
         let mut p = Profile::builtin();
         p.path = Some(path.to_path_buf());
-        p.name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        p.name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let ctx = |table: &str| format!("{} [{table}]", path.display());
         let stage_names: Vec<&str> = STAGE_ORDER.to_vec();
         for (table, value) in &doc {
-            let tbl = value.as_table().ok_or_else(|| Error::option(path.display().to_string(), table, "expected a table ([name])"))?;
+            let tbl = value.as_table().ok_or_else(|| {
+                Error::option(
+                    path.display().to_string(),
+                    table,
+                    "expected a table ([name])",
+                )
+            })?;
             match table.as_str() {
                 "profile" => {
                     for (k, v) in tbl {
@@ -111,13 +218,28 @@ impl Profile {
                             "description" => p.description = string(v, &ctx(table), k)?,
                             "rules" => {
                                 let rel = PathBuf::from(string(v, &ctx(table), k)?);
-                                p.rules = Some(if rel.is_absolute() { rel } else { path.parent().unwrap_or(Path::new(".")).join(rel) });
+                                p.rules = Some(if rel.is_absolute() {
+                                    rel
+                                } else {
+                                    path.parent().unwrap_or(Path::new(".")).join(rel)
+                                });
                             }
                             "chain" => {
-                                let arr = v.as_array().ok_or_else(|| Error::option(ctx(table), k, "expected an array of stage names"))?;
-                                p.chain = arr.iter().map(|s| string(s, &ctx(table), k)).collect::<Result<_>>()?;
+                                let arr = v.as_array().ok_or_else(|| {
+                                    Error::option(ctx(table), k, "expected an array of stage names")
+                                })?;
+                                p.chain = arr
+                                    .iter()
+                                    .map(|s| string(s, &ctx(table), k))
+                                    .collect::<Result<_>>()?;
                             }
-                            other => return Err(unknown_key(&ctx(table), other, &["name", "description", "rules", "chain"])),
+                            other => {
+                                return Err(unknown_key(
+                                    &ctx(table),
+                                    other,
+                                    &["name", "description", "rules", "chain"],
+                                ));
+                            }
                         }
                     }
                 }
@@ -127,13 +249,23 @@ impl Profile {
                             "classified_cloud" => {
                                 let s = string(v, &ctx(table), k)?;
                                 if !["laz", "las", "none"].contains(&s.as_str()) {
-                                    return Err(Error::option(ctx(table), k, format!("`{s}`: expected \"laz\", \"las\" or \"none\"")));
+                                    return Err(Error::option(
+                                        ctx(table),
+                                        k,
+                                        format!("`{s}`: expected \"laz\", \"las\" or \"none\""),
+                                    ));
                                 }
                                 p.outputs.classified_cloud = s;
                             }
                             "pcd" => p.outputs.pcd = boolean(v, &ctx(table), k)?,
                             "shapefile" => p.outputs.shapefile = boolean(v, &ctx(table), k)?,
-                            other => return Err(unknown_key(&ctx(table), other, &["classified_cloud", "pcd", "shapefile"])),
+                            other => {
+                                return Err(unknown_key(
+                                    &ctx(table),
+                                    other,
+                                    &["classified_cloud", "pcd", "shapefile"],
+                                ));
+                            }
                         }
                     }
                 }
@@ -147,8 +279,14 @@ impl Profile {
                 other => {
                     let mut known: Vec<&str> = vec!["profile", "outputs", "classify", "tiling"];
                     known.extend(stage_names.iter());
-                    let hint = crate::util::did_you_mean(other, &known).map(|s| format!(" (did you mean [{s}]?)")).unwrap_or_default();
-                    return Err(Error::option(path.display().to_string(), format!("[{other}]"), format!("unknown table{hint}; tables are: {}", known.join(", "))));
+                    let hint = crate::util::did_you_mean(other, &known)
+                        .map(|s| format!(" (did you mean [{s}]?)"))
+                        .unwrap_or_default();
+                    return Err(Error::option(
+                        path.display().to_string(),
+                        format!("[{other}]"),
+                        format!("unknown table{hint}; tables are: {}", known.join(", ")),
+                    ));
                 }
             }
         }
@@ -170,19 +308,32 @@ impl Profile {
         let mut last = None;
         for name in &self.chain {
             let pos = STAGE_ORDER.iter().position(|s| s == name).ok_or_else(|| {
-                let hint = crate::util::did_you_mean(name, STAGE_ORDER).map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default();
+                let hint = crate::util::did_you_mean(name, STAGE_ORDER)
+                    .map(|s| format!(" (did you mean `{s}`?)"))
+                    .unwrap_or_default();
                 Error::option(&ctx, "chain", format!("unknown stage `{name}`{hint}"))
             })?;
             if let Some(l) = last
                 && pos <= l
             {
-                return Err(Error::option(&ctx, "chain", format!("stage `{name}` is out of order or repeated; the order is {}", STAGE_ORDER.join(" → "))));
+                return Err(Error::option(
+                    &ctx,
+                    "chain",
+                    format!(
+                        "stage `{name}` is out of order or repeated; the order is {}",
+                        STAGE_ORDER.join(" → ")
+                    ),
+                ));
             }
             last = Some(pos);
         }
         for needed in ["intensity", "cluster"] {
             if !self.chain.iter().any(|s| s == needed) {
-                return Err(Error::option(&ctx, "chain", format!("the chain must include `{needed}`")));
+                return Err(Error::option(
+                    &ctx,
+                    "chain",
+                    format!("the chain must include `{needed}`"),
+                ));
             }
         }
         Ok(())
@@ -211,14 +362,19 @@ impl Profile {
 
     /// Applies `--set stage.key=value` overrides.
     pub fn set(&mut self, dotted: &str, raw: RawValue) -> Result<()> {
-        let (table, key) = dotted.split_once('.').ok_or_else(|| Error::usage(format!("--set `{dotted}`: expected stage.key=value")))?;
+        let (table, key) = dotted
+            .split_once('.')
+            .ok_or_else(|| Error::usage(format!("--set `{dotted}`: expected stage.key=value")))?;
         let ctx = format!("--set {dotted}");
         match table {
             "classify" => self.classify.set(CLASSIFY_OPTIONS, key, raw, &ctx),
             "tiling" => self.tiling.set(TILING_OPTIONS, key, raw, &ctx),
             stage => {
                 let step = steps::find(stage)?;
-                self.stages.get_mut(stage).expect("every stage has defaults").set(step.info().options, key, raw, &ctx)
+                self.stages
+                    .get_mut(stage)
+                    .expect("every stage has defaults")
+                    .set(step.info().options, key, raw, &ctx)
             }
         }
     }
@@ -226,23 +382,33 @@ impl Profile {
 
 fn apply(opts: &mut Options, specs: &[OptionSpec], tbl: &toml::Table, ctx: &str) -> Result<()> {
     for (k, v) in tbl {
-        let raw = RawValue::from_toml(v).ok_or_else(|| Error::option(ctx, k, "expected a number, boolean or string"))?;
+        let raw = RawValue::from_toml(v)
+            .ok_or_else(|| Error::option(ctx, k, "expected a number, boolean or string"))?;
         opts.set(specs, k, raw, ctx)?;
     }
     Ok(())
 }
 
 fn string(v: &toml::Value, ctx: &str, key: &str) -> Result<String> {
-    v.as_str().map(str::to_string).ok_or_else(|| Error::option(ctx, key, "expected a string"))
+    v.as_str()
+        .map(str::to_string)
+        .ok_or_else(|| Error::option(ctx, key, "expected a string"))
 }
 
 fn boolean(v: &toml::Value, ctx: &str, key: &str) -> Result<bool> {
-    v.as_bool().ok_or_else(|| Error::option(ctx, key, "expected true or false"))
+    v.as_bool()
+        .ok_or_else(|| Error::option(ctx, key, "expected true or false"))
 }
 
 fn unknown_key(ctx: &str, key: &str, known: &[&str]) -> Error {
-    let hint = crate::util::did_you_mean(key, known).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
-    Error::option(ctx, key, format!("unknown key; {hint}keys are: {}", known.join(", ")))
+    let hint = crate::util::did_you_mean(key, known)
+        .map(|s| format!("did you mean `{s}`? "))
+        .unwrap_or_default();
+    Error::option(
+        ctx,
+        key,
+        format!("unknown key; {hint}keys are: {}", known.join(", ")),
+    )
 }
 
 #[cfg(test)]
@@ -255,13 +421,32 @@ mod tests {
         let ok = Profile::parse("[voxel]\nedge = 0.1\n[tiling]\ntile_length = 100\n", p).unwrap();
         assert_eq!(ok.stage("voxel").f64("edge"), 0.1);
         assert_eq!(ok.tiling.f64("tile_length"), 100.0);
-        let e = Profile::parse("[voxel]\nedgee = 0.1\n", p).unwrap_err().to_string();
-        assert!(e.contains("p.toml [voxel]") && e.contains("edgee") && e.contains("did you mean `edge`"), "{e}");
-        let e = Profile::parse("[voxle]\nedge = 0.1\n", p).unwrap_err().to_string();
-        assert!(e.contains("[voxle]") && e.contains("did you mean [voxel]"), "{e}");
-        let e = Profile::parse("[profile]\nchain = [\"voxel\", \"ground\", \"intensity\", \"cluster\"]\n", p).unwrap_err().to_string();
+        let e = Profile::parse("[voxel]\nedgee = 0.1\n", p)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("p.toml [voxel]")
+                && e.contains("edgee")
+                && e.contains("did you mean `edge`"),
+            "{e}"
+        );
+        let e = Profile::parse("[voxle]\nedge = 0.1\n", p)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("[voxle]") && e.contains("did you mean [voxel]"),
+            "{e}"
+        );
+        let e = Profile::parse(
+            "[profile]\nchain = [\"voxel\", \"ground\", \"intensity\", \"cluster\"]\n",
+            p,
+        )
+        .unwrap_err()
+        .to_string();
         assert!(e.contains("out of order"), "{e}");
-        let e = Profile::parse("[voxel\nedge = 1\n", p).unwrap_err().to_string();
+        let e = Profile::parse("[voxel\nedge = 1\n", p)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("p.toml: line 1"), "{e}");
     }
 }

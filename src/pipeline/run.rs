@@ -12,7 +12,7 @@ use crate::error::{Error, Result};
 use crate::model::cloud::class;
 use crate::model::{Candidate, Crs, PointCloud, TrackIndex, Trajectory};
 use crate::steps::intensity::IntensityModel;
-use crate::steps::{self, voxel, StepInput};
+use crate::steps::{self, StepInput, voxel};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -62,17 +62,30 @@ pub struct Plan {
 }
 
 /// Resolves the CRS from the file and the flag; `warnings` collects the missing-CRS case.
-fn resolve_crs(req: &RunRequest, file_crs: Option<Crs>, warnings: &mut Vec<String>) -> Result<Option<Crs>> {
+fn resolve_crs(
+    req: &RunRequest,
+    file_crs: Option<Crs>,
+    warnings: &mut Vec<String>,
+) -> Result<Option<Crs>> {
     match (file_crs, &req.crs_flag) {
-        (Some(f), Some(flag)) if f.epsg.is_some() && f.epsg != flag.epsg && !req.assign_crs => Err(Error::input(
-            &req.cloud,
-            "CRS record",
-            format!("the file declares {} but --crs says {} (use --assign-crs to override the file)", f.name(), flag.name()),
-        )),
+        (Some(f), Some(flag)) if f.epsg.is_some() && f.epsg != flag.epsg && !req.assign_crs => {
+            Err(Error::input(
+                &req.cloud,
+                "CRS record",
+                format!(
+                    "the file declares {} but --crs says {} (use --assign-crs to override the file)",
+                    f.name(),
+                    flag.name()
+                ),
+            ))
+        }
         (_, Some(flag)) => Ok(Some(flag.clone())),
         (Some(f), None) => Ok(Some(f)),
         (None, None) => {
-            warnings.push(format!("{}: no CRS record and no --crs; outputs will carry no CRS", req.cloud.display()));
+            warnings.push(format!(
+                "{}: no CRS record and no --crs; outputs will carry no CRS",
+                req.cloud.display()
+            ));
             Ok(None)
         }
     }
@@ -93,14 +106,21 @@ fn output_names(p: &Profile) -> Vec<String> {
     v
 }
 
-fn check_overlap(req: &RunRequest, info: &crate::io::las::LasInfo, traj: &Trajectory) -> Result<()> {
+fn check_overlap(
+    req: &RunRequest,
+    info: &crate::io::las::LasInfo,
+    traj: &Trajectory,
+) -> Result<()> {
     let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
     for s in &traj.samples {
         lo = [lo[0].min(s.x), lo[1].min(s.y)];
         hi = [hi[0].max(s.x), hi[1].max(s.y)];
     }
     let reach = req.profile.stage("corridor").f64("max_offset");
-    let disjoint = info.max[0] < lo[0] - reach || info.min[0] > hi[0] + reach || info.max[1] < lo[1] - reach || info.min[1] > hi[1] + reach;
+    let disjoint = info.max[0] < lo[0] - reach
+        || info.min[0] > hi[0] + reach
+        || info.max[1] < lo[1] - reach
+        || info.min[1] > hi[1] + reach;
     if disjoint {
         return Err(Error::input(
             &req.trajectory,
@@ -126,14 +146,22 @@ fn check_overlap(req: &RunRequest, info: &crate::io::las::LasInfo, traj: &Trajec
 pub fn plan(req: &RunRequest) -> Result<Plan> {
     let info = crate::io::las::info(&req.cloud)?;
     if info.points == 0 {
-        return Err(Error::input(&req.cloud, "header", "the cloud has no points"));
+        return Err(Error::input(
+            &req.cloud,
+            "header",
+            "the cloud has no points",
+        ));
     }
     let traj = Trajectory::load_csv(&req.trajectory)?;
     let mut warnings = Vec::new();
     let crs = resolve_crs(req, info.crs.clone(), &mut warnings)?;
     check_overlap(req, &info, &traj)?;
     let tiling = &req.profile.tiling;
-    let tiles = tiles::plan(traj.length(), tiling.f64("tile_length"), tiling.f64("overlap"));
+    let tiles = tiles::plan(
+        traj.length(),
+        tiling.f64("tile_length"),
+        tiling.f64("overlap"),
+    );
     Ok(Plan {
         cloud: info,
         crs: crs.map(|c| c.name()),
@@ -141,7 +169,12 @@ pub fn plan(req: &RunRequest) -> Result<Plan> {
         trajectory_length_m: traj.length(),
         tiles,
         chain: req.profile.chain.clone(),
-        stages: req.profile.chain.iter().map(|s| (s.clone(), req.profile.stage(s).clone())).collect(),
+        stages: req
+            .profile
+            .chain
+            .iter()
+            .map(|s| (s.clone(), req.profile.stage(s).clone()))
+            .collect(),
         outputs: output_names(&req.profile),
         warnings,
     })
@@ -154,8 +187,21 @@ struct StageStats {
 }
 
 impl StageStats {
-    fn add(&mut self, name: &str, seconds: f64, points_in: usize, points_out: usize, cache: Option<bool>) {
-        let e = self.stats.entry(name.to_string()).or_insert_with(|| StageReport { name: name.to_string(), ..Default::default() });
+    fn add(
+        &mut self,
+        name: &str,
+        seconds: f64,
+        points_in: usize,
+        points_out: usize,
+        cache: Option<bool>,
+    ) {
+        let e = self
+            .stats
+            .entry(name.to_string())
+            .or_insert_with(|| StageReport {
+                name: name.to_string(),
+                ..Default::default()
+            });
         e.seconds += seconds;
         e.points_in += points_in as u64;
         e.points_out += points_out as u64;
@@ -184,9 +230,16 @@ struct TileWork {
 impl TileWork {
     fn encode(&self) -> Vec<u8> {
         let mut e = Enc::default();
-        e.f64(self.anchor[0] as f64).f64(self.anchor[1] as f64).f64(self.anchor[2] as f64).f64(self.edge as f64);
-        e.xyz(&self.work.xyz).u16s(&self.work.intensity).bytes(&self.work.classification);
-        e.u32s(&self.marking).u32s(&self.labels).u64(self.clusters as u64);
+        e.f64(self.anchor[0] as f64)
+            .f64(self.anchor[1] as f64)
+            .f64(self.anchor[2] as f64)
+            .f64(self.edge as f64);
+        e.xyz(&self.work.xyz)
+            .u16s(&self.work.intensity)
+            .bytes(&self.work.classification);
+        e.u32s(&self.marking)
+            .u32s(&self.labels)
+            .u64(self.clusters as u64);
         e.bytes(&serde_json::to_vec(&self.model).expect("model serialises"));
         e.0
     }
@@ -204,13 +257,28 @@ impl TileWork {
         let clusters = d.u64()? as usize;
         let model: IntensityModel = serde_json::from_slice(&d.bytes()?).ok()?;
         let n = work.xyz.len();
-        (work.intensity.len() == n && work.classification.len() == n && marking.len() == labels.len() && marking.iter().all(|m| (*m as usize) < n))
-            .then_some(TileWork { anchor, edge, work, marking, labels, clusters, model })
+        (work.intensity.len() == n
+            && work.classification.len() == n
+            && marking.len() == labels.len()
+            && marking.iter().all(|m| (*m as usize) < n))
+        .then_some(TileWork {
+            anchor,
+            edge,
+            work,
+            marking,
+            labels,
+            clusters,
+            model,
+        })
     }
 }
 
 /// Runs the job. `rules` classifies; `identity` goes into the report.
-pub fn run(req: &RunRequest, rules: &dyn RuleEngine, identity: &RulesIdentity) -> Result<RunOutcome> {
+pub fn run(
+    req: &RunRequest,
+    rules: &dyn RuleEngine,
+    identity: &RulesIdentity,
+) -> Result<RunOutcome> {
     let started = Instant::now();
     let plan = plan(req)?;
     let mut warnings = plan.warnings.clone();
@@ -229,7 +297,21 @@ pub fn run(req: &RunRequest, rules: &dyn RuleEngine, identity: &RulesIdentity) -
     let staging = req.out.join(format!(".staging-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&staging);
     std::fs::create_dir_all(&staging).map_err(|e| Error::io(&staging, e))?;
-    let result = run_staged(req, rules, identity, &plan, &traj, corridor, crs, &cloud_hash, &traj_hash, &staging, &mut warnings, started, hash_seconds);
+    let result = run_staged(
+        req,
+        rules,
+        identity,
+        &plan,
+        &traj,
+        corridor,
+        crs,
+        &cloud_hash,
+        &traj_hash,
+        &staging,
+        &mut warnings,
+        started,
+        hash_seconds,
+    );
     match result {
         Ok(outcome) => {
             publish(&staging, &req.out)?;
@@ -294,24 +376,52 @@ fn run_staged(
 
     // Tiling: one streaming pass.
     let t = Instant::now();
-    let origin_guess = [plan.cloud.min[0].floor(), plan.cloud.min[1].floor(), plan.cloud.min[2].floor()];
+    let origin_guess = [
+        plan.cloud.min[0].floor(),
+        plan.cloud.min[1].floor(),
+        plan.cloud.min[2].floor(),
+    ];
     let track = TrackIndex::new(traj, origin_guess, corridor + profile.tiling.f64("overlap"));
-    let spill_dir = req.cache_dir.clone().unwrap_or_else(|| staging.to_path_buf());
+    let spill_dir = req
+        .cache_dir
+        .clone()
+        .unwrap_or_else(|| staging.to_path_buf());
     let spill = tiles::distribute(&req.cloud, &track, plan.tiles.clone(), &spill_dir)?;
-    stats.add("tiling", t.elapsed().as_secs_f64(), spill.total as usize, spill.total as usize, None);
+    stats.add(
+        "tiling",
+        t.elapsed().as_secs_f64(),
+        spill.total as usize,
+        spill.total as usize,
+        None,
+    );
     if spill.far == spill.total {
-        return Err(Error::input(&req.trajectory, "x,y", format!("no point of {} lies within {corridor} m of the trajectory", req.cloud.display())));
+        return Err(Error::input(
+            &req.trajectory,
+            "x,y",
+            format!(
+                "no point of {} lies within {corridor} m of the trajectory",
+                req.cloud.display()
+            ),
+        ));
     }
 
     let tiling_key = format!("{};{}", profile.tiling.cache_key(), plan.tiles.len());
     let mut las_out = match profile.outputs.classified_cloud.as_str() {
         "none" => None,
         ext => {
-            let vlr = crate::export::las::lookup_vlr(&crate::export::las::class_table()).map_err(Error::usage)?;
-            Some(crate::io::las::LasStream::create(&staging.join(format!("cloud.{ext}")), spill.origin, crs.clone(), vec![vlr])?)
+            let vlr = crate::export::las::lookup_vlr(&crate::export::las::class_table())
+                .map_err(Error::usage)?;
+            Some(crate::io::las::LasStream::create(
+                &staging.join(format!("cloud.{ext}")),
+                spill.origin,
+                crs.clone(),
+                vec![vlr],
+            )?)
         }
     };
-    let metas: Vec<_> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
+    let metas: Vec<_> = (0..rules.class_count())
+        .map(|c| rules.class_meta(c))
+        .collect();
     let mut all_pieces: Vec<Piece> = Vec::new();
     let mut markings = PointCloud::with_origin(spill.origin);
     markings.crs = crs.clone();
@@ -332,19 +442,45 @@ fn run_staged(
         // Ground (cached).
         let ground_key = Cache::key(&[&tile_key, "ground", &stage_key(profile, "ground")]);
         let t = Instant::now();
-        let classes = match profile.has("ground").then(|| cache.get("ground", &ground_key)).flatten().filter(|c| c.len() == cloud.len()) {
+        let classes = match profile
+            .has("ground")
+            .then(|| cache.get("ground", &ground_key))
+            .flatten()
+            .filter(|c| c.len() == cloud.len())
+        {
             Some(c) => {
-                stats.add("ground", t.elapsed().as_secs_f64(), cloud.len(), c.iter().filter(|v| **v == class::GROUND).count(), Some(true));
+                stats.add(
+                    "ground",
+                    t.elapsed().as_secs_f64(),
+                    cloud.len(),
+                    c.iter().filter(|v| **v == class::GROUND).count(),
+                    Some(true),
+                );
                 c
             }
             None if profile.has("ground") => {
                 let step = steps::find("ground")?;
-                let (out, _) = step.run(StepInput { cloud: cloud.clone(), track: Some(&track) }, profile.stage("ground"))?;
+                let (out, _) = step.run(
+                    StepInput {
+                        cloud: cloud.clone(),
+                        track: Some(&track),
+                    },
+                    profile.stage("ground"),
+                )?;
                 if out.len() != cloud.len() {
                     return Err(Error::usage("stage `ground` must keep every point"));
                 }
                 cache.put("ground", &ground_key, &out.classification)?;
-                stats.add("ground", t.elapsed().as_secs_f64(), cloud.len(), out.classification.iter().filter(|v| **v == class::GROUND).count(), Some(false));
+                stats.add(
+                    "ground",
+                    t.elapsed().as_secs_f64(),
+                    cloud.len(),
+                    out.classification
+                        .iter()
+                        .filter(|v| **v == class::GROUND)
+                        .count(),
+                    Some(false),
+                );
                 out.classification
             }
             None => vec![class::GROUND; cloud.len()],
@@ -353,11 +489,33 @@ fn run_staged(
         let anchor = cloud.bounds().map(|b| b.0).unwrap_or([0.0; 3]);
 
         // Point stages up to clustering (cached as one unit).
-        let work_key = Cache::key(&[&ground_key, &profile.chain.join(","), &["corridor", "voxel", "outliers", "kerb", "intensity", "cluster"].map(|s| stage_key(profile, s)).join("|")]);
+        let work_key = Cache::key(&[
+            &ground_key,
+            &profile.chain.join(","),
+            &[
+                "corridor",
+                "voxel",
+                "outliers",
+                "kerb",
+                "intensity",
+                "cluster",
+            ]
+            .map(|s| stage_key(profile, s))
+            .join("|"),
+        ]);
         let t = Instant::now();
-        let work = match cache.get("cluster", &work_key).and_then(|b| TileWork::decode(&b, cloud.origin, crs.clone())) {
+        let work = match cache
+            .get("cluster", &work_key)
+            .and_then(|b| TileWork::decode(&b, cloud.origin, crs.clone()))
+        {
             Some(w) => {
-                stats.add("cluster", t.elapsed().as_secs_f64(), w.work.len(), w.marking.len(), Some(true));
+                stats.add(
+                    "cluster",
+                    t.elapsed().as_secs_f64(),
+                    w.work.len(),
+                    w.marking.len(),
+                    Some(true),
+                );
                 w
             }
             None => {
@@ -376,25 +534,52 @@ fn run_staged(
             m
         });
         // `filtered` keeps index order; marking indices are ascending, so labels line up.
-        let mut order: Vec<(u32, u32)> = work.marking.iter().copied().zip(work.labels.iter().copied()).collect();
+        let mut order: Vec<(u32, u32)> = work
+            .marking
+            .iter()
+            .copied()
+            .zip(work.labels.iter().copied())
+            .collect();
         order.sort_unstable();
         mcloud.label = order.iter().map(|(_, l)| *l).collect();
-        let mut pieces = classify::make_pieces(&mcloud, &mcloud.label, work.clusters, Some(&track), Some(&work.model), &opts);
+        let mut pieces = classify::make_pieces(
+            &mcloud,
+            &mcloud.label,
+            work.clusters,
+            Some(&track),
+            Some(&work.model),
+            &opts,
+        );
         pieces.retain(|p| {
             let s = p.features.get(crate::features::registry::idx::STATION);
             s >= tile.core.0 && s < tile.core.1
         });
         classify::classify_pieces(&mut pieces, rules);
-        stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
+        stats.add(
+            "features",
+            t.elapsed().as_secs_f64(),
+            mcloud.len(),
+            pieces.len(),
+            None,
+        );
 
         // Full-resolution classes of the tile's core points.
         let t = Instant::now();
-        let core_idx: Vec<u32> = (0..cloud.len() as u32).filter(|i| core[*i as usize]).collect();
+        let core_idx: Vec<u32> = (0..cloud.len() as u32)
+            .filter(|i| core[*i as usize])
+            .collect();
         if let Some(w) = las_out.as_mut() {
-            let classes = full_resolution_classes(&cloud, &core_idx, &work, &mcloud, &pieces, &metas)?;
+            let classes =
+                full_resolution_classes(&cloud, &core_idx, &work, &mcloud, &pieces, &metas)?;
             w.write(&cloud, &core_idx, &classes)?;
         }
-        stats.add("classified_cloud", t.elapsed().as_secs_f64(), core_idx.len(), core_idx.len(), None);
+        stats.add(
+            "classified_cloud",
+            t.elapsed().as_secs_f64(),
+            core_idx.len(),
+            core_idx.len(),
+            None,
+        );
 
         // Ground voxels of the core for the PCD.
         if profile.outputs.pcd {
@@ -405,7 +590,9 @@ fn run_staged(
                 .xyz
                 .par_iter()
                 .map(|p| {
-                    let s = track.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).station;
+                    let s = track
+                        .project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]])
+                        .station;
                     s >= tile.core.0 && s < tile.core.1
                 })
                 .collect();
@@ -421,7 +608,11 @@ fn run_staged(
             });
             let mut sorted = p.members.clone();
             sorted.sort_unstable();
-            let remap: BTreeMap<u32, u32> = sorted.iter().enumerate().map(|(k, i)| (*i, base + k as u32)).collect();
+            let remap: BTreeMap<u32, u32> = sorted
+                .iter()
+                .enumerate()
+                .map(|(k, i)| (*i, base + k as u32))
+                .collect();
             p.members = p.members.iter().map(|i| remap[i]).collect();
             markings.extend(&sub);
             all_pieces.push(p);
@@ -443,7 +634,13 @@ fn run_staged(
     let t = Instant::now();
     markings.label.clear();
     let candidates = classify::assemble(&mut all_pieces, &markings, Some(&track), rules, &opts);
-    stats.add("classify", t.elapsed().as_secs_f64(), all_pieces.len(), candidates.len(), None);
+    stats.add(
+        "classify",
+        t.elapsed().as_secs_f64(),
+        all_pieces.len(),
+        candidates.len(),
+        None,
+    );
 
     // Outputs.
     let t = Instant::now();
@@ -457,17 +654,41 @@ fn run_staged(
         crate::io::pcd::write(&staging.join("ground.pcd"), &ground_pcd)?;
         crate::io::pcd::write(&staging.join("markings.pcd"), &markings)?;
     }
-    stats.add("write_outputs", t.elapsed().as_secs_f64(), candidates.len(), candidates.len(), None);
+    stats.add(
+        "write_outputs",
+        t.elapsed().as_secs_f64(),
+        candidates.len(),
+        candidates.len(),
+        None,
+    );
 
-    let mut counts: BTreeMap<String, u64> = crate::model::MarkingClass::ALL.iter().map(|c| (c.as_str().to_string(), 0)).collect();
+    let mut counts: BTreeMap<String, u64> = crate::model::MarkingClass::ALL
+        .iter()
+        .map(|c| (c.as_str().to_string(), 0))
+        .collect();
     for c in &candidates {
         *counts.get_mut(c.class.as_str()).unwrap() += 1;
     }
     let report = RunReport {
         tool: format!("roadcode {}", env!("CARGO_PKG_VERSION")),
-        cloud: InputReport { path: req.cloud.display().to_string(), hash: cloud_hash.to_string(), points: spill.total, crs: crs.as_ref().map(|c| c.name()) },
-        trajectory: InputReport { path: req.trajectory.display().to_string(), hash: traj_hash.to_string(), points: traj.samples.len() as u64, crs: None },
-        rules: RulesReport { path: identity.path.display().to_string(), id: identity.id.clone(), version: identity.version.clone(), hash: identity.hash.clone() },
+        cloud: InputReport {
+            path: req.cloud.display().to_string(),
+            hash: cloud_hash.to_string(),
+            points: spill.total,
+            crs: crs.as_ref().map(|c| c.name()),
+        },
+        trajectory: InputReport {
+            path: req.trajectory.display().to_string(),
+            hash: traj_hash.to_string(),
+            points: traj.samples.len() as u64,
+            crs: None,
+        },
+        rules: RulesReport {
+            path: identity.path.display().to_string(),
+            id: identity.id.clone(),
+            version: identity.version.clone(),
+            hash: identity.hash.clone(),
+        },
         profile: profile.clone(),
         tiles: plan.tiles.len(),
         far_points: spill.far,
@@ -486,24 +707,47 @@ fn run_staged(
 }
 
 fn stage_key(profile: &Profile, stage: &str) -> String {
-    if profile.has(stage) { profile.stage(stage).cache_key() } else { format!("{stage}:off") }
+    if profile.has(stage) {
+        profile.stage(stage).cache_key()
+    } else {
+        format!("{stage}:off")
+    }
 }
 
 fn progress(show: bool, n: u64) -> indicatif::ProgressBar {
     if !show {
         return indicatif::ProgressBar::hidden();
     }
-    let bar = indicatif::ProgressBar::with_draw_target(Some(n), indicatif::ProgressDrawTarget::stderr());
-    bar.set_style(indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} tiles {elapsed}").unwrap().progress_chars("=> "));
+    let bar =
+        indicatif::ProgressBar::with_draw_target(Some(n), indicatif::ProgressDrawTarget::stderr());
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} tiles {elapsed}")
+            .unwrap()
+            .progress_chars("=> "),
+    );
     bar.set_prefix("roadcode run");
     bar
 }
 
 /// Runs corridor → voxel → outliers → kerb → intensity → cluster on the tile's ground points.
-fn point_stages(cloud: &PointCloud, anchor: [f32; 3], track: &TrackIndex, profile: &Profile, stats: &mut StageStats) -> Result<TileWork> {
-    let ground: Vec<bool> = cloud.classification.iter().map(|c| *c == class::GROUND).collect();
+fn point_stages(
+    cloud: &PointCloud,
+    anchor: [f32; 3],
+    track: &TrackIndex,
+    profile: &Profile,
+    stats: &mut StageStats,
+) -> Result<TileWork> {
+    let ground: Vec<bool> = cloud
+        .classification
+        .iter()
+        .map(|c| *c == class::GROUND)
+        .collect();
     let mut work = cloud.filtered(&ground);
-    let edge = if profile.has("voxel") { profile.stage("voxel").f64("edge") as f32 } else { 0.05 };
+    let edge = if profile.has("voxel") {
+        profile.stage("voxel").f64("edge") as f32
+    } else {
+        0.05
+    };
     for name in ["corridor", "voxel", "outliers", "kerb"] {
         if !profile.has(name) {
             continue;
@@ -514,36 +758,97 @@ fn point_stages(cloud: &PointCloud, anchor: [f32; 3], track: &TrackIndex, profil
             // Anchored on the tile so full-resolution points find their voxel later.
             voxel::downsample_from(&work, edge, Some(anchor))?
         } else {
-            steps::find(name)?.run(StepInput { cloud: work, track: Some(track) }, profile.stage(name))?.0
+            steps::find(name)?
+                .run(
+                    StepInput {
+                        cloud: work,
+                        track: Some(track),
+                    },
+                    profile.stage(name),
+                )?
+                .0
         };
         stats.add(name, t.elapsed().as_secs_f64(), n, work.len(), None);
     }
     let t = Instant::now();
-    let (model, mask) = crate::steps::intensity::analyse(&work, Some(track), profile.stage("intensity"));
-    let marking: Vec<u32> = (0..work.len() as u32).filter(|i| mask[*i as usize]).collect();
-    stats.add("intensity", t.elapsed().as_secs_f64(), work.len(), marking.len(), None);
+    let (model, mask) =
+        crate::steps::intensity::analyse(&work, Some(track), profile.stage("intensity"));
+    let marking: Vec<u32> = (0..work.len() as u32)
+        .filter(|i| mask[*i as usize])
+        .collect();
+    stats.add(
+        "intensity",
+        t.elapsed().as_secs_f64(),
+        work.len(),
+        marking.len(),
+        None,
+    );
     let t = Instant::now();
     let c = profile.stage("cluster");
     let pts: Vec<[f32; 3]> = marking.iter().map(|i| work.xyz[*i as usize]).collect();
-    let (labels, clusters) = crate::steps::cluster::euclidean(&pts, c.f64("tolerance") as f32, c.usize("min_points"), c.usize("max_points"), c.bool("planar"));
+    let (labels, clusters) = crate::steps::cluster::euclidean(
+        &pts,
+        c.f64("tolerance") as f32,
+        c.usize("min_points"),
+        c.usize("max_points"),
+        c.bool("planar"),
+    );
     // Only clustered paint points are kept.
-    let (marking, labels): (Vec<u32>, Vec<u32>) = marking.iter().zip(&labels).filter(|(_, l)| **l != crate::steps::cluster::NOISE).map(|(m, l)| (*m, *l)).unzip();
-    stats.add("cluster", t.elapsed().as_secs_f64(), pts.len(), marking.len(), Some(false));
-    Ok(TileWork { anchor, edge, work, marking, labels, clusters, model })
+    let (marking, labels): (Vec<u32>, Vec<u32>) = marking
+        .iter()
+        .zip(&labels)
+        .filter(|(_, l)| **l != crate::steps::cluster::NOISE)
+        .map(|(m, l)| (*m, *l))
+        .unzip();
+    stats.add(
+        "cluster",
+        t.elapsed().as_secs_f64(),
+        pts.len(),
+        marking.len(),
+        Some(false),
+    );
+    Ok(TileWork {
+        anchor,
+        edge,
+        work,
+        marking,
+        labels,
+        clusters,
+        model,
+    })
 }
 
 /// Classes of the core points: marking class where the point's voxel belongs to a classified
 /// piece, road surface (11) where its voxel is carriageway, ground (2), else unclassified.
-fn full_resolution_classes(cloud: &PointCloud, core: &[u32], work: &TileWork, mcloud: &PointCloud, pieces: &[Piece], metas: &[classify::ClassMeta]) -> Result<Vec<u8>> {
+fn full_resolution_classes(
+    cloud: &PointCloud,
+    core: &[u32],
+    work: &TileWork,
+    mcloud: &PointCloud,
+    pieces: &[Piece],
+    metas: &[classify::ClassMeta],
+) -> Result<Vec<u8>> {
     let key = |p: &[f32; 3]| -> Option<u64> {
-        (p[0] >= work.anchor[0] && p[1] >= work.anchor[1] && p[2] >= work.anchor[2]).then(|| voxel::key_of(p, work.anchor, work.edge))
+        (p[0] >= work.anchor[0] && p[1] >= work.anchor[1] && p[2] >= work.anchor[2])
+            .then(|| voxel::key_of(p, work.anchor, work.edge))
     };
-    let mut road: Vec<u64> = work.work.xyz.iter().zip(&work.work.classification).filter(|(_, c)| **c == class::ROAD_SURFACE).filter_map(|(p, _)| key(p)).collect();
+    let mut road: Vec<u64> = work
+        .work
+        .xyz
+        .iter()
+        .zip(&work.work.classification)
+        .filter(|(_, c)| **c == class::ROAD_SURFACE)
+        .filter_map(|(p, _)| key(p))
+        .collect();
     road.par_sort_unstable();
     let mut paint: Vec<(u64, u8)> = pieces
         .iter()
         .filter_map(|p| p.decision.map(|(c, _)| (p, metas[c].output.las_class())))
-        .flat_map(|(p, code)| p.members.iter().filter_map(move |m| key(&mcloud.xyz[*m as usize]).map(|k| (k, code))))
+        .flat_map(|(p, code)| {
+            p.members
+                .iter()
+                .filter_map(move |m| key(&mcloud.xyz[*m as usize]).map(|k| (k, code)))
+        })
         .collect();
     paint.par_sort_unstable();
     Ok(core
@@ -553,11 +858,17 @@ fn full_resolution_classes(cloud: &PointCloud, core: &[u32], work: &TileWork, mc
             if cloud.classification[i] != class::GROUND {
                 return class::UNCLASSIFIED;
             }
-            let Some(k) = key(&cloud.xyz[i]) else { return class::GROUND };
+            let Some(k) = key(&cloud.xyz[i]) else {
+                return class::GROUND;
+            };
             if let Ok(pos) = paint.binary_search_by(|e| e.0.cmp(&k)) {
                 return paint[pos].1;
             }
-            if road.binary_search(&k).is_ok() { class::ROAD_SURFACE } else { class::GROUND }
+            if road.binary_search(&k).is_ok() {
+                class::ROAD_SURFACE
+            } else {
+                class::GROUND
+            }
         })
         .collect())
 }

@@ -53,7 +53,9 @@ pub fn voxel_keys(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> Result
     let lo = lo.unwrap_or(min);
     for k in 0..3 {
         if min[k] < lo[k] {
-            return Err(Error::usage(format!("voxel grid anchor {lo:?} is not below the cloud's minimum {min:?}")));
+            return Err(Error::usage(format!(
+                "voxel grid anchor {lo:?} is not below the cloud's minimum {min:?}"
+            )));
         }
         if ((hi[k] - lo[k]) / edge) as u64 >= (1 << BITS) {
             return Err(Error::option(
