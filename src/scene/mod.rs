@@ -1,1 +1,263 @@
-//! The `scene` layer (to be implemented).
+//! Deterministic synthetic mobile-mapping surveys: a street laid out by the Taiwan MOTC marking
+//! rules, scanned by a simulated rotating profiler on a moving vehicle (first-return ray
+//! casting, range noise, incidence- and range-dependent intensity, occlusion by cars, trees and
+//! buildings), written as a real survey would be (`cloud.laz`, `trajectory.csv`) plus the truth
+//! only `eval` and benchmarks read (`truth.geojson`, `truth_classes.bin`).
+//!
+//! Same preset + seed + options → byte-identical files, whatever the number of threads.
+pub mod geom;
+pub mod markings;
+pub mod presets;
+pub mod scanner;
+pub mod world;
+
+use crate::error::{Error, Result};
+use crate::model::{Crs, Geometry, MarkingClass, PointCloud, Trajectory};
+use markings::PlanGeometry;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// A named scene design.
+pub struct PresetInfo {
+    pub name: &'static str,
+    pub summary: &'static str,
+}
+
+static PRESETS: [PresetInfo; 3] = [
+    PresetInfo {
+        name: "junction",
+        summary: "urban signalised 4-way junction, ~190 m drive: stop lines, ladder crosswalks on all arms, arrows, text, parked cars (~1.5 M points)",
+    },
+    PresetInfo {
+        name: "highway",
+        summary: "divided highway, 3 lanes each way, median barrier, on-ramp with merge (guiding) lines, arrows, speed text; 1 km by default (~5 M points)",
+    },
+    PresetInfo {
+        name: "curve",
+        summary: "two-way street on a 150 m radius bend, ~360 m: dashed, solid and double lines, stop line and crosswalk at the far end (~2 M points)",
+    },
+];
+
+/// The available presets.
+pub fn presets() -> &'static [PresetInfo] {
+    &PRESETS
+}
+
+#[derive(Clone, Debug)]
+pub struct SceneOptions {
+    /// Multiplies the scanner's line rate (and so the point count).
+    pub density_scale: f64,
+    /// Highway length in metres (other presets ignore it).
+    pub length_m: Option<f64>,
+}
+
+impl Default for SceneOptions {
+    fn default() -> Self {
+        SceneOptions {
+            density_scale: 1.0,
+            length_m: None,
+        }
+    }
+}
+
+/// One marking of the truth.
+#[derive(Clone, Debug)]
+pub struct TruthFeature {
+    pub id: String,
+    pub class: MarkingClass,
+    pub style: Option<String>,
+    pub color: Option<String>,
+    pub width: f64,
+    pub geometry: Geometry,
+}
+
+/// A generated survey in memory.
+pub struct Scene {
+    pub cloud: PointCloud,
+    pub trajectory: Trajectory,
+    pub truth: Vec<TruthFeature>,
+    /// Per point, in cloud order: 2 ground, 64 + class index paint, 1 object or kerb face, 7 stray.
+    pub truth_classes: Vec<u8>,
+}
+
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct SceneSummary {
+    pub points: usize,
+    pub truth_features: usize,
+    pub length_m: f64,
+}
+
+/// Trajectory sampling rate (Hz).
+const TRAJECTORY_RATE: f64 = 20.0;
+
+fn check_options(opts: &SceneOptions) -> Result<()> {
+    if !(opts.density_scale.is_finite() && opts.density_scale > 0.0 && opts.density_scale <= 50.0) {
+        return Err(Error::option(
+            "scene",
+            "density_scale",
+            format!("{} is not in (0, 50]", opts.density_scale),
+        ));
+    }
+    if let Some(l) = opts.length_m
+        && !(l.is_finite() && (200.0..=200_000.0).contains(&l))
+    {
+        return Err(Error::option(
+            "scene",
+            "length_m",
+            format!("{l} m is not in [200, 200000]"),
+        ));
+    }
+    Ok(())
+}
+
+/// Builds a scene in memory.
+pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
+    check_options(opts)?;
+    let mut layout = match preset {
+        "junction" => presets::junction(seed),
+        "curve" => presets::curve(seed),
+        "highway" => presets::highway(seed, opts.length_m.unwrap_or(1000.0)),
+        other => {
+            let names: Vec<&str> = PRESETS.iter().map(|p| p.name).collect();
+            let hint = crate::util::did_you_mean(other, &names)
+                .map(|n| format!(" (did you mean `{n}`?)"))
+                .unwrap_or_default();
+            return Err(Error::usage(format!(
+                "unknown scene preset `{other}`{hint}; presets: {}",
+                names.join(", ")
+            )));
+        }
+    };
+    layout.scan.line_rate *= opts.density_scale;
+    let lines = scanner::scan(&layout.world, &layout.drive, &layout.scan, seed);
+    let total: usize = lines.iter().map(|l| l.xyz.len()).sum();
+    let mut cloud = PointCloud::with_origin(layout.origin);
+    cloud.crs = Some(Crs::from_epsg(3826));
+    cloud.xyz.reserve_exact(total);
+    cloud.intensity.reserve_exact(total);
+    cloud.gps_time.reserve_exact(total);
+    let mut truth_classes = Vec::with_capacity(total);
+    for l in lines {
+        cloud.xyz.extend_from_slice(&l.xyz);
+        cloud.intensity.extend_from_slice(&l.intensity);
+        cloud.gps_time.extend_from_slice(&l.time);
+        truth_classes.extend_from_slice(&l.class);
+    }
+    // The pipeline must not see truth: every point is written unclassified (0).
+    cloud.classification = vec![0; total];
+    let trajectory = Trajectory {
+        samples: layout
+            .drive
+            .trajectory(&layout.world, TRAJECTORY_RATE, layout.origin),
+    };
+    let truth = truth_features(&layout);
+    Ok(Scene {
+        cloud,
+        trajectory,
+        truth,
+        truth_classes,
+    })
+}
+
+fn truth_features(layout: &presets::Layout) -> Vec<TruthFeature> {
+    let o = layout.origin;
+    let lift = |p: &[f64; 2]| {
+        [
+            o[0] + p[0],
+            o[1] + p[1],
+            o[2] + layout.world.ground_at(*p).z,
+        ]
+    };
+    let mut per_class = [0usize; 6];
+    layout
+        .plan
+        .truth
+        .iter()
+        .map(|t| {
+            let k = t.class.index() as usize;
+            per_class[k] += 1;
+            let geometry = match &t.geometry {
+                PlanGeometry::LineString(pts) => {
+                    Geometry::LineString(pts.iter().map(lift).collect())
+                }
+                PlanGeometry::Polygon(pts) => Geometry::Polygon(pts.iter().map(lift).collect()),
+            };
+            TruthFeature {
+                id: format!("{}-{:04}", t.class.as_str(), per_class[k]),
+                class: t.class,
+                style: t.style.map(str::to_string),
+                color: Some(t.color.as_str().to_string()),
+                width: t.width,
+                geometry,
+            }
+        })
+        .collect()
+}
+
+/// The truth as GeoJSON text (RFC 7946 layout plus the legacy named-CRS member for EPSG:3826),
+/// coordinates with fixed millimetre decimals so the bytes are stable.
+pub fn truth_geojson(truth: &[TruthFeature]) -> String {
+    let mut s = String::with_capacity(256 + truth.len() * 400);
+    s.push_str("{\"type\":\"FeatureCollection\",\"crs\":{\"type\":\"name\",\"properties\":{\"name\":\"urn:ogc:def:crs:EPSG::3826\"}},\"features\":[\n");
+    let json = |v: &str| serde_json::to_string(v).expect("strings always serialise");
+    for (i, f) in truth.iter().enumerate() {
+        let coords = |pts: &[[f64; 3]]| {
+            pts.iter()
+                .map(|p| format!("[{:.3},{:.3},{:.3}]", p[0], p[1], p[2]))
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        let geometry = match &f.geometry {
+            Geometry::LineString(p) => format!(
+                "{{\"type\":\"LineString\",\"coordinates\":[{}]}}",
+                coords(p)
+            ),
+            Geometry::Polygon(p) => {
+                format!("{{\"type\":\"Polygon\",\"coordinates\":[[{}]]}}", coords(p))
+            }
+        };
+        let _ = write!(
+            s,
+            "{{\"type\":\"Feature\",\"properties\":{{\"id\":{},\"class\":{}",
+            json(&f.id),
+            json(f.class.as_str())
+        );
+        if let Some(style) = &f.style {
+            let _ = write!(s, ",\"style\":{}", json(style));
+        }
+        if let Some(color) = &f.color {
+            let _ = write!(s, ",\"color\":{}", json(color));
+        }
+        let _ = write!(s, ",\"width\":{:.3}}},\"geometry\":{}}}", f.width, geometry);
+        s.push_str(if i + 1 < truth.len() { ",\n" } else { "\n" });
+    }
+    s.push_str("]}\n");
+    s
+}
+
+/// Builds the scene and writes `cloud.laz`, `trajectory.csv`, `truth.geojson` and
+/// `truth_classes.bin` into `out_dir` (created if missing), each atomically.
+pub fn generate(
+    preset: &str,
+    seed: u64,
+    opts: &SceneOptions,
+    out_dir: &Path,
+) -> Result<SceneSummary> {
+    let scene = build(preset, seed, opts)?;
+    std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
+    crate::io::las::write(&out_dir.join("cloud.laz"), &scene.cloud)?;
+    crate::util::write_atomic(
+        &out_dir.join("trajectory.csv"),
+        scene.trajectory.to_csv().as_bytes(),
+    )?;
+    crate::util::write_atomic(
+        &out_dir.join("truth.geojson"),
+        truth_geojson(&scene.truth).as_bytes(),
+    )?;
+    crate::util::write_atomic(&out_dir.join("truth_classes.bin"), &scene.truth_classes)?;
+    Ok(SceneSummary {
+        points: scene.cloud.len(),
+        truth_features: scene.truth.len(),
+        length_m: scene.trajectory.length(),
+    })
+}

@@ -1,0 +1,278 @@
+//! The mobile-mapping vehicle and its rotating 2-D profiler: a smooth drive along a lane
+//! (speed, lane wander, attitude from the wheels on the actual ground), scan lines
+//! perpendicular to the direction of travel, one first-return echo per pulse with range
+//! noise, a detection threshold that thins points with range and grazing incidence,
+//! physically motivated intensity and a few stray echoes.
+use super::geom::{Alignment, Profile, SplitMix64};
+use super::world::World;
+use crate::model::TrajectorySample;
+use rayon::prelude::*;
+use std::f64::consts::PI;
+
+/// Class code of stray echoes in the truth classes.
+pub const STRAY_CLASS: u8 = 7;
+
+/// The scanner head.
+#[derive(Clone, Debug)]
+pub struct ScanConfig {
+    /// Scan lines (rotations) per second.
+    pub line_rate: f64,
+    /// Angular step between pulses within a line (degrees).
+    pub angle_step_deg: f64,
+    pub max_range: f64,
+    /// Lever arm of the scanner from the IMU in the body frame (forward, left, up), metres.
+    pub lever_arm: [f64; 3],
+    /// Range noise: σ of most echoes and of the noisier few, and that fraction.
+    pub range_sigma: (f64, f64, f64),
+    /// Probability that an echo is a stray (multipath / dust).
+    pub stray_rate: f64,
+}
+
+impl Default for ScanConfig {
+    fn default() -> Self {
+        ScanConfig {
+            line_rate: 100.0,
+            angle_step_deg: 0.2,
+            max_range: 120.0,
+            lever_arm: [-0.6, 0.0, 0.35],
+            range_sigma: (0.01, 0.027, 0.03),
+            stray_rate: 0.0005,
+        }
+    }
+}
+
+/// The drive: which road, which stretch, how fast.
+#[derive(Clone, Debug)]
+pub struct Drive {
+    pub path: Alignment,
+    pub s_start: f64,
+    pub s_end: f64,
+    /// Lane centre offset (left positive) as a function of station.
+    pub lane_offset: Profile,
+    /// Mean speed, speed swing amplitude (m/s) and its period (s).
+    pub speed: (f64, f64, f64),
+    /// Lateral wander amplitude within the lane (m).
+    pub wander: f64,
+    /// GPS time of the first scan line (s).
+    pub t0: f64,
+    /// IMU height above the ground (m).
+    pub imu_height: f64,
+}
+
+/// Vehicle pose at one instant.
+#[derive(Clone, Copy, Debug)]
+pub struct Pose {
+    pub imu: [f64; 3],
+    pub forward: [f64; 3],
+    pub left: [f64; 3],
+    pub up: [f64; 3],
+    /// Math angle of the heading (radians).
+    pub heading: f64,
+    pub roll: f64,
+    pub pitch: f64,
+    pub speed: f64,
+}
+
+impl Drive {
+    fn station(&self, tau: f64) -> f64 {
+        let (v0, a, period) = self.speed;
+        let w = 2.0 * PI / period;
+        self.s_start + v0 * tau + a / w * (1.0 - (w * tau).cos())
+    }
+    fn speed_at(&self, tau: f64) -> f64 {
+        let (v0, a, period) = self.speed;
+        v0 + a * (2.0 * PI * tau / period).sin()
+    }
+    /// Time from the first to the last scan line.
+    pub fn duration(&self) -> f64 {
+        let (mut lo, mut hi) = (
+            0.0,
+            (self.s_end - self.s_start) / (self.speed.0 - self.speed.1).max(0.5),
+        );
+        for _ in 0..80 {
+            let m = 0.5 * (lo + hi);
+            if self.station(m) < self.s_end {
+                lo = m
+            } else {
+                hi = m
+            }
+        }
+        lo
+    }
+
+    fn offset(&self, s: f64) -> (f64, f64) {
+        let k = 2.0 * PI / 173.0;
+        let d = self.lane_offset.at(s) + self.wander * (k * s + 1.3).sin();
+        let slope = (self.lane_offset.at(s + 0.5) - self.lane_offset.at(s - 0.5))
+            + self.wander * k * (k * s + 1.3).cos();
+        (d, slope)
+    }
+
+    pub fn pose(&self, world: &World, tau: f64) -> Pose {
+        let s = self.station(tau);
+        let (d, slope) = self.offset(s);
+        let p = self.path.offset_point(s, d);
+        let (_, h0) = self.path.eval(s);
+        let heading = h0 + slope.atan();
+        let (ch, sh) = (heading.cos(), heading.sin());
+        // Attitude from the four wheel contacts on the real ground (wheelbase 2.8 m, track 1.6 m),
+        // plus a little suspension vibration.
+        let z = |a: f64, c: f64| {
+            world
+                .ground_at([p[0] + a * ch - c * sh, p[1] + a * sh + c * ch])
+                .z
+        };
+        let (zfl, zfr, zbl, zbr) = (z(1.4, 0.8), z(1.4, -0.8), z(-1.4, 0.8), z(-1.4, -0.8));
+        let vib = 0.0006 * (37.0 * tau).sin() + 0.0004 * (23.0 * tau + 1.0).sin();
+        let pitch = ((zfl + zfr - zbl - zbr) * 0.5 / 2.8).atan() + vib;
+        let roll = ((zfl + zbl - zfr - zbr) * 0.5 / 1.6).atan() + 0.7 * vib;
+        let zc = 0.25 * (zfl + zfr + zbl + zbr);
+        let (cp, sp, cr, sr) = (pitch.cos(), pitch.sin(), roll.cos(), roll.sin());
+        let forward = [ch * cp, sh * cp, sp];
+        let left = [-ch * sp * sr - sh * cr, -sh * sp * sr + ch * cr, cp * sr];
+        let up = [-ch * sp * cr + sh * sr, -sh * sp * cr - ch * sr, cp * cr];
+        let hi = self.imu_height;
+        let imu = [p[0] + up[0] * hi, p[1] + up[1] * hi, zc + up[2] * hi];
+        Pose {
+            imu,
+            forward,
+            left,
+            up,
+            heading,
+            roll,
+            pitch,
+            speed: self.speed_at(tau),
+        }
+    }
+
+    /// Trajectory samples at `rate` Hz over the drive, in absolute coordinates.
+    pub fn trajectory(&self, world: &World, rate: f64, origin: [f64; 3]) -> Vec<TrajectorySample> {
+        let n = (self.duration() * rate).floor() as usize;
+        (0..=n)
+            .map(|i| {
+                let tau = i as f64 / rate;
+                let p = self.pose(world, tau);
+                TrajectorySample {
+                    time: self.t0 + tau,
+                    x: origin[0] + p.imu[0],
+                    y: origin[1] + p.imu[1],
+                    z: origin[2] + p.imu[2],
+                    // Degrees clockwise from grid north.
+                    heading: (90.0 - p.heading.to_degrees()).rem_euclid(360.0),
+                    roll: p.roll.to_degrees(),
+                    pitch: p.pitch.to_degrees(),
+                }
+            })
+            .collect()
+    }
+}
+
+/// The echoes of one scan line (local coordinates).
+#[derive(Default)]
+pub struct LineEchoes {
+    pub xyz: Vec<[f32; 3]>,
+    pub intensity: Vec<u16>,
+    pub time: Vec<f64>,
+    pub class: Vec<u8>,
+}
+
+/// Scans the whole drive; lines in parallel, each with its own RNG stream, so the output is
+/// identical for any number of threads.
+pub fn scan(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64) -> Vec<LineEchoes> {
+    let lines = (drive.duration() * cfg.line_rate).floor() as usize + 1;
+    (0..lines)
+        .into_par_iter()
+        .map(|i| scan_line(world, drive, cfg, seed, i))
+        .collect()
+}
+
+fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: usize) -> LineEchoes {
+    let mut rng = SplitMix64::stream(seed, line as u64);
+    let tau = line as f64 / cfg.line_rate;
+    let pose = drive.pose(world, tau);
+    let la = cfg.lever_arm;
+    let origin: [f64; 3] = std::array::from_fn(|k| {
+        pose.imu[k] + pose.forward[k] * la[0] + pose.left[k] * la[1] + pose.up[k] * la[2]
+    });
+    let step = cfg.angle_step_deg.to_radians();
+    let pulses = (2.0 * PI / step).round() as usize;
+    let pulse_dt = 1.0 / (cfg.line_rate * pulses as f64);
+    let travel = pose.speed / cfg.line_rate;
+    // Objects the scan plane (swept over one rotation) can reach.
+    let candidates: Vec<u32> = world
+        .objects
+        .iter()
+        .enumerate()
+        .filter(|(_, o)| {
+            let v: [f64; 3] = std::array::from_fn(|k| o.bound_centre[k] - origin[k]);
+            let along = v[0] * pose.forward[0] + v[1] * pose.forward[1] + v[2] * pose.forward[2];
+            let dist = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
+            along > -o.bound_radius - 0.05
+                && along < o.bound_radius + travel + 0.05
+                && dist < cfg.max_range + o.bound_radius
+        })
+        .map(|(i, _)| i as u32)
+        .collect();
+    let phase = rng.uniform() * step;
+    let mut out = LineEchoes::default();
+    let cap = pulses * 3 / 5;
+    out.xyz.reserve(cap);
+    out.intensity.reserve(cap);
+    out.time.reserve(cap);
+    out.class.reserve(cap);
+    let (sigma, sigma_wide, wide_share) = cfg.range_sigma;
+    for k in 0..pulses {
+        let theta = phase + k as f64 * step;
+        let (st, ct) = theta.sin_cos();
+        let d: [f64; 3] = std::array::from_fn(|j| ct * pose.left[j] + st * pose.up[j]);
+        let dt = k as f64 * pulse_dt;
+        let o: [f64; 3] = std::array::from_fn(|j| origin[j] + pose.forward[j] * pose.speed * dt);
+        let Some(hit) = world.cast(o, d, cfg.max_range, &candidates, &mut rng) else {
+            continue;
+        };
+        let r = hit.t;
+        // Received power ∝ ρ·cos(incidence)/r²; paint with glass beads is retro-reflective, so
+        // its return depends far less on the incidence angle.
+        let angular = if hit.retro {
+            hit.cos_incidence.max(1e-3).powf(0.3)
+        } else {
+            hit.cos_incidence
+        };
+        let received = hit.reflectance * angular / (r * r).max(1.0);
+        let threshold = 1.2e-6;
+        let p_detect = 1.0 / (1.0 + (threshold / received.max(1e-12)).powi(3));
+        if !rng.chance(p_detect) {
+            continue;
+        }
+        let noisy = if rng.chance(wide_share) {
+            sigma_wide
+        } else {
+            sigma
+        };
+        let mut range = r + noisy * rng.normal();
+        let mut class = hit.class;
+        // Range fall-off after the sensor's near-range compensation: flat near, ~1/r² far.
+        let falloff = 1.0 / (1.0 + (r / 18.0).powi(2));
+        let gain = 62_000.0;
+        let mut intensity =
+            gain * hit.reflectance * angular * falloff * (1.0 + 0.04 * rng.normal())
+                + 40.0
+                + 15.0 * rng.normal();
+        if rng.chance(cfg.stray_rate) {
+            // Multipath below the surface or an echo from dust in the air.
+            range = if rng.chance(0.5) {
+                r * rng.range(0.15, 0.85)
+            } else {
+                r + rng.range(0.5, 3.0)
+            };
+            intensity = rng.range(30.0, 900.0);
+            class = STRAY_CLASS;
+        }
+        let p: [f64; 3] = std::array::from_fn(|j| o[j] + d[j] * range);
+        out.xyz.push([p[0] as f32, p[1] as f32, p[2] as f32]);
+        out.intensity.push(intensity.clamp(0.0, 65535.0) as u16);
+        out.time.push(drive.t0 + tau + dt);
+        out.class.push(class);
+    }
+    out
+}
