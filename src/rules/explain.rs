@@ -1,0 +1,181 @@
+//! `rules explain`: for one feature vector, every class's predicate term by term — the value,
+//! pass or fail, the margin — the winner and why, and the class that came closest to winning.
+use super::RuleSet;
+use super::compile::tree_terms;
+use super::eval::confidence_from_margin;
+use super::units::{fmt_num, fmt_quantity};
+use crate::features::FeatureVector;
+use serde::Serialize;
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct TermExplain {
+    /// The comparison as written in the rule file.
+    pub text: String,
+    /// The quantity tested (`width`, `length / width`).
+    pub quantity: String,
+    /// Its value in base units (None = unknown).
+    pub value: Option<f64>,
+    pub pass: bool,
+    /// Signed normalised margin (None = unknown value).
+    pub margin: Option<f64>,
+    /// `file:line:col` of the term.
+    pub at: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ClassExplain {
+    pub class: String,
+    pub rule_id: String,
+    pub matched: bool,
+    /// Predicate margin (and → min, or → max, not → −).
+    pub margin: Option<f64>,
+    pub confidence: f64,
+    pub terms: Vec<TermExplain>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Explanation {
+    pub standard: String,
+    pub classes: Vec<ClassExplain>,
+    pub winner: Option<String>,
+    pub reason: String,
+    /// The non-winning class with the largest margin.
+    pub closest_loser: Option<String>,
+}
+
+fn finite(v: f64) -> Option<f64> {
+    if v.is_finite() {
+        Some(v)
+    } else if v == f64::MAX || v == f64::INFINITY {
+        Some(f64::MAX)
+    } else {
+        None
+    }
+}
+
+/// Explains how `rules` classifies `f`.
+pub fn explain(rules: &RuleSet, f: &FeatureVector) -> Explanation {
+    let c = rules.compiled();
+    let map = rules.sources();
+    let mut classes = Vec::new();
+    for (k, info) in c.classes.iter().zip(rules.classes()) {
+        let mut terms = Vec::new();
+        for t in tree_terms(&k.pred.tree) {
+            let (term, m) = (&c.terms[t as usize], &c.meta[t as usize]);
+            let v = term.value(&c.code, &f.values);
+            let (line, col) = map.line_col(m.span.file, m.span.start);
+            terms.push(TermExplain {
+                text: m.text.clone(),
+                quantity: m.key.clone(),
+                value: if v.is_nan() { None } else { Some(v) },
+                pass: term.holds(v),
+                margin: finite(term.margin(v)),
+                at: format!("{}:{line}:{col}", map.name(m.span.file)),
+            });
+        }
+        let matched = k.pred.pred.holds(&c.terms, &c.code, &f.values);
+        let margin = k.pred.pred.margin(&c.terms, &c.code, &f.values);
+        classes.push(ClassExplain {
+            class: info.name.clone(),
+            rule_id: info.rule_id.clone(),
+            matched,
+            margin: finite(margin),
+            confidence: if matched {
+                confidence_from_margin(margin, k.steepness)
+            } else {
+                0.0
+            },
+            terms,
+        });
+    }
+    let winner = classes.iter().position(|x| x.matched);
+    let closest = classes
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| Some(*i) != winner)
+        .max_by(|a, b| {
+            a.1.margin
+                .unwrap_or(f64::NEG_INFINITY)
+                .total_cmp(&b.1.margin.unwrap_or(f64::NEG_INFINITY))
+                .then(b.0.cmp(&a.0))
+        })
+        .map(|(_, x)| x.class.clone());
+    let reason = match winner {
+        Some(w) => {
+            let also: Vec<&str> = classes[w + 1..]
+                .iter()
+                .filter(|x| x.matched)
+                .map(|x| x.class.as_str())
+                .collect();
+            let mut r = format!(
+                "`{}` is the first class in evaluation order whose predicate holds (margin {}, confidence {})",
+                classes[w].class,
+                classes[w]
+                    .margin
+                    .map(fmt_num)
+                    .unwrap_or_else(|| "unknown".into()),
+                fmt_num(classes[w].confidence)
+            );
+            if !also.is_empty() {
+                r.push_str(&format!(
+                    "; also matched but tried later: {}",
+                    also.join(", ")
+                ));
+            }
+            r
+        }
+        None => "no class's predicate holds".to_string(),
+    };
+    Explanation {
+        standard: rules.standard().id.clone(),
+        classes,
+        winner: winner.map(|w| rules.classes()[w].name.clone()),
+        reason,
+        closest_loser: closest,
+    }
+}
+
+impl Explanation {
+    /// Human-readable report.
+    pub fn render(&self, rules: &RuleSet) -> String {
+        let c = rules.compiled();
+        let mut s = String::new();
+        for (x, k) in self.classes.iter().zip(&c.classes) {
+            s.push_str(&format!(
+                "{} {} ({}): {}{}\n",
+                if x.matched { "✔" } else { "✘" },
+                x.class,
+                x.rule_id,
+                if x.matched { "matches" } else { "fails" },
+                x.margin
+                    .map(|m| format!(", margin {}", fmt_num(m)))
+                    .unwrap_or_default()
+            ));
+            for (t, ti) in x.terms.iter().zip(tree_terms(&k.pred.tree)) {
+                let dims = c.meta[ti as usize].dims;
+                s.push_str(&format!(
+                    "    {} {:<48} {} = {}{}  [{}]\n",
+                    if t.pass { "pass" } else { "FAIL" },
+                    t.text,
+                    t.quantity,
+                    t.value
+                        .map(|v| fmt_quantity(v, dims))
+                        .unwrap_or_else(|| "unknown".into()),
+                    t.margin
+                        .map(|m| format!(", margin {}", fmt_num(m)))
+                        .unwrap_or_default(),
+                    t.at
+                ));
+            }
+        }
+        s.push_str(&format!(
+            "winner: {}\n",
+            self.winner.as_deref().unwrap_or("none")
+        ));
+        s.push_str(&format!("why: {}\n", self.reason));
+        if let Some(l) = &self.closest_loser {
+            s.push_str(&format!("closest loser: {l}\n"));
+        }
+        s
+    }
+}
