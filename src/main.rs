@@ -1,9 +1,8 @@
-//! The `roadcode` command line: a thin client of the library.
-fn main() {
-    std::process::exit(roadcode_cli());
-}
+//! The `roadcode` command line: a thin client of the library. Every command prints its result
+//! on stdout (text, or JSON with `--format json`), logs on stderr, and exits 0 on success,
+//! 1 on findings (e.g. an evaluation below `--min-f1`), 2 on error.
+mod cli;
 
-fn roadcode_cli() -> i32 {
-    eprintln!("roadcode: command line not wired yet");
-    2
+fn main() {
+    std::process::exit(cli::main());
 }

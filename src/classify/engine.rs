@@ -22,3 +22,23 @@ pub trait RuleEngine: Sync {
     /// Derived attributes (e.g. `style`, `color`) of a piece of `class`.
     fn attributes(&self, class: usize, f: &FeatureVector) -> Vec<(String, String)>;
 }
+
+/// The compiled rule language is the engine the pipeline uses.
+impl RuleEngine for crate::rules::RuleSet {
+    fn standard(&self) -> String {
+        crate::rules::RuleSet::standard(self).id.clone()
+    }
+    fn class_count(&self) -> usize {
+        self.classes().len()
+    }
+    fn class_meta(&self, class: usize) -> ClassMeta {
+        let c = &self.classes()[class];
+        ClassMeta { name: c.name.clone(), output: c.output, layer: c.layer.clone(), rule_id: c.rule_id.clone() }
+    }
+    fn decide(&self, f: &FeatureVector) -> Option<(usize, f64)> {
+        self.classify(f).map(|d| (d.class, d.confidence))
+    }
+    fn attributes(&self, class: usize, f: &FeatureVector) -> Vec<(String, String)> {
+        self.derive(class, f)
+    }
+}

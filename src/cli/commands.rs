@@ -1,0 +1,326 @@
+//! One function per subcommand; each returns the exit code (0 ok, 1 findings) or an error (2).
+use super::{Cli, Command, DemoArgs, EvalArgs, Format, InfoArgs, RulesCommand, RunArgs, SceneArgs, StepArgs};
+use roadcode::error::{Error, Result};
+use roadcode::model::{Crs, TrackIndex, Trajectory};
+use roadcode::pipeline::{self, Profile, RulesIdentity, RunRequest};
+use roadcode::rules::RuleSet;
+use roadcode::steps::{self, options::parse_set, StepInput};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+
+pub fn dispatch(cli: Cli) -> Result<i32> {
+    let quiet = cli.quiet;
+    match cli.command {
+        Command::Demo(a) => demo(a, quiet),
+        Command::Run(a) => run(a, quiet),
+        Command::Step(a) => step(a),
+        Command::Steps(a) => list_steps(a.format),
+        Command::Features(a) => list_features(a.format),
+        Command::Scene(a) => scene(a),
+        Command::Eval(a) => eval(a),
+        Command::Info(a) => info(a),
+        Command::Rules(r) => rules(r),
+    }
+}
+
+fn print_json<T: serde::Serialize>(v: &T) {
+    println!("{}", serde_json::to_string_pretty(v).expect("serialisable"));
+}
+
+fn load_rules(path: &Path) -> Result<(RuleSet, RulesIdentity)> {
+    let rules = RuleSet::load(path)?;
+    let st = rules.standard();
+    let identity = RulesIdentity { path: path.to_path_buf(), id: st.id.clone(), version: st.version.clone(), hash: rules.source_hash().to_string() };
+    Ok((rules, identity))
+}
+
+fn build_request(a: &RunArgs, quiet: bool) -> Result<(RunRequest, PathBuf)> {
+    let mut profile = Profile::load(&a.profile)?;
+    for s in &a.set {
+        let (k, v) = parse_set(s)?;
+        profile.set(&k, v)?;
+    }
+    let rules = a.rules.clone().or_else(|| profile.rules.clone()).ok_or_else(|| {
+        Error::usage(format!("no rule file: pass --rules or name one in {} [profile] rules", a.profile.display()))
+    })?;
+    let crs_flag = a.crs.as_deref().map(Crs::parse_flag).transpose().map_err(|m| Error::option("--crs", "crs", m))?;
+    let cache_dir = if a.no_cache { None } else { Some(a.cache.clone().unwrap_or_else(|| a.out.join("cache"))) };
+    let req = RunRequest {
+        cloud: a.cloud.clone(),
+        trajectory: a.trajectory.clone(),
+        out: a.out.clone(),
+        profile,
+        crs_flag,
+        assign_crs: a.assign_crs,
+        cache_dir,
+        show_progress: !quiet && std::io::stderr().is_terminal(),
+    };
+    Ok((req, rules))
+}
+
+fn run(a: RunArgs, quiet: bool) -> Result<i32> {
+    let (req, rules_path) = build_request(&a, quiet)?;
+    let (rules, identity) = load_rules(&rules_path)?;
+    if a.dry_run {
+        let plan = pipeline::plan(&req)?;
+        match a.format {
+            Format::Json => print_json(&serde_json::json!({ "plan": plan, "rules": { "path": identity.path, "id": identity.id, "version": identity.version, "hash": identity.hash, "classes": rules.classes().len() } })),
+            Format::Text => {
+                println!("cloud      {} (LAS {}, format {}, {} points)", req.cloud.display(), plan.cloud.version, plan.cloud.point_format, plan.cloud.points);
+                println!("crs        {}", plan.crs.clone().unwrap_or_else(|| "none".into()));
+                println!("trajectory {} ({} samples, {:.1} m)", req.trajectory.display(), plan.trajectory_samples, plan.trajectory_length_m);
+                println!("rules      {} {} {} ({} classes)", identity.path.display(), identity.id, identity.version, rules.classes().len());
+                println!("tiles      {}", plan.tiles.len());
+                println!("chain      {}", plan.chain.join(" → "));
+                for (stage, opts) in &plan.stages {
+                    let o: Vec<String> = opts.values.iter().map(|(k, v)| format!("{k}={v}")).collect();
+                    println!("  {stage:<10} {}", o.join(" "));
+                }
+                println!("outputs    {}", plan.outputs.join(", "));
+            }
+        }
+        for w in &plan.warnings {
+            eprintln!("roadcode: warning: {w}");
+        }
+        return Ok(0);
+    }
+    let outcome = pipeline::run(&req, &rules, &identity)?;
+    let r = &outcome.report;
+    if !quiet {
+        for w in &r.warnings {
+            eprintln!("roadcode: warning: {w}");
+        }
+    }
+    match a.format {
+        Format::Json => print_json(r),
+        Format::Text => {
+            println!("{} points in {:.2} s ({:.2} M points/s), {} tiles", r.cloud.points, r.seconds, r.points_per_second / 1e6, r.tiles);
+            for s in &r.stages {
+                let cache = if s.cache_hits + s.cache_misses > 0 { format!("  cache {} hit / {} miss", s.cache_hits, s.cache_misses) } else { String::new() };
+                println!("  {:<16} {:>8.3} s  {:>10} → {:<10}{cache}", s.name, s.seconds, s.points_in, s.points_out);
+            }
+            let counts: Vec<String> = r.counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+            println!("features: {} ({})", r.features, counts.join(", "));
+            println!("outputs in {}", req.out.display());
+        }
+    }
+    Ok(0)
+}
+
+fn demo(a: DemoArgs, quiet: bool) -> Result<i32> {
+    let scene_dir = a.out.join("scene");
+    let run_dir = a.out.join("run");
+    if !quiet {
+        eprintln!("roadcode demo: writing the `{}` sample survey (seed {}) to {}", a.preset, a.seed, scene_dir.display());
+    }
+    let summary = roadcode::scene::generate(&a.preset, a.seed, &roadcode::scene::SceneOptions::default(), &scene_dir)?;
+    if !quiet {
+        eprintln!("roadcode demo: {} points, {} truth features, {:.0} m; running {}", summary.points, summary.truth_features, summary.length_m, a.profile.display());
+    }
+    let args = RunArgs {
+        cloud: scene_dir.join("cloud.laz"),
+        trajectory: scene_dir.join("trajectory.csv"),
+        out: run_dir.clone(),
+        profile: a.profile.clone(),
+        rules: None,
+        crs: None,
+        assign_crs: false,
+        cache: None,
+        no_cache: false,
+        set: vec![],
+        dry_run: false,
+        format: Format::Text,
+    };
+    let (req, rules_path) = build_request(&args, quiet)?;
+    let (rules, identity) = load_rules(&rules_path)?;
+    let outcome = pipeline::run(&req, &rules, &identity)?;
+    let report = roadcode::eval::evaluate_files(&scene_dir.join("truth.geojson"), &run_dir.join("features.geojson"), &roadcode::eval::EvalOptions::default())?;
+    match a.format {
+        Format::Json => print_json(&serde_json::json!({ "run": outcome.report, "eval": report })),
+        Format::Text => {
+            println!(
+                "roadcode demo — preset `{}`: {} points in {:.2} s ({:.2} M points/s), {} features",
+                a.preset,
+                outcome.report.cloud.points,
+                outcome.report.seconds,
+                outcome.report.points_per_second / 1e6,
+                outcome.report.features
+            );
+            println!("{}", report.to_table());
+            println!("outputs in {}", run_dir.display());
+        }
+    }
+    Ok(0)
+}
+
+fn step(a: StepArgs) -> Result<i32> {
+    let stage = steps::find(&a.name)?;
+    let info = stage.info();
+    let mut opts = steps::Options::defaults(info.name, info.options);
+    for s in &a.set {
+        let (k, v) = parse_set(s)?;
+        opts.set(info.options, &k, v, &format!("--set {s}"))?;
+    }
+    let cloud = roadcode::io::read_cloud(&a.input)?;
+    if cloud.is_empty() {
+        return Err(Error::input(&a.input, "points", "the cloud has no points"));
+    }
+    let traj = a.trajectory.as_deref().map(Trajectory::load_csv).transpose()?;
+    let track = traj.as_ref().map(|t| TrackIndex::new(t, cloud.origin, 100.0));
+    let n = cloud.len();
+    let t = std::time::Instant::now();
+    let (out, report) = stage.run(StepInput { cloud, track: track.as_ref() }, &opts)?;
+    let seconds = t.elapsed().as_secs_f64();
+    roadcode::io::write_cloud(&a.output, &out)?;
+    match a.format {
+        Format::Json => print_json(&serde_json::json!({ "stage": info.name, "options": opts, "seconds": seconds, "report": report })),
+        Format::Text => {
+            println!("{}: {} → {} points in {:.3} s", info.name, n, report.points_out, seconds);
+            for (k, v) in &report.figures {
+                println!("  {k} = {v}");
+            }
+        }
+    }
+    Ok(0)
+}
+
+fn list_steps(format: Format) -> Result<i32> {
+    let all = steps::registry();
+    let infos: Vec<&steps::StepInfo> = all.iter().map(|s| s.info()).collect();
+    match format {
+        Format::Json => print_json(&infos),
+        Format::Text => {
+            for i in infos {
+                println!("{} — {}\n  ({})", i.name, i.summary, i.reference);
+                for o in i.options {
+                    let unit = if o.unit.is_empty() { String::new() } else { format!(" {}", o.unit) };
+                    println!("  {:<18} {:?}, default {}{unit}, range {}..{}: {}", o.name, o.kind, o.default, o.min, o.max, o.doc);
+                }
+            }
+        }
+    }
+    Ok(0)
+}
+
+fn list_features(format: Format) -> Result<i32> {
+    use roadcode::features::FEATURES;
+    match format {
+        Format::Json => print_json(&FEATURES),
+        Format::Text => {
+            for f in FEATURES {
+                println!("{:<18} {:<10} {:?}: {}", f.name, format!("{:?}", f.dim).to_lowercase(), f.scope, f.doc);
+            }
+        }
+    }
+    Ok(0)
+}
+
+fn scene(a: SceneArgs) -> Result<i32> {
+    if a.list {
+        for p in roadcode::scene::presets() {
+            println!("{:<10} {}", p.name, p.summary);
+        }
+        return Ok(0);
+    }
+    let (preset, out) = (a.preset.unwrap(), a.out.unwrap());
+    let opts = roadcode::scene::SceneOptions { density_scale: a.density_scale, length_m: a.length };
+    let s = roadcode::scene::generate(&preset, a.seed, &opts, &out)?;
+    match a.format {
+        Format::Json => print_json(&s),
+        Format::Text => println!("{preset} (seed {}): {} points, {} truth features, {:.0} m → {}", a.seed, s.points, s.truth_features, s.length_m, out.display()),
+    }
+    Ok(0)
+}
+
+fn eval(a: EvalArgs) -> Result<i32> {
+    let mut opts = roadcode::eval::EvalOptions::default();
+    for s in &a.set {
+        let (k, v) = s.split_once('=').ok_or_else(|| Error::usage(format!("--set `{s}`: expected key=value")))?;
+        opts.set(k.trim(), v.trim())?;
+    }
+    let truths: Vec<&Path> = a.truth.iter().map(|p| p.as_path()).collect();
+    let report = roadcode::eval::evaluate_truth_files(&truths, &a.pred, &opts)?;
+    let mut failures = Vec::new();
+    if let Some(min) = a.min_f1 {
+        failures.extend(report.min_f1_failures(&["stop_line", "crosswalk_line", "guiding_line", "arrow"], min));
+    }
+    if let Some(min) = a.min_coverage {
+        failures.extend(report.lane_failures(min, f64::INFINITY, 0.0));
+    }
+    match a.format {
+        Format::Json => println!("{}", report.to_json()),
+        Format::Text => println!("{}", report.to_table()),
+    }
+    for f in &failures {
+        eprintln!("roadcode: eval: {f}");
+    }
+    Ok(if failures.is_empty() { 0 } else { 1 })
+}
+
+fn info(a: InfoArgs) -> Result<i32> {
+    let i = roadcode::io::las::info(&a.file)?;
+    match a.format {
+        Format::Json => print_json(&i),
+        Format::Text => {
+            println!("{}: LAS {} point format {}{}", a.file.display(), i.version, i.point_format, if i.compressed { " (LAZ)" } else { "" });
+            println!("points {}", i.points);
+            println!("min    {:.3} {:.3} {:.3}", i.min[0], i.min[1], i.min[2]);
+            println!("max    {:.3} {:.3} {:.3}", i.max[0], i.max[1], i.max[2]);
+            println!("crs    {}", i.crs.as_ref().map(|c| c.name()).unwrap_or_else(|| "none".into()));
+            println!("time   {}", if i.has_time { "GPS time" } else { "none" });
+        }
+    }
+    Ok(0)
+}
+
+fn rules(cmd: RulesCommand) -> Result<i32> {
+    match cmd {
+        RulesCommand::Check { files, format } => {
+            if files.is_empty() {
+                return Err(Error::usage("rules check: name at least one rule file"));
+            }
+            let mut errors = 0;
+            let mut json = Vec::new();
+            for f in &files {
+                let report = roadcode::rules::check::check_file(f)?;
+                errors += report.errors();
+                match format {
+                    Format::Json => json.push(report.to_json()),
+                    Format::Text => print!("{}", report.render()),
+                }
+            }
+            if format == Format::Json {
+                print_json(&json);
+            }
+            if errors > 0 {
+                return Err(Error::Rules { summary: format!("{errors} error(s) in the rule files"), rendered: String::new() });
+            }
+            Ok(0)
+        }
+        RulesCommand::Explain { file, features, format } => {
+            let rules = RuleSet::load(&file)?;
+            let f = roadcode::features::FeatureVector::parse_assignments(&features).map_err(|m| Error::option("--features", "features", m))?;
+            let e = roadcode::rules::explain(&rules, &f);
+            match format {
+                Format::Json => print_json(&e),
+                Format::Text => print!("{}", e.render(&rules)),
+            }
+            Ok(0)
+        }
+        RulesCommand::Doc { file, out } => {
+            let rules = RuleSet::load(&file)?;
+            let md = roadcode::rules::render_doc(&rules);
+            let out = out.unwrap_or_else(|| PathBuf::from("docs/standards").join(format!("{}.md", file.file_stem().unwrap_or_default().to_string_lossy())));
+            if out.as_os_str() == "-" {
+                print!("{md}");
+            } else {
+                if let Some(d) = out.parent() {
+                    std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
+                }
+                roadcode::util::write_atomic(&out, md.as_bytes())?;
+                eprintln!("roadcode: wrote {}", out.display());
+            }
+            Ok(0)
+        }
+    }
+}

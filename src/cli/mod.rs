@@ -1,0 +1,235 @@
+//! Argument parsing and dispatch for the `roadcode` binary.
+mod commands;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use std::path::PathBuf;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "roadcode",
+    version,
+    about = "Mobile-mapping survey data to HD-map road markings, classified by national standards written as rule files",
+    long_about = "roadcode reads a georeferenced LAS/LAZ point cloud and the vehicle trajectory, runs a configurable \
+pipeline (ground filter, corridor, voxel, outliers, kerb, intensity split, clustering, features), classifies every \
+cluster with a national standard written as a rule file, and writes GeoJSON, shapefiles, classified LAS/LAZ, PCD and a \
+report.\n\nExit codes: 0 ok, 1 findings (e.g. `eval --min-f1` not met), 2 error.",
+    after_help = "Start with `roadcode demo`, then `roadcode run --help`."
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+    /// Only errors on stderr.
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum Format {
+    Text,
+    Json,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Generate a sample survey, run the Taiwan profile on it and print the evaluation table.
+    Demo(DemoArgs),
+    /// Run the whole pipeline on a survey.
+    Run(RunArgs),
+    /// Run one stage alone: LAS/LAZ/PCD in, LAS/LAZ/PCD out.
+    Step(StepArgs),
+    /// List the stages with their options, units and defaults.
+    Steps(FormatArgs),
+    /// List the cluster features rules can use.
+    Features(FormatArgs),
+    /// Write a deterministic synthetic mobile-mapping survey (cloud.laz, trajectory.csv, truth).
+    Scene(SceneArgs),
+    /// Score predicted features against truth (precision, recall, F1, lane coverage, RMSE).
+    Eval(EvalArgs),
+    /// Show a LAS/LAZ header: version, format, points, bounds, CRS.
+    Info(InfoArgs),
+    /// Rule files: check, explain, doc.
+    #[command(subcommand)]
+    Rules(RulesCommand),
+}
+
+#[derive(Args, Debug)]
+pub struct FormatArgs {
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Args, Debug)]
+pub struct DemoArgs {
+    /// Sample scene preset (see `roadcode scene --list`).
+    #[arg(long, default_value = "junction")]
+    pub preset: String,
+    /// Scene seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder (scene in OUT/scene, run in OUT/run).
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Processing profile.
+    #[arg(long, default_value = "profiles/tw-default.toml")]
+    pub profile: PathBuf,
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Input point cloud (.las or .laz).
+    #[arg(long)]
+    pub cloud: PathBuf,
+    /// Trajectory CSV with a header: time,x,y,z,heading[,roll,pitch] (heading: degrees clockwise from grid north).
+    #[arg(long)]
+    pub trajectory: PathBuf,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Processing profile (TOML).
+    #[arg(long, default_value = "profiles/tw-default.toml")]
+    pub profile: PathBuf,
+    /// Rule file (default: the one the profile names).
+    #[arg(long)]
+    pub rules: Option<PathBuf>,
+    /// CRS of cloud and trajectory, EPSG:NNNN. Used when the file has none; an error when the file declares another.
+    #[arg(long)]
+    pub crs: Option<String>,
+    /// Let --crs override the CRS the file declares.
+    #[arg(long, requires = "crs")]
+    pub assign_crs: bool,
+    /// Stage cache folder (default: OUT/cache).
+    #[arg(long)]
+    pub cache: Option<PathBuf>,
+    /// Do not read or write the stage cache.
+    #[arg(long, conflicts_with = "cache")]
+    pub no_cache: bool,
+    /// Override a profile option: stage.key=value (repeatable), e.g. voxel.edge=0.04.
+    #[arg(long = "set", value_name = "STAGE.KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Validate inputs, profile, rules and CRS and print the plan, without processing.
+    #[arg(long)]
+    pub dry_run: bool,
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Args, Debug)]
+pub struct StepArgs {
+    /// Stage name (see `roadcode steps`).
+    pub name: String,
+    /// Input cloud (.las, .laz, .pcd).
+    #[arg(short, long)]
+    pub input: PathBuf,
+    /// Output cloud (.las, .laz, .pcd).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Stage option key=value (repeatable).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Trajectory CSV, for stages that need it (corridor, kerb, intensity bands).
+    #[arg(long)]
+    pub trajectory: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Args, Debug)]
+pub struct SceneArgs {
+    /// Preset name.
+    #[arg(long, required_unless_present = "list")]
+    pub preset: Option<String>,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder.
+    #[arg(long, required_unless_present = "list")]
+    pub out: Option<PathBuf>,
+    /// Multiply the scanner line rate (point count).
+    #[arg(long, default_value_t = 1.0)]
+    pub density_scale: f64,
+    /// Highway length in metres.
+    #[arg(long)]
+    pub length: Option<f64>,
+    /// List the presets.
+    #[arg(long)]
+    pub list: bool,
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Truth GeoJSON (repeatable: e.g. lines and crosswalk areas of a map).
+    #[arg(long, required = true)]
+    pub truth: Vec<PathBuf>,
+    /// Predicted features.geojson.
+    #[arg(long)]
+    pub pred: PathBuf,
+    /// Exit 1 when a class's F1 is below this (stop, crosswalk, guiding line, arrow).
+    #[arg(long)]
+    pub min_f1: Option<f64>,
+    /// Exit 1 when lane-line length coverage is below this.
+    #[arg(long)]
+    pub min_coverage: Option<f64>,
+    /// Evaluation option key=value (repeatable): match_iou, lane_tolerance_m, crosswalk_areas, region, ...
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Args, Debug)]
+pub struct InfoArgs {
+    pub file: PathBuf,
+    #[arg(long, value_enum, default_value_t = Format::Text)]
+    pub format: Format,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum RulesCommand {
+    /// Compile rule files and analyse them (never-matching, shadowed, overlapping classes, gaps, physical ranges).
+    Check {
+        files: Vec<PathBuf>,
+        #[arg(long, value_enum, default_value_t = Format::Text)]
+        format: Format,
+    },
+    /// Explain the classification of one feature vector: every term, value, pass/fail, margin.
+    Explain {
+        file: PathBuf,
+        /// Feature values, name=value,... (base units: m, m², deg).
+        #[arg(long)]
+        features: String,
+        #[arg(long, value_enum, default_value_t = Format::Text)]
+        format: Format,
+    },
+    /// Render a Markdown summary of a rule file (into docs/standards/ by default).
+    Doc {
+        file: PathBuf,
+        /// Output file (default: docs/standards/<file stem>.md; `-` for stdout).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+pub fn main() -> i32 {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return code;
+        }
+    };
+    match commands::dispatch(cli) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("roadcode: error: {e}");
+            if let roadcode::Error::Rules { rendered, .. } = &e {
+                eprintln!("{rendered}");
+            }
+            e.exit_code()
+        }
+    }
+}
