@@ -10,11 +10,7 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 pub enum Error {
     /// A malformed or unusable input file: `path`, and where in it (`place`: a line, a field, a record).
     #[error("{}: {place}: {message}", path.display())]
-    Input {
-        path: PathBuf,
-        place: String,
-        message: String,
-    },
+    Input { path: PathBuf, place: String, message: String },
     /// An operating-system error while reading or writing `path`.
     #[error("{}: {source}", path.display())]
     Io {
@@ -24,11 +20,7 @@ pub enum Error {
     },
     /// A bad option: `context` names the profile/stage/flag, `key` the option.
     #[error("{context}: option `{key}`: {message}")]
-    Option {
-        context: String,
-        key: String,
-        message: String,
-    },
+    Option { context: String, key: String, message: String },
     /// A rule file that does not compile; `rendered` holds the full diagnostics.
     #[error("{summary}")]
     Rules { summary: String, rendered: String },
@@ -38,33 +30,14 @@ pub enum Error {
 }
 
 impl Error {
-    pub fn input(
-        path: impl AsRef<Path>,
-        place: impl Into<String>,
-        message: impl Into<String>,
-    ) -> Self {
-        Error::Input {
-            path: path.as_ref().to_path_buf(),
-            place: place.into(),
-            message: message.into(),
-        }
+    pub fn input(path: impl AsRef<Path>, place: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Input { path: path.as_ref().to_path_buf(), place: place.into(), message: message.into() }
     }
     pub fn io(path: impl AsRef<Path>, source: std::io::Error) -> Self {
-        Error::Io {
-            path: path.as_ref().to_path_buf(),
-            source,
-        }
+        Error::Io { path: path.as_ref().to_path_buf(), source }
     }
-    pub fn option(
-        context: impl Into<String>,
-        key: impl Into<String>,
-        message: impl Into<String>,
-    ) -> Self {
-        Error::Option {
-            context: context.into(),
-            key: key.into(),
-            message: message.into(),
-        }
+    pub fn option(context: impl Into<String>, key: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Option { context: context.into(), key: key.into(), message: message.into() }
     }
     pub fn usage(message: impl Into<String>) -> Self {
         Error::Usage(message.into())

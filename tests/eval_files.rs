@@ -1,8 +1,6 @@
 //! `roadcode::eval` on files: GeoJSON reading, errors that name the file and the place, CRS
 //! checks, and the real Argoverse 2 map (read from `../shared/data`, never copied into the repo).
-use roadcode::eval::{
-    EvalOptions, EvalReport, Role, evaluate_files, evaluate_truth_files, read_collection,
-};
+use roadcode::eval::{EvalOptions, EvalReport, Role, evaluate_files, evaluate_truth_files, read_collection};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 
@@ -57,24 +55,14 @@ fn files_evaluate_and_serialise() {
     let truth = write(
         dir.path(),
         "truth.geojson",
-        &collection(
-            Some("EPSG:3826"),
-            vec![
-                stop_line("a", 10.0),
-                stop_line("b", 20.0),
-                lane("l", "solid", 5.0),
-            ],
-        ),
+        &collection(Some("EPSG:3826"), vec![stop_line("a", 10.0), stop_line("b", 20.0), lane("l", "solid", 5.0)]),
     );
     let pred = write(
         dir.path(),
         "features.geojson",
         &collection(
             Some("urn:ogc:def:crs:EPSG::3826"),
-            vec![
-                predicted(stop_line("p1", 10.02)),
-                predicted(lane("q", "solid", 5.02)),
-            ],
+            vec![predicted(stop_line("p1", 10.02)), predicted(lane("q", "solid", 5.02))],
         ),
     );
     let r = evaluate_files(&truth, &pred, &EvalOptions::default()).unwrap();
@@ -92,46 +80,24 @@ fn files_evaluate_and_serialise() {
 #[test]
 fn crs_mismatch_is_an_error_naming_both() {
     let dir = tempfile::tempdir().unwrap();
-    let truth = write(
-        dir.path(),
-        "truth.geojson",
-        &collection(Some("EPSG:3826"), vec![stop_line("a", 10.0)]),
-    );
-    let pred = write(
-        dir.path(),
-        "features.geojson",
-        &collection(Some("EPSG:3825"), vec![predicted(stop_line("p", 10.0))]),
-    );
+    let truth = write(dir.path(), "truth.geojson", &collection(Some("EPSG:3826"), vec![stop_line("a", 10.0)]));
+    let pred =
+        write(dir.path(), "features.geojson", &collection(Some("EPSG:3825"), vec![predicted(stop_line("p", 10.0))]));
     let e = err_text(evaluate_files(&truth, &pred, &EvalOptions::default()));
     assert!(
-        e.contains("features.geojson")
-            && e.contains("crs")
-            && e.contains("EPSG:3825")
-            && e.contains("EPSG:3826"),
+        e.contains("features.geojson") && e.contains("crs") && e.contains("EPSG:3825") && e.contains("EPSG:3826"),
         "{e}"
     );
     // Only one side declaring a CRS is accepted, with a note.
-    let bare = write(
-        dir.path(),
-        "bare.geojson",
-        &collection(None, vec![predicted(stop_line("p", 10.0))]),
-    );
+    let bare = write(dir.path(), "bare.geojson", &collection(None, vec![predicted(stop_line("p", 10.0))]));
     let r = evaluate_files(&truth, &bare, &EvalOptions::default()).unwrap();
-    assert!(
-        r.notes.iter().any(|n| n.contains("no crs declared")),
-        "{:?}",
-        r.notes
-    );
+    assert!(r.notes.iter().any(|n| n.contains("no crs declared")), "{:?}", r.notes);
 }
 
 #[test]
 fn malformed_features_name_their_index_and_field() {
     let dir = tempfile::tempdir().unwrap();
-    let truth = write(
-        dir.path(),
-        "truth.geojson",
-        &collection(None, vec![stop_line("a", 10.0)]),
-    );
+    let truth = write(dir.path(), "truth.geojson", &collection(None, vec![stop_line("a", 10.0)]));
     let cases: Vec<(Value, &str)> = vec![
         (
             json!({"type": "Feature", "properties": {"class": "stop_line"}, "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [1, "x"], [1, 1], [0, 0]]]}}),
@@ -157,72 +123,38 @@ fn malformed_features_name_their_index_and_field() {
             json!({"type": "Feature", "properties": {"class": "arrow", "width": "wide"}, "geometry": {"type": "Polygon", "coordinates": [[[0, 0], [1, 0], [1, 1]]]}}),
             "`width`",
         ),
-        (
-            json!({"type": "Feature", "properties": {"class": "arrow"}}),
-            "missing `geometry`",
-        ),
+        (json!({"type": "Feature", "properties": {"class": "arrow"}}), "missing `geometry`"),
     ];
     for (k, (bad, expect)) in cases.into_iter().enumerate() {
         let pred = write(
             dir.path(),
             &format!("bad{k}.geojson"),
-            &collection(
-                None,
-                vec![
-                    predicted(stop_line("ok0", 1.0)),
-                    predicted(stop_line("ok1", 3.0)),
-                    bad,
-                ],
-            ),
+            &collection(None, vec![predicted(stop_line("ok0", 1.0)), predicted(stop_line("ok1", 3.0)), bad]),
         );
         let e = err_text(evaluate_files(&truth, &pred, &EvalOptions::default()));
-        assert!(
-            e.contains(&format!("bad{k}.geojson")) && e.contains("feature 2"),
-            "case {k}: {e}"
-        );
+        assert!(e.contains(&format!("bad{k}.geojson")) && e.contains("feature 2"), "case {k}: {e}");
         assert!(e.contains(expect), "case {k}: expected `{expect}` in {e}");
     }
     // Not JSON at all: the line and column.
     let broken = dir.path().join("broken.geojson");
-    std::fs::write(
-        &broken,
-        "{\"type\": \"FeatureCollection\",\n \"features\": [ oops ]}",
-    )
-    .unwrap();
+    std::fs::write(&broken, "{\"type\": \"FeatureCollection\",\n \"features\": [ oops ]}").unwrap();
     let e = err_text(evaluate_files(&truth, &broken, &EvalOptions::default()));
     assert!(e.contains("broken.geojson") && e.contains("line 2"), "{e}");
     // Not a FeatureCollection.
     let single = write(dir.path(), "single.geojson", &stop_line("s", 0.0));
-    assert!(
-        err_text(evaluate_files(&truth, &single, &EvalOptions::default()))
-            .contains("FeatureCollection")
-    );
+    assert!(err_text(evaluate_files(&truth, &single, &EvalOptions::default())).contains("FeatureCollection"));
     // A missing file is an I/O error naming it.
-    let e = err_text(evaluate_files(
-        &truth,
-        &dir.path().join("nope.geojson"),
-        &EvalOptions::default(),
-    ));
+    let e = err_text(evaluate_files(&truth, &dir.path().join("nope.geojson"), &EvalOptions::default()));
     assert!(e.contains("nope.geojson"), "{e}");
 }
 
 #[test]
 fn bad_options_are_errors() {
     let dir = tempfile::tempdir().unwrap();
-    let truth = write(
-        dir.path(),
-        "truth.geojson",
-        &collection(None, vec![stop_line("a", 10.0)]),
-    );
-    let opts = EvalOptions {
-        match_iou: 0.0,
-        ..EvalOptions::default()
-    };
+    let truth = write(dir.path(), "truth.geojson", &collection(None, vec![stop_line("a", 10.0)]));
+    let opts = EvalOptions { match_iou: 0.0, ..EvalOptions::default() };
     assert!(err_text(evaluate_files(&truth, &truth, &opts)).contains("match_iou"));
-    let opts = EvalOptions {
-        region: Some([1.0, 0.0, 0.0, 1.0]),
-        ..EvalOptions::default()
-    };
+    let opts = EvalOptions { region: Some([1.0, 0.0, 0.0, 1.0]), ..EvalOptions::default() };
     assert!(err_text(evaluate_files(&truth, &truth, &opts)).contains("region"));
 }
 
@@ -234,11 +166,7 @@ fn multi_geometries_and_holes_are_read() {
         "coordinates": [[[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]], [[1, 1], [3, 1], [3, 3], [1, 3], [1, 1]]]}});
     let double = json!({"type": "Feature", "properties": {"class": "lane_line", "style": "double", "color": "yellow"},
         "geometry": {"type": "MultiLineString", "coordinates": [[[0, 10], [30, 10]], [[0, 10.3], [30, 10.3]]]}});
-    let path = write(
-        dir.path(),
-        "t.geojson",
-        &collection(None, vec![glyph.clone(), double]),
-    );
+    let path = write(dir.path(), "t.geojson", &collection(None, vec![glyph.clone(), double]));
     let c = read_collection(&path, Role::Truth, &EvalOptions::default()).unwrap();
     assert_eq!(c.features.len(), 2);
     let r = evaluate_files(&path, &path, &EvalOptions::default()).unwrap();
@@ -249,15 +177,8 @@ fn multi_geometries_and_holes_are_read() {
     let filled = json!({"type": "Feature", "properties": {"class": "text"}, "geometry": {"type": "Polygon",
         "coordinates": [[[0, 0], [4, 0], [4, 4], [0, 4], [0, 0]]]}});
     let t = write(dir.path(), "glyph.geojson", &collection(None, vec![glyph]));
-    let p = write(
-        dir.path(),
-        "filled.geojson",
-        &collection(None, vec![filled]),
-    );
-    let opts = EvalOptions {
-        compare_boxes: false,
-        ..EvalOptions::default()
-    };
+    let p = write(dir.path(), "filled.geojson", &collection(None, vec![filled]));
+    let opts = EvalOptions { compare_boxes: false, ..EvalOptions::default() };
     let r = evaluate_files(&t, &p, &opts).unwrap();
     let text = r.classes.iter().find(|c| c.class == "text").unwrap();
     assert!((text.mean_iou.unwrap() - 0.75).abs() < 1e-9);
@@ -274,27 +195,13 @@ fn argoverse_map_lines_read_as_truth() {
     assert_eq!(c.features.len(), 58);
     assert_eq!(c.crs.as_deref(), Some("AV2 city frame PIT (local metres)"));
     let count = |style: &str, color: &str| {
-        c.features
-            .iter()
-            .filter(|f| f.style.as_deref() == Some(style) && f.color.as_deref() == Some(color))
-            .count()
+        c.features.iter().filter(|f| f.style.as_deref() == Some(style) && f.color.as_deref() == Some(color)).count()
     };
     // The README's census: DASHED_WHITE 12, SOLID_WHITE 24, SOLID_YELLOW 22.
-    assert_eq!(
-        (
-            count("dashed", "white"),
-            count("solid", "white"),
-            count("solid", "yellow")
-        ),
-        (12, 24, 22)
-    );
+    assert_eq!((count("dashed", "white"), count("solid", "white"), count("solid", "yellow")), (12, 24, 22));
     // The map scored against itself: full coverage; total 2-D length as the README states (801.34 m).
     let r = evaluate_files(&lines, &lines, &EvalOptions::default()).unwrap();
-    assert!(
-        (r.lanes.truth_length_m - 801.34).abs() < 0.05,
-        "{}",
-        r.lanes.truth_length_m
-    );
+    assert!((r.lanes.truth_length_m - 801.34).abs() < 0.05, "{}", r.lanes.truth_length_m);
     assert_eq!(r.lanes.coverage, Some(1.0));
     assert_eq!(r.lanes.style_accuracy, Some(1.0));
 }
@@ -306,67 +213,35 @@ fn argoverse_mark_types_are_mapped_when_class_and_style_are_absent() {
         json!({"type": "Feature", "properties": {"lane_mark_type": t},
             "geometry": {"type": "LineString", "coordinates": [[0, 0], [10, 0]]}})
     };
-    let p = write(
-        dir.path(),
-        "m.geojson",
-        &collection(
-            None,
-            vec![f("DOUBLE_SOLID_YELLOW"), f("NONE"), f("DASHED_WHITE")],
-        ),
-    );
+    let p =
+        write(dir.path(), "m.geojson", &collection(None, vec![f("DOUBLE_SOLID_YELLOW"), f("NONE"), f("DASHED_WHITE")]));
     let c = read_collection(&p, Role::Truth, &EvalOptions::default()).unwrap();
     assert_eq!(c.skipped, 1);
     assert_eq!(c.features[0].style.as_deref(), Some("double"));
     assert_eq!(c.features[0].color.as_deref(), Some("yellow"));
     assert_eq!(c.features[1].style.as_deref(), Some("dashed"));
-    let bad = write(
-        dir.path(),
-        "bad.geojson",
-        &collection(None, vec![f("PURPLE_ZIGZAG")]),
-    );
-    let e = read_collection(&bad, Role::Truth, &EvalOptions::default())
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("feature 0") && e.contains("PURPLE_ZIGZAG"),
-        "{e}"
-    );
+    let bad = write(dir.path(), "bad.geojson", &collection(None, vec![f("PURPLE_ZIGZAG")]));
+    let e = read_collection(&bad, Role::Truth, &EvalOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("feature 0") && e.contains("PURPLE_ZIGZAG"), "{e}");
 }
 
 #[test]
 fn argoverse_crossings_need_the_area_option() {
     let lines = av2().join("painted_lines.geojson");
     let crossings = av2().join("crosswalks.geojson");
-    let e = err_text(evaluate_truth_files(
-        &[&lines, &crossings],
-        &lines,
-        &EvalOptions::default(),
-    ));
-    assert!(
-        e.contains("crosswalks.geojson") && e.contains("feature 0") && e.contains("crosswalk-area"),
-        "{e}"
-    );
+    let e = err_text(evaluate_truth_files(&[&lines, &crossings], &lines, &EvalOptions::default()));
+    assert!(e.contains("crosswalks.geojson") && e.contains("feature 0") && e.contains("crosswalk-area"), "{e}");
 
     // Predicted bars: a 0.4 m square at each crossing's centroid (inside), plus one far away.
-    let opts = EvalOptions {
-        crosswalk_areas: true,
-        ..EvalOptions::default()
-    };
-    let areas = read_collection(&crossings, Role::Truth, &opts)
-        .unwrap()
-        .features;
+    let opts = EvalOptions { crosswalk_areas: true, ..EvalOptions::default() };
+    let areas = read_collection(&crossings, Role::Truth, &opts).unwrap().features;
     assert_eq!(areas.len(), 11);
     let mut bars = Vec::new();
     for (k, a) in areas.iter().enumerate() {
-        let roadcode::eval::EvalGeometry::Polygons(p) = &a.geometry else {
-            panic!()
-        };
+        let roadcode::eval::EvalGeometry::Polygons(p) = &a.geometry else { panic!() };
         let ring = &p[0][0];
         let n = ring.len() as f64;
-        let (cx, cy) = (
-            ring.iter().map(|q| q[0]).sum::<f64>() / n,
-            ring.iter().map(|q| q[1]).sum::<f64>() / n,
-        );
+        let (cx, cy) = (ring.iter().map(|q| q[0]).sum::<f64>() / n, ring.iter().map(|q| q[1]).sum::<f64>() / n);
         // Skip the last crossing: it stays undetected.
         if k < 10 {
             bars.push(bar(cx, cy));
@@ -381,19 +256,12 @@ fn argoverse_crossings_need_the_area_option() {
     let pred = write(dir.path(), "features.geojson", &pred);
     let r = evaluate_truth_files(&[&lines, &crossings], &pred, &opts).unwrap();
     let a = r.crosswalk_areas.as_ref().unwrap();
-    assert_eq!(
-        (a.areas, a.areas_detected, a.bars, a.bars_inside),
-        (11, 10, 11, 10)
-    );
+    assert_eq!((a.areas, a.areas_detected, a.bars, a.bars_inside), (11, 10, 11, 10));
     assert!((a.recall.unwrap() - 10.0 / 11.0).abs() < 1e-12);
     assert!((a.precision.unwrap() - 10.0 / 11.0).abs() < 1e-12);
     // Bars are scored against areas, not as unmatched crosswalk_line predictions.
     assert!(r.classes.iter().all(|c| c.class != "crosswalk_line"));
-    let row = r
-        .classes
-        .iter()
-        .find(|c| c.class == "crosswalk_area")
-        .unwrap();
+    let row = r.classes.iter().find(|c| c.class == "crosswalk_area").unwrap();
     assert_eq!((row.tp, row.fp, row.fn_), (10, 1, 1));
     // One 22.01 m line predicted of the map's 801 m (plus ≤ 0.2 m of each line joining its
     // ends, within the tolerance), and on the wrong colour (SOLID_YELLOW).
@@ -404,8 +272,6 @@ fn argoverse_crossings_need_the_area_option() {
 }
 
 fn bar(cx: f64, cy: f64) -> Value {
-    predicted(
-        json!({"type": "Feature", "properties": {"class": "crosswalk_line"}, "geometry": {"type": "Polygon",
-        "coordinates": [[[cx - 0.2, cy - 0.2], [cx + 0.2, cy - 0.2], [cx + 0.2, cy + 0.2], [cx - 0.2, cy + 0.2], [cx - 0.2, cy - 0.2]]]}}),
-    )
+    predicted(json!({"type": "Feature", "properties": {"class": "crosswalk_line"}, "geometry": {"type": "Polygon",
+        "coordinates": [[[cx - 0.2, cy - 0.2], [cx + 0.2, cy - 0.2], [cx + 0.2, cy + 0.2], [cx - 0.2, cy + 0.2], [cx - 0.2, cy - 0.2]]]}}))
 }

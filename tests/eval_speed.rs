@@ -13,9 +13,7 @@ fn road(s: f64, offset: f64) -> [f64; 2] {
 
 fn lane(id: String, style: &str, offset: f64, s0: f64, s1: f64) -> EvalFeature {
     let n = ((s1 - s0) / 1.0).ceil().max(1.0) as usize;
-    let pts = (0..=n)
-        .map(|k| road(s0 + (s1 - s0) * k as f64 / n as f64, offset))
-        .collect();
+    let pts = (0..=n).map(|k| road(s0 + (s1 - s0) * k as f64 / n as f64, offset)).collect();
     EvalFeature {
         id,
         class: "lane_line".into(),
@@ -59,13 +57,7 @@ fn highway(km: usize, lateral: f64, solid_piece: f64) -> Vec<EvalFeature> {
     for k in 0..100 * km {
         let s = 10.0 * k as f64;
         for (j, off) in [-3.5, 3.5].iter().enumerate() {
-            f.push(lane(
-                format!("dash-{j}-{k}"),
-                "dashed",
-                off + lateral,
-                s,
-                s + 4.0,
-            ));
+            f.push(lane(format!("dash-{j}-{k}"), "dashed", off + lateral, s, s + 4.0));
         }
     }
     // Guiding chevrons, arrows and crosswalk bars: 1700 polygons.
@@ -90,25 +82,13 @@ fn one_kilometre_highway_is_fast_and_scored_as_built() {
     let start = Instant::now();
     let r = evaluate(&truth, &pred, &EvalOptions::default());
     let secs = start.elapsed().as_secs_f64();
-    eprintln!(
-        "evaluated {} truth / {} predicted features in {secs:.3} s",
-        truth.len(),
-        pred.len()
-    );
+    eprintln!("evaluated {} truth / {} predicted features in {secs:.3} s", truth.len(), pred.len());
     // Generous: the test profile is not a release build and the machine is shared.
     assert!(secs < 10.0, "{secs} s");
     let l = &r.lanes;
-    assert!(
-        (l.truth_length_m - 4800.0).abs() < 1.0,
-        "{}",
-        l.truth_length_m
-    );
+    assert!((l.truth_length_m - 4800.0).abs() < 1.0, "{}", l.truth_length_m);
     assert!(l.coverage.unwrap() > 0.999, "{:?}", l.coverage);
-    assert!(
-        (l.lateral_rmse_m.unwrap() - 0.02).abs() < 1e-3,
-        "{:?}",
-        l.lateral_rmse_m
-    );
+    assert!((l.lateral_rmse_m.unwrap() - 0.02).abs() < 1e-3, "{:?}", l.lateral_rmse_m);
     assert!(l.style_accuracy.unwrap() > 0.999);
     for class in ["guiding_line", "arrow", "crosswalk_line"] {
         let c = r.classes.iter().find(|c| c.class == class).unwrap();
@@ -126,17 +106,9 @@ fn ten_kilometres_scale_linearly() {
     let start = Instant::now();
     let r = evaluate(&truth, &pred, &EvalOptions::default());
     let secs = start.elapsed().as_secs_f64();
-    eprintln!(
-        "evaluated {} truth / {} predicted features in {secs:.3} s",
-        truth.len(),
-        pred.len()
-    );
+    eprintln!("evaluated {} truth / {} predicted features in {secs:.3} s", truth.len(), pred.len());
     assert!(secs < 60.0, "{secs} s");
-    assert!(
-        (r.lanes.truth_length_m - 48_000.0).abs() < 10.0,
-        "{}",
-        r.lanes.truth_length_m
-    );
+    assert!((r.lanes.truth_length_m - 48_000.0).abs() < 10.0, "{}", r.lanes.truth_length_m);
     assert!(r.lanes.coverage.unwrap() > 0.999);
     let arrows = r.classes.iter().find(|c| c.class == "arrow").unwrap();
     assert_eq!((arrows.truth, arrows.f1), (5667, Some(1.0)));

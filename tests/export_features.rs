@@ -31,49 +31,29 @@ fn base(id: &str, class: MarkingClass, layer: &str, geometry: Geometry) -> Candi
 }
 
 fn rectangle(x: f64, y: f64, w: f64, h: f64, z: f64) -> Geometry {
-    Geometry::Polygon(vec![
-        [x, y, z],
-        [x + w, y, z],
-        [x + w, y + h, z],
-        [x, y + h, z],
-        [x, y, z],
-    ])
+    Geometry::Polygon(vec![[x, y, z], [x + w, y, z], [x + w, y + h, z], [x, y + h, z], [x, y, z]])
 }
 
 /// A small map: three lane-line dashes/lines (one with unknown colour), a stop line, two
 /// crosswalk bars and an arrow, in TWD97 / TM2 (EPSG:3826) coordinates at millimetre precision.
 fn sample() -> Vec<Candidate> {
     let mut out = Vec::new();
-    for (k, (style, color)) in [
-        ("dashed", Some("white")),
-        ("dashed", Some("white")),
-        ("solid", None),
-    ]
-    .into_iter()
-    .enumerate()
+    for (k, (style, color)) in
+        [("dashed", Some("white")), ("dashed", Some("white")), ("solid", None)].into_iter().enumerate()
     {
         let x = E0 + 3.5 * k as f64;
         let mut c = base(
             &format!("ll-{k:04}"),
             MarkingClass::LaneLine,
             "lane_lines",
-            Geometry::LineString(vec![
-                [x, N0, 12.301],
-                [x + 0.012, N0 + 2.0, 12.305],
-                [x + 0.031, N0 + 4.0, 12.312],
-            ]),
+            Geometry::LineString(vec![[x, N0, 12.301], [x + 0.012, N0 + 2.0, 12.305], [x + 0.031, N0 + 4.0, 12.312]]),
         );
         c.style = Some(style.to_string());
         c.color = color.map(str::to_string);
         c.offset = -5.25 + 3.5 * k as f64;
         out.push(c);
     }
-    out.push(base(
-        "sl-0001",
-        MarkingClass::StopLine,
-        "stop_lines",
-        rectangle(E0, N0 + 20.0, 7.0, 0.4, 12.4),
-    ));
+    out.push(base("sl-0001", MarkingClass::StopLine, "stop_lines", rectangle(E0, N0 + 20.0, 7.0, 0.4, 12.4)));
     for k in 0..2 {
         let x = E0 + 1.0 * k as f64;
         out.push(base(
@@ -83,12 +63,7 @@ fn sample() -> Vec<Candidate> {
             rectangle(x, N0 + 22.0, 0.4, 3.0, 12.41),
         ));
     }
-    let mut arrow = base(
-        "ar-0001",
-        MarkingClass::Arrow,
-        "symbols",
-        rectangle(E0 + 1.75, N0 + 10.0, 0.6, 5.0, 12.35),
-    );
+    let mut arrow = base("ar-0001", MarkingClass::Arrow, "symbols", rectangle(E0 + 1.75, N0 + 10.0, 0.6, 5.0, 12.35));
     arrow.points = 9876;
     out.push(arrow);
     out
@@ -108,13 +83,8 @@ fn ogrinfo(args: &[&str], path: &Path) -> String {
         ),
         Err(e) => panic!("running ogrinfo: {e}"),
     };
-    let text = String::from_utf8_lossy(&output.stdout).into_owned()
-        + &String::from_utf8_lossy(&output.stderr);
-    assert!(
-        output.status.success(),
-        "ogrinfo {args:?} {} failed:\n{text}",
-        path.display()
-    );
+    let text = String::from_utf8_lossy(&output.stdout).into_owned() + &String::from_utf8_lossy(&output.stderr);
+    assert!(output.status.success(), "ogrinfo {args:?} {} failed:\n{text}", path.display());
     text
 }
 
@@ -129,11 +99,7 @@ fn geojson_round_trips_and_is_byte_stable() {
     let candidates = sample();
     geojson::write(&a, &candidates, Some(&tw97())).unwrap();
     geojson::write(&b, &candidates, Some(&tw97())).unwrap();
-    assert_eq!(
-        std::fs::read(&a).unwrap(),
-        std::fs::read(&b).unwrap(),
-        "same candidates, different bytes"
-    );
+    assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "same candidates, different bytes");
 
     let back = geojson::read(&a).unwrap();
     assert_eq!(back.candidates, candidates);
@@ -151,28 +117,17 @@ fn geojson_members_and_rounding() {
     let p = dir.path().join("f.geojson");
     let mut candidates = sample();
     candidates[0].width = 0.150_049_9;
-    candidates[0].geometry = Geometry::LineString(vec![
-        [E0 + 0.000_4, N0, 1.0],
-        [E0 + 1.234_56, N0 + 1.0, 1.0],
-    ]);
+    candidates[0].geometry = Geometry::LineString(vec![[E0 + 0.000_4, N0, 1.0], [E0 + 1.234_56, N0 + 1.0, 1.0]]);
     geojson::write(&p, &candidates, Some(&tw97())).unwrap();
     let text = std::fs::read_to_string(&p).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(v["crs"]["properties"]["name"], "urn:ogc:def:crs:EPSG::3826");
     let f0 = &v["features"][0];
     assert_eq!(f0["geometry"]["type"], "LineString");
-    assert_eq!(
-        f0["geometry"]["coordinates"][1],
-        serde_json::json!([302001.235, 2770001.0, 1.0])
-    );
+    assert_eq!(f0["geometry"]["coordinates"][1], serde_json::json!([302001.235, 2770001.0, 1.0]));
     assert_eq!(f0["properties"]["width"], 0.15);
     assert_eq!(f0["properties"]["style"], "dashed");
-    let keys: Vec<&str> = f0["properties"]
-        .as_object()
-        .unwrap()
-        .keys()
-        .map(String::as_str)
-        .collect();
+    let keys: Vec<&str> = f0["properties"].as_object().unwrap().keys().map(String::as_str).collect();
     for k in [
         "id",
         "class",
@@ -194,20 +149,11 @@ fn geojson_members_and_rounding() {
         assert!(keys.contains(&k), "property {k} missing: {keys:?}");
     }
     assert_eq!(f0["properties"]["color"], "white");
-    assert!(
-        v["features"][2]["properties"]["color"].is_null(),
-        "unknown colour is written as null"
-    );
+    assert!(v["features"][2]["properties"]["color"].is_null(), "unknown colour is written as null");
     let stop = &v["features"][3];
     assert_eq!(stop["geometry"]["type"], "Polygon");
-    assert_eq!(
-        stop["geometry"]["coordinates"][0].as_array().unwrap().len(),
-        5
-    );
-    assert!(
-        stop["properties"].get("style").is_none(),
-        "non-lane features carry no style"
-    );
+    assert_eq!(stop["geometry"]["coordinates"][0].as_array().unwrap().len(), 5);
+    assert!(stop["properties"].get("style").is_none(), "non-lane features carry no style");
     // One feature per line.
     assert_eq!(text.lines().count(), candidates.len() + 2);
 
@@ -220,10 +166,7 @@ fn geojson_members_and_rounding() {
 
 fn without_points_in_feature_1(text: &str) -> String {
     let mut v: serde_json::Value = serde_json::from_str(text).unwrap();
-    v["features"][1]["properties"]
-        .as_object_mut()
-        .unwrap()
-        .remove("points");
+    v["features"][1]["properties"].as_object_mut().unwrap().remove("points");
     v.to_string()
 }
 
@@ -239,26 +182,14 @@ fn geojson_reader_errors_name_file_feature_and_field() {
             good.replacen(r#""width":0.152"#, r#""width":"wide""#, 1),
             vec!["bad.geojson", "features[0]", "`width`", "number"],
         ),
-        (
-            without_points_in_feature_1(&good),
-            vec!["features[1]", "ll-0001", "`points`", "missing"],
-        ),
+        (without_points_in_feature_1(&good), vec!["features[1]", "ll-0001", "`points`", "missing"]),
         (
             good.replace(r#""class":"arrow""#, r#""class":"arow""#),
             vec!["features[6]", "`arow`", "did you mean `arrow`"],
         ),
-        (
-            good.replacen(r#""type":"LineString""#, r#""type":"Point""#, 1),
-            vec!["features[0]", "geometry.type"],
-        ),
-        (
-            good[..good.len() / 2].to_string(),
-            vec!["bad.geojson", "line", "column"],
-        ),
-        (
-            r#"{"type":"Feature"}"#.to_string(),
-            vec!["FeatureCollection"],
-        ),
+        (good.replacen(r#""type":"LineString""#, r#""type":"Point""#, 1), vec!["features[0]", "geometry.type"]),
+        (good[..good.len() / 2].to_string(), vec!["bad.geojson", "line", "column"]),
+        (r#"{"type":"Feature"}"#.to_string(), vec!["FeatureCollection"]),
     ];
     for (text, needles) in cases {
         std::fs::write(&p, &text).unwrap();
@@ -275,30 +206,17 @@ fn unwritable_candidates_are_errors_and_leave_no_file() {
     let p = dir.path().join("f.geojson");
     let mut candidates = sample();
     candidates[4].aspect = f64::INFINITY;
-    let e = geojson::write(&p, &candidates, None)
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("candidate 4") && e.contains("cw-0000") && e.contains("aspect"),
-        "{e}"
-    );
+    let e = geojson::write(&p, &candidates, None).unwrap_err().to_string();
+    assert!(e.contains("candidate 4") && e.contains("cw-0000") && e.contains("aspect"), "{e}");
     let mut candidates = sample();
     candidates[2].confidence = 1.5;
-    let e = geojson::write(&p, &candidates, None)
-        .unwrap_err()
-        .to_string();
+    let e = geojson::write(&p, &candidates, None).unwrap_err().to_string();
     assert!(e.contains("ll-0002") && e.contains("confidence"), "{e}");
     let mut candidates = sample();
     candidates[0].geometry = Geometry::LineString(vec![[E0, N0, 0.0]]);
-    let e = shapefile::write_layers(dir.path(), &candidates, None)
-        .unwrap_err()
-        .to_string();
+    let e = shapefile::write_layers(dir.path(), &candidates, None).unwrap_err().to_string();
     assert!(e.contains("ll-0000") && e.contains("2 vertices"), "{e}");
-    assert_eq!(
-        std::fs::read_dir(dir.path()).unwrap().count(),
-        0,
-        "a failed write left files behind"
-    );
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "a failed write left files behind");
 }
 
 #[test]
@@ -306,40 +224,20 @@ fn shapefiles_read_by_gdal_with_type_count_crs_and_fields() {
     let dir = tempfile::tempdir().unwrap();
     let candidates = sample();
     let written = shapefile::write_layers(dir.path(), &candidates, Some(&tw97())).unwrap();
-    let names: Vec<String> = written
-        .iter()
-        .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
-        .collect();
-    assert_eq!(
-        names,
-        [
-            "crosswalks.shp",
-            "lane_lines.shp",
-            "stop_lines.shp",
-            "symbols.shp"
-        ]
-    );
+    let names: Vec<String> = written.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    assert_eq!(names, ["crosswalks.shp", "lane_lines.shp", "stop_lines.shp", "symbols.shp"]);
     for layer in ["crosswalks", "lane_lines", "stop_lines", "symbols"] {
         for ext in ["shp", "shx", "dbf", "prj", "cpg"] {
-            assert!(
-                dir.path().join(format!("{layer}.{ext}")).is_file(),
-                "{layer}.{ext} missing"
-            );
+            assert!(dir.path().join(format!("{layer}.{ext}")).is_file(), "{layer}.{ext} missing");
         }
-        assert_eq!(
-            std::fs::read_to_string(dir.path().join(format!("{layer}.cpg"))).unwrap(),
-            "UTF-8"
-        );
+        assert_eq!(std::fs::read_to_string(dir.path().join(format!("{layer}.cpg"))).unwrap(), "UTF-8");
     }
     let leftovers: Vec<_> = std::fs::read_dir(dir.path())
         .unwrap()
         .filter_map(|e| e.ok())
         .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
         .collect();
-    assert!(
-        leftovers.is_empty(),
-        "staging directory left behind: {leftovers:?}"
-    );
+    assert!(leftovers.is_empty(), "staging directory left behind: {leftovers:?}");
 
     for (layer, geometry, count) in [
         ("lane_lines", "3D Line String", 3),
@@ -394,25 +292,15 @@ fn shapefiles_are_byte_stable_and_replace_earlier_layers_whole() {
     let candidates = sample();
     shapefile::write_layers(a.path(), &candidates, Some(&tw97())).unwrap();
     shapefile::write_layers(b.path(), &candidates, Some(&tw97())).unwrap();
-    let mut files: Vec<_> = std::fs::read_dir(a.path())
-        .unwrap()
-        .map(|e| e.unwrap().file_name())
-        .collect();
+    let mut files: Vec<_> = std::fs::read_dir(a.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
     files.sort();
     assert_eq!(files.len(), 20);
     for f in &files {
-        assert_eq!(
-            std::fs::read(a.path().join(f)).unwrap(),
-            std::fs::read(b.path().join(f)).unwrap(),
-            "{f:?} differs"
-        );
+        assert_eq!(std::fs::read(a.path().join(f)).unwrap(), std::fs::read(b.path().join(f)).unwrap(), "{f:?} differs");
     }
 
     // Re-writing without a CRS removes the now-wrong .prj instead of leaving the old one.
-    let one: Vec<Candidate> = candidates
-        .into_iter()
-        .filter(|c| c.layer == "stop_lines")
-        .collect();
+    let one: Vec<Candidate> = candidates.into_iter().filter(|c| c.layer == "stop_lines").collect();
     shapefile::write_layers(a.path(), &one, None).unwrap();
     assert!(!a.path().join("stop_lines.prj").exists());
     let info = ogrinfo(&["-al", "-so"], &a.path().join("stop_lines.shp"));
@@ -424,18 +312,9 @@ fn a_layer_mixing_lines_and_polygons_is_an_error_and_writes_nothing() {
     let dir = tempfile::tempdir().unwrap();
     let mut candidates = sample();
     candidates[3].layer = "lane_lines".to_string();
-    let e = shapefile::write_layers(dir.path(), &candidates, Some(&tw97()))
-        .unwrap_err()
-        .to_string();
-    assert!(
-        e.contains("lane_lines") && e.contains("sl-0001") && e.contains("mixes"),
-        "{e}"
-    );
-    assert_eq!(
-        std::fs::read_dir(dir.path()).unwrap().count(),
-        0,
-        "no layer may be written when one fails"
-    );
+    let e = shapefile::write_layers(dir.path(), &candidates, Some(&tw97())).unwrap_err().to_string();
+    assert!(e.contains("lane_lines") && e.contains("sl-0001") && e.contains("mixes"), "{e}");
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "no layer may be written when one fails");
 }
 
 #[test]
@@ -446,14 +325,9 @@ fn gdal_reads_the_geojson_with_its_crs() {
     let info = ogrinfo(&["-al", "-so"], &p);
     assert_has(&info, "Feature Count: 7\n");
     assert_has(&info, r#"ID["EPSG",3826]"#);
-    for field in [
-        "id: String",
-        "class: String",
-        "confidence: Real",
-        "points: Integer",
-        "heading_deg: Real",
-        "style: String",
-    ] {
+    for field in
+        ["id: String", "class: String", "confidence: Real", "points: Integer", "heading_deg: Real", "style: String"]
+    {
         assert_has(&info, &format!("\n{field}"));
     }
     let lines = ogrinfo(&["-al", "-where", "class = 'lane_line'"], &p);

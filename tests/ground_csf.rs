@@ -51,17 +51,9 @@ fn scene(seed: u64, density: f64) -> Scene {
         (50.0, 16.0, 62.0, 26.0, 0.3, 8.0),
         (20.0, 18.0, 26.0, 24.0, 0.3, 4.0),
     ];
-    let cylinders = [
-        (5.0, 13.5, 0.15, 6.0),
-        (40.0, 13.5, 0.15, 6.0),
-        (70.0, 8.0, 0.2, 5.0),
-    ];
+    let cylinders = [(5.0, 13.5, 0.15, 6.0), (40.0, 13.5, 0.15, 6.0), (70.0, 8.0, 0.2, 5.0)];
     let tree_crowns = [(40.0, 20.0, 3.0, 5.0)]; // (cx, cy, radius, centre height)
-    let inside = |x: f64, y: f64| {
-        boxes
-            .iter()
-            .any(|b| x >= b.0 && x <= b.2 && y >= b.1 && y <= b.3)
-    };
+    let inside = |x: f64, y: f64| boxes.iter().any(|b| x >= b.0 && x <= b.2 && y >= b.1 && y <= b.3);
     let mut cloud = PointCloud::with_origin([250_000.0, 2_650_000.0, 30.0]);
     let mut kind = Vec::new();
     let mut push = |c: &mut PointCloud, x: f64, y: f64, z: f64, k: u8| {
@@ -115,32 +107,19 @@ fn scene(seed: u64, density: f64) -> Scene {
             let (x, y) = (cx + r * a.cos(), cy + r * a.sin());
             // Poles are measured from 0.3 m up: the bottom is hidden by the kerb and litter,
             // and a point at its very foot is ground by any definition.
-            push(
-                &mut cloud,
-                x,
-                y,
-                terrain(x, y) + rng.uniform(0.3, height),
-                3,
-            );
+            push(&mut cloud, x, y, terrain(x, y) + rng.uniform(0.3, height), 3);
         }
     }
     for &(cx, cy, r, zc) in &tree_crowns {
         for _ in 0..(4.0 * std::f64::consts::PI * r * r * density * 0.3) as usize {
-            let (u, v) = (
-                rng.uniform(-1.0, 1.0),
-                rng.uniform(0.0, std::f64::consts::TAU),
-            );
+            let (u, v) = (rng.uniform(-1.0, 1.0), rng.uniform(0.0, std::f64::consts::TAU));
             let s = (1.0 - u * u).sqrt();
             let (x, y, z) = (cx + r * s * v.cos(), cy + r * s * v.sin(), zc + r * u);
             push(&mut cloud, x, y, terrain(cx, cy) + z.max(1.5), 4);
         }
     }
     let is_ground = kind.iter().map(|k| *k == 0).collect();
-    Scene {
-        cloud,
-        is_ground,
-        kind,
-    }
+    Scene { cloud, is_ground, kind }
 }
 
 /// (type I: ground called non-ground, type II: non-ground called ground), as fractions.
@@ -168,43 +147,25 @@ fn csf_separates_known_ground_with_small_errors() {
     eprintln!("type I {:.4} type II {:.4} stats {stats:?}", e1, e2);
     // Every stray point below the surface and every object point is non-ground here.
     for k in 1..5u8 {
-        let called = (0..classes.len())
-            .filter(|i| s.kind[*i] == k && classes[*i] == class::GROUND)
-            .count();
+        let called = (0..classes.len()).filter(|i| s.kind[*i] == k && classes[*i] == class::GROUND).count();
         assert!(called <= 2, "{called} points of kind {k} called ground");
     }
     assert!(e1 < 0.01, "type I error {e1:.4} (ground called non-ground)");
-    assert!(
-        e2 < 0.03,
-        "type II error {e2:.4} (non-ground called ground)"
-    );
-    assert_eq!(
-        stats.ground_points,
-        classes.iter().filter(|c| **c == class::GROUND).count()
-    );
+    assert!(e2 < 0.03, "type II error {e2:.4} (non-ground called ground)");
+    assert_eq!(stats.ground_points, classes.iter().filter(|c| **c == class::GROUND).count());
     assert!(stats.iterations > 0 && stats.iterations <= 500);
-    assert!(
-        classes
-            .iter()
-            .all(|c| *c == class::GROUND || *c == class::UNCLASSIFIED)
-    );
+    assert!(classes.iter().all(|c| *c == class::GROUND || *c == class::UNCLASSIFIED));
 }
 
 #[test]
 fn csf_with_slope_smoothing_and_nearest_ihv_stays_accurate() {
     let s = scene(11, 30.0);
     for (slope_smooth, ihv_nearest) in [(true, false), (false, true)] {
-        let params = CsfParams {
-            slope_smooth,
-            ihv_nearest,
-            ..CsfParams::default()
-        };
+        let params = CsfParams { slope_smooth, ihv_nearest, ..CsfParams::default() };
         let mut classes = vec![0u8; s.cloud.len()];
         classify_ground(&s.cloud.xyz, &params, &mut classes).unwrap();
         let (e1, e2) = errors(&classes, &s.is_ground);
-        eprintln!(
-            "slope_smooth {slope_smooth} ihv_nearest {ihv_nearest}: type I {e1:.4} type II {e2:.4}"
-        );
+        eprintln!("slope_smooth {slope_smooth} ihv_nearest {ihv_nearest}: type I {e1:.4} type II {e2:.4}");
         assert!(e1 < 0.03, "type I error {e1:.4}");
         assert!(e2 < 0.05, "type II error {e2:.4}");
     }
@@ -214,37 +175,14 @@ fn csf_with_slope_smoothing_and_nearest_ihv_stays_accurate() {
 fn ground_stage_keeps_every_point_and_is_deterministic() {
     let s = scene(3, 20.0);
     let opts = Options::defaults("ground", Ground.info().options);
-    let run = || {
-        Ground
-            .run(
-                StepInput {
-                    cloud: s.cloud.clone(),
-                    track: None,
-                },
-                &opts,
-            )
-            .unwrap()
-    };
+    let run = || Ground.run(StepInput { cloud: s.cloud.clone(), track: None }, &opts).unwrap();
     let (a, report) = run();
     let (b, _) = run();
     assert_eq!(a.len(), s.cloud.len());
     assert_eq!(a.xyz, s.cloud.xyz, "only the classification may change");
     assert_eq!(a.classification, b.classification);
-    let fig = |name: &str| {
-        report
-            .figures
-            .iter()
-            .find(|f| f.0 == name)
-            .map(|f| f.1)
-            .unwrap()
-    };
-    assert_eq!(
-        fig("ground_points") as usize,
-        a.classification
-            .iter()
-            .filter(|c| **c == class::GROUND)
-            .count()
-    );
+    let fig = |name: &str| report.figures.iter().find(|f| f.0 == name).map(|f| f.1).unwrap();
+    assert_eq!(fig("ground_points") as usize, a.classification.iter().filter(|c| **c == class::GROUND).count());
     assert!(fig("cloth_cells") > 0.0 && fig("iterations") >= 1.0);
     assert!(report.figures.iter().all(|f| f.1.is_finite()));
 }

@@ -72,11 +72,7 @@ fn trajectory() -> Trajectory {
 fn street(seed: u64, kerbs: bool, density: f64) -> (PointCloud, usize) {
     let mut rng = Rng(seed);
     let mut cloud = PointCloud::with_origin(ORIGIN);
-    let (o_min, o_max) = if kerbs {
-        (-(RIGHT_KERB + SIDEWALK), LEFT_KERB + SIDEWALK)
-    } else {
-        (-20.0, 20.0)
-    };
+    let (o_min, o_max) = if kerbs { (-(RIGHT_KERB + SIDEWALK), LEFT_KERB + SIDEWALK) } else { (-20.0, 20.0) };
     let n = (LENGTH * (o_max - o_min) * density) as usize;
     let mut markings = 0;
     for _ in 0..n {
@@ -100,9 +96,7 @@ fn street(seed: u64, kerbs: bool, density: f64) -> (PointCloud, usize) {
         markings += usize::from(lane_line);
         let (c, a) = centre(s);
         let (x, y) = (c[0] - o * a.sin(), c[1] + o * a.cos());
-        cloud
-            .xyz
-            .push([x as f32, y as f32, (z + rng.normal(0.01)) as f32]);
+        cloud.xyz.push([x as f32, y as f32, (z + rng.normal(0.01)) as f32]);
         cloud.intensity.push(intensity);
         cloud.classification.push(class::GROUND);
     }
@@ -114,9 +108,7 @@ fn kerbs_are_found_at_known_offsets_on_a_curved_street() {
     let (cloud, _) = street(5, true, 60.0);
     let track = TrackIndex::new(&trajectory(), ORIGIN, 30.0);
     let coords = project_ground(&cloud, &track);
-    let edges = find_edges(&cloud, &coords, &KerbParams::default())
-        .unwrap()
-        .unwrap();
+    let edges = find_edges(&cloud, &coords, &KerbParams::default()).unwrap().unwrap();
     let (mut good_left, mut good_right, mut total) = (0, 0, 0);
     for b in 0..edges.left.len() {
         let station = edges.station0 + (b as f64 + 0.5) * edges.bin;
@@ -125,20 +117,14 @@ fn kerbs_are_found_at_known_offsets_on_a_curved_street() {
         good_left += usize::from((l - LEFT_KERB).abs() <= 0.15);
         good_right += usize::from((r - RIGHT_KERB).abs() <= 0.15);
     }
-    let (fl, fr) = (
-        good_left as f64 / total as f64,
-        good_right as f64 / total as f64,
-    );
+    let (fl, fr) = (good_left as f64 / total as f64, good_right as f64 / total as f64);
     eprintln!("within 0.15 m: left {fl:.3} right {fr:.3} of {total} stations");
     assert!(total as f64 >= LENGTH - 2.0, "{total} stations");
     assert!(fl >= 0.9 && fr >= 0.9, "left {fl:.3} right {fr:.3}");
     // The parked car and the driveway were bridged, not replaced by the fallback.
     for s in [32.0, 92.0] {
         let (l, r) = edges.at(s);
-        assert!(
-            (l - LEFT_KERB).abs() < 0.3 && (r - RIGHT_KERB).abs() < 0.3,
-            "station {s}: {l} {r}"
-        );
+        assert!((l - LEFT_KERB).abs() < 0.3 && (r - RIGHT_KERB).abs() < 0.3, "station {s}: {l} {r}");
     }
 }
 
@@ -147,76 +133,27 @@ fn markings_on_the_carriageway_survive_and_the_sidewalk_is_dropped() {
     let (cloud, markings) = street(9, true, 40.0);
     let track = TrackIndex::new(&trajectory(), ORIGIN, 30.0);
     let opts = Options::defaults("kerb", Kerb.info().options);
-    let (out, report) = Kerb
-        .run(
-            StepInput {
-                cloud: cloud.clone(),
-                track: Some(&track),
-            },
-            &opts,
-        )
-        .unwrap();
+    let (out, report) = Kerb.run(StepInput { cloud: cloud.clone(), track: Some(&track) }, &opts).unwrap();
     assert!(out.classification.iter().all(|c| *c == class::ROAD_SURFACE));
     let kept_markings = out.intensity.iter().filter(|i| **i == 2000).count();
-    assert_eq!(
-        kept_markings, markings,
-        "every marking point is on the carriageway"
-    );
+    assert_eq!(kept_markings, markings, "every marking point is on the carriageway");
     // Points beyond the kerbs (sidewalks, 3 m each side) are gone; the carriageway is 14 m of
     // the 20 m cross-section.
     let kept = out.len() as f64 / cloud.len() as f64;
     assert!((kept - 14.0 / 20.0).abs() < 0.02, "kept fraction {kept:.3}");
-    let fig = |name: &str| {
-        report
-            .figures
-            .iter()
-            .find(|f| f.0 == name)
-            .map(|f| f.1)
-            .unwrap()
-    };
-    assert!(
-        fig("kerb_found_left") > 0.85 && fig("kerb_found_right") > 0.85,
-        "{:?}",
-        report.figures
-    );
-    assert!(
-        (fig("mean_width") - (LEFT_KERB + RIGHT_KERB)).abs() < 0.2,
-        "{:?}",
-        report.figures
-    );
+    let fig = |name: &str| report.figures.iter().find(|f| f.0 == name).map(|f| f.1).unwrap();
+    assert!(fig("kerb_found_left") > 0.85 && fig("kerb_found_right") > 0.85, "{:?}", report.figures);
+    assert!((fig("mean_width") - (LEFT_KERB + RIGHT_KERB)).abs() < 0.2, "{:?}", report.figures);
     assert_eq!(report.points_out, out.len());
 
     // Without dropping, every point is kept and only ground classes change.
     let mut keep_all = opts.clone();
-    keep_all
-        .set(
-            Kerb.info().options,
-            "drop_outside",
-            roadcode::steps::options::RawValue::Bool(false),
-            "test",
-        )
-        .unwrap();
-    let (all, _) = Kerb
-        .run(
-            StepInput {
-                cloud: cloud.clone(),
-                track: Some(&track),
-            },
-            &keep_all,
-        )
-        .unwrap();
+    keep_all.set(Kerb.info().options, "drop_outside", roadcode::steps::options::RawValue::Bool(false), "test").unwrap();
+    let (all, _) = Kerb.run(StepInput { cloud: cloud.clone(), track: Some(&track) }, &keep_all).unwrap();
     assert_eq!(all.len(), cloud.len());
-    let road = all
-        .classification
-        .iter()
-        .filter(|c| **c == class::ROAD_SURFACE)
-        .count();
+    let road = all.classification.iter().filter(|c| **c == class::ROAD_SURFACE).count();
     assert_eq!(road, out.len());
-    assert!(
-        all.classification
-            .iter()
-            .all(|c| *c == class::ROAD_SURFACE || *c == class::GROUND)
-    );
+    assert!(all.classification.iter().all(|c| *c == class::ROAD_SURFACE || *c == class::GROUND));
 }
 
 #[test]
@@ -226,68 +163,27 @@ fn without_kerbs_the_fallback_half_width_is_used() {
     let p = KerbParams::default();
     let coords = project_ground(&cloud, &track);
     let edges = find_edges(&cloud, &coords, &p).unwrap().unwrap();
-    assert!(
-        edges
-            .left
-            .iter()
-            .chain(&edges.right)
-            .all(|w| *w == p.max_half_width)
-    );
+    assert!(edges.left.iter().chain(&edges.right).all(|w| *w == p.max_half_width));
     assert_eq!(edges.kerbs_left + edges.kerbs_right, 0);
     let opts = Options::defaults("kerb", Kerb.info().options);
-    let (out, report) = Kerb
-        .run(
-            StepInput {
-                cloud: cloud.clone(),
-                track: Some(&track),
-            },
-            &opts,
-        )
-        .unwrap();
-    let fig = |name: &str| {
-        report
-            .figures
-            .iter()
-            .find(|f| f.0 == name)
-            .map(|f| f.1)
-            .unwrap()
-    };
+    let (out, report) = Kerb.run(StepInput { cloud: cloud.clone(), track: Some(&track) }, &opts).unwrap();
+    let fig = |name: &str| report.figures.iter().find(|f| f.0 == name).map(|f| f.1).unwrap();
     assert_eq!(fig("kerb_found_left"), 0.0);
     assert!((fig("mean_width") - 2.0 * p.max_half_width).abs() < 1e-9);
     // 30 m of the 40 m cross-section is within the fallback half width.
     let kept = out.len() as f64 / cloud.len() as f64;
     assert!((kept - 0.75).abs() < 0.03, "kept fraction {kept:.3}");
-    assert_eq!(
-        out.intensity.iter().filter(|i| **i == 2000).count(),
-        markings
-    );
+    assert_eq!(out.intensity.iter().filter(|i| **i == 2000).count(), markings);
 }
 
 #[test]
 fn kerb_needs_the_trajectory_and_tolerates_degenerate_clouds() {
     let opts = Options::defaults("kerb", Kerb.info().options);
-    let e = Kerb
-        .run(
-            StepInput {
-                cloud: PointCloud::default(),
-                track: None,
-            },
-            &opts,
-        )
-        .unwrap_err()
-        .to_string();
+    let e = Kerb.run(StepInput { cloud: PointCloud::default(), track: None }, &opts).unwrap_err().to_string();
     assert!(e.contains("trajectory"), "{e}");
     let track = TrackIndex::new(&trajectory(), ORIGIN, 30.0);
     // Empty in, empty out.
-    let (out, _) = Kerb
-        .run(
-            StepInput {
-                cloud: PointCloud::with_origin(ORIGIN),
-                track: Some(&track),
-            },
-            &opts,
-        )
-        .unwrap();
+    let (out, _) = Kerb.run(StepInput { cloud: PointCloud::with_origin(ORIGIN), track: Some(&track) }, &opts).unwrap();
     assert!(out.is_empty());
     // One point; identical points; a NaN point; points far from the track; non-ground only.
     let mut odd = PointCloud::with_origin(ORIGIN);
@@ -302,28 +198,12 @@ fn kerb_needs_the_trajectory_and_tolerates_degenerate_clouds() {
         odd.intensity.push(0);
         odd.classification.push(c);
     }
-    let (out, report) = Kerb
-        .run(
-            StepInput {
-                cloud: odd.clone(),
-                track: Some(&track),
-            },
-            &opts,
-        )
-        .unwrap();
+    let (out, report) = Kerb.run(StepInput { cloud: odd.clone(), track: Some(&track) }, &opts).unwrap();
     assert_eq!(out.len(), 2, "the two identical road points remain");
     assert!(report.figures.iter().all(|f| f.1.is_finite()));
     let mut only_non_ground = odd.clone();
     only_non_ground.classification.fill(class::UNCLASSIFIED);
-    let (out, _) = Kerb
-        .run(
-            StepInput {
-                cloud: only_non_ground,
-                track: Some(&track),
-            },
-            &opts,
-        )
-        .unwrap();
+    let (out, _) = Kerb.run(StepInput { cloud: only_non_ground, track: Some(&track) }, &opts).unwrap();
     assert!(out.is_empty());
 }
 
@@ -332,24 +212,8 @@ fn kerb_output_is_deterministic() {
     let (cloud, _) = street(21, true, 20.0);
     let track = TrackIndex::new(&trajectory(), ORIGIN, 30.0);
     let opts = Options::defaults("kerb", Kerb.info().options);
-    let a = Kerb
-        .run(
-            StepInput {
-                cloud: cloud.clone(),
-                track: Some(&track),
-            },
-            &opts,
-        )
-        .unwrap();
-    let b = Kerb
-        .run(
-            StepInput {
-                cloud,
-                track: Some(&track),
-            },
-            &opts,
-        )
-        .unwrap();
+    let a = Kerb.run(StepInput { cloud: cloud.clone(), track: Some(&track) }, &opts).unwrap();
+    let b = Kerb.run(StepInput { cloud, track: Some(&track) }, &opts).unwrap();
     assert_eq!(a.0, b.0);
     assert_eq!(format!("{:?}", a.1.figures), format!("{:?}", b.1.figures));
 }

@@ -18,22 +18,12 @@ struct Span {
 fn span(p: &Piece) -> Span {
     let (s0, s1) = p.shape.station;
     // Pieces are at most a few metres long, so the centroid offset stands for both ends.
-    Span {
-        s0,
-        s1,
-        d0: p.shape.offset,
-        d1: p.shape.offset,
-    }
+    Span { s0, s1, d0: p.shape.offset, d1: p.shape.offset }
 }
 
 /// Links the lane-line pieces `lane` into chains (lists of piece indices in station order).
 /// Without a trajectory every piece is its own chain.
-pub fn link(
-    pieces: &[Piece],
-    lane: &[usize],
-    track: Option<&TrackIndex>,
-    opts: &AssembleOptions,
-) -> Vec<Vec<usize>> {
+pub fn link(pieces: &[Piece], lane: &[usize], track: Option<&TrackIndex>, opts: &AssembleOptions) -> Vec<Vec<usize>> {
     if track.is_none() {
         return lane.iter().map(|i| vec![*i]).collect();
     }
@@ -115,29 +105,16 @@ pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>]) {
     // Dash statistics over the chain's contiguous runs (pieces closer than 0.5 m are one dash).
     for chain in chains {
         let dashes = runs(pieces, chain, 0.5);
-        let extent = |run: &Vec<usize>| {
-            (
-                pieces[run[0]].shape.station.0,
-                pieces[*run.last().unwrap()].shape.station.1,
-            )
-        };
+        let extent = |run: &Vec<usize>| (pieces[run[0]].shape.station.0, pieces[*run.last().unwrap()].shape.station.1);
         let spans: Vec<(f64, f64)> = dashes.iter().map(extent).collect();
         let chain_length = spans.last().unwrap().1 - spans[0].0;
         let painted: f64 = spans.iter().map(|(a, b)| b - a).sum();
-        let gaps: Vec<f64> = spans
-            .windows(2)
-            .map(|w| (w[1].0 - w[0].1).max(0.0))
-            .collect();
-        let gap_mean = if gaps.is_empty() {
-            0.0
-        } else {
-            gaps.iter().sum::<f64>() / gaps.len() as f64
-        };
+        let gaps: Vec<f64> = spans.windows(2).map(|w| (w[1].0 - w[0].1).max(0.0)).collect();
+        let gap_mean = if gaps.is_empty() { 0.0 } else { gaps.iter().sum::<f64>() / gaps.len() as f64 };
         let gap_cv = if gaps.len() < 2 || gap_mean <= 0.0 {
             0.0
         } else {
-            (gaps.iter().map(|g| (g - gap_mean).powi(2)).sum::<f64>() / gaps.len() as f64).sqrt()
-                / gap_mean
+            (gaps.iter().map(|g| (g - gap_mean).powi(2)).sum::<f64>() / gaps.len() as f64).sqrt() / gap_mean
         };
         for &i in chain {
             let f = &mut pieces[i].features;
@@ -146,14 +123,7 @@ pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>]) {
             f.set(idx::DASH_MEAN, painted / dashes.len() as f64);
             f.set(idx::GAP_MEAN, gap_mean);
             f.set(idx::GAP_CV, gap_cv);
-            f.set(
-                idx::PAINTED_FRACTION,
-                if chain_length > 0.0 {
-                    (painted / chain_length).min(1.0)
-                } else {
-                    1.0
-                },
-            );
+            f.set(idx::PAINTED_FRACTION, if chain_length > 0.0 { (painted / chain_length).min(1.0) } else { 1.0 });
         }
     }
     // Clear gap to the nearest parallel chain that runs beside it (station overlap).
@@ -168,13 +138,7 @@ pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>]) {
     };
     let all: Vec<usize> = chains.iter().flatten().copied().collect();
     let mut by_station = all.clone();
-    by_station.sort_by(|a, b| {
-        pieces[*a]
-            .shape
-            .station
-            .0
-            .total_cmp(&pieces[*b].shape.station.0)
-    });
+    by_station.sort_by(|a, b| pieces[*a].shape.station.0.total_cmp(&pieces[*b].shape.station.0));
     let mut gap_of_chain = vec![f64::NAN; chains.len()];
     for &i in &all {
         let (a0, a1) = pieces[i].shape.station;
@@ -191,8 +155,7 @@ pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>]) {
                 continue;
             }
             let dd = (pieces[i].shape.offset - pieces[j].shape.offset).abs();
-            let clear = dd
-                - 0.5 * (pieces[i].features.get(idx::WIDTH) + pieces[j].features.get(idx::WIDTH));
+            let clear = dd - 0.5 * (pieces[i].features.get(idx::WIDTH) + pieces[j].features.get(idx::WIDTH));
             if dd < 1.0 {
                 let c = chain_of[i].unwrap();
                 if !(gap_of_chain[c] <= clear) {
@@ -218,10 +181,7 @@ pub fn centre_line(
     step: f64,
 ) -> Vec<[f64; 3]> {
     let first = &pieces[run[0]];
-    let (o, members) = (
-        cloud.origin,
-        run.iter().flat_map(|&i| pieces[i].members.iter().copied()),
-    );
+    let (o, members) = (cloud.origin, run.iter().flat_map(|&i| pieces[i].members.iter().copied()));
     // (along, across, z) samples in a frame that straightens the line.
     let samples: Vec<(f64, f64, f64)> = match track {
         Some(t) => {
@@ -229,8 +189,7 @@ pub fn centre_line(
             members
                 .map(|m| {
                     let p = cloud.xyz[m as usize];
-                    let c =
-                        t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]);
+                    let c = t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]);
                     (c.station, c.offset, p[2] as f64)
                 })
                 .collect()
@@ -257,11 +216,8 @@ pub fn centre_line(
         acc[b].2 += z;
         acc[b].3 += 1;
     }
-    let mut verts: Vec<(f64, f64, f64)> = acc
-        .iter()
-        .filter(|a| a.3 > 0)
-        .map(|a| (a.0 / a.3 as f64, a.1 / a.3 as f64, a.2 / a.3 as f64))
-        .collect();
+    let mut verts: Vec<(f64, f64, f64)> =
+        acc.iter().filter(|a| a.3 > 0).map(|a| (a.0 / a.3 as f64, a.1 / a.3 as f64, a.2 / a.3 as f64)).collect();
     let (f0, l0) = (verts[0], *verts.last().unwrap());
     verts.insert(0, (smin, f0.1, f0.2));
     verts.push((smax, l0.1, l0.2));
@@ -277,11 +233,7 @@ pub fn centre_line(
                 let (p, dir) = t.point_at(s);
                 let to = t.origin();
                 let (nx, ny) = (-dir.sin(), dir.cos());
-                [
-                    p[0] + nx * d + to[0] - o[0],
-                    p[1] + ny * d + to[1] - o[1],
-                    z,
-                ]
+                [p[0] + nx * d + to[0] - o[0], p[1] + ny * d + to[1] - o[1], z]
             }
             None => {
                 let (a, c) = (first.shape.axis, first.shape.centroid);

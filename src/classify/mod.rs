@@ -92,13 +92,7 @@ fn piece(
     model: Option<&IntensityModel>,
 ) -> Piece {
     let (features, shape) = compute(cloud, &members, track, model);
-    Piece {
-        cluster,
-        features,
-        shape,
-        members,
-        decision: None,
-    }
+    Piece { cluster, features, shape, members, decision: None }
 }
 
 fn split_cluster(
@@ -124,19 +118,13 @@ fn split_cluster(
         let mut bins: std::collections::BTreeMap<i64, Vec<u32>> = Default::default();
         for &i in &whole.members {
             let p = cloud.xyz[i as usize];
-            let s = t
-                .project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]])
-                .station;
-            bins.entry((s / opts.piece_length).floor() as i64)
-                .or_default()
-                .push(i);
+            let s = t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).station;
+            bins.entry((s / opts.piece_length).floor() as i64).or_default().push(i);
         }
         return bins
             .into_values()
             .filter(|m| m.len() >= 3)
-            .flat_map(|m| {
-                split_stripes(piece(cloud, cluster, m, track, model), cloud, track, model)
-            })
+            .flat_map(|m| split_stripes(piece(cloud, cluster, m, track, model), cloud, track, model))
             .collect();
     }
     split_stripes(whole, cloud, track, model)
@@ -161,14 +149,11 @@ fn split_stripes(
         match (p.shape.split_by_offset, track) {
             (true, Some(t)) => {
                 let (o, to) = (cloud.origin, t.origin());
-                t.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]])
-                    .offset
-                    - p.shape.offset
+                t.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]]).offset - p.shape.offset
             }
             _ => {
                 let perp = [-p.shape.axis[1], p.shape.axis[0]];
-                (q[0] as f64 - p.shape.centroid[0]) * perp[0]
-                    + (q[1] as f64 - p.shape.centroid[1]) * perp[1]
+                (q[0] as f64 - p.shape.centroid[0]) * perp[0] + (q[1] as f64 - p.shape.centroid[1]) * perp[1]
             }
         }
     };
@@ -176,17 +161,12 @@ fn split_stripes(
     if a.len() < 3 || b.len() < 3 {
         return vec![p];
     }
-    vec![
-        piece(cloud, p.cluster, a, track, model),
-        piece(cloud, p.cluster, b, track, model),
-    ]
+    vec![piece(cloud, p.cluster, a, track, model), piece(cloud, p.cluster, b, track, model)]
 }
 
 /// Classifies every piece.
 pub fn classify_pieces(pieces: &mut [Piece], rules: &dyn RuleEngine) {
-    pieces
-        .par_iter_mut()
-        .for_each(|p| p.decision = rules.decide(&p.features));
+    pieces.par_iter_mut().for_each(|p| p.decision = rules.decide(&p.features));
 }
 
 /// Assembles candidates from classified pieces. `origin` converts local to projected coordinates.
@@ -197,13 +177,8 @@ pub fn assemble(
     rules: &dyn RuleEngine,
     opts: &AssembleOptions,
 ) -> Vec<Candidate> {
-    let metas: Vec<ClassMeta> = (0..rules.class_count())
-        .map(|c| rules.class_meta(c))
-        .collect();
-    let is_lane = |p: &Piece| {
-        p.decision
-            .is_some_and(|(c, _)| metas[c].output == MarkingClass::LaneLine)
-    };
+    let metas: Vec<ClassMeta> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
+    let is_lane = |p: &Piece| p.decision.is_some_and(|(c, _)| metas[c].output == MarkingClass::LaneLine);
     let lane_idx: Vec<usize> = (0..pieces.len()).filter(|i| is_lane(&pieces[*i])).collect();
     let chains = chains::link(pieces, &lane_idx, track, opts);
     chains::fill_chain_features(pieces, &chains);
@@ -218,11 +193,7 @@ pub fn assemble(
         // Style of the chain: the attribute most of its pieces derive.
         let style = majority(chain.iter().map(|&i| attr(&attrs_of(i), "style")));
         let color = majority(chain.iter().map(|&i| attr(&attrs_of(i), "color")));
-        let merge_gap = if style.as_deref() == Some("dashed") {
-            opts.join_gap
-        } else {
-            opts.bridge_gap
-        };
+        let merge_gap = if style.as_deref() == Some("dashed") { opts.join_gap } else { opts.bridge_gap };
         for run in chains::runs(pieces, chain, merge_gap) {
             let (c, _) = pieces[run[0]].decision.unwrap();
             out.push(lane_candidate(
@@ -239,20 +210,12 @@ pub fn assemble(
         }
     }
     // Everything else, piece by piece.
-    for p in pieces
-        .iter()
-        .filter(|p| p.decision.is_some() && !is_lane(p))
-    {
+    for p in pieces.iter().filter(|p| p.decision.is_some() && !is_lane(p)) {
         let (c, conf) = p.decision.unwrap();
         out.push(footprint_candidate(p, cloud, &metas[c], &standard, conf));
     }
     assign_ids(&mut out);
-    out.sort_by(|a, b| {
-        a.class
-            .cmp(&b.class)
-            .then(a.station.total_cmp(&b.station))
-            .then(a.id.cmp(&b.id))
-    });
+    out.sort_by(|a, b| a.class.cmp(&b.class).then(a.station.total_cmp(&b.station)).then(a.id.cmp(&b.id)));
     out
 }
 
@@ -266,34 +229,16 @@ fn majority(values: impl Iterator<Item = Option<String>>) -> Option<String> {
     for v in values.flatten() {
         *counts.entry(v).or_default() += 1;
     }
-    counts
-        .into_iter()
-        .max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0)))
-        .map(|(k, _)| k)
+    counts.into_iter().max_by(|a, b| a.1.cmp(&b.1).then(b.0.cmp(&a.0))).map(|(k, _)| k)
 }
 
 fn world(cloud: &PointCloud, p: [f64; 3]) -> [f64; 3] {
-    [
-        cloud.origin[0] + p[0],
-        cloud.origin[1] + p[1],
-        cloud.origin[2] + p[2],
-    ]
+    [cloud.origin[0] + p[0], cloud.origin[1] + p[1], cloud.origin[2] + p[2]]
 }
 
-fn footprint_candidate(
-    p: &Piece,
-    cloud: &PointCloud,
-    meta: &ClassMeta,
-    standard: &str,
-    confidence: f64,
-) -> Candidate {
+fn footprint_candidate(p: &Piece, cloud: &PointCloud, meta: &ClassMeta, standard: &str, confidence: f64) -> Candidate {
     let z = p.shape.centroid[2];
-    let mut ring: Vec<[f64; 3]> = p
-        .shape
-        .corners
-        .iter()
-        .map(|c| world(cloud, [c[0], c[1], z]))
-        .collect();
+    let mut ring: Vec<[f64; 3]> = p.shape.corners.iter().map(|c| world(cloud, [c[0], c[1], z])).collect();
     ring.push(ring[0]);
     let f = &p.features;
     Candidate {
@@ -335,27 +280,15 @@ fn lane_candidate(
 ) -> Candidate {
     let line = chains::centre_line(pieces, run, cloud, track, opts.vertex_step);
     let world_line: Vec<[f64; 3]> = line.iter().map(|p| world(cloud, *p)).collect();
-    let length: f64 = line
-        .windows(2)
-        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
-        .sum();
+    let length: f64 = line.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
     let points: usize = run.iter().map(|&i| pieces[i].members.len()).sum();
     let weight = |i: usize| pieces[i].members.len() as f64;
-    let wavg = |k: usize| {
-        run.iter()
-            .map(|&i| pieces[i].features.get(k) * weight(i))
-            .sum::<f64>()
-            / points.max(1) as f64
-    };
-    let confidence = run
-        .iter()
-        .map(|&i| pieces[i].decision.unwrap().1 * weight(i))
-        .sum::<f64>()
-        / points.max(1) as f64;
+    let wavg =
+        |k: usize| run.iter().map(|&i| pieces[i].features.get(k) * weight(i)).sum::<f64>() / points.max(1) as f64;
+    let confidence = run.iter().map(|&i| pieces[i].decision.unwrap().1 * weight(i)).sum::<f64>() / points.max(1) as f64;
     let width = wavg(idx::WIDTH);
     let (first, last) = (world_line[0], *world_line.last().unwrap());
-    let heading =
-        (90.0 - (last[1] - first[1]).atan2(last[0] - first[0]).to_degrees()).rem_euclid(180.0);
+    let heading = (90.0 - (last[1] - first[1]).atan2(last[0] - first[0]).to_degrees()).rem_euclid(180.0);
     Candidate {
         id: String::new(),
         class: meta.output,
@@ -391,11 +324,7 @@ pub fn assign_ids(cands: &mut [Candidate]) {
         let h = crate::util::hash_bytes(key.as_bytes());
         let base = format!("{}-{}", short_class(c.class), &h[..10]);
         let n = seen.entry(base.clone()).or_default();
-        c.id = if *n == 0 {
-            base.clone()
-        } else {
-            format!("{base}-{n}")
-        };
+        c.id = if *n == 0 { base.clone() } else { format!("{base}-{n}") };
         *n += 1;
     }
 }

@@ -4,7 +4,7 @@ use roadcode::error::{Error, Result};
 use roadcode::model::{Crs, TrackIndex, Trajectory};
 use roadcode::pipeline::{self, Profile, RulesIdentity, RunRequest};
 use roadcode::rules::RuleSet;
-use roadcode::steps::{self, options::parse_set, StepInput};
+use roadcode::steps::{self, StepInput, options::parse_set};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 
@@ -30,7 +30,12 @@ fn print_json<T: serde::Serialize>(v: &T) {
 fn load_rules(path: &Path) -> Result<(RuleSet, RulesIdentity)> {
     let rules = RuleSet::load(path)?;
     let st = rules.standard();
-    let identity = RulesIdentity { path: path.to_path_buf(), id: st.id.clone(), version: st.version.clone(), hash: rules.source_hash().to_string() };
+    let identity = RulesIdentity {
+        path: path.to_path_buf(),
+        id: st.id.clone(),
+        version: st.version.clone(),
+        hash: rules.source_hash().to_string(),
+    };
     Ok((rules, identity))
 }
 
@@ -64,12 +69,31 @@ fn run(a: RunArgs, quiet: bool) -> Result<i32> {
     if a.dry_run {
         let plan = pipeline::plan(&req)?;
         match a.format {
-            Format::Json => print_json(&serde_json::json!({ "plan": plan, "rules": { "path": identity.path, "id": identity.id, "version": identity.version, "hash": identity.hash, "classes": rules.classes().len() } })),
+            Format::Json => print_json(
+                &serde_json::json!({ "plan": plan, "rules": { "path": identity.path, "id": identity.id, "version": identity.version, "hash": identity.hash, "classes": rules.classes().len() } }),
+            ),
             Format::Text => {
-                println!("cloud      {} (LAS {}, format {}, {} points)", req.cloud.display(), plan.cloud.version, plan.cloud.point_format, plan.cloud.points);
+                println!(
+                    "cloud      {} (LAS {}, format {}, {} points)",
+                    req.cloud.display(),
+                    plan.cloud.version,
+                    plan.cloud.point_format,
+                    plan.cloud.points
+                );
                 println!("crs        {}", plan.crs.clone().unwrap_or_else(|| "none".into()));
-                println!("trajectory {} ({} samples, {:.1} m)", req.trajectory.display(), plan.trajectory_samples, plan.trajectory_length_m);
-                println!("rules      {} {} {} ({} classes)", identity.path.display(), identity.id, identity.version, rules.classes().len());
+                println!(
+                    "trajectory {} ({} samples, {:.1} m)",
+                    req.trajectory.display(),
+                    plan.trajectory_samples,
+                    plan.trajectory_length_m
+                );
+                println!(
+                    "rules      {} {} {} ({} classes)",
+                    identity.path.display(),
+                    identity.id,
+                    identity.version,
+                    rules.classes().len()
+                );
                 println!("tiles      {}", plan.tiles.len());
                 println!("chain      {}", plan.chain.join(" → "));
                 for (stage, opts) in &plan.stages {
@@ -94,9 +118,19 @@ fn run(a: RunArgs, quiet: bool) -> Result<i32> {
     match a.format {
         Format::Json => print_json(r),
         Format::Text => {
-            println!("{} points in {:.2} s ({:.2} M points/s), {} tiles", r.cloud.points, r.seconds, r.points_per_second / 1e6, r.tiles);
+            println!(
+                "{} points in {:.2} s ({:.2} M points/s), {} tiles",
+                r.cloud.points,
+                r.seconds,
+                r.points_per_second / 1e6,
+                r.tiles
+            );
             for s in &r.stages {
-                let cache = if s.cache_hits + s.cache_misses > 0 { format!("  cache {} hit / {} miss", s.cache_hits, s.cache_misses) } else { String::new() };
+                let cache = if s.cache_hits + s.cache_misses > 0 {
+                    format!("  cache {} hit / {} miss", s.cache_hits, s.cache_misses)
+                } else {
+                    String::new()
+                };
                 println!("  {:<16} {:>8.3} s  {:>10} → {:<10}{cache}", s.name, s.seconds, s.points_in, s.points_out);
             }
             let counts: Vec<String> = r.counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
@@ -111,11 +145,22 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<i32> {
     let scene_dir = a.out.join("scene");
     let run_dir = a.out.join("run");
     if !quiet {
-        eprintln!("roadcode demo: writing the `{}` sample survey (seed {}) to {}", a.preset, a.seed, scene_dir.display());
+        eprintln!(
+            "roadcode demo: writing the `{}` sample survey (seed {}) to {}",
+            a.preset,
+            a.seed,
+            scene_dir.display()
+        );
     }
     let summary = roadcode::scene::generate(&a.preset, a.seed, &roadcode::scene::SceneOptions::default(), &scene_dir)?;
     if !quiet {
-        eprintln!("roadcode demo: {} points, {} truth features, {:.0} m; running {}", summary.points, summary.truth_features, summary.length_m, a.profile.display());
+        eprintln!(
+            "roadcode demo: {} points, {} truth features, {:.0} m; running {}",
+            summary.points,
+            summary.truth_features,
+            summary.length_m,
+            a.profile.display()
+        );
     }
     let args = RunArgs {
         cloud: scene_dir.join("cloud.laz"),
@@ -134,7 +179,11 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<i32> {
     let (req, rules_path) = build_request(&args, quiet)?;
     let (rules, identity) = load_rules(&rules_path)?;
     let outcome = pipeline::run(&req, &rules, &identity)?;
-    let report = roadcode::eval::evaluate_files(&scene_dir.join("truth.geojson"), &run_dir.join("features.geojson"), &roadcode::eval::EvalOptions::default())?;
+    let report = roadcode::eval::evaluate_files(
+        &scene_dir.join("truth.geojson"),
+        &run_dir.join("features.geojson"),
+        &roadcode::eval::EvalOptions::default(),
+    )?;
     match a.format {
         Format::Json => print_json(&serde_json::json!({ "run": outcome.report, "eval": report })),
         Format::Text => {
@@ -173,7 +222,9 @@ fn step(a: StepArgs) -> Result<i32> {
     let seconds = t.elapsed().as_secs_f64();
     roadcode::io::write_cloud(&a.output, &out)?;
     match a.format {
-        Format::Json => print_json(&serde_json::json!({ "stage": info.name, "options": opts, "seconds": seconds, "report": report })),
+        Format::Json => print_json(
+            &serde_json::json!({ "stage": info.name, "options": opts, "seconds": seconds, "report": report }),
+        ),
         Format::Text => {
             println!("{}: {} → {} points in {:.3} s", info.name, n, report.points_out, seconds);
             for (k, v) in &report.figures {
@@ -194,7 +245,10 @@ fn list_steps(format: Format) -> Result<i32> {
                 println!("{} — {}\n  ({})", i.name, i.summary, i.reference);
                 for o in i.options {
                     let unit = if o.unit.is_empty() { String::new() } else { format!(" {}", o.unit) };
-                    println!("  {:<18} {:?}, default {}{unit}, range {}..{}: {}", o.name, o.kind, o.default, o.min, o.max, o.doc);
+                    println!(
+                        "  {:<18} {:?}, default {}{unit}, range {}..{}: {}",
+                        o.name, o.kind, o.default, o.min, o.max, o.doc
+                    );
                 }
             }
         }
@@ -227,7 +281,14 @@ fn scene(a: SceneArgs) -> Result<i32> {
     let s = roadcode::scene::generate(&preset, a.seed, &opts, &out)?;
     match a.format {
         Format::Json => print_json(&s),
-        Format::Text => println!("{preset} (seed {}): {} points, {} truth features, {:.0} m → {}", a.seed, s.points, s.truth_features, s.length_m, out.display()),
+        Format::Text => println!(
+            "{preset} (seed {}): {} points, {} truth features, {:.0} m → {}",
+            a.seed,
+            s.points,
+            s.truth_features,
+            s.length_m,
+            out.display()
+        ),
     }
     Ok(0)
 }
@@ -262,7 +323,13 @@ fn info(a: InfoArgs) -> Result<i32> {
     match a.format {
         Format::Json => print_json(&i),
         Format::Text => {
-            println!("{}: LAS {} point format {}{}", a.file.display(), i.version, i.point_format, if i.compressed { " (LAZ)" } else { "" });
+            println!(
+                "{}: LAS {} point format {}{}",
+                a.file.display(),
+                i.version,
+                i.point_format,
+                if i.compressed { " (LAZ)" } else { "" }
+            );
             println!("points {}", i.points);
             println!("min    {:.3} {:.3} {:.3}", i.min[0], i.min[1], i.min[2]);
             println!("max    {:.3} {:.3} {:.3}", i.max[0], i.max[1], i.max[2]);
@@ -293,13 +360,17 @@ fn rules(cmd: RulesCommand) -> Result<i32> {
                 print_json(&json);
             }
             if errors > 0 {
-                return Err(Error::Rules { summary: format!("{errors} error(s) in the rule files"), rendered: String::new() });
+                return Err(Error::Rules {
+                    summary: format!("{errors} error(s) in the rule files"),
+                    rendered: String::new(),
+                });
             }
             Ok(0)
         }
         RulesCommand::Explain { file, features, format } => {
             let rules = RuleSet::load(&file)?;
-            let f = roadcode::features::FeatureVector::parse_assignments(&features).map_err(|m| Error::option("--features", "features", m))?;
+            let f = roadcode::features::FeatureVector::parse_assignments(&features)
+                .map_err(|m| Error::option("--features", "features", m))?;
             let e = roadcode::rules::explain(&rules, &f);
             match format {
                 Format::Json => print_json(&e),
@@ -310,7 +381,10 @@ fn rules(cmd: RulesCommand) -> Result<i32> {
         RulesCommand::Doc { file, out } => {
             let rules = RuleSet::load(&file)?;
             let md = roadcode::rules::render_doc(&rules);
-            let out = out.unwrap_or_else(|| PathBuf::from("docs/standards").join(format!("{}.md", file.file_stem().unwrap_or_default().to_string_lossy())));
+            let out = out.unwrap_or_else(|| {
+                PathBuf::from("docs/standards")
+                    .join(format!("{}.md", file.file_stem().unwrap_or_default().to_string_lossy()))
+            });
             if out.as_os_str() == "-" {
                 print!("{md}");
             } else {

@@ -31,32 +31,16 @@ pub fn read_collection(path: &Path, role: Role, opts: &EvalOptions) -> Result<Co
     parse_collection(&text, path, role, opts)
 }
 
-pub fn parse_collection(
-    text: &str,
-    path: &Path,
-    role: Role,
-    opts: &EvalOptions,
-) -> Result<Collection> {
-    let root: Value = serde_json::from_str(text).map_err(|e| {
-        Error::input(
-            path,
-            format!("line {}, column {}", e.line(), e.column()),
-            e.to_string(),
-        )
-    })?;
+pub fn parse_collection(text: &str, path: &Path, role: Role, opts: &EvalOptions) -> Result<Collection> {
+    let root: Value = serde_json::from_str(text)
+        .map_err(|e| Error::input(path, format!("line {}, column {}", e.line(), e.column()), e.to_string()))?;
     let kind = root.get("type").and_then(Value::as_str);
     if kind != Some("FeatureCollection") {
-        return Err(Error::input(
-            path,
-            "type",
-            format!("expected a GeoJSON FeatureCollection, found {kind:?}"),
-        ));
+        return Err(Error::input(path, "type", format!("expected a GeoJSON FeatureCollection, found {kind:?}")));
     }
     let crs = match root.get("crs") {
         None | Some(Value::Null) => None,
-        Some(v) => Some(
-            normalise_crs(v).ok_or_else(|| Error::input(path, "crs", "unreadable `crs` member"))?,
-        ),
+        Some(v) => Some(normalise_crs(v).ok_or_else(|| Error::input(path, "crs", "unreadable `crs` member"))?),
     };
     let list = root
         .get("features")
@@ -65,26 +49,18 @@ pub fn parse_collection(
     let mut features = Vec::with_capacity(list.len());
     let mut skipped = 0;
     for (index, f) in list.iter().enumerate() {
-        match parse_feature(f, index, role, opts)
-            .map_err(|msg| Error::input(path, format!("feature {index}"), msg))?
-        {
+        match parse_feature(f, index, role, opts).map_err(|msg| Error::input(path, format!("feature {index}"), msg))? {
             Some(feat) => features.push(feat),
             None => skipped += 1,
         }
     }
-    Ok(Collection {
-        features,
-        crs,
-        skipped,
-    })
+    Ok(Collection { features, crs, skipped })
 }
 
 /// `{"type":"name","properties":{"name":"EPSG:3826"}}`, URN forms and `{"type":"EPSG",...code}`
 /// all reduce to `EPSG:3826`; any other name is kept verbatim.
 fn normalise_crs(v: &Value) -> Option<String> {
-    let name = v
-        .get("properties")
-        .and_then(|p| p.get("name").or_else(|| p.get("code")))?;
+    let name = v.get("properties").and_then(|p| p.get("name").or_else(|| p.get("code")))?;
     let name = match name {
         Value::String(s) => s.clone(),
         Value::Number(n) => format!("EPSG:{n}"),
@@ -104,12 +80,7 @@ fn normalise_crs(v: &Value) -> Option<String> {
     Some(name)
 }
 
-fn parse_feature(
-    f: &Value,
-    index: usize,
-    role: Role,
-    opts: &EvalOptions,
-) -> Result<Option<EvalFeature>, String> {
+fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Result<Option<EvalFeature>, String> {
     let props = match f.get("properties") {
         Some(Value::Object(m)) => m.clone(),
         None | Some(Value::Null) => serde_json::Map::new(),
@@ -128,11 +99,7 @@ fn parse_feature(
     let mut color = text_prop("color")?.map(|s| s.to_ascii_lowercase());
     let width = match props.get("width") {
         None | Some(Value::Null) => None,
-        Some(v) => Some(
-            v.as_f64()
-                .filter(|w| w.is_finite())
-                .ok_or("property `width` is not a number")?,
-        ),
+        Some(v) => Some(v.as_f64().filter(|w| w.is_finite()).ok_or("property `width` is not a number")?),
     };
 
     // Map vocabularies (Argoverse 2 `lane_mark_type`) give style and colour in one word.
@@ -180,9 +147,7 @@ fn parse_feature(
     match (&geometry, linear) {
         (EvalGeometry::Lines(_), true) | (EvalGeometry::Polygons(_), false) => {}
         (EvalGeometry::Lines(_), false) => {
-            return Err(format!(
-                "class `{class}` needs a Polygon geometry, found a line"
-            ));
+            return Err(format!("class `{class}` needs a Polygon geometry, found a line"));
         }
         (EvalGeometry::Polygons(_), true) => {
             return Err("class `lane_line` needs a LineString centre line, found a polygon".into());
@@ -191,14 +156,7 @@ fn parse_feature(
     if !linear {
         style = None;
     }
-    Ok(Some(EvalFeature {
-        id,
-        class,
-        style,
-        color,
-        width,
-        geometry,
-    }))
+    Ok(Some(EvalFeature { id, class, style, color, width, geometry }))
 }
 
 fn is_area_class(c: &str) -> bool {
@@ -217,28 +175,21 @@ pub fn map_mark_type(t: &str) -> Option<(&'static str, Option<&'static str>)> {
     } else {
         None
     };
-    let style =
-        if t.starts_with("DOUBLE_") || t.starts_with("DASH_SOLID_") || t.starts_with("SOLID_DASH_")
-        {
-            "double"
-        } else if t.starts_with("SOLID_") {
-            "solid"
-        } else if t.starts_with("DASHED_") {
-            "dashed"
-        } else {
-            return None;
-        };
+    let style = if t.starts_with("DOUBLE_") || t.starts_with("DASH_SOLID_") || t.starts_with("SOLID_DASH_") {
+        "double"
+    } else if t.starts_with("SOLID_") {
+        "solid"
+    } else if t.starts_with("DASHED_") {
+        "dashed"
+    } else {
+        return None;
+    };
     Some((style, color))
 }
 
 fn parse_geometry(g: &Value) -> Result<EvalGeometry, String> {
-    let kind = g
-        .get("type")
-        .and_then(Value::as_str)
-        .ok_or("geometry has no `type`")?;
-    let coords = g
-        .get("coordinates")
-        .ok_or("geometry has no `coordinates`")?;
+    let kind = g.get("type").and_then(Value::as_str).ok_or("geometry has no `type`")?;
+    let coords = g.get("coordinates").ok_or("geometry has no `coordinates`")?;
     match kind {
         "LineString" => Ok(EvalGeometry::Lines(vec![line(coords, "coordinates")?])),
         "MultiLineString" => {
@@ -250,10 +201,7 @@ fn parse_geometry(g: &Value) -> Result<EvalGeometry, String> {
                 .collect::<Result<Vec<_>, _>>()?;
             Ok(EvalGeometry::Lines(lines))
         }
-        "Polygon" => Ok(EvalGeometry::Polygons(vec![polygon(
-            coords,
-            "coordinates",
-        )?])),
+        "Polygon" => Ok(EvalGeometry::Polygons(vec![polygon(coords, "coordinates")?])),
         "MultiPolygon" => {
             let parts = array(coords, "coordinates")?;
             let polys = parts
@@ -268,8 +216,7 @@ fn parse_geometry(g: &Value) -> Result<EvalGeometry, String> {
 }
 
 fn array<'a>(v: &'a Value, place: &str) -> Result<&'a Vec<Value>, String> {
-    v.as_array()
-        .ok_or_else(|| format!("geometry `{place}` is not an array"))
+    v.as_array().ok_or_else(|| format!("geometry `{place}` is not an array"))
 }
 
 fn position(v: &Value, place: &str) -> Result<[f64; 2], String> {
@@ -292,9 +239,7 @@ fn line(v: &Value, place: &str) -> Result<Vec<[f64; 2]>, String> {
         .map(|(i, p)| position(p, &format!("{place}[{i}]")))
         .collect::<Result<Vec<_>, _>>()?;
     if super::geometry::dedup_points(&pts).len() < 2 {
-        return Err(format!(
-            "geometry `{place}`: a line needs at least 2 distinct points"
-        ));
+        return Err(format!("geometry `{place}`: a line needs at least 2 distinct points"));
     }
     Ok(pts)
 }
@@ -315,12 +260,8 @@ fn polygon(v: &Value, place: &str) -> Result<Vec<Vec<[f64; 2]>>, String> {
                 .map(|(j, p)| position(p, &format!("{ring_place}[{j}]")))
                 .collect::<Result<Vec<_>, _>>()?;
             let open = super::geometry::open_ring(&pts);
-            if super::geometry::dedup_points(open).len() < 3
-                || super::geometry::ring_signed_area(open).abs() < 1e-12
-            {
-                return Err(format!(
-                    "geometry `{ring_place}`: a ring needs 3 or more points enclosing an area"
-                ));
+            if super::geometry::dedup_points(open).len() < 3 || super::geometry::ring_signed_area(open).abs() < 1e-12 {
+                return Err(format!("geometry `{ring_place}`: a ring needs 3 or more points enclosing an area"));
             }
             Ok(open.to_vec())
         })

@@ -13,12 +13,7 @@ pub type P2 = [f64; 2];
 pub type Bbox = [f64; 4];
 
 pub fn bbox_of(points: impl IntoIterator<Item = P2>) -> Bbox {
-    let mut b = [
-        f64::INFINITY,
-        f64::INFINITY,
-        f64::NEG_INFINITY,
-        f64::NEG_INFINITY,
-    ];
+    let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
     for p in points {
         b[0] = b[0].min(p[0]);
         b[1] = b[1].min(p[1]);
@@ -63,16 +58,8 @@ impl SignedTriangle {
         if area2.abs() < 1e-14 {
             return None;
         }
-        let (v, sign) = if area2 > 0.0 {
-            ([a, b, c], 1.0)
-        } else {
-            ([a, c, b], -1.0)
-        };
-        Some(SignedTriangle {
-            v,
-            sign,
-            bbox: bbox_of(v),
-        })
+        let (v, sign) = if area2 > 0.0 { ([a, b, c], 1.0) } else { ([a, c, b], -1.0) };
+        Some(SignedTriangle { v, sign, bbox: bbox_of(v) })
     }
     fn area(&self) -> f64 {
         0.5 * cross(self.v[0], self.v[1], self.v[2])
@@ -94,12 +81,7 @@ impl Footprint {
         let mut area = 0.0;
         let mut cx = 0.0;
         let mut cy = 0.0;
-        let mut bbox = [
-            f64::INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::NEG_INFINITY,
-        ];
+        let mut bbox = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
         for t in &triangles {
             let a = t.sign * t.area();
             area += a;
@@ -110,17 +92,8 @@ impl Footprint {
             bbox[2] = bbox[2].max(t.bbox[2]);
             bbox[3] = bbox[3].max(t.bbox[3]);
         }
-        let centroid = if area.abs() > 0.0 {
-            [cx / area, cy / area]
-        } else {
-            [bbox[0], bbox[1]]
-        };
-        Footprint {
-            triangles,
-            bbox,
-            area,
-            centroid,
-        }
+        let centroid = if area.abs() > 0.0 { [cx / area, cy / area] } else { [bbox[0], bbox[1]] };
+        Footprint { triangles, bbox, area, centroid }
     }
 
     /// A polygon with holes: `rings[0]` the outer ring, the rest holes. Orientation of the input
@@ -173,13 +146,7 @@ impl Footprint {
                 let l1 = add(pts[i + 1], offsets[i + 1]);
                 let r1 = sub(pts[i + 1], offsets[i + 1]);
                 // The quad r0 → r1 → l1 → l0 is counter-clockwise for a left-pointing normal.
-                for t in [
-                    SignedTriangle::new(r0, r1, l1),
-                    SignedTriangle::new(r0, l1, l0),
-                ]
-                .into_iter()
-                .flatten()
-                {
+                for t in [SignedTriangle::new(r0, r1, l1), SignedTriangle::new(r0, l1, l0)].into_iter().flatten() {
                     triangles.push(t);
                 }
             }
@@ -210,11 +177,7 @@ impl Footprint {
     pub fn iou(&self, other: &Footprint) -> f64 {
         let inter = self.intersection_area(other);
         let union = self.area + other.area - inter;
-        if union > 0.0 {
-            (inter / union).clamp(0.0, 1.0)
-        } else {
-            0.0
-        }
+        if union > 0.0 { (inter / union).clamp(0.0, 1.0) } else { 0.0 }
     }
 
     /// All vertices (for hulls).
@@ -232,21 +195,14 @@ fn sub(a: P2, b: P2) -> P2 {
 
 /// Drops a repeated closing point.
 pub fn open_ring(ring: &[P2]) -> &[P2] {
-    if ring.len() >= 2 && ring[0] == ring[ring.len() - 1] {
-        &ring[..ring.len() - 1]
-    } else {
-        ring
-    }
+    if ring.len() >= 2 && ring[0] == ring[ring.len() - 1] { &ring[..ring.len() - 1] } else { ring }
 }
 
 /// Removes consecutive duplicates (zero-length segments carry no direction).
 pub fn dedup_points(line: &[P2]) -> Vec<P2> {
     let mut out: Vec<P2> = Vec::with_capacity(line.len());
     for &p in line {
-        if out
-            .last()
-            .is_none_or(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > 1e-9)
-        {
+        if out.last().is_none_or(|q| (q[0] - p[0]).hypot(q[1] - p[1]) > 1e-9) {
             out.push(p);
         }
     }
@@ -273,11 +229,7 @@ fn miter_offsets(pts: &[P2], radius: f64) -> Vec<P2> {
             } else {
                 let s = add(normals[i - 1], normals[i]);
                 let len = s[0].hypot(s[1]);
-                if len < 1e-9 {
-                    normals[i]
-                } else {
-                    [s[0] / len, s[1] / len]
-                }
+                if len < 1e-9 { normals[i] } else { [s[0] / len, s[1] / len] }
             };
             let seg_normal = if i == 0 { normals[0] } else { normals[i - 1] };
             let cos_half = (nrm[0] * seg_normal[0] + nrm[1] * seg_normal[1]).max(0.25);
@@ -333,15 +285,10 @@ pub fn convex_hull(points: &[P2]) -> Vec<P2> {
     let mut hull: Vec<P2> = Vec::with_capacity(pts.len() * 2);
     for pass in 0..2 {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &P2>> = if pass == 0 {
-            Box::new(pts.iter())
-        } else {
-            Box::new(pts.iter().rev())
-        };
+        let iter: Box<dyn Iterator<Item = &P2>> =
+            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
         for &p in iter {
-            while hull.len() >= start + 2
-                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0
-            {
+            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0.0 {
                 hull.pop();
             }
             hull.push(p);
@@ -369,12 +316,8 @@ pub fn min_area_rectangle(points: &[P2]) -> Vec<P2> {
         }
         let u = [d[0] / len, d[1] / len];
         let v = [-u[1], u[0]];
-        let (mut umin, mut umax, mut vmin, mut vmax) = (
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-            f64::INFINITY,
-            f64::NEG_INFINITY,
-        );
+        let (mut umin, mut umax, mut vmin, mut vmax) =
+            (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
         for p in &hull {
             let q = sub(*p, a);
             let pu = q[0] * u[0] + q[1] * u[1];
@@ -387,15 +330,7 @@ pub fn min_area_rectangle(points: &[P2]) -> Vec<P2> {
         let area = (umax - umin) * (vmax - vmin);
         if best.as_ref().is_none_or(|(ba, _)| area < *ba - 1e-12) {
             let corner = |s: f64, t: f64| [a[0] + u[0] * s + v[0] * t, a[1] + u[1] * s + v[1] * t];
-            best = Some((
-                area,
-                vec![
-                    corner(umin, vmin),
-                    corner(umax, vmin),
-                    corner(umax, vmax),
-                    corner(umin, vmax),
-                ],
-            ));
+            best = Some((area, vec![corner(umin, vmin), corner(umax, vmin), corner(umax, vmax), corner(umin, vmax)]));
         }
     }
     best.map(|(_, r)| r).unwrap_or_default()
@@ -405,11 +340,7 @@ pub fn min_area_rectangle(points: &[P2]) -> Vec<P2> {
 pub fn point_segment_distance(p: P2, a: P2, b: P2) -> f64 {
     let d = sub(b, a);
     let len2 = d[0] * d[0] + d[1] * d[1];
-    let t = if len2 > 0.0 {
-        (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
+    let t = if len2 > 0.0 { (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0) } else { 0.0 };
     let q = [a[0] + d[0] * t, a[1] + d[1] * t];
     (p[0] - q[0]).hypot(p[1] - q[1])
 }
@@ -433,9 +364,7 @@ pub fn sample_line(line: &[P2], step: f64, out: &mut Vec<(P2, f64)>) {
 }
 
 pub fn line_length(line: &[P2]) -> f64 {
-    line.windows(2)
-        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
-        .sum()
+    line.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum()
 }
 
 /// A uniform grid over line segments for "nearest segment within r" queries. Long segments are
@@ -478,24 +407,14 @@ impl SegmentGrid {
             }
         }
         table.sort_unstable();
-        SegmentGrid {
-            cell,
-            pieces,
-            table,
-        }
+        SegmentGrid { cell, pieces, table }
     }
 
     /// The nearest piece within `radius` of `p`: (distance, owner line), ties to the lower piece.
     pub fn nearest(&self, p: P2, radius: f64) -> Option<(f64, u32)> {
         let mut best: Option<(f64, u32, u32)> = None;
-        let (x0, x1) = (
-            cell_of(p[0] - radius, self.cell),
-            cell_of(p[0] + radius, self.cell),
-        );
-        let (y0, y1) = (
-            cell_of(p[1] - radius, self.cell),
-            cell_of(p[1] + radius, self.cell),
-        );
+        let (x0, x1) = (cell_of(p[0] - radius, self.cell), cell_of(p[0] + radius, self.cell));
+        let (y0, y1) = (cell_of(p[1] - radius, self.cell), cell_of(p[1] + radius, self.cell));
         for cx in x0..=x1 {
             for cy in y0..=y1 {
                 let k = key(cx, cy);
@@ -506,9 +425,7 @@ impl SegmentGrid {
                     }
                     let (a, b, owner) = self.pieces[piece as usize];
                     let d = point_segment_distance(p, a, b);
-                    if d <= radius
-                        && best.is_none_or(|(bd, _, bp)| d < bd || (d == bd && piece < bp))
-                    {
+                    if d <= radius && best.is_none_or(|(bd, _, bp)| d < bd || (d == bd && piece < bp)) {
                         best = Some((d, owner, piece));
                     }
                 }
@@ -546,14 +463,7 @@ mod tests {
     #[test]
     fn l_shape_with_clockwise_ring_and_hole() {
         // L: 2×2 square minus the top-right 1×1, given clockwise.
-        let mut l = vec![
-            [0.0, 0.0],
-            [2.0, 0.0],
-            [2.0, 1.0],
-            [1.0, 1.0],
-            [1.0, 2.0],
-            [0.0, 2.0],
-        ];
+        let mut l = vec![[0.0, 0.0], [2.0, 0.0], [2.0, 1.0], [1.0, 1.0], [1.0, 2.0], [0.0, 2.0]];
         l.reverse();
         let lf = Footprint::polygon(&[l]);
         assert!((lf.area - 3.0).abs() < 1e-12);
@@ -561,10 +471,7 @@ mod tests {
         assert!((lf.intersection_area(&sq) - 0.75).abs() < 1e-12);
         let holed = Footprint::polygon(&[rect(0.0, 0.0, 4.0, 4.0), rect(1.0, 1.0, 3.0, 3.0)]);
         assert!((holed.area - 12.0).abs() < 1e-12);
-        assert!(
-            (holed.intersection_area(&Footprint::polygon(&[rect(0.0, 0.0, 2.0, 2.0)])) - 3.0).abs()
-                < 1e-12
-        );
+        assert!((holed.intersection_area(&Footprint::polygon(&[rect(0.0, 0.0, 2.0, 2.0)])) - 3.0).abs() < 1e-12);
         assert!((holed.centroid[0] - 2.0).abs() < 1e-12);
     }
 

@@ -36,89 +36,39 @@ fn samples(lines: &[(usize, Vec<P2>)], opts: &EvalOptions, region: &Option<Bbox>
     for (k, (_, line)) in lines.iter().enumerate() {
         buf.clear();
         sample_line(line, opts.lane_sample_step_m, &mut buf);
-        out.extend(
-            buf.iter()
-                .filter(|(p, _)| inside(region, *p))
-                .map(|&(point, length)| Sample {
-                    point,
-                    length,
-                    line: k,
-                }),
-        );
+        out.extend(buf.iter().filter(|(p, _)| inside(region, *p)).map(|&(point, length)| Sample {
+            point,
+            length,
+            line: k,
+        }));
     }
     out
 }
 
 /// Scores predicted lane lines against true ones (both: features of class `lane_line`).
-pub fn score_lanes(
-    truth: &[&EvalFeature],
-    pred: &[&EvalFeature],
-    origin: P2,
-    opts: &EvalOptions,
-) -> LaneScore {
+pub fn score_lanes(truth: &[&EvalFeature], pred: &[&EvalFeature], origin: P2, opts: &EvalOptions) -> LaneScore {
     let tol = opts.lane_tolerance_m;
     let cell = (2.0 * tol).max(1.0);
-    let region = opts.region.map(|r| {
-        [
-            r[0] - origin[0],
-            r[1] - origin[1],
-            r[2] - origin[0],
-            r[3] - origin[1],
-        ]
-    });
-    let truth_lines: Vec<(usize, Vec<P2>)> = lines_of(truth)
-        .into_iter()
-        .map(|(i, l)| (i, shift(l, origin)))
-        .collect();
-    let pred_lines: Vec<(usize, Vec<P2>)> = lines_of(pred)
-        .into_iter()
-        .map(|(i, l)| (i, shift(l, origin)))
-        .collect();
-    let pred_grid = SegmentGrid::new(
-        &pred_lines
-            .iter()
-            .map(|(_, l)| l.as_slice())
-            .collect::<Vec<_>>(),
-        cell,
-    );
-    let truth_grid = SegmentGrid::new(
-        &truth_lines
-            .iter()
-            .map(|(_, l)| l.as_slice())
-            .collect::<Vec<_>>(),
-        cell,
-    );
+    let region = opts.region.map(|r| [r[0] - origin[0], r[1] - origin[1], r[2] - origin[0], r[3] - origin[1]]);
+    let truth_lines: Vec<(usize, Vec<P2>)> = lines_of(truth).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
+    let pred_lines: Vec<(usize, Vec<P2>)> = lines_of(pred).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
+    let pred_grid = SegmentGrid::new(&pred_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
+    let truth_grid = SegmentGrid::new(&truth_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
 
     let truth_samples = samples(&truth_lines, opts, &region);
-    let nearest: Vec<Option<(f64, u32)>> = truth_samples
-        .par_iter()
-        .map(|s| pred_grid.nearest(s.point, tol))
-        .collect();
+    let nearest: Vec<Option<(f64, u32)>> = truth_samples.par_iter().map(|s| pred_grid.nearest(s.point, tol)).collect();
     let covered_raw: Vec<bool> = nearest.iter().map(Option::is_some).collect();
-    let covered = bridge_dash_gaps(
-        &truth_samples,
-        &covered_raw,
-        truth,
-        &truth_lines,
-        opts.dashed_gap_bridge_m,
-    );
+    let covered = bridge_dash_gaps(&truth_samples, &covered_raw, truth, &truth_lines, opts.dashed_gap_bridge_m);
 
-    let mut score = LaneScore {
-        tolerance_m: tol,
-        ..LaneScore::default()
-    };
+    let mut score = LaneScore { tolerance_m: tol, ..LaneScore::default() };
     let mut by_style: BTreeMap<String, StyleCoverage> = BTreeMap::new();
     let (mut sq, mut abs, mut max, mut measured) = (0.0, 0.0, 0.0f64, 0.0);
     let (mut style_ok, mut color_ok, mut color_seen) = (0.0, 0.0, 0.0);
     for (k, s) in truth_samples.iter().enumerate() {
         let tf = truth[truth_lines[s.line].0];
         let style = tf.style.clone().unwrap_or_else(|| "unknown".into());
-        let entry = by_style
-            .entry(style.clone())
-            .or_insert_with(|| StyleCoverage {
-                style,
-                ..StyleCoverage::default()
-            });
+        let entry =
+            by_style.entry(style.clone()).or_insert_with(|| StyleCoverage { style, ..StyleCoverage::default() });
         score.truth_length_m += s.length;
         entry.truth_length_m += s.length;
         if covered[k] {
@@ -159,10 +109,7 @@ pub fn score_lanes(
 
     // Precision: predicted length lying within the tolerance of some truth line.
     let pred_samples = samples(&pred_lines, opts, &region);
-    let near_truth: Vec<bool> = pred_samples
-        .par_iter()
-        .map(|s| truth_grid.nearest(s.point, tol).is_some())
-        .collect();
+    let near_truth: Vec<bool> = pred_samples.par_iter().map(|s| truth_grid.nearest(s.point, tol).is_some()).collect();
     for (s, near) in pred_samples.iter().zip(&near_truth) {
         score.pred_length_m += s.length;
         if *near {

@@ -9,17 +9,13 @@ use rayon::prelude::*;
 pub fn footprint_of(f: &EvalFeature, origin: P2, opts: &EvalOptions) -> Footprint {
     match &f.geometry {
         EvalGeometry::Polygons(polys) => {
-            let shifted: Vec<Vec<Vec<P2>>> = polys
-                .iter()
-                .map(|rings| rings.iter().map(|r| shift(r, origin)).collect())
-                .collect();
+            let shifted: Vec<Vec<Vec<P2>>> =
+                polys.iter().map(|rings| rings.iter().map(|r| shift(r, origin)).collect()).collect();
             Footprint::multi_polygon(&shifted)
         }
         EvalGeometry::Lines(lines) => {
-            let parts: Vec<Footprint> = lines
-                .iter()
-                .map(|l| Footprint::corridor(&shift(l, origin), opts.lane_tolerance_m))
-                .collect();
+            let parts: Vec<Footprint> =
+                lines.iter().map(|l| Footprint::corridor(&shift(l, origin), opts.lane_tolerance_m)).collect();
             // Parts of a MultiLineString are disjoint stripes (e.g. the two lines of a double).
             Footprint::concat(parts)
         }
@@ -27,10 +23,7 @@ pub fn footprint_of(f: &EvalFeature, origin: P2, opts: &EvalOptions) -> Footprin
 }
 
 pub fn shift(points: &[P2], origin: P2) -> Vec<P2> {
-    points
-        .iter()
-        .map(|p| [p[0] - origin[0], p[1] - origin[1]])
-        .collect()
+    points.iter().map(|p| [p[0] - origin[0], p[1] - origin[1]]).collect()
 }
 
 /// A prediction published as an oriented box: one polygon, one ring, four corners.
@@ -54,16 +47,8 @@ pub struct Pair {
 /// truth's minimum-area rectangle rather than its outline: the pipeline publishes boxes, and a
 /// perfect box around a non-convex arrow or glyph overlaps the outline by only its fill ratio
 /// (often 0.3–0.5), which would turn correct detections into misses.
-pub fn match_features(
-    truth: &[&EvalFeature],
-    pred: &[&EvalFeature],
-    origin: P2,
-    opts: &EvalOptions,
-) -> Vec<Pair> {
-    let truth_fp: Vec<Footprint> = truth
-        .par_iter()
-        .map(|f| footprint_of(f, origin, opts))
-        .collect();
+pub fn match_features(truth: &[&EvalFeature], pred: &[&EvalFeature], origin: P2, opts: &EvalOptions) -> Vec<Pair> {
+    let truth_fp: Vec<Footprint> = truth.par_iter().map(|f| footprint_of(f, origin, opts)).collect();
     let truth_box: Vec<Option<Footprint>> = truth
         .par_iter()
         .zip(&truth_fp)
@@ -75,10 +60,7 @@ pub fn match_features(
             (rect.len() == 4).then(|| Footprint::polygon(&[rect]))
         })
         .collect();
-    let pred_fp: Vec<Footprint> = pred
-        .par_iter()
-        .map(|f| footprint_of(f, origin, opts))
-        .collect();
+    let pred_fp: Vec<Footprint> = pred.par_iter().map(|f| footprint_of(f, origin, opts)).collect();
     let pred_is_box: Vec<bool> = pred.iter().map(|f| is_box(f)).collect();
 
     let boxes: Vec<super::geometry::Bbox> = pred_fp.iter().map(|f| f.bbox).collect();
@@ -103,25 +85,14 @@ pub fn match_features(
                 }
                 let iou = tfp.iou(pfp);
                 if iou >= opts.match_iou && iou > 0.0 {
-                    let d = (tfp.centroid[0] - pfp.centroid[0])
-                        .hypot(tfp.centroid[1] - pfp.centroid[1]);
-                    found.push(Pair {
-                        truth: ti,
-                        pred: pi,
-                        iou,
-                        centroid_distance: d,
-                    });
+                    let d = (tfp.centroid[0] - pfp.centroid[0]).hypot(tfp.centroid[1] - pfp.centroid[1]);
+                    found.push(Pair { truth: ti, pred: pi, iou, centroid_distance: d });
                 }
             }
             found
         })
         .collect();
-    candidates.sort_by(|a, b| {
-        b.iou
-            .total_cmp(&a.iou)
-            .then(a.truth.cmp(&b.truth))
-            .then(a.pred.cmp(&b.pred))
-    });
+    candidates.sort_by(|a, b| b.iou.total_cmp(&a.iou).then(a.truth.cmp(&b.truth)).then(a.pred.cmp(&b.pred)));
     let mut truth_used = vec![false; truth.len()];
     let mut pred_used = vec![false; pred.len()];
     let mut pairs = Vec::new();
@@ -167,12 +138,7 @@ impl<'a> BboxIndex<'a> {
             }
         }
         table.sort_unstable();
-        BboxIndex {
-            boxes,
-            cell,
-            table,
-            big,
-        }
+        BboxIndex { boxes, cell, table, big }
     }
 
     /// Indices of boxes overlapping `q`, ascending.
@@ -186,22 +152,14 @@ impl<'a> BboxIndex<'a> {
                 for cy in y0..=y1 {
                     let k = cell_key(cx, cy);
                     let start = self.table.partition_point(|e| e.0 < k);
-                    v.extend(
-                        self.table[start..]
-                            .iter()
-                            .take_while(|e| e.0 == k)
-                            .map(|e| e.1),
-                    );
+                    v.extend(self.table[start..].iter().take_while(|e| e.0 == k).map(|e| e.1));
                 }
             }
             v
         };
         out.sort_unstable();
         out.dedup();
-        out.into_iter()
-            .map(|i| i as usize)
-            .filter(|&i| super::geometry::bbox_overlaps(&self.boxes[i], q))
-            .collect()
+        out.into_iter().map(|i| i as usize).filter(|&i| super::geometry::bbox_overlaps(&self.boxes[i], q)).collect()
     }
 }
 
@@ -224,20 +182,9 @@ pub struct AreaAssignment {
 
 /// Assigns each predicted bar to the truth area holding the largest share of it, if that share
 /// is ≥ `opts.area_bar_inside_fraction`.
-pub fn assign_bars(
-    areas: &[&EvalFeature],
-    bars: &[&EvalFeature],
-    origin: P2,
-    opts: &EvalOptions,
-) -> AreaAssignment {
-    let area_fp: Vec<Footprint> = areas
-        .par_iter()
-        .map(|f| footprint_of(f, origin, opts))
-        .collect();
-    let bar_fp: Vec<Footprint> = bars
-        .par_iter()
-        .map(|f| footprint_of(f, origin, opts))
-        .collect();
+pub fn assign_bars(areas: &[&EvalFeature], bars: &[&EvalFeature], origin: P2, opts: &EvalOptions) -> AreaAssignment {
+    let area_fp: Vec<Footprint> = areas.par_iter().map(|f| footprint_of(f, origin, opts)).collect();
+    let bar_fp: Vec<Footprint> = bars.par_iter().map(|f| footprint_of(f, origin, opts)).collect();
     let best: Vec<Option<(usize, f64)>> = bar_fp
         .par_iter()
         .map(|b| {
@@ -245,8 +192,7 @@ pub fn assign_bars(
             for (ai, a) in area_fp.iter().enumerate() {
                 let inter = a.intersection_area(b);
                 let share = if b.area > 0.0 { inter / b.area } else { 0.0 };
-                if share >= opts.area_bar_inside_fraction && best.is_none_or(|(_, s, _)| share > s)
-                {
+                if share >= opts.area_bar_inside_fraction && best.is_none_or(|(_, s, _)| share > s) {
                     best = Some((ai, share, inter));
                 }
             }
@@ -259,20 +205,7 @@ pub fn assign_bars(
         area_hit[*ai] = true;
         painted[*ai] += inter;
     }
-    let area_fill = painted
-        .iter()
-        .zip(&area_fp)
-        .map(|(p, a)| {
-            if a.area > 0.0 {
-                (p / a.area).min(1.0)
-            } else {
-                0.0
-            }
-        })
-        .collect();
-    AreaAssignment {
-        area_hit,
-        area_fill,
-        bar_inside: best.iter().map(Option::is_some).collect(),
-    }
+    let area_fill =
+        painted.iter().zip(&area_fp).map(|(p, a)| if a.area > 0.0 { (p / a.area).min(1.0) } else { 0.0 }).collect();
+    AreaAssignment { area_hit, area_fill, bar_inside: best.iter().map(Option::is_some).collect() }
 }

@@ -92,18 +92,13 @@ impl EvalOptions {
     pub fn set(&mut self, key: &str, value: &str) -> Result<()> {
         let v = value.trim();
         let num = || -> Result<f64> {
-            v.parse::<f64>()
-                .map_err(|_| Error::option("eval", key, format!("`{v}` is not a number")))
+            v.parse::<f64>().map_err(|_| Error::option("eval", key, format!("`{v}` is not a number")))
         };
         let flag = || -> Result<bool> {
             match v {
                 "true" | "yes" | "1" => Ok(true),
                 "false" | "no" | "0" => Ok(false),
-                _ => Err(Error::option(
-                    "eval",
-                    key,
-                    format!("`{v}` is not true or false"),
-                )),
+                _ => Err(Error::option("eval", key, format!("`{v}` is not true or false"))),
             }
         };
         match key {
@@ -120,12 +115,10 @@ impl EvalOptions {
                     .split(',')
                     .map(|p| p.trim().parse::<f64>())
                     .collect::<Result<_, _>>()
-                    .map_err(|_| {
-                        Error::option("eval", key, format!("`{v}` is not xmin,ymin,xmax,ymax"))
-                    })?;
-                let r: [f64; 4] = parts.try_into().map_err(|_| {
-                    Error::option("eval", key, format!("`{v}` needs exactly 4 numbers"))
-                })?;
+                    .map_err(|_| Error::option("eval", key, format!("`{v}` is not xmin,ymin,xmax,ymax")))?;
+                let r: [f64; 4] = parts
+                    .try_into()
+                    .map_err(|_| Error::option("eval", key, format!("`{v}` needs exactly 4 numbers")))?;
                 self.region = Some(r);
             }
             _ => {
@@ -331,11 +324,7 @@ pub fn evaluate_files(truth: &Path, pred: &Path, opts: &EvalOptions) -> Result<E
 /// Like [`evaluate_files`] with the truth spread over several files (an HD map exported as one
 /// file per layer, e.g. Argoverse 2 `painted_lines.geojson` + `crosswalks.geojson`). Every
 /// declared `crs` must agree.
-pub fn evaluate_truth_files(
-    truths: &[&Path],
-    pred: &Path,
-    opts: &EvalOptions,
-) -> Result<EvalReport> {
+pub fn evaluate_truth_files(truths: &[&Path], pred: &Path, opts: &EvalOptions) -> Result<EvalReport> {
     opts.validate()?;
     if truths.is_empty() {
         return Err(Error::usage("eval: no truth file given"));
@@ -348,20 +337,13 @@ pub fn evaluate_truth_files(
     // The first declared CRS is the reference; every other declaration must equal it.
     let mut crs: Option<(&String, &Path)> = None;
     let mut undeclared = Vec::new();
-    for (path, declared) in truth_sets
-        .iter()
-        .map(|(path, c)| (*path, &c.crs))
-        .chain([(pred, &p.crs)])
-    {
+    for (path, declared) in truth_sets.iter().map(|(path, c)| (*path, &c.crs)).chain([(pred, &p.crs)]) {
         match (declared, crs) {
             (Some(b), Some((a, first))) if a != b => {
                 return Err(Error::input(
                     path,
                     "crs",
-                    format!(
-                        "CRS `{b}` differs from `{a}` declared by {}",
-                        first.display()
-                    ),
+                    format!("CRS `{b}` differs from `{a}` declared by {}", first.display()),
                 ));
             }
             (Some(b), None) => crs = Some((b, path)),
@@ -371,30 +353,16 @@ pub fn evaluate_truth_files(
     }
     let crs = crs.map(|(c, _)| c.clone());
     let skipped: usize = truth_sets.iter().map(|(_, c)| c.skipped).sum();
-    let features: Vec<EvalFeature> = truth_sets
-        .into_iter()
-        .flat_map(|(_, c)| c.features)
-        .collect();
+    let features: Vec<EvalFeature> = truth_sets.into_iter().flat_map(|(_, c)| c.features).collect();
     let mut report = evaluate(&features, &p.features, opts);
-    report.truth_file = Some(
-        truths
-            .iter()
-            .map(|t| t.display().to_string())
-            .collect::<Vec<_>>()
-            .join(", "),
-    );
+    report.truth_file = Some(truths.iter().map(|t| t.display().to_string()).collect::<Vec<_>>().join(", "));
     report.pred_file = Some(pred.display().to_string());
     report.truth_skipped = skipped;
     if skipped > 0 {
-        report.notes.push(format!(
-            "{skipped} truth features skipped (unpainted map boundaries, type NONE)"
-        ));
+        report.notes.push(format!("{skipped} truth features skipped (unpainted map boundaries, type NONE)"));
     }
     if crs.is_some() && !undeclared.is_empty() {
-        report.notes.push(format!(
-            "no crs declared in {}; assumed to be the same",
-            undeclared.join(", ")
-        ));
+        report.notes.push(format!("no crs declared in {}; assumed to be the same", undeclared.join(", ")));
     }
     report.crs = crs;
     Ok(report)
@@ -418,57 +386,37 @@ pub fn evaluate(truth: &[EvalFeature], pred: &[EvalFeature], opts: &EvalOptions)
     let truth: Vec<&EvalFeature> = truth.iter().filter(|f| in_region(f)).collect();
     let pred: Vec<&EvalFeature> = pred.iter().filter(|f| in_region(f)).collect();
     let of_class = |set: &[&EvalFeature], class: &str| -> Vec<usize> {
-        set.iter()
-            .enumerate()
-            .filter(|(_, f)| f.class == class)
-            .map(|(i, _)| i)
-            .collect()
+        set.iter().enumerate().filter(|(_, f)| f.class == class).map(|(i, _)| i).collect()
     };
 
     let mut notes = Vec::new();
-    let areas: Vec<&EvalFeature> = of_class(&truth, AREA_CLASS)
-        .into_iter()
-        .map(|i| truth[i])
-        .collect();
+    let areas: Vec<&EvalFeature> = of_class(&truth, AREA_CLASS).into_iter().map(|i| truth[i]).collect();
     let score_areas = opts.crosswalk_areas && !areas.is_empty();
     let mut classes = Vec::new();
     for class in MarkingClass::ALL {
         let name = class.as_str();
-        let t: Vec<&EvalFeature> = of_class(&truth, name)
-            .into_iter()
-            .map(|i| truth[i])
-            .collect();
+        let t: Vec<&EvalFeature> = of_class(&truth, name).into_iter().map(|i| truth[i]).collect();
         let p: Vec<&EvalFeature> = of_class(&pred, name).into_iter().map(|i| pred[i]).collect();
         if class == MarkingClass::CrosswalkLine && score_areas && t.is_empty() {
-            notes.push("truth has crossing areas, not bars: crosswalk_line predictions are scored in row crosswalk_area".into());
+            notes.push(
+                "truth has crossing areas, not bars: crosswalk_line predictions are scored in row crosswalk_area"
+                    .into(),
+            );
             continue;
         }
         let pairs = matching::match_features(&t, &p, origin, &opts);
-        let mut row = ClassScore::new(
-            name,
-            t.len(),
-            p.len(),
-            pairs.len(),
-            p.len() - pairs.len(),
-            t.len() - pairs.len(),
-        );
+        let mut row =
+            ClassScore::new(name, t.len(), p.len(), pairs.len(), p.len() - pairs.len(), t.len() - pairs.len());
         if !pairs.is_empty() {
             row.mean_iou = Some(pairs.iter().map(|x| x.iou).sum::<f64>() / pairs.len() as f64);
         }
-        row.centroid_error = ErrorStats::of(
-            &pairs
-                .iter()
-                .map(|x| x.centroid_distance)
-                .collect::<Vec<_>>(),
-        );
+        row.centroid_error = ErrorStats::of(&pairs.iter().map(|x| x.centroid_distance).collect::<Vec<_>>());
         classes.push(row);
     }
 
     let crosswalk_areas = score_areas.then(|| {
-        let bars: Vec<&EvalFeature> = of_class(&pred, MarkingClass::CrosswalkLine.as_str())
-            .into_iter()
-            .map(|i| pred[i])
-            .collect();
+        let bars: Vec<&EvalFeature> =
+            of_class(&pred, MarkingClass::CrosswalkLine.as_str()).into_iter().map(|i| pred[i]).collect();
         let a = matching::assign_bars(&areas, &bars, origin, &opts);
         let detected = a.area_hit.iter().filter(|h| **h).count();
         let inside = a.bar_inside.iter().filter(|h| **h).count();
@@ -479,14 +427,8 @@ pub fn evaluate(truth: &[EvalFeature], pred: &[EvalFeature], opts: &EvalOptions)
             (_, Some(_)) => Some(0.0),
             _ => None,
         };
-        let mut row = ClassScore::new(
-            AREA_CLASS,
-            areas.len(),
-            bars.len(),
-            detected,
-            bars.len() - inside,
-            areas.len() - detected,
-        );
+        let mut row =
+            ClassScore::new(AREA_CLASS, areas.len(), bars.len(), detected, bars.len() - inside, areas.len() - detected);
         row.precision = precision;
         row.recall = recall;
         row.f1 = f1;
@@ -499,20 +441,13 @@ pub fn evaluate(truth: &[EvalFeature], pred: &[EvalFeature], opts: &EvalOptions)
             recall,
             precision,
             f1,
-            mean_paint_fill: (!areas.is_empty())
-                .then(|| a.area_fill.iter().sum::<f64>() / areas.len() as f64),
+            mean_paint_fill: (!areas.is_empty()).then(|| a.area_fill.iter().sum::<f64>() / areas.len() as f64),
         }
     });
 
     let lane = MarkingClass::LaneLine.as_str();
-    let t_lanes: Vec<&EvalFeature> = of_class(&all_truth, lane)
-        .into_iter()
-        .map(|i| all_truth[i])
-        .collect();
-    let p_lanes: Vec<&EvalFeature> = of_class(&all_pred, lane)
-        .into_iter()
-        .map(|i| all_pred[i])
-        .collect();
+    let t_lanes: Vec<&EvalFeature> = of_class(&all_truth, lane).into_iter().map(|i| all_truth[i]).collect();
+    let p_lanes: Vec<&EvalFeature> = of_class(&all_pred, lane).into_iter().map(|i| all_pred[i]).collect();
     let lanes = lanes::score_lanes(&t_lanes, &p_lanes, origin, &opts);
 
     EvalReport {
@@ -572,8 +507,7 @@ fn local_origin<'a>(features: impl Iterator<Item = &'a EvalFeature>) -> [f64; 2]
 }
 
 fn fmt_opt(v: Option<f64>) -> String {
-    v.map(|x| format!("{x:.3}"))
-        .unwrap_or_else(|| "-".to_string())
+    v.map(|x| format!("{x:.3}")).unwrap_or_else(|| "-".to_string())
 }
 
 impl EvalReport {
@@ -583,27 +517,11 @@ impl EvalReport {
         let _ = writeln!(
             s,
             "{:<15} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>8} {:>8} {:>8}",
-            "class",
-            "truth",
-            "pred",
-            "TP",
-            "FP",
-            "FN",
-            "P",
-            "R",
-            "F1",
-            "IoU",
-            "c.mean",
-            "c.rmse",
-            "c.max"
+            "class", "truth", "pred", "TP", "FP", "FN", "P", "R", "F1", "IoU", "c.mean", "c.rmse", "c.max"
         );
         for c in &self.classes {
             let (m, r, x) = match c.centroid_error {
-                Some(e) => (
-                    format!("{:.3}", e.mean),
-                    format!("{:.3}", e.rmse),
-                    format!("{:.3}", e.max),
-                ),
+                Some(e) => (format!("{:.3}", e.mean), format!("{:.3}", e.rmse), format!("{:.3}", e.max)),
                 None => ("-".into(), "-".into(), "-".into()),
             };
             let _ = writeln!(
@@ -630,13 +548,8 @@ impl EvalReport {
             "\nlane lines by length (the lane_line row above counts pieces, e.g. dashes; tolerance {:.3} m): truth {:.3} m, predicted {:.3} m",
             l.tolerance_m, l.truth_length_m, l.pred_length_m
         );
-        let _ = writeln!(
-            s,
-            "  coverage {}  precision {}  F1 {}",
-            fmt_opt(l.coverage),
-            fmt_opt(l.precision),
-            fmt_opt(l.f1)
-        );
+        let _ =
+            writeln!(s, "  coverage {}  precision {}  F1 {}", fmt_opt(l.coverage), fmt_opt(l.precision), fmt_opt(l.f1));
         let _ = writeln!(
             s,
             "  lateral RMSE {} m  mean {} m  max {} m",
@@ -705,10 +618,7 @@ impl EvalReport {
                     if let Some(f1) = c.f1
                         && f1 < min
                     {
-                        out.push(format!(
-                            "{name}: F1 {f1:.3} < {min:.3} (TP {}, FP {}, FN {})",
-                            c.tp, c.fp, c.fn_
-                        ));
+                        out.push(format!("{name}: F1 {f1:.3} < {min:.3} (TP {}, FP {}, FN {})", c.tp, c.fp, c.fn_));
                     }
                 }
             }
@@ -717,12 +627,7 @@ impl EvalReport {
     }
 
     /// Messages for lane-line figures outside the given bounds (coverage ≥, RMSE ≤, style ≥).
-    pub fn lane_failures(
-        &self,
-        min_coverage: f64,
-        max_rmse_m: f64,
-        min_style_accuracy: f64,
-    ) -> Vec<String> {
+    pub fn lane_failures(&self, min_coverage: f64, max_rmse_m: f64, min_style_accuracy: f64) -> Vec<String> {
         let l = &self.lanes;
         let mut out = Vec::new();
         if l.truth_length_m <= 0.0 {
@@ -733,17 +638,13 @@ impl EvalReport {
             out.push(format!("lane_line: coverage {cov:.3} < {min_coverage:.3}"));
         }
         match l.lateral_rmse_m {
-            Some(r) if r > max_rmse_m => out.push(format!(
-                "lane_line: lateral RMSE {r:.3} m > {max_rmse_m:.3} m"
-            )),
+            Some(r) if r > max_rmse_m => out.push(format!("lane_line: lateral RMSE {r:.3} m > {max_rmse_m:.3} m")),
             None => out.push("lane_line: no lateral RMSE (nothing covered)".into()),
             _ => {}
         }
         let st = l.style_accuracy.unwrap_or(0.0);
         if st < min_style_accuracy {
-            out.push(format!(
-                "lane_line: style accuracy {st:.3} < {min_style_accuracy:.3}"
-            ));
+            out.push(format!("lane_line: style accuracy {st:.3} < {min_style_accuracy:.3}"));
         }
         out
     }
@@ -772,11 +673,7 @@ pub struct GroundErrors {
 /// Type I / II / total error of `pred_ground` against `truth_ground` (one flag per point, same
 /// order). The slices must have equal length: a mismatch is a caller bug and panics.
 pub fn ground_errors(truth_ground: &[bool], pred_ground: &[bool]) -> GroundErrors {
-    assert_eq!(
-        truth_ground.len(),
-        pred_ground.len(),
-        "ground_errors: truth and prediction differ in length"
-    );
+    assert_eq!(truth_ground.len(), pred_ground.len(), "ground_errors: truth and prediction differ in length");
     let (mut a, mut b, mut c, mut d) = (0usize, 0usize, 0usize, 0usize);
     for (&t, &p) in truth_ground.iter().zip(pred_ground) {
         match (t, p) {
@@ -791,14 +688,7 @@ pub fn ground_errors(truth_ground: &[bool], pred_ground: &[bool]) -> GroundError
     let (total, kappa) = if n > 0.0 {
         let po = (a + d) as f64 / n;
         let pe = ((a + b) as f64 * (a + c) as f64 + (c + d) as f64 * (b + d) as f64) / (n * n);
-        (
-            frac(b + c, a + b + c + d),
-            if pe < 1.0 {
-                (po - pe) / (1.0 - pe)
-            } else {
-                1.0
-            },
-        )
+        (frac(b + c, a + b + c + d), if pe < 1.0 { (po - pe) / (1.0 - pe) } else { 1.0 })
     } else {
         (0.0, 1.0)
     };
@@ -822,12 +712,8 @@ mod tests {
     #[test]
     fn ground_errors_by_hand() {
         // 4 ground (1 rejected), 6 non-ground (2 accepted).
-        let t = [
-            true, true, true, true, false, false, false, false, false, false,
-        ];
-        let p = [
-            true, true, true, false, true, true, false, false, false, false,
-        ];
+        let t = [true, true, true, true, false, false, false, false, false, false];
+        let p = [true, true, true, false, true, true, false, false, false, false];
         let g = ground_errors(&t, &p);
         assert_eq!((g.ground_as_nonground, g.nonground_as_ground), (1, 2));
         assert!((g.type1 - 0.25).abs() < 1e-12);
@@ -840,18 +726,9 @@ mod tests {
     #[test]
     fn mark_types_map() {
         assert_eq!(map_mark_type("SOLID_WHITE"), Some(("solid", Some("white"))));
-        assert_eq!(
-            map_mark_type("DASHED_YELLOW"),
-            Some(("dashed", Some("yellow")))
-        );
-        assert_eq!(
-            map_mark_type("DOUBLE_SOLID_YELLOW"),
-            Some(("double", Some("yellow")))
-        );
-        assert_eq!(
-            map_mark_type("DASH_SOLID_WHITE"),
-            Some(("double", Some("white")))
-        );
+        assert_eq!(map_mark_type("DASHED_YELLOW"), Some(("dashed", Some("yellow"))));
+        assert_eq!(map_mark_type("DOUBLE_SOLID_YELLOW"), Some(("double", Some("yellow"))));
+        assert_eq!(map_mark_type("DASH_SOLID_WHITE"), Some(("double", Some("white"))));
         assert_eq!(map_mark_type("WEIRD"), None);
     }
 }

@@ -72,8 +72,7 @@ fn rounded_points(points: &[[f64; 3]]) -> Vec<[f64; 3]> {
 }
 
 fn feature_out(candidate: &Candidate) -> FeatureOut<'_> {
-    let linear =
-        candidate.class.is_linear() || candidate.style.is_some() || candidate.color.is_some();
+    let linear = candidate.class.is_linear() || candidate.style.is_some() || candidate.color.is_some();
     let geometry = match &candidate.geometry {
         Geometry::LineString(p) => GeometryOut::LineString(rounded_points(p)),
         Geometry::Polygon(p) => GeometryOut::Polygon(vec![rounded_points(p)]),
@@ -108,8 +107,7 @@ pub fn write(path: &Path, candidates: &[Candidate], crs: Option<&Crs>) -> Result
     for (i, c) in candidates.iter().enumerate() {
         validate(c).map_err(|m| Error::input(path, candidate_place(i, c), m))?;
     }
-    let bytes =
-        to_bytes(candidates, crs).map_err(|e| Error::input(path, "serialising", e.to_string()))?;
+    let bytes = to_bytes(candidates, crs).map_err(|e| Error::input(path, "serialising", e.to_string()))?;
     crate::util::write_atomic(path, &bytes)
 }
 
@@ -119,12 +117,7 @@ fn to_bytes(candidates: &[Candidate], crs: Option<&Crs>) -> serde_json::Result<V
     out.extend_from_slice(br#"{"type":"FeatureCollection","#);
     if let Some(code) = crs.and_then(|c| c.epsg) {
         out.extend_from_slice(br#""crs":"#);
-        let named = NamedCrs {
-            kind: "name",
-            properties: CrsName {
-                name: format!("{EPSG_URN}{code}"),
-            },
-        };
+        let named = NamedCrs { kind: "name", properties: CrsName { name: format!("{EPSG_URN}{code}") } };
         serde_json::to_writer(&mut out, &named)?;
         out.push(b',');
     }
@@ -154,15 +147,9 @@ pub fn read_candidates(path: &Path) -> Result<Vec<Candidate>> {
 pub fn read(path: &Path) -> Result<FeatureFile> {
     let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
     let root: Value = serde_json::from_slice(&bytes).map_err(|e| {
-        Error::input(
-            path,
-            format!("line {} column {}", e.line(), e.column()),
-            format!("not valid JSON: {e}"),
-        )
+        Error::input(path, format!("line {} column {}", e.line(), e.column()), format!("not valid JSON: {e}"))
     })?;
-    let top = root
-        .as_object()
-        .ok_or_else(|| Error::input(path, "top level", "expected a JSON object"))?;
+    let top = root.as_object().ok_or_else(|| Error::input(path, "top level", "expected a JSON object"))?;
     match top.get("type").and_then(Value::as_str) {
         Some("FeatureCollection") => {}
         other => {
@@ -208,18 +195,14 @@ fn parse_crs(v: &Value) -> std::result::Result<Crs, String> {
     let name = v
         .pointer("/properties/name")
         .and_then(Value::as_str)
-        .ok_or(
-            "expected {\"type\":\"name\",\"properties\":{\"name\":\"urn:ogc:def:crs:EPSG::NNNN\"}}",
-        )?;
+        .ok_or("expected {\"type\":\"name\",\"properties\":{\"name\":\"urn:ogc:def:crs:EPSG::NNNN\"}}")?;
     let digits = name
         .strip_prefix(EPSG_URN)
         .or_else(|| name.strip_prefix("EPSG:"))
         .or_else(|| name.strip_prefix("urn:ogc:def:crs:EPSG:")) // the older URN form with an empty version
         .ok_or_else(|| format!("`{name}` does not name an EPSG CRS"))?;
-    let code: u32 = digits
-        .trim_start_matches(':')
-        .parse()
-        .map_err(|_| format!("`{name}`: `{digits}` is not an EPSG code"))?;
+    let code: u32 =
+        digits.trim_start_matches(':').parse().map_err(|_| format!("`{name}`: `{digits}` is not an EPSG code"))?;
     Ok(Crs::from_epsg(code))
 }
 
@@ -230,9 +213,7 @@ fn field_err(field: impl Into<String>, message: impl Into<String>) -> FieldError
 }
 
 fn parse_feature(f: &Value) -> std::result::Result<Candidate, FieldError> {
-    let obj = f
-        .as_object()
-        .ok_or_else(|| field_err("", "expected a Feature object"))?;
+    let obj = f.as_object().ok_or_else(|| field_err("", "expected a Feature object"))?;
     if obj.get("type").and_then(Value::as_str) != Some("Feature") {
         return Err(field_err("`type`", "expected \"Feature\""));
     }
@@ -247,13 +228,7 @@ fn parse_feature(f: &Value) -> std::result::Result<Candidate, FieldError> {
         let hint = crate::util::did_you_mean(&class_name, &names)
             .map(|s| format!(" (did you mean `{s}`?)"))
             .unwrap_or_default();
-        field_err(
-            "property `class`",
-            format!(
-                "unknown class `{class_name}`{hint}; known: {}",
-                names.join(", ")
-            ),
-        )
+        field_err("property `class`", format!("unknown class `{class_name}`{hint}; known: {}", names.join(", ")))
     })?;
     Ok(Candidate {
         id: string(props, "id")?,
@@ -276,89 +251,59 @@ fn parse_feature(f: &Value) -> std::result::Result<Candidate, FieldError> {
     })
 }
 
-fn property<'a>(
-    props: &'a Map<String, Value>,
-    name: &str,
-) -> std::result::Result<&'a Value, FieldError> {
-    props
-        .get(name)
-        .ok_or_else(|| field_err(format!("property `{name}`"), "missing"))
+fn property<'a>(props: &'a Map<String, Value>, name: &str) -> std::result::Result<&'a Value, FieldError> {
+    props.get(name).ok_or_else(|| field_err(format!("property `{name}`"), "missing"))
 }
 
 fn string(props: &Map<String, Value>, name: &str) -> std::result::Result<String, FieldError> {
     match property(props, name)? {
         Value::String(s) => Ok(s.clone()),
-        other => Err(field_err(
-            format!("property `{name}`"),
-            format!("expected a string, found {other}"),
-        )),
+        other => Err(field_err(format!("property `{name}`"), format!("expected a string, found {other}"))),
     }
 }
 
-fn optional_string(
-    props: &Map<String, Value>,
-    name: &str,
-) -> std::result::Result<Option<String>, FieldError> {
+fn optional_string(props: &Map<String, Value>, name: &str) -> std::result::Result<Option<String>, FieldError> {
     match props.get(name) {
         None | Some(Value::Null) => Ok(None),
         Some(Value::String(s)) => Ok(Some(s.clone())),
-        Some(other) => Err(field_err(
-            format!("property `{name}`"),
-            format!("expected a string or null, found {other}"),
-        )),
+        Some(other) => {
+            Err(field_err(format!("property `{name}`"), format!("expected a string or null, found {other}")))
+        }
     }
 }
 
 fn number(props: &Map<String, Value>, name: &str) -> std::result::Result<f64, FieldError> {
-    property(props, name)?.as_f64().ok_or_else(|| {
-        field_err(
-            format!("property `{name}`"),
-            format!("expected a number, found {}", props[name]),
-        )
-    })
+    property(props, name)?
+        .as_f64()
+        .ok_or_else(|| field_err(format!("property `{name}`"), format!("expected a number, found {}", props[name])))
 }
 
 fn count(props: &Map<String, Value>, name: &str) -> std::result::Result<u64, FieldError> {
     let v = property(props, name)?;
-    v.as_u64().ok_or_else(|| {
-        field_err(
-            format!("property `{name}`"),
-            format!("expected a non-negative integer, found {v}"),
-        )
-    })
+    v.as_u64()
+        .ok_or_else(|| field_err(format!("property `{name}`"), format!("expected a non-negative integer, found {v}")))
 }
 
 fn parse_geometry(g: Option<&Value>) -> std::result::Result<Geometry, FieldError> {
-    let g = g
-        .and_then(Value::as_object)
-        .ok_or_else(|| field_err("`geometry`", "expected a geometry object"))?;
+    let g = g.and_then(Value::as_object).ok_or_else(|| field_err("`geometry`", "expected a geometry object"))?;
     let kind = g.get("type").and_then(Value::as_str).unwrap_or("");
-    let coords = g
-        .get("coordinates")
-        .ok_or_else(|| field_err("`geometry.coordinates`", "missing"))?;
+    let coords = g.get("coordinates").ok_or_else(|| field_err("`geometry.coordinates`", "missing"))?;
     match kind {
         "LineString" => {
             let line = positions(coords, "geometry.coordinates")?;
             if line.len() < 2 {
                 return Err(field_err(
                     "`geometry.coordinates`",
-                    format!(
-                        "a LineString needs at least 2 positions, found {}",
-                        line.len()
-                    ),
+                    format!("a LineString needs at least 2 positions, found {}", line.len()),
                 ));
             }
             Ok(Geometry::LineString(line))
         }
         "Polygon" => {
-            let rings = coords
-                .as_array()
-                .ok_or_else(|| field_err("`geometry.coordinates`", "expected an array of rings"))?;
+            let rings =
+                coords.as_array().ok_or_else(|| field_err("`geometry.coordinates`", "expected an array of rings"))?;
             match rings.len() {
-                0 => Err(field_err(
-                    "`geometry.coordinates`",
-                    "a Polygon needs an outer ring",
-                )),
+                0 => Err(field_err("`geometry.coordinates`", "a Polygon needs an outer ring")),
                 1 => {
                     let ring = positions(&rings[0], "geometry.coordinates[0]")?;
                     if ring.len() < 4 || ring.first() != ring.last() {
@@ -375,27 +320,20 @@ fn parse_geometry(g: Option<&Value>) -> std::result::Result<Geometry, FieldError
                 )),
             }
         }
-        other => Err(field_err(
-            "`geometry.type`",
-            format!("expected \"LineString\" or \"Polygon\", found \"{other}\""),
-        )),
+        other => {
+            Err(field_err("`geometry.type`", format!("expected \"LineString\" or \"Polygon\", found \"{other}\"")))
+        }
     }
 }
 
 /// An array of 2-D or 3-D positions (a missing z reads as 0, as GeoJSON allows 2-D positions).
 fn positions(v: &Value, field: &str) -> std::result::Result<Vec<[f64; 3]>, FieldError> {
-    let arr = v
-        .as_array()
-        .ok_or_else(|| field_err(format!("`{field}`"), "expected an array of positions"))?;
+    let arr = v.as_array().ok_or_else(|| field_err(format!("`{field}`"), "expected an array of positions"))?;
     arr.iter()
         .enumerate()
         .map(|(k, p)| {
-            let bad = || {
-                field_err(
-                    format!("`{field}[{k}]`"),
-                    format!("expected [x, y] or [x, y, z] numbers, found {p}"),
-                )
-            };
+            let bad =
+                || field_err(format!("`{field}[{k}]`"), format!("expected [x, y] or [x, y, z] numbers, found {p}"));
             let nums = p.as_array().ok_or_else(bad)?;
             if !(2..=3).contains(&nums.len()) {
                 return Err(bad());
@@ -429,10 +367,7 @@ mod tests {
             mean_intensity: 201.25,
             style: Some("dashed".into()),
             color: None,
-            geometry: Geometry::LineString(vec![
-                [302_000.125, 2_770_000.5, 10.25],
-                [302_001.0, 2_770_004.0, 10.3],
-            ]),
+            geometry: Geometry::LineString(vec![[302_000.125, 2_770_000.5, 10.25], [302_001.0, 2_770_004.0, 10.3]]),
             station: 15.0,
             offset: -1.75,
         }
@@ -453,16 +388,9 @@ mod tests {
     #[test]
     fn crs_member_names_the_epsg_code() {
         let text = String::from_utf8(to_bytes(&[], Some(&Crs::from_epsg(3826))).unwrap()).unwrap();
-        assert!(
-            text.contains(
-                r#""crs":{"type":"name","properties":{"name":"urn:ogc:def:crs:EPSG::3826"}}"#
-            ),
-            "{text}"
-        );
+        assert!(text.contains(r#""crs":{"type":"name","properties":{"name":"urn:ogc:def:crs:EPSG::3826"}}"#), "{text}");
         assert_eq!(
-            parse_crs(&serde_json::json!({"type":"name","properties":{"name":"EPSG:3826"}}))
-                .unwrap()
-                .epsg,
+            parse_crs(&serde_json::json!({"type":"name","properties":{"name":"EPSG:3826"}})).unwrap().epsg,
             Some(3826)
         );
     }

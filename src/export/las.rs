@@ -17,16 +17,9 @@ const DESCRIPTION_BYTES: usize = ENTRY_BYTES - 1;
 /// Marking classes use their public ids (`lane_line`, …) so LAS classes and GeoJSON `class`
 /// values read the same.
 pub fn class_table() -> Vec<(u8, &'static str)> {
-    let mut table = vec![
-        (class::UNCLASSIFIED, "unclassified"),
-        (class::GROUND, "ground"),
-        (class::ROAD_SURFACE, "road surface"),
-    ];
-    table.extend(
-        MarkingClass::ALL
-            .iter()
-            .map(|c| (c.las_class(), c.as_str())),
-    );
+    let mut table =
+        vec![(class::UNCLASSIFIED, "unclassified"), (class::GROUND, "ground"), (class::ROAD_SURFACE, "road surface")];
+    table.extend(MarkingClass::ALL.iter().map(|c| (c.las_class(), c.as_str())));
     table
 }
 
@@ -69,8 +62,7 @@ pub fn write_classified(path: &Path, cloud: &PointCloud, vlr_classes: &[(u8, &st
             cloud.classification.len()
         )));
     }
-    let vlr =
-        lookup_vlr(vlr_classes).map_err(|m| Error::input(path, "classification lookup", m))?;
+    let vlr = lookup_vlr(vlr_classes).map_err(|m| Error::input(path, "classification lookup", m))?;
     crate::io::las::write_with_vlrs(path, cloud, vec![vlr])
 }
 
@@ -78,32 +70,29 @@ pub fn write_classified(path: &Path, cloud: &PointCloud, vlr_classes: &[(u8, &st
 /// description, in class order; empty when the file has no lookup.
 pub fn read_class_lookup(path: &Path) -> Result<Vec<(u8, String)>> {
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let reader = ::las::Reader::new(std::io::BufReader::new(file))
-        .map_err(|e| Error::input(path, "header", e.to_string()))?;
+    let reader =
+        ::las::Reader::new(std::io::BufReader::new(file)).map_err(|e| Error::input(path, "header", e.to_string()))?;
     let header = reader.header();
-    let Some(vlr) = header.vlrs().iter().chain(header.evlrs()).find(|v| {
-        v.user_id.trim_end_matches('\0') == LOOKUP_USER_ID && v.record_id == LOOKUP_RECORD_ID
-    }) else {
+    let Some(vlr) = header
+        .vlrs()
+        .iter()
+        .chain(header.evlrs())
+        .find(|v| v.user_id.trim_end_matches('\0') == LOOKUP_USER_ID && v.record_id == LOOKUP_RECORD_ID)
+    else {
         return Ok(Vec::new());
     };
     if vlr.data.len() % ENTRY_BYTES != 0 {
         return Err(Error::input(
             path,
             "classification lookup VLR",
-            format!(
-                "{} bytes is not a whole number of {ENTRY_BYTES}-byte entries",
-                vlr.data.len()
-            ),
+            format!("{} bytes is not a whole number of {ENTRY_BYTES}-byte entries", vlr.data.len()),
         ));
     }
     let mut out: Vec<(u8, String)> = vlr
         .data
         .chunks_exact(ENTRY_BYTES)
         .filter_map(|e| {
-            let text = String::from_utf8_lossy(&e[1..])
-                .trim_end_matches('\0')
-                .trim()
-                .to_string();
+            let text = String::from_utf8_lossy(&e[1..]).trim_end_matches('\0').trim().to_string();
             (!text.is_empty()).then_some((e[0], text))
         })
         .collect();
@@ -122,24 +111,12 @@ mod tests {
         assert_eq!(vlr.data.len(), 4096);
         assert_eq!(vlr.data[64 * 16], 64);
         assert_eq!(&vlr.data[64 * 16 + 1..64 * 16 + 10], b"lane_line");
-        assert!(
-            table
-                .iter()
-                .all(|(c, _)| *c == 1 || *c == 2 || *c == 11 || *c >= 64)
-        );
+        assert!(table.iter().all(|(c, _)| *c == 1 || *c == 2 || *c == 11 || *c >= 64));
     }
 
     #[test]
     fn bad_lookup_entries_are_errors() {
-        assert!(
-            lookup_vlr(&[(70, "a description far too long")])
-                .unwrap_err()
-                .contains("70")
-        );
-        assert!(
-            lookup_vlr(&[(2, "ground"), (2, "again")])
-                .unwrap_err()
-                .contains("twice")
-        );
+        assert!(lookup_vlr(&[(70, "a description far too long")]).unwrap_err().contains("70"));
+        assert!(lookup_vlr(&[(2, "ground"), (2, "again")]).unwrap_err().contains("twice"));
     }
 }

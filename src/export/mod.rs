@@ -38,34 +38,25 @@ pub fn validate(candidate: &Candidate) -> Result<(), String> {
         }
     }
     if !(0.0..=1.0).contains(&candidate.confidence) {
-        return Err(format!(
-            "field `confidence` must be within 0–1, found {}",
-            candidate.confidence
-        ));
+        return Err(format!("field `confidence` must be within 0–1, found {}", candidate.confidence));
     }
     if candidate.id.is_empty() {
         return Err("field `id` is empty".to_string());
     }
     let points = candidate.geometry.points();
     if let Some(k) = points.iter().position(|p| !p.iter().all(|v| v.is_finite())) {
-        return Err(format!(
-            "geometry vertex {k} is not finite ({:?})",
-            points[k]
-        ));
+        return Err(format!("geometry vertex {k} is not finite ({:?})", points[k]));
     }
     match &candidate.geometry {
-        Geometry::LineString(p) if p.len() < 2 => Err(format!(
-            "geometry: a LineString needs at least 2 vertices, this one has {}",
-            p.len()
-        )),
-        Geometry::Polygon(p) if p.len() < 4 => Err(format!(
-            "geometry: a Polygon ring needs at least 4 vertices (closed), this one has {}",
-            p.len()
-        )),
-        Geometry::Polygon(p) if p.first() != p.last() => Err(
-            "geometry: the Polygon ring is not closed (first vertex must be repeated last)"
-                .to_string(),
-        ),
+        Geometry::LineString(p) if p.len() < 2 => {
+            Err(format!("geometry: a LineString needs at least 2 vertices, this one has {}", p.len()))
+        }
+        Geometry::Polygon(p) if p.len() < 4 => {
+            Err(format!("geometry: a Polygon ring needs at least 4 vertices (closed), this one has {}", p.len()))
+        }
+        Geometry::Polygon(p) if p.first() != p.last() => {
+            Err("geometry: the Polygon ring is not closed (first vertex must be repeated last)".to_string())
+        }
         _ => Ok(()),
     }
 }

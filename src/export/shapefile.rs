@@ -25,121 +25,36 @@ const DBF_FIXED_DATE: [u8; 3] = [100, 1, 1];
 /// value that does not fit is an error rather than the silent truncation dBase writers do.
 #[derive(Clone, Copy)]
 enum Column {
-    Text {
-        name: &'static str,
-        min_width: u8,
-        value: fn(&Candidate) -> &str,
-    },
-    Number {
-        name: &'static str,
-        width: u8,
-        decimals: u8,
-        value: fn(&Candidate) -> f64,
-    },
+    Text { name: &'static str, min_width: u8, value: fn(&Candidate) -> &str },
+    Number { name: &'static str, width: u8, decimals: u8, value: fn(&Candidate) -> f64 },
 }
 
 const D: u8 = DECIMALS as u8;
 
 const COLUMNS: [Column; 16] = [
-    Column::Text {
-        name: "id",
-        min_width: 32,
-        value: |c| &c.id,
-    },
-    Column::Text {
-        name: "class",
-        min_width: 16,
-        value: |c| c.class.as_str(),
-    },
-    Column::Text {
-        name: "layer",
-        min_width: 32,
-        value: |c| &c.layer,
-    },
-    Column::Number {
-        name: "confidence",
-        width: 6,
-        decimals: D,
-        value: |c| c.confidence,
-    },
-    Column::Text {
-        name: "rule",
-        min_width: 48,
-        value: |c| &c.rule,
-    },
-    Column::Text {
-        name: "standard",
-        min_width: 16,
-        value: |c| &c.standard,
-    },
-    Column::Number {
-        name: "length",
-        width: 12,
-        decimals: D,
-        value: |c| c.length,
-    },
-    Column::Number {
-        name: "width",
-        width: 12,
-        decimals: D,
-        value: |c| c.width,
-    },
-    Column::Number {
-        name: "aspect",
-        width: 12,
-        decimals: D,
-        value: |c| c.aspect,
-    },
-    Column::Number {
-        name: "heading",
-        width: 8,
-        decimals: D,
-        value: |c| c.heading_deg,
-    },
-    Column::Number {
-        name: "points",
-        width: 12,
-        decimals: 0,
-        value: |c| c.points as f64,
-    },
-    Column::Number {
-        name: "mean_int",
-        width: 12,
-        decimals: D,
-        value: |c| c.mean_intensity,
-    },
-    Column::Text {
-        name: "style",
-        min_width: 8,
-        value: |c| c.style.as_deref().unwrap_or(""),
-    },
-    Column::Text {
-        name: "color",
-        min_width: 8,
-        value: |c| c.color.as_deref().unwrap_or(""),
-    },
-    Column::Number {
-        name: "station",
-        width: 14,
-        decimals: D,
-        value: |c| c.station,
-    },
-    Column::Number {
-        name: "offset",
-        width: 12,
-        decimals: D,
-        value: |c| c.offset,
-    },
+    Column::Text { name: "id", min_width: 32, value: |c| &c.id },
+    Column::Text { name: "class", min_width: 16, value: |c| c.class.as_str() },
+    Column::Text { name: "layer", min_width: 32, value: |c| &c.layer },
+    Column::Number { name: "confidence", width: 6, decimals: D, value: |c| c.confidence },
+    Column::Text { name: "rule", min_width: 48, value: |c| &c.rule },
+    Column::Text { name: "standard", min_width: 16, value: |c| &c.standard },
+    Column::Number { name: "length", width: 12, decimals: D, value: |c| c.length },
+    Column::Number { name: "width", width: 12, decimals: D, value: |c| c.width },
+    Column::Number { name: "aspect", width: 12, decimals: D, value: |c| c.aspect },
+    Column::Number { name: "heading", width: 8, decimals: D, value: |c| c.heading_deg },
+    Column::Number { name: "points", width: 12, decimals: 0, value: |c| c.points as f64 },
+    Column::Number { name: "mean_int", width: 12, decimals: D, value: |c| c.mean_intensity },
+    Column::Text { name: "style", min_width: 8, value: |c| c.style.as_deref().unwrap_or("") },
+    Column::Text { name: "color", min_width: 8, value: |c| c.color.as_deref().unwrap_or("") },
+    Column::Number { name: "station", width: 14, decimals: D, value: |c| c.station },
+    Column::Number { name: "offset", width: 12, decimals: D, value: |c| c.offset },
 ];
 
 /// One `.dbf` record: the columns of one candidate, in `COLUMNS` order.
 struct Row<'a>(&'a Candidate);
 
 impl WritableRecord for Row<'_> {
-    fn write_using<W: std::io::Write>(
-        &self,
-        w: &mut FieldWriter<'_, W>,
-    ) -> std::result::Result<(), dbase::FieldError> {
+    fn write_using<W: std::io::Write>(&self, w: &mut FieldWriter<'_, W>) -> std::result::Result<(), dbase::FieldError> {
         for column in COLUMNS {
             match column {
                 Column::Text { value, .. } => w.write_next_field_value(&value(self.0))?,
@@ -160,11 +75,7 @@ struct LayerFiles {
 /// Writes one shapefile per `Candidate.layer` into `dir` (created if missing) and returns the
 /// `.shp` paths in layer-name order. A layer must hold one geometry kind. Without a CRS (or with
 /// one that has no WKT) no `.prj` is written, and a stale one from an earlier run is removed.
-pub fn write_layers(
-    dir: &Path,
-    candidates: &[Candidate],
-    crs: Option<&Crs>,
-) -> Result<Vec<PathBuf>> {
+pub fn write_layers(dir: &Path, candidates: &[Candidate], crs: Option<&Crs>) -> Result<Vec<PathBuf>> {
     let mut layers: BTreeMap<&str, Vec<(usize, &Candidate)>> = BTreeMap::new();
     for (i, c) in candidates.iter().enumerate() {
         let place = || candidate_place(i, c);
@@ -182,10 +93,7 @@ pub fn write_layers(
     // Unique per process and call, so concurrent exports (threads, tests) never share a staging dir.
     static CALLS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
     let call = CALLS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let staging = dir.join(format!(
-        ".roadcode-shapefiles.tmp{}-{call}",
-        std::process::id()
-    ));
+    let staging = dir.join(format!(".roadcode-shapefiles.tmp{}-{call}", std::process::id()));
     let _ = std::fs::remove_dir_all(&staging);
     std::fs::create_dir(&staging).map_err(|e| Error::io(&staging, e))?;
     let result = stage_and_publish(dir, &staging, &built, prj.as_deref());
@@ -227,10 +135,7 @@ fn stage_and_publish(
             }
         }
         for ext in parts {
-            let (from, to) = (
-                staging.join(format!("{layer}.{ext}")),
-                dir.join(format!("{layer}.{ext}")),
-            );
+            let (from, to) = (staging.join(format!("{layer}.{ext}")), dir.join(format!("{layer}.{ext}")));
             std::fs::rename(&from, &to).map_err(|e| Error::io(&to, e))?;
         }
         out.push(dir.join(format!("{layer}.shp")));
@@ -243,15 +148,11 @@ fn check_layer_name(name: &str) -> std::result::Result<(), String> {
     let ok = !name.is_empty()
         && name.len() <= 64
         && !name.starts_with(['.', '-'])
-        && name
-            .chars()
-            .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-');
+        && name.chars().all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-');
     if ok {
         Ok(())
     } else {
-        Err(format!(
-            "field `layer`: `{name}` is not a usable layer name (1–64 of A–Z, a–z, 0–9, `_`, `-`)"
-        ))
+        Err(format!("field `layer`: `{name}` is not a usable layer name (1–64 of A–Z, a–z, 0–9, `_`, `-`)"))
     }
 }
 
@@ -289,51 +190,32 @@ fn build_layer(dir: &Path, layer: &str, members: &[(usize, &Candidate)]) -> Resu
             };
             written.map_err(|e| Error::input(&shp_path, candidate_place(i, c), e.to_string()))?;
         }
-        writer
-            .finalize()
-            .map_err(|e| Error::input(&shp_path, "finalising", e.to_string()))?;
+        writer.finalize().map_err(|e| Error::input(&shp_path, "finalising", e.to_string()))?;
     }
 
     let mut builder = TableWriterBuilder::new();
     for column in COLUMNS {
         builder = match column {
-            Column::Text {
-                name,
-                min_width,
-                value,
-            } => {
-                let longest = members
-                    .iter()
-                    .map(|(_, c)| value(c).len())
-                    .max()
-                    .unwrap_or(0);
+            Column::Text { name, min_width, value } => {
+                let longest = members.iter().map(|(_, c)| value(c).len()).max().unwrap_or(0);
                 if longest > 254 {
                     let (i, c) = members.iter().find(|(_, c)| value(c).len() > 254).unwrap();
                     return Err(Error::input(
                         &dbf_path,
                         candidate_place(*i, c),
-                        format!(
-                            "field `{name}` is {longest} bytes; dBase text fields hold at most 254"
-                        ),
+                        format!("field `{name}` is {longest} bytes; dBase text fields hold at most 254"),
                     ));
                 }
                 builder.add_character_field(field_name(name), (longest as u8).max(min_width))
             }
-            Column::Number {
-                name,
-                width,
-                decimals,
-                value,
-            } => {
+            Column::Number { name, width, decimals, value } => {
                 for &(i, c) in members {
                     let text = format!("{:.*}", decimals as usize, value(c));
                     if text.len() > width as usize {
                         return Err(Error::input(
                             &dbf_path,
                             candidate_place(i, c),
-                            format!(
-                                "field `{name}` value {text} does not fit the column width {width}"
-                            ),
+                            format!("field `{name}` value {text} does not fit the column width {width}"),
                         ));
                     }
                 }
@@ -345,21 +227,13 @@ fn build_layer(dir: &Path, layer: &str, members: &[(usize, &Candidate)]) -> Resu
     {
         let mut table = builder.build_with_dest(&mut dbf);
         for &(i, c) in members {
-            table
-                .write_record(&Row(c))
-                .map_err(|e| Error::input(&dbf_path, candidate_place(i, c), e.to_string()))?;
+            table.write_record(&Row(c)).map_err(|e| Error::input(&dbf_path, candidate_place(i, c), e.to_string()))?;
         }
-        table
-            .finalize()
-            .map_err(|e| Error::input(&dbf_path, "finalising", e.to_string()))?;
+        table.finalize().map_err(|e| Error::input(&dbf_path, "finalising", e.to_string()))?;
     }
     let mut dbf = dbf.into_inner();
     dbf[1..4].copy_from_slice(&DBF_FIXED_DATE);
-    Ok(LayerFiles {
-        shp: shp.into_inner(),
-        shx: shx.into_inner(),
-        dbf,
-    })
+    Ok(LayerFiles { shp: shp.into_inner(), shx: shx.into_inner(), dbf })
 }
 
 fn field_name(name: &'static str) -> FieldName {

@@ -76,34 +76,13 @@ pub fn compute(
     if width > length {
         std::mem::swap(&mut length, &mut width);
     }
-    let corner = |u: f64, v: f64| {
-        [
-            cx + u * axis[0] + v * perp[0],
-            cy + u * axis[1] + v * perp[1],
-        ]
-    };
-    let corners = [
-        corner(umin, vmin),
-        corner(umax, vmin),
-        corner(umax, vmax),
-        corner(umin, vmax),
-    ];
+    let corner = |u: f64, v: f64| [cx + u * axis[0] + v * perp[0], cy + u * axis[1] + v * perp[1]];
+    let corners = [corner(umin, vmin), corner(umax, vmin), corner(umax, vmax), corner(umin, vmax)];
     f.set(idx::LENGTH, length);
     f.set(idx::WIDTH, width);
-    f.set(
-        idx::ASPECT,
-        if width > 0.0 {
-            length / width
-        } else {
-            f64::INFINITY
-        },
-    );
+    f.set(idx::ASPECT, if width > 0.0 { length / width } else { f64::INFINITY });
     // Heading of the long axis, clockwise from north, folded to [0, 180).
-    let long = if umax - umin >= vmax - vmin {
-        axis
-    } else {
-        perp
-    };
+    let long = if umax - umin >= vmax - vmin { axis } else { perp };
     let heading = (90.0 - long[1].atan2(long[0]).to_degrees()).rem_euclid(180.0);
     f.set(idx::HEADING, heading);
     f.set(idx::AREA, length * width);
@@ -124,22 +103,11 @@ pub fn compute(
     let occupied = cells.len() as f64 * FILL_CELL * FILL_CELL;
     let box_area = ((umax - umin).max(FILL_CELL)) * ((vmax - vmin).max(FILL_CELL));
     f.set(idx::FILL, (occupied / box_area).min(1.0));
-    f.set(
-        idx::DENSITY,
-        members.len() as f64 / occupied.max(FILL_CELL * FILL_CELL),
-    );
+    f.set(idx::DENSITY, members.len() as f64 / occupied.max(FILL_CELL * FILL_CELL));
 
     // Intensity statistics.
-    let mean_i = members
-        .iter()
-        .map(|&i| cloud.intensity[i as usize] as f64)
-        .sum::<f64>()
-        / n;
-    let var_i = members
-        .iter()
-        .map(|&i| (cloud.intensity[i as usize] as f64 - mean_i).powi(2))
-        .sum::<f64>()
-        / n;
+    let mean_i = members.iter().map(|&i| cloud.intensity[i as usize] as f64).sum::<f64>() / n;
+    let var_i = members.iter().map(|&i| (cloud.intensity[i as usize] as f64 - mean_i).powi(2)).sum::<f64>() / n;
     f.set(idx::MEAN_INTENSITY, mean_i);
     f.set(idx::INTENSITY_STD, var_i.sqrt());
 
@@ -189,9 +157,7 @@ pub fn compute(
     let cross: Vec<f64> = if split_by_offset {
         offsets.iter().map(|d| d - offset_c).collect()
     } else {
-        pts()
-            .map(|p| (p[0] as f64 - cx) * perp[0] + (p[1] as f64 - cy) * perp[1])
-            .collect()
+        pts().map(|p| (p[0] as f64 - cx) * perp[0] + (p[1] as f64 - cy) * perp[1]).collect()
     };
     let (stripes, split) = stripe_count(&cross);
     f.set(idx::STRIPES, stripes as f64);
@@ -256,13 +222,8 @@ pub fn stripe_count(cross: &[f64]) -> (usize, Option<f64>) {
             gap_run += 1;
         }
     }
-    let split = if stripes == 2 {
-        valleys
-            .first()
-            .map(|(a, b)| lo + (*a + *b) as f64 * 0.5 * PROFILE_BIN)
-    } else {
-        None
-    };
+    let split =
+        if stripes == 2 { valleys.first().map(|(a, b)| lo + (*a + *b) as f64 * 0.5 * PROFILE_BIN) } else { None };
     (stripes, split)
 }
 
@@ -278,33 +239,16 @@ mod tests {
         for i in 0..=200 {
             for j in 0..=20 {
                 let (u, v) = (i as f64 * 0.02, j as f64 * 0.02);
-                c.push_world(
-                    [
-                        10.0 + u * a.cos() - v * a.sin(),
-                        5.0 + u * a.sin() + v * a.cos(),
-                        0.0,
-                    ],
-                    100,
-                    None,
-                    2,
-                );
+                c.push_world([10.0 + u * a.cos() - v * a.sin(), 5.0 + u * a.sin() + v * a.cos(), 0.0], 100, None, 2);
             }
         }
         let members: Vec<u32> = (0..c.len() as u32).collect();
         let (f, s) = compute(&c, &members, None, None);
-        assert!(
-            (f.get(idx::LENGTH) - 4.0).abs() < 1e-3,
-            "{}",
-            f.get(idx::LENGTH)
-        );
+        assert!((f.get(idx::LENGTH) - 4.0).abs() < 1e-3, "{}", f.get(idx::LENGTH));
         assert!((f.get(idx::WIDTH) - 0.4).abs() < 1e-3);
         assert!((f.get(idx::ASPECT) - 10.0).abs() < 0.05);
         // Long axis at 30 deg from +x = 60 deg clockwise from north.
-        assert!(
-            (f.get(idx::HEADING) - 60.0).abs() < 0.1,
-            "{}",
-            f.get(idx::HEADING)
-        );
+        assert!((f.get(idx::HEADING) - 60.0).abs() < 0.1, "{}", f.get(idx::HEADING));
         assert!(f.get(idx::FILL) > 0.9);
         assert_eq!(f.get(idx::STRIPES), 1.0);
         assert!((s.centroid[0] - (10.0 + 2.0 * a.cos() - 0.2 * a.sin())).abs() < 1e-3);
@@ -313,11 +257,8 @@ mod tests {
     #[test]
     fn two_stripes_are_counted() {
         // Two 10 cm stripes 10 cm apart, sampled every 2 cm.
-        let cross: Vec<f64> = (0..=5)
-            .chain(10..=15)
-            .map(|k| k as f64 * 0.02)
-            .flat_map(|v| std::iter::repeat_n(v, 20))
-            .collect();
+        let cross: Vec<f64> =
+            (0..=5).chain(10..=15).map(|k| k as f64 * 0.02).flat_map(|v| std::iter::repeat_n(v, 20)).collect();
         let (n, split) = stripe_count(&cross);
         assert_eq!(n, 2);
         let s = split.unwrap();

@@ -121,9 +121,7 @@ fn serialize_values<S: serde::Serializer>(v: &[f64; N_FEATURES], s: S) -> Result
 
 impl Default for FeatureVector {
     fn default() -> Self {
-        FeatureVector {
-            values: [f64::NAN; N_FEATURES],
-        }
+        FeatureVector { values: [f64::NAN; N_FEATURES] }
     }
 }
 
@@ -139,14 +137,9 @@ impl FeatureVector {
     pub fn parse_assignments(text: &str) -> Result<Self, String> {
         let mut f = FeatureVector::default();
         for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
-            let (k, v) = part
-                .split_once('=')
-                .ok_or_else(|| format!("`{part}` is not name=value"))?;
+            let (k, v) = part.split_once('=').ok_or_else(|| format!("`{part}` is not name=value"))?;
             let i = lookup(k.trim()).ok_or_else(|| format!("unknown feature `{}`", k.trim()))?;
-            f.values[i] = v
-                .trim()
-                .parse()
-                .map_err(|_| format!("`{}` is not a number", v.trim()))?;
+            f.values[i] = v.trim().parse().map_err(|_| format!("`{}` is not a number", v.trim()))?;
         }
         Ok(f)
     }

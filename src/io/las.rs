@@ -33,10 +33,7 @@ fn las_error(path: &Path, place: &str, e: las::Error) -> Error {
 /// CRS declared by the header: the WKT record wins, else the GeoTIFF projected-CRS key.
 fn header_crs(header: &las::Header) -> Option<Crs> {
     if let Some(bytes) = header.get_wkt_crs_bytes() {
-        let text = String::from_utf8_lossy(bytes)
-            .trim_end_matches('\0')
-            .trim()
-            .to_string();
+        let text = String::from_utf8_lossy(bytes).trim_end_matches('\0').trim().to_string();
         if !text.is_empty() {
             return Some(Crs::from_wkt(&text));
         }
@@ -73,10 +70,7 @@ pub fn read(path: &Path) -> Result<PointCloud> {
 
 /// Reads the points for which `keep(x, y)` holds (all when `None`). The local origin is the
 /// header's minimum corner rounded down to a metre, so `f32` offsets stay small.
-pub fn read_filtered(
-    path: &Path,
-    keep: Option<impl Fn(f64, f64) -> bool + Sync>,
-) -> Result<PointCloud> {
+pub fn read_filtered(path: &Path, keep: Option<impl Fn(f64, f64) -> bool + Sync>) -> Result<PointCloud> {
     let mut reader = open(path)?;
     let header = reader.header().clone();
     let total = header.number_of_points();
@@ -84,11 +78,7 @@ pub fn read_filtered(
     let origin = [b.min.x.floor(), b.min.y.floor(), b.min.z.floor()];
     for (v, name) in origin.iter().zip(["x", "y", "z"]) {
         if !v.is_finite() {
-            return Err(Error::input(
-                path,
-                "header bounds",
-                format!("minimum {name} is not finite"),
-            ));
+            return Err(Error::input(path, "header bounds", format!("minimum {name} is not finite")));
         }
     }
     let mut cloud = PointCloud::with_origin(origin);
@@ -112,13 +102,10 @@ pub fn read_filtered(
             return Err(Error::input(
                 path,
                 format!("point {}", read_so_far + 1),
-                format!(
-                    "file ends after {read_so_far} of the {total} points its header declares (truncated?)"
-                ),
+                format!("file ends after {read_so_far} of the {total} points its header declares (truncated?)"),
             ));
         }
-        let (xs, ys, zs): (Vec<f64>, Vec<f64>, Vec<f64>) =
-            (pd.x().collect(), pd.y().collect(), pd.z().collect());
+        let (xs, ys, zs): (Vec<f64>, Vec<f64>, Vec<f64>) = (pd.x().collect(), pd.y().collect(), pd.z().collect());
         for (i, ((x, y), z)) in xs.iter().zip(&ys).zip(&zs).enumerate() {
             if !(x.is_finite() && y.is_finite() && z.is_finite()) {
                 return Err(Error::input(
@@ -128,17 +115,11 @@ pub fn read_filtered(
                 ));
             }
         }
-        let mask: Option<Vec<bool>> = keep
-            .as_ref()
-            .map(|k| xs.iter().zip(&ys).map(|(x, y)| k(*x, *y)).collect());
+        let mask: Option<Vec<bool>> = keep.as_ref().map(|k| xs.iter().zip(&ys).map(|(x, y)| k(*x, *y)).collect());
         let kept = |i: usize| mask.as_ref().is_none_or(|m| m[i]);
         for i in 0..xs.len() {
             if kept(i) {
-                cloud.xyz.push([
-                    (xs[i] - origin[0]) as f32,
-                    (ys[i] - origin[1]) as f32,
-                    (zs[i] - origin[2]) as f32,
-                ]);
+                cloud.xyz.push([(xs[i] - origin[0]) as f32, (ys[i] - origin[1]) as f32, (zs[i] - origin[2]) as f32]);
             }
         }
         for (i, v) in pd.intensity().enumerate() {
@@ -199,21 +180,10 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
         let ts: Vec<f64> = pd.gps_time().map(|t| t.collect()).unwrap_or_default();
         for (i, ((x, y), z)) in xs.iter().zip(&ys).zip(&zs).enumerate() {
             if !(x.is_finite() && y.is_finite() && z.is_finite()) {
-                return Err(Error::input(
-                    path,
-                    format!("point {}", done + i as u64 + 1),
-                    "coordinate is not finite",
-                ));
+                return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
             }
         }
-        visit(&Batch {
-            start: done,
-            x: &xs,
-            y: &ys,
-            z: &zs,
-            intensity: &is,
-            time: &ts,
-        })?;
+        visit(&Batch { start: done, x: &xs, y: &ys, z: &zs, intensity: &is, time: &ts })?;
         done += n;
     }
     Ok(())
@@ -221,11 +191,7 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
 
 /// Header for writing `cloud`: LAS 1.4, point format 6 (GPS time, classes up to 255), 1 mm
 /// scale with the cloud's origin as offset, WKT CRS when known.
-pub fn header_for(
-    cloud: &PointCloud,
-    extra_vlrs: Vec<las::Vlr>,
-    compressed: bool,
-) -> Result<las::Header> {
+pub fn header_for(cloud: &PointCloud, extra_vlrs: Vec<las::Vlr>, compressed: bool) -> Result<las::Header> {
     let mut b = las::Builder::from((1, 4));
     b.point_format = las::point::Format::new(6).expect("format 6 exists");
     b.point_format.is_compressed = compressed;
@@ -233,22 +199,12 @@ pub fn header_for(
     b.system_identifier = "roadcode".to_string();
     // No creation date: the same input must give byte-identical output on any day.
     b.date = None;
-    let t = |offset: f64| las::Transform {
-        scale: 0.001,
-        offset,
-    };
-    b.transforms = las::Vector {
-        x: t(cloud.origin[0]),
-        y: t(cloud.origin[1]),
-        z: t(cloud.origin[2]),
-    };
+    let t = |offset: f64| las::Transform { scale: 0.001, offset };
+    b.transforms = las::Vector { x: t(cloud.origin[0]), y: t(cloud.origin[1]), z: t(cloud.origin[2]) };
     b.vlrs.extend(extra_vlrs);
-    let mut h = b
-        .into_header()
-        .map_err(|e| Error::usage(format!("LAS header: {e}")))?;
+    let mut h = b.into_header().map_err(|e| Error::usage(format!("LAS header: {e}")))?;
     if let Some(wkt) = cloud.crs.as_ref().and_then(|c| c.wkt_text()) {
-        h.set_wkt_crs(wkt.into_bytes())
-            .map_err(|e| Error::usage(format!("LAS WKT record: {e}")))?;
+        h.set_wkt_crs(wkt.into_bytes()).map_err(|e| Error::usage(format!("LAS WKT record: {e}")))?;
     }
     Ok(h)
 }
@@ -264,8 +220,7 @@ pub fn write_with_vlrs(path: &Path, cloud: &PointCloud, vlrs: Vec<las::Vlr>) -> 
     crate::util::with_atomic(path, |tmp| {
         let file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
         let header = header.clone();
-        let mut w = las::Writer::new(std::io::BufWriter::new(file), header)
-            .map_err(|e| las_error(tmp, "header", e))?;
+        let mut w = las::Writer::new(std::io::BufWriter::new(file), header).map_err(|e| las_error(tmp, "header", e))?;
         let has_time = cloud.has_time();
         for start in (0..cloud.len()).step_by(CHUNK as usize) {
             let end = (start + CHUNK as usize).min(cloud.len());
@@ -287,8 +242,7 @@ pub fn write_with_vlrs(path: &Path, cloud: &PointCloud, vlrs: Vec<las::Vlr>) -> 
                 .for_header(w.header())
                 .build_from_points(points)
                 .map_err(|e| las_error(tmp, &format!("point {}", start + 1), e))?;
-            w.write_points(&pd)
-                .map_err(|e| las_error(tmp, &format!("point {}", start + 1), e))?;
+            w.write_points(&pd).map_err(|e| las_error(tmp, &format!("point {}", start + 1), e))?;
         }
         w.close().map_err(|e| las_error(tmp, "closing", e))
     })
@@ -303,34 +257,19 @@ pub struct LasStream {
 
 impl LasStream {
     /// Creates `path` (LAZ when it ends in `.laz`) for points around `origin`.
-    pub fn create(
-        path: &Path,
-        origin: [f64; 3],
-        crs: Option<Crs>,
-        vlrs: Vec<las::Vlr>,
-    ) -> Result<Self> {
-        let template = PointCloud {
-            origin,
-            crs,
-            ..Default::default()
-        };
+    pub fn create(path: &Path, origin: [f64; 3], crs: Option<Crs>, vlrs: Vec<las::Vlr>) -> Result<Self> {
+        let template = PointCloud { origin, crs, ..Default::default() };
         let header = header_for(&template, vlrs, crate::io::ext(path) == "laz")?;
         let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
-        let writer = las::Writer::new(std::io::BufWriter::new(file), header)
-            .map_err(|e| las_error(path, "header", e))?;
-        Ok(LasStream {
-            path: path.to_path_buf(),
-            writer,
-        })
+        let writer =
+            las::Writer::new(std::io::BufWriter::new(file), header).map_err(|e| las_error(path, "header", e))?;
+        Ok(LasStream { path: path.to_path_buf(), writer })
     }
 
     /// Appends the points `select` of `cloud` with the classes `classes` (one per selected point).
     pub fn write(&mut self, cloud: &PointCloud, select: &[u32], classes: &[u8]) -> Result<()> {
         let has_time = cloud.has_time();
-        for (chunk, cls) in select
-            .chunks(CHUNK as usize)
-            .zip(classes.chunks(CHUNK as usize))
-        {
+        for (chunk, cls) in select.chunks(CHUNK as usize).zip(classes.chunks(CHUNK as usize)) {
             let points = chunk.iter().zip(cls).map(|(&i, &c)| {
                 let i = i as usize;
                 let p = cloud.world(i);
@@ -350,17 +289,13 @@ impl LasStream {
                 .for_header(self.writer.header())
                 .build_from_points(points)
                 .map_err(|e| las_error(&self.path, "points", e))?;
-            self.writer
-                .write_points(&pd)
-                .map_err(|e| las_error(&self.path, "points", e))?;
+            self.writer.write_points(&pd).map_err(|e| las_error(&self.path, "points", e))?;
         }
         Ok(())
     }
 
     pub fn finish(mut self) -> Result<()> {
-        self.writer
-            .close()
-            .map_err(|e| las_error(&self.path, "closing", e))
+        self.writer.close().map_err(|e| las_error(&self.path, "closing", e))
     }
 }
 
@@ -379,11 +314,7 @@ mod tests {
         for i in 0..1000 {
             let f = i as f64 * 0.01;
             c.push_world(
-                [
-                    300_000.0 + f,
-                    2_770_000.0 + 2.0 * f,
-                    10.0 + 0.001 * i as f64,
-                ],
+                [300_000.0 + f, 2_770_000.0 + 2.0 * f, 10.0 + 0.001 * i as f64],
                 (i % 700) as u16,
                 Some(f),
                 if i % 3 == 0 { 2 } else { 64 },
@@ -407,10 +338,7 @@ mod tests {
             for i in [0, 500, 999] {
                 let (a, b) = (c.world(i), back.world(i));
                 for k in 0..3 {
-                    assert!(
-                        (a[k] - b[k]).abs() < 0.0015,
-                        "{name} point {i}: {a:?} vs {b:?}"
-                    );
+                    assert!((a[k] - b[k]).abs() < 0.0015, "{name} point {i}: {a:?} vs {b:?}");
                 }
             }
             let inf = info(&p).unwrap();

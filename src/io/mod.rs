@@ -34,7 +34,5 @@ pub fn write_cloud(path: &Path, cloud: &PointCloud) -> Result<()> {
 }
 
 pub fn ext(path: &Path) -> String {
-    path.extension()
-        .map(|e| e.to_string_lossy().to_ascii_lowercase())
-        .unwrap_or_default()
+    path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
 }

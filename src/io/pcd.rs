@@ -42,8 +42,7 @@ pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
     crate::util::with_atomic(path, |tmp| {
         let file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
         let mut out = std::io::BufWriter::with_capacity(1 << 20, file);
-        out.write_all(header.as_bytes())
-            .map_err(|e| Error::io(tmp, e))?;
+        out.write_all(header.as_bytes()).map_err(|e| Error::io(tmp, e))?;
         let mut buffer = Vec::new();
         for start in (0..cloud.len()).step_by(CHUNK) {
             let end = (start + CHUNK).min(cloud.len());
@@ -60,9 +59,7 @@ pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
                 });
             out.write_all(&buffer).map_err(|e| Error::io(tmp, e))?;
         }
-        let file = out
-            .into_inner()
-            .map_err(|e| Error::io(tmp, e.into_error()))?;
+        let file = out.into_inner().map_err(|e| Error::io(tmp, e.into_error()))?;
         file.sync_all().map_err(|e| Error::io(tmp, e))
     })
 }
@@ -70,12 +67,7 @@ pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
 fn header_text(cloud: &PointCloud) -> String {
     let n = cloud.len();
     let [x, y, z] = cloud.origin;
-    let epsg = cloud
-        .crs
-        .as_ref()
-        .and_then(|c| c.epsg)
-        .map(|c| format!(" EPSG:{c}"))
-        .unwrap_or_default();
+    let epsg = cloud.crs.as_ref().and_then(|c| c.epsg).map(|c| format!(" EPSG:{c}")).unwrap_or_default();
     format!(
         "# .PCD v0.7 - Point Cloud Data file format\n\
          # {ORIGIN_TAG} {x} {y} {z}{epsg}\n\
@@ -189,29 +181,19 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
     let mut sizes: Option<(usize, Vec<usize>)> = None;
     let mut types: Option<(usize, Vec<String>)> = None;
     let mut counts: Option<(usize, Vec<usize>)> = None;
-    let (mut width, mut height, mut points): (
-        Option<usize>,
-        Option<usize>,
-        Option<(usize, usize)>,
-    ) = (None, None, None);
+    let (mut width, mut height, mut points): (Option<usize>, Option<usize>, Option<(usize, usize)>) =
+        (None, None, None);
     let (mut origin, mut crs) = (None, None);
     let mut line_no = 0;
     let mut raw = Vec::new();
     loop {
         raw.clear();
         // Bounded, so a binary non-PCD file is not slurped whole looking for a newline.
-        let n = reader
-            .by_ref()
-            .take(MAX_HEADER_LINE as u64)
-            .read_until(b'\n', &mut raw)
-            .map_err(|e| Error::io(path, e))?;
+        let n =
+            reader.by_ref().take(MAX_HEADER_LINE as u64).read_until(b'\n', &mut raw).map_err(|e| Error::io(path, e))?;
         line_no += 1;
         if n == 0 {
-            return Err(header_err(
-                path,
-                line_no,
-                "file ends before the `DATA` line (not a PCD file, or truncated)",
-            ));
+            return Err(header_err(path, line_no, "file ends before the `DATA` line (not a PCD file, or truncated)"));
         }
         if n == MAX_HEADER_LINE && raw.last() != Some(&b'\n') {
             return Err(header_err(
@@ -241,13 +223,8 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
             values
                 .iter()
                 .map(|v| {
-                    v.parse::<usize>().map_err(|_| {
-                        header_err(
-                            path,
-                            line_no,
-                            format!("{what}: `{v}` is not a non-negative integer"),
-                        )
-                    })
+                    v.parse::<usize>()
+                        .map_err(|_| header_err(path, line_no, format!("{what}: `{v}` is not a non-negative integer")))
                 })
                 .collect()
         };
@@ -261,23 +238,12 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
             "VERSION" => {
                 let v = values.first().copied().unwrap_or("");
                 if !matches!(v, "0.7" | ".7" | "0.6" | ".6" | "0.5" | ".5") {
-                    return Err(header_err(
-                        path,
-                        line_no,
-                        format!("unsupported PCD VERSION `{v}` (expected 0.7)"),
-                    ));
+                    return Err(header_err(path, line_no, format!("unsupported PCD VERSION `{v}` (expected 0.7)")));
                 }
             }
-            "FIELDS" | "COLUMNS" => {
-                fields = Some((line_no, values.iter().map(|s| s.to_string()).collect()))
-            }
+            "FIELDS" | "COLUMNS" => fields = Some((line_no, values.iter().map(|s| s.to_string()).collect())),
             "SIZE" => sizes = Some((line_no, numbers("SIZE")?)),
-            "TYPE" => {
-                types = Some((
-                    line_no,
-                    values.iter().map(|s| s.to_ascii_uppercase()).collect(),
-                ))
-            }
+            "TYPE" => types = Some((line_no, values.iter().map(|s| s.to_ascii_uppercase()).collect())),
             "COUNT" => counts = Some((line_no, numbers("COUNT")?)),
             "WIDTH" => width = Some(single("WIDTH")?),
             "HEIGHT" => height = Some(single("HEIGHT")?),
@@ -285,11 +251,7 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
             "VIEWPOINT" => {
                 // A sensor pose for PCL's visualisers; it does not transform the points.
                 if values.len() != 7 || values.iter().any(|v| v.parse::<f64>().is_err()) {
-                    return Err(header_err(
-                        path,
-                        line_no,
-                        "VIEWPOINT takes 7 numbers (tx ty tz qw qx qy qz)",
-                    ));
+                    return Err(header_err(path, line_no, "VIEWPOINT takes 7 numbers (tx ty tz qw qx qy qz)"));
                 }
             }
             "DATA" => {
@@ -308,24 +270,16 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
                         return Err(header_err(
                             path,
                             line_no,
-                            format!(
-                                "DATA must be ascii or binary, found `{}`",
-                                other.unwrap_or("")
-                            ),
+                            format!("DATA must be ascii or binary, found `{}`", other.unwrap_or("")),
                         ));
                     }
                 };
                 return layout(
-                    path, line_no, fields, sizes, types, counts, width, height, points, encoding,
-                    origin, crs,
+                    path, line_no, fields, sizes, types, counts, width, height, points, encoding, origin, crs,
                 );
             }
             other => {
-                return Err(header_err(
-                    path,
-                    line_no,
-                    format!("unknown header keyword `{other}` (not a PCD file?)"),
-                ));
+                return Err(header_err(path, line_no, format!("unknown header keyword `{other}` (not a PCD file?)")));
             }
         }
     }
@@ -335,9 +289,7 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
 fn parse_origin(rest: &str) -> std::result::Result<([f64; 3], Option<Crs>), String> {
     let words: Vec<&str> = rest.split_whitespace().collect();
     if !(3..=4).contains(&words.len()) {
-        return Err(format!(
-            "`# {ORIGIN_TAG}` takes X Y Z and optionally EPSG:NNNN"
-        ));
+        return Err(format!("`# {ORIGIN_TAG}` takes X Y Z and optionally EPSG:NNNN"));
     }
     let mut origin = [0.0; 3];
     for (slot, w) in origin.iter_mut().zip(&words) {
@@ -366,28 +318,16 @@ fn layout(
     origin: Option<[f64; 3]>,
     crs: Option<Crs>,
 ) -> Result<Header> {
-    let missing = |key: &str| {
-        header_err(
-            path,
-            data_line,
-            format!("the header has no {key} line before DATA"),
-        )
-    };
+    let missing = |key: &str| header_err(path, data_line, format!("the header has no {key} line before DATA"));
     let (fields_line, fields) = fields.ok_or_else(|| missing("FIELDS"))?;
     let (sizes_line, sizes) = sizes.ok_or_else(|| missing("SIZE"))?;
     let (types_line, types) = types.ok_or_else(|| missing("TYPE"))?;
     let (counts_line, counts) = counts.unwrap_or((fields_line, vec![1; fields.len()]));
-    for (line, what, len) in [
-        (sizes_line, "SIZE", sizes.len()),
-        (types_line, "TYPE", types.len()),
-        (counts_line, "COUNT", counts.len()),
-    ] {
+    for (line, what, len) in
+        [(sizes_line, "SIZE", sizes.len()), (types_line, "TYPE", types.len()), (counts_line, "COUNT", counts.len())]
+    {
         if len != fields.len() {
-            return Err(header_err(
-                path,
-                line,
-                format!("{what} has {len} entries but FIELDS has {}", fields.len()),
-            ));
+            return Err(header_err(path, line, format!("{what} has {len} entries but FIELDS has {}", fields.len())));
         }
     }
     let mut slots = Vec::with_capacity(fields.len());
@@ -397,21 +337,10 @@ fn layout(
             header_err(
                 path,
                 types_line,
-                format!(
-                    "field `{name}`: TYPE {} with SIZE {} is not a PCD scalar type",
-                    types[k], sizes[k]
-                ),
+                format!("field `{name}`: TYPE {} with SIZE {} is not a PCD scalar type", types[k], sizes[k]),
             )
         })?;
-        slots.push((
-            name.as_str(),
-            Slot {
-                scalar,
-                offset,
-                token,
-            },
-            counts[k],
-        ));
+        slots.push((name.as_str(), Slot { scalar, offset, token }, counts[k]));
         offset += sizes[k] * counts[k];
         token += counts[k];
     }
@@ -419,31 +348,21 @@ fn layout(
         match slots.iter().find(|(n, _, _)| n.eq_ignore_ascii_case(name)) {
             None => Ok(None),
             Some((_, slot, 1)) => Ok(Some(*slot)),
-            Some((_, _, count)) => Err(header_err(
-                path,
-                counts_line,
-                format!("field `{name}` must have COUNT 1, found {count}"),
-            )),
+            Some((_, _, count)) => {
+                Err(header_err(path, counts_line, format!("field `{name}` must have COUNT 1, found {count}")))
+            }
         }
     };
     let mut xyz = Vec::with_capacity(3);
     for axis in ["x", "y", "z"] {
         xyz.push(find(axis)?.ok_or_else(|| {
-            header_err(
-                path,
-                fields_line,
-                format!("FIELDS has no `{axis}` (x, y and z are required)"),
-            )
+            header_err(path, fields_line, format!("FIELDS has no `{axis}` (x, y and z are required)"))
         })?);
     }
     let declared = width.zip(height).map(|(w, h)| w * h);
     let points = match (points, declared) {
         (Some((line, p)), Some(d)) if p != d => {
-            return Err(header_err(
-                path,
-                line,
-                format!("POINTS {p} differs from WIDTH × HEIGHT = {d}"),
-            ));
+            return Err(header_err(path, line, format!("POINTS {p} differs from WIDTH × HEIGHT = {d}")));
         }
         (Some((_, p)), _) => p,
         (None, Some(d)) => d,
@@ -504,11 +423,7 @@ impl Assembler {
                 self.origin_set = true;
             }
             let o = self.cloud.origin;
-            self.cloud.xyz.push([
-                (p[0] - o[0]) as f32,
-                (p[1] - o[1]) as f32,
-                (p[2] - o[2]) as f32,
-            ]);
+            self.cloud.xyz.push([(p[0] - o[0]) as f32, (p[1] - o[1]) as f32, (p[2] - o[2]) as f32]);
         }
         self.intensity.push(intensity as f32);
     }
@@ -521,13 +436,7 @@ impl Assembler {
         self.cloud.intensity = self
             .intensity
             .par_iter()
-            .map(|v| {
-                if v.is_finite() {
-                    (v * scale).round().clamp(0.0, u16::MAX as f32) as u16
-                } else {
-                    0
-                }
-            })
+            .map(|v| if v.is_finite() { (v * scale).round().clamp(0.0, u16::MAX as f32) as u16 } else { 0 })
             .collect();
         self.cloud.classification = vec![class::UNCLASSIFIED; self.cloud.xyz.len()];
         self.cloud
@@ -551,19 +460,14 @@ pub fn read(path: &Path) -> Result<PointCloud> {
 
 fn decode_record(header: &Header, record: &[u8]) -> RawPoint {
     let v = |s: Slot| s.scalar.decode(&record[s.offset..]);
-    (
-        [v(header.xyz[0]), v(header.xyz[1]), v(header.xyz[2])],
-        header.intensity.map_or(0.0, v),
-    )
+    ([v(header.xyz[0]), v(header.xyz[1]), v(header.xyz[2])], header.intensity.map_or(0.0, v))
 }
 
 fn truncated(path: &Path, complete: usize, total: usize) -> Error {
     Error::input(
         path,
         format!("point {}", complete + 1),
-        format!(
-            "data ends after {complete} of the {total} points the header declares (truncated?)"
-        ),
+        format!("data ends after {complete} of the {total} points the header declares (truncated?)"),
     )
 }
 
@@ -576,11 +480,7 @@ fn read_binary(
 ) -> Result<()> {
     let record = header.record_bytes;
     if record == 0 {
-        return Err(header_err(
-            path,
-            header.data_line,
-            "the point record has zero bytes",
-        ));
+        return Err(header_err(path, header.data_line, "the point record has zero bytes"));
     }
     // The header is buffered; its length is what the file position says minus what is buffered.
     let position = reader.stream_position().map_err(|e| Error::io(path, e))?;
@@ -602,31 +502,21 @@ fn read_binary(
                 Err(e) => return Err(Error::io(path, e)),
             }
         }
-        let decoded: Vec<RawPoint> = buffer
-            .par_chunks_exact(record)
-            .map(|r| decode_record(header, r))
-            .collect();
+        let decoded: Vec<RawPoint> = buffer.par_chunks_exact(record).map(|r| decode_record(header, r)).collect();
         decoded.into_iter().for_each(|p| out.push(p));
         done += n;
     }
     Ok(())
 }
 
-fn read_ascii(
-    path: &Path,
-    reader: &mut impl BufRead,
-    header: &Header,
-    out: &mut Assembler,
-) -> Result<()> {
+fn read_ascii(path: &Path, reader: &mut impl BufRead, header: &Header, out: &mut Assembler) -> Result<()> {
     let mut line_no = header.data_line;
     let mut done = 0;
     let mut line = String::new();
     loop {
         line.clear();
         let n = reader.read_line(&mut line).map_err(|e| match e.kind() {
-            std::io::ErrorKind::InvalidData => {
-                Error::input(path, format!("line {}", line_no + 1), "not UTF-8 text")
-            }
+            std::io::ErrorKind::InvalidData => Error::input(path, format!("line {}", line_no + 1), "not UTF-8 text"),
             _ => Error::io(path, e),
         })?;
         if n == 0 {
@@ -641,10 +531,7 @@ fn read_ascii(
             return Err(Error::input(
                 path,
                 format!("line {line_no}"),
-                format!(
-                    "more data lines than the {} points the header declares",
-                    header.points
-                ),
+                format!("more data lines than the {} points the header declares", header.points),
             ));
         }
         let tokens: Vec<&str> = text.split_whitespace().collect();
@@ -658,14 +545,9 @@ fn read_ascii(
         }
         let value = |s: Slot| -> Result<f64> {
             let t = tokens[s.token];
-            t.parse::<f64>()
-                .map_err(|_| Error::input(path, place(), format!("`{t}` is not a number")))
+            t.parse::<f64>().map_err(|_| Error::input(path, place(), format!("`{t}` is not a number")))
         };
-        let p = [
-            value(header.xyz[0])?,
-            value(header.xyz[1])?,
-            value(header.xyz[2])?,
-        ];
+        let p = [value(header.xyz[0])?, value(header.xyz[1])?, value(header.xyz[2])?];
         let intensity = header.intensity.map(value).transpose()?.unwrap_or(0.0);
         out.push((p, intensity));
         done += 1;
@@ -685,12 +567,7 @@ mod tests {
         c.crs = Some(Crs::from_epsg(3826));
         for i in 0..2500 {
             let f = i as f64 * 0.013;
-            c.push_world(
-                [302_000.0 + f, 2_770_000.0 - f, 10.0 + 0.001 * i as f64],
-                (i * 37 % 65_536) as u16,
-                None,
-                2,
-            );
+            c.push_world([302_000.0 + f, 2_770_000.0 - f, 10.0 + 0.001 * i as f64], (i * 37 % 65_536) as u16, None, 2);
         }
         c
     }
@@ -728,9 +605,6 @@ mod tests {
                 "DATA binary"
             ]
         );
-        assert!(
-            text.contains("# roadcode origin 302000 2770000 10 EPSG:3826\n"),
-            "{text}"
-        );
+        assert!(text.contains("# roadcode origin 302000 2770000 10 EPSG:3826\n"), "{text}");
     }
 }

@@ -29,10 +29,7 @@ pub struct PointCloud {
 
 impl PointCloud {
     pub fn with_origin(origin: [f64; 3]) -> Self {
-        PointCloud {
-            origin,
-            ..Default::default()
-        }
+        PointCloud { origin, ..Default::default() }
     }
     pub fn len(&self) -> usize {
         self.xyz.len()
@@ -45,11 +42,7 @@ impl PointCloud {
     }
     /// Appends one point given in projected (absolute) coordinates.
     pub fn push_world(&mut self, p: [f64; 3], intensity: u16, time: Option<f64>, class: u8) {
-        self.xyz.push([
-            (p[0] - self.origin[0]) as f32,
-            (p[1] - self.origin[1]) as f32,
-            (p[2] - self.origin[2]) as f32,
-        ]);
+        self.xyz.push([(p[0] - self.origin[0]) as f32, (p[1] - self.origin[1]) as f32, (p[2] - self.origin[2]) as f32]);
         self.intensity.push(intensity);
         if let Some(t) = time {
             self.gps_time.push(t);
@@ -59,21 +52,13 @@ impl PointCloud {
     /// Absolute projected coordinates of point `i`.
     pub fn world(&self, i: usize) -> [f64; 3] {
         let p = self.xyz[i];
-        [
-            self.origin[0] + p[0] as f64,
-            self.origin[1] + p[1] as f64,
-            self.origin[2] + p[2] as f64,
-        ]
+        [self.origin[0] + p[0] as f64, self.origin[1] + p[1] as f64, self.origin[2] + p[2] as f64]
     }
     /// A new cloud holding the points whose `keep` flag is set, in order.
     pub fn filtered(&self, keep: &[bool]) -> PointCloud {
         debug_assert_eq!(keep.len(), self.len());
         let n = keep.iter().filter(|k| **k).count();
-        let mut out = PointCloud {
-            origin: self.origin,
-            crs: self.crs.clone(),
-            ..Default::default()
-        };
+        let mut out = PointCloud { origin: self.origin, crs: self.crs.clone(), ..Default::default() };
         out.xyz.reserve_exact(n);
         out.intensity.reserve_exact(n);
         out.classification.reserve_exact(n);
@@ -118,12 +103,7 @@ impl PointCloud {
         let was_empty = self.is_empty();
         let keep_time = (was_empty || self.has_time()) && other.has_time();
         let keep_label = (was_empty || !self.label.is_empty()) && !other.label.is_empty();
-        self.xyz.extend(
-            other
-                .xyz
-                .iter()
-                .map(|p| [p[0] + d[0], p[1] + d[1], p[2] + d[2]]),
-        );
+        self.xyz.extend(other.xyz.iter().map(|p| [p[0] + d[0], p[1] + d[1], p[2] + d[2]]));
         self.intensity.extend_from_slice(&other.intensity);
         self.classification.extend_from_slice(&other.classification);
         if keep_time {

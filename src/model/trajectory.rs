@@ -29,26 +29,14 @@ impl Trajectory {
     }
 
     pub fn parse_csv(text: &str, path: &Path) -> Result<Self> {
-        let mut lines = text
-            .lines()
-            .enumerate()
-            .filter(|(_, l)| !l.trim().is_empty());
-        let (_, header) = lines
-            .next()
-            .ok_or_else(|| Error::input(path, "line 1", "empty trajectory file"))?;
-        let cols: Vec<String> = header
-            .split(',')
-            .map(|c| c.trim().to_ascii_lowercase())
-            .collect();
+        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+        let (_, header) = lines.next().ok_or_else(|| Error::input(path, "line 1", "empty trajectory file"))?;
+        let cols: Vec<String> = header.split(',').map(|c| c.trim().to_ascii_lowercase()).collect();
         let find = |name: &str| cols.iter().position(|c| c == name);
         let mut required = [0usize; 5];
         for (slot, name) in required.iter_mut().zip(["time", "x", "y", "z", "heading"]) {
             *slot = find(name).ok_or_else(|| {
-                Error::input(
-                    path,
-                    "line 1",
-                    format!("header lacks column `{name}` (need time,x,y,z,heading)"),
-                )
+                Error::input(path, "line 1", format!("header lacks column `{name}` (need time,x,y,z,heading)"))
             })?;
         }
         let (roll_col, pitch_col) = (find("roll"), find("pitch"));
@@ -56,26 +44,14 @@ impl Trajectory {
         for (ln, line) in lines {
             let fields: Vec<&str> = line.split(',').map(str::trim).collect();
             let get = |col: usize, name: &str| -> Result<f64> {
-                let raw = fields.get(col).ok_or_else(|| {
-                    Error::input(
-                        path,
-                        format!("line {}", ln + 1),
-                        format!("missing field `{name}`"),
-                    )
-                })?;
+                let raw = fields
+                    .get(col)
+                    .ok_or_else(|| Error::input(path, format!("line {}", ln + 1), format!("missing field `{name}`")))?;
                 let v: f64 = raw.parse().map_err(|_| {
-                    Error::input(
-                        path,
-                        format!("line {}", ln + 1),
-                        format!("field `{name}`: `{raw}` is not a number"),
-                    )
+                    Error::input(path, format!("line {}", ln + 1), format!("field `{name}`: `{raw}` is not a number"))
                 })?;
                 if !v.is_finite() {
-                    return Err(Error::input(
-                        path,
-                        format!("line {}", ln + 1),
-                        format!("field `{name}` is {v}"),
-                    ));
+                    return Err(Error::input(path, format!("line {}", ln + 1), format!("field `{name}` is {v}")));
                 }
                 Ok(v)
             };
@@ -86,10 +62,7 @@ impl Trajectory {
                 z: get(required[3], "z")?,
                 heading: get(required[4], "heading")?,
                 roll: roll_col.map(|c| get(c, "roll")).transpose()?.unwrap_or(0.0),
-                pitch: pitch_col
-                    .map(|c| get(c, "pitch"))
-                    .transpose()?
-                    .unwrap_or(0.0),
+                pitch: pitch_col.map(|c| get(c, "pitch")).transpose()?.unwrap_or(0.0),
             };
             if let Some(prev) = samples.last() {
                 let prev: &TrajectorySample = prev;
@@ -97,21 +70,14 @@ impl Trajectory {
                     return Err(Error::input(
                         path,
                         format!("line {}", ln + 1),
-                        format!(
-                            "field `time`: {} does not increase (previous {})",
-                            s.time, prev.time
-                        ),
+                        format!("field `time`: {} does not increase (previous {})", s.time, prev.time),
                     ));
                 }
             }
             samples.push(s);
         }
         if samples.len() < 2 {
-            return Err(Error::input(
-                path,
-                "rows",
-                "a trajectory needs at least 2 samples",
-            ));
+            return Err(Error::input(path, "rows", "a trajectory needs at least 2 samples"));
         }
         Ok(Trajectory { samples })
     }
@@ -129,10 +95,7 @@ impl Trajectory {
 
     /// Total path length in metres.
     pub fn length(&self) -> f64 {
-        self.samples
-            .windows(2)
-            .map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y))
-            .sum()
+        self.samples.windows(2).map(|w| (w[1].x - w[0].x).hypot(w[1].y - w[0].y)).sum()
     }
 }
 
@@ -148,8 +111,9 @@ pub struct TrackCoord {
 }
 
 /// Projects points onto the trajectory polyline. The polyline is kept in a local frame
-/// (relative to `origin`) and bucketed on a uniform grid of segment bounding boxes, so one
-/// projection touches a handful of segments whatever the trajectory length.
+/// (relative to `origin`) and densified so no segment exceeds `MAX_SEGMENT`; its vertices are
+/// bucketed on a fine grid. A projection finds the nearest vertex by a ring search and then
+/// looks only at the segments around it: O(1) per point whatever the trajectory length.
 #[derive(Debug, Clone)]
 pub struct TrackIndex {
     origin: [f64; 2],
@@ -159,75 +123,81 @@ pub struct TrackIndex {
     cell: f64,
     grid_min: [f64; 2],
     grid_dims: [usize; 2],
-    /// For each grid cell, the segments whose (expanded) box touches it.
-    cells: Vec<Vec<u32>>,
-    /// Search radius the grid was built for; points farther than this from every segment fall
-    /// back to a full scan.
+    /// `starts[c]..starts[c + 1]` indexes `order` (vertex ids) for grid cell `c`.
+    starts: Vec<u32>,
+    order: Vec<u32>,
+    /// Points farther than this from the path are "outside" for `project_within`.
     reach: f64,
 }
 
+/// Longest segment kept after densifying (m).
+const MAX_SEGMENT: f64 = 1.0;
+/// Vertex grid cell (m).
+const VERTEX_CELL: f64 = 2.0;
+/// Largest vertex grid; a longer diagonal path gets a coarser cell.
+const MAX_CELLS: f64 = 8.0e6;
+
 impl TrackIndex {
-    /// `reach`: the lateral distance within which projections must be fast (e.g. corridor width).
+    /// `reach`: the lateral distance within which `project_within` answers (e.g. the corridor).
     pub fn new(traj: &Trajectory, origin: [f64; 3], reach: f64) -> Self {
         let origin2 = [origin[0], origin[1]];
         // Drop repeated positions (a stationary vehicle) so every segment has a direction.
-        let mut verts: Vec<[f64; 2]> = Vec::with_capacity(traj.samples.len());
+        let mut raw: Vec<[f64; 2]> = Vec::with_capacity(traj.samples.len());
         for s in &traj.samples {
             let p = [s.x - origin2[0], s.y - origin2[1]];
-            if verts
-                .last()
-                .is_none_or(|q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) > 1e-3)
-            {
-                verts.push(p);
+            if raw.last().is_none_or(|q: &[f64; 2]| (p[0] - q[0]).hypot(p[1] - q[1]) > 1e-3) {
+                raw.push(p);
             }
         }
-        if verts.len() == 1 {
+        if raw.len() == 1 {
             // Degenerate: a single position; give it a unit segment along the recorded heading.
             let h = (90.0 - traj.samples[0].heading).to_radians();
-            let p = verts[0];
-            verts.push([p[0] + h.cos(), p[1] + h.sin()]);
+            let p = raw[0];
+            raw.push([p[0] + h.cos(), p[1] + h.sin()]);
+        }
+        let mut verts = vec![raw[0]];
+        for w in raw.windows(2) {
+            let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+            let n = (len / MAX_SEGMENT).ceil().max(1.0) as usize;
+            for k in 1..=n {
+                let t = k as f64 / n as f64;
+                verts.push([w[0][0] + t * (w[1][0] - w[0][0]), w[0][1] + t * (w[1][1] - w[0][1])]);
+            }
         }
         let mut stations = vec![0.0; verts.len()];
         for i in 1..verts.len() {
-            stations[i] = stations[i - 1]
-                + (verts[i][0] - verts[i - 1][0]).hypot(verts[i][1] - verts[i - 1][1]);
+            stations[i] = stations[i - 1] + (verts[i][0] - verts[i - 1][0]).hypot(verts[i][1] - verts[i - 1][1]);
         }
         let reach = reach.max(1.0);
-        let cell = reach.max(5.0);
         let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
         for v in &verts {
             for k in 0..2 {
-                lo[k] = lo[k].min(v[k] - reach);
-                hi[k] = hi[k].max(v[k] + reach);
+                lo[k] = lo[k].min(v[k]);
+                hi[k] = hi[k].max(v[k]);
             }
         }
-        let dims = [
-            (((hi[0] - lo[0]) / cell).ceil() as usize).max(1),
-            (((hi[1] - lo[1]) / cell).ceil() as usize).max(1),
-        ];
-        let mut cells = vec![Vec::new(); dims[0] * dims[1]];
-        for s in 0..verts.len() - 1 {
-            let (a, b) = (verts[s], verts[s + 1]);
-            let x0 = ((a[0].min(b[0]) - reach - lo[0]) / cell).floor().max(0.0) as usize;
-            let x1 = (((a[0].max(b[0]) + reach - lo[0]) / cell).floor() as usize).min(dims[0] - 1);
-            let y0 = ((a[1].min(b[1]) - reach - lo[1]) / cell).floor().max(0.0) as usize;
-            let y1 = (((a[1].max(b[1]) + reach - lo[1]) / cell).floor() as usize).min(dims[1] - 1);
-            for gy in y0..=y1 {
-                for gx in x0..=x1 {
-                    cells[gy * dims[0] + gx].push(s as u32);
-                }
-            }
+        let area = (hi[0] - lo[0] + VERTEX_CELL) * (hi[1] - lo[1] + VERTEX_CELL);
+        let cell = (area / MAX_CELLS).sqrt().max(VERTEX_CELL);
+        let dims = [((hi[0] - lo[0]) / cell) as usize + 1, ((hi[1] - lo[1]) / cell) as usize + 1];
+        let cell_of = |v: &[f64; 2]| {
+            ((((v[1] - lo[1]) / cell) as usize).min(dims[1] - 1)) * dims[0]
+                + (((v[0] - lo[0]) / cell) as usize).min(dims[0] - 1)
+        };
+        let mut starts = vec![0u32; dims[0] * dims[1] + 1];
+        for v in &verts {
+            starts[cell_of(v) + 1] += 1;
         }
-        TrackIndex {
-            origin: origin2,
-            verts,
-            stations,
-            cell,
-            grid_min: lo,
-            grid_dims: dims,
-            cells,
-            reach,
+        for c in 0..dims[0] * dims[1] {
+            starts[c + 1] += starts[c];
         }
+        let mut fill = starts.clone();
+        let mut order = vec![0u32; verts.len()];
+        for (i, v) in verts.iter().enumerate() {
+            let c = cell_of(v);
+            order[fill[c] as usize] = i as u32;
+            fill[c] += 1;
+        }
+        TrackIndex { origin: origin2, verts, stations, cell, grid_min: lo, grid_dims: dims, starts, order, reach }
     }
 
     pub fn length(&self) -> f64 {
@@ -256,50 +226,74 @@ impl TrackIndex {
         } else {
             self.stations[s] + t * len
         };
-        (
-            dist2,
-            TrackCoord {
-                station,
-                offset: cross,
-                direction: d[1].atan2(d[0]),
-            },
-        )
+        (dist2, TrackCoord { station, offset: cross, direction: d[1].atan2(d[0]) })
+    }
+
+    /// Nearest vertex to `p` within `limit` (plan distance), by rings of grid cells.
+    fn nearest_vertex(&self, p: [f64; 2], limit: f64) -> Option<(usize, f64)> {
+        let cx = ((p[0] - self.grid_min[0]) / self.cell).floor() as i64;
+        let cy = ((p[1] - self.grid_min[1]) / self.cell).floor() as i64;
+        let (w, h) = (self.grid_dims[0] as i64, self.grid_dims[1] as i64);
+        let max_ring = (limit / self.cell).ceil() as i64 + 1;
+        // Start at the first ring that touches the grid.
+        let first_ring = (-cx).max(cx - (w - 1)).max((-cy).max(cy - (h - 1))).max(0);
+        if first_ring > max_ring {
+            return None;
+        }
+        let mut best: Option<(usize, f64)> = None;
+        let visit = |gx: i64, gy: i64, best: &mut Option<(usize, f64)>| {
+            if gx < 0 || gy < 0 || gx >= w || gy >= h {
+                return;
+            }
+            let c = (gy * w + gx) as usize;
+            for &v in &self.order[self.starts[c] as usize..self.starts[c + 1] as usize] {
+                let q = self.verts[v as usize];
+                let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+                if best.is_none_or(|b| d2 < b.1) {
+                    *best = Some((v as usize, d2));
+                }
+            }
+        };
+        for ring in first_ring..=max_ring {
+            if ring == 0 {
+                visit(cx, cy, &mut best);
+            } else {
+                for dx in -ring..=ring {
+                    visit(cx + dx, cy - ring, &mut best);
+                    visit(cx + dx, cy + ring, &mut best);
+                }
+                for dy in (-ring + 1)..ring {
+                    visit(cx - ring, cy + dy, &mut best);
+                    visit(cx + ring, cy + dy, &mut best);
+                }
+            }
+            if let Some((_, d2)) = best {
+                // Cells beyond this ring are at least `ring * cell` away.
+                let bound = ring as f64 * self.cell;
+                if d2 <= bound * bound {
+                    break;
+                }
+            }
+        }
+        best.filter(|b| b.1 <= limit * limit)
     }
 
     /// Projects a point given in the index's local frame (projected minus `origin`).
     pub fn project_local(&self, p: [f64; 2]) -> TrackCoord {
         self.project_within(p).unwrap_or_else(|| {
-            (0..self.verts.len() - 1)
-                .map(|s| self.project_segment(s, p))
-                .min_by(|a, b| a.0.total_cmp(&b.0))
-                .unwrap()
-                .1
+            (0..self.verts.len() - 1).map(|s| self.project_segment(s, p)).min_by(|a, b| a.0.total_cmp(&b.0)).unwrap().1
         })
     }
 
     /// Like `project_local`, but `None` (cheaply) for points farther than the index's reach
-    /// from every segment.
+    /// from the path.
     pub fn project_within(&self, p: [f64; 2]) -> Option<TrackCoord> {
-        let gx = ((p[0] - self.grid_min[0]) / self.cell).floor();
-        let gy = ((p[1] - self.grid_min[1]) / self.cell).floor();
-        if gx < 0.0
-            || gy < 0.0
-            || gx as usize >= self.grid_dims[0]
-            || gy as usize >= self.grid_dims[1]
-        {
-            return None;
-        }
-        let mut best: Option<(f64, TrackCoord)> = None;
-        for &s in &self.cells[gy as usize * self.grid_dims[0] + gx as usize] {
-            let r = self.project_segment(s as usize, p);
-            if best.as_ref().is_none_or(|b| r.0 < b.0) {
-                best = Some(r);
-            }
-        }
-        match best {
-            Some((d2, c)) if d2 <= self.reach * self.reach => Some(c),
-            _ => None,
-        }
+        let (v, _) = self.nearest_vertex(p, self.reach + MAX_SEGMENT)?;
+        // The foot point lies on a segment next to the nearest vertex (segments are short).
+        let lo = v.saturating_sub(2);
+        let hi = (v + 1).min(self.verts.len() - 2);
+        let (d2, c) = (lo..=hi).map(|s| self.project_segment(s, p)).min_by(|a, b| a.0.total_cmp(&b.0))?;
+        (d2 <= self.reach * self.reach).then_some(c)
     }
 
     /// The reach this index was built for (m).
@@ -328,15 +322,8 @@ impl TrackIndex {
         };
         let (a, b) = (self.verts[i], self.verts[i + 1]);
         let seg = self.stations[i + 1] - self.stations[i];
-        let t = if seg > 0.0 {
-            (station - self.stations[i]) / seg
-        } else {
-            0.0
-        };
-        (
-            [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])],
-            (b[1] - a[1]).atan2(b[0] - a[0]),
-        )
+        let t = if seg > 0.0 { (station - self.stations[i]) / seg } else { 0.0 };
+        ([a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1])], (b[1] - a[1]).atan2(b[0] - a[0]))
     }
 }
 
@@ -378,14 +365,9 @@ mod tests {
         let p = Path::new("t.csv");
         let ok = "time,x,y,z,heading\n0,0,0,0,90\n1,1,0,0,90\n";
         assert_eq!(Trajectory::parse_csv(ok, p).unwrap().samples.len(), 2);
-        let e =
-            Trajectory::parse_csv("time,x,y,z,heading\n1,0,0,0,90\n1,1,0,0,90\n", p).unwrap_err();
-        assert!(
-            e.to_string().contains("line 3") && e.to_string().contains("time"),
-            "{e}"
-        );
-        let e =
-            Trajectory::parse_csv("time,x,y,z,heading\nNaN,0,0,0,90\n1,1,0,0,90\n", p).unwrap_err();
+        let e = Trajectory::parse_csv("time,x,y,z,heading\n1,0,0,0,90\n1,1,0,0,90\n", p).unwrap_err();
+        assert!(e.to_string().contains("line 3") && e.to_string().contains("time"), "{e}");
+        let e = Trajectory::parse_csv("time,x,y,z,heading\nNaN,0,0,0,90\n1,1,0,0,90\n", p).unwrap_err();
         assert!(e.to_string().contains("time"), "{e}");
         let e = Trajectory::parse_csv("time,x,y,heading\n0,0,0,90\n", p).unwrap_err();
         assert!(e.to_string().contains("`z`"), "{e}");

@@ -34,9 +34,7 @@ impl Cache {
     }
 
     fn path(&self, stage: &str, key: &str) -> Option<PathBuf> {
-        self.dir
-            .as_ref()
-            .map(|d| d.join(format!("{stage}-{key}.bin")))
+        self.dir.as_ref().map(|d| d.join(format!("{stage}-{key}.bin")))
     }
 
     /// The cached payload, if present and intact.
@@ -87,27 +85,22 @@ impl Enc {
     }
     pub fn u16s(&mut self, v: &[u16]) -> &mut Self {
         self.u64(v.len() as u64);
-        v.iter()
-            .for_each(|x| self.0.extend_from_slice(&x.to_le_bytes()));
+        v.iter().for_each(|x| self.0.extend_from_slice(&x.to_le_bytes()));
         self
     }
     pub fn u32s(&mut self, v: &[u32]) -> &mut Self {
         self.u64(v.len() as u64);
-        v.iter()
-            .for_each(|x| self.0.extend_from_slice(&x.to_le_bytes()));
+        v.iter().for_each(|x| self.0.extend_from_slice(&x.to_le_bytes()));
         self
     }
     pub fn u64s(&mut self, v: &[u64]) -> &mut Self {
         self.u64(v.len() as u64);
-        v.iter()
-            .for_each(|x| self.0.extend_from_slice(&x.to_le_bytes()));
+        v.iter().for_each(|x| self.0.extend_from_slice(&x.to_le_bytes()));
         self
     }
     pub fn xyz(&mut self, v: &[[f32; 3]]) -> &mut Self {
         self.u64(v.len() as u64);
-        v.iter()
-            .flatten()
-            .for_each(|x| self.0.extend_from_slice(&x.to_le_bytes()));
+        v.iter().flatten().for_each(|x| self.0.extend_from_slice(&x.to_le_bytes()));
         self
     }
 }
@@ -145,30 +138,15 @@ impl<'a> Dec<'a> {
     }
     pub fn u16s(&mut self) -> Option<Vec<u16>> {
         let n = self.len(2)?;
-        Some(
-            self.take(n * 2)?
-                .chunks_exact(2)
-                .map(|c| u16::from_le_bytes([c[0], c[1]]))
-                .collect(),
-        )
+        Some(self.take(n * 2)?.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]])).collect())
     }
     pub fn u32s(&mut self) -> Option<Vec<u32>> {
         let n = self.len(4)?;
-        Some(
-            self.take(n * 4)?
-                .chunks_exact(4)
-                .map(|c| u32::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
-        )
+        Some(self.take(n * 4)?.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect())
     }
     pub fn u64s(&mut self) -> Option<Vec<u64>> {
         let n = self.len(8)?;
-        Some(
-            self.take(n * 8)?
-                .chunks_exact(8)
-                .map(|c| u64::from_le_bytes(c.try_into().unwrap()))
-                .collect(),
-        )
+        Some(self.take(n * 8)?.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect())
     }
     pub fn xyz(&mut self) -> Option<Vec<[f32; 3]>> {
         let n = self.len(12)?;

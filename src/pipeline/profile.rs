@@ -10,42 +10,13 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 /// The stages a chain may use, in the only order that makes sense for Path A.
-pub const STAGE_ORDER: &[&str] = &[
-    "ground",
-    "corridor",
-    "voxel",
-    "outliers",
-    "kerb",
-    "intensity",
-    "cluster",
-];
+pub const STAGE_ORDER: &[&str] = &["ground", "corridor", "voxel", "outliers", "kerb", "intensity", "cluster"];
 
 /// Options of the assembly (`[classify]` table).
 pub static CLASSIFY_OPTIONS: &[OptionSpec] = &[
-    spec(
-        "split_length",
-        "m",
-        10.0,
-        0.5,
-        1000.0,
-        "Clusters longer than this along the track are cut into pieces.",
-    ),
-    spec(
-        "piece_length",
-        "m",
-        5.0,
-        0.5,
-        1000.0,
-        "Length of the station-grid pieces long clusters are cut into.",
-    ),
-    spec(
-        "link_max_gap",
-        "m",
-        14.0,
-        0.0,
-        1000.0,
-        "Largest gap between two pieces of one lane-line chain.",
-    ),
+    spec("split_length", "m", 10.0, 0.5, 1000.0, "Clusters longer than this along the track are cut into pieces."),
+    spec("piece_length", "m", 5.0, 0.5, 1000.0, "Length of the station-grid pieces long clusters are cut into."),
+    spec("link_max_gap", "m", 14.0, 0.0, 1000.0, "Largest gap between two pieces of one lane-line chain."),
     spec(
         "link_lateral",
         "m",
@@ -62,22 +33,8 @@ pub static CLASSIFY_OPTIONS: &[OptionSpec] = &[
         100.0,
         "Pieces of a dashed line closer than this are one dash broken by a scan gap.",
     ),
-    spec(
-        "bridge_gap",
-        "m",
-        14.0,
-        0.0,
-        1000.0,
-        "Gaps up to this in a solid line are bridged (occlusion, worn paint).",
-    ),
-    spec(
-        "vertex_step",
-        "m",
-        1.0,
-        0.05,
-        100.0,
-        "Spacing of lane-line centre-line vertices.",
-    ),
+    spec("bridge_gap", "m", 14.0, 0.0, 1000.0, "Gaps up to this in a solid line are bridged (occlusion, worn paint)."),
+    spec("vertex_step", "m", 1.0, 0.05, 100.0, "Spacing of lane-line centre-line vertices."),
 ];
 
 /// Tiling options (`[tiling]` table).
@@ -108,15 +65,7 @@ const fn spec(
     max: f64,
     doc: &'static str,
 ) -> OptionSpec {
-    OptionSpec {
-        name,
-        kind: OptKind::Float,
-        unit,
-        default: OptValue::Float(default),
-        min,
-        max,
-        doc,
-    }
+    OptionSpec { name, kind: OptKind::Float, unit, default: OptValue::Float(default), min, max, doc }
 }
 
 /// Which outputs `run` writes (`[outputs]` table).
@@ -130,11 +79,7 @@ pub struct Outputs {
 
 impl Default for Outputs {
     fn default() -> Self {
-        Outputs {
-            classified_cloud: "laz".into(),
-            pcd: true,
-            shapefile: true,
-        }
+        Outputs { classified_cloud: "laz".into(), pcd: true, shapefile: true }
     }
 }
 
@@ -158,12 +103,7 @@ impl Profile {
     pub fn builtin() -> Self {
         let stages = steps::registry()
             .iter()
-            .map(|s| {
-                (
-                    s.info().name.to_string(),
-                    Options::defaults(s.info().name, s.info().options),
-                )
-            })
+            .map(|s| (s.info().name.to_string(), Options::defaults(s.info().name, s.info().options)))
             .collect();
         Profile {
             path: None,
@@ -196,20 +136,13 @@ impl Profile {
         })?;
         let mut p = Profile::builtin();
         p.path = Some(path.to_path_buf());
-        p.name = path
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default();
+        p.name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         let ctx = |table: &str| format!("{} [{table}]", path.display());
         let stage_names: Vec<&str> = STAGE_ORDER.to_vec();
         for (table, value) in &doc {
-            let tbl = value.as_table().ok_or_else(|| {
-                Error::option(
-                    path.display().to_string(),
-                    table,
-                    "expected a table ([name])",
-                )
-            })?;
+            let tbl = value
+                .as_table()
+                .ok_or_else(|| Error::option(path.display().to_string(), table, "expected a table ([name])"))?;
             match table.as_str() {
                 "profile" => {
                     for (k, v) in tbl {
@@ -225,13 +158,10 @@ impl Profile {
                                 });
                             }
                             "chain" => {
-                                let arr = v.as_array().ok_or_else(|| {
-                                    Error::option(ctx(table), k, "expected an array of stage names")
-                                })?;
-                                p.chain = arr
-                                    .iter()
-                                    .map(|s| string(s, &ctx(table), k))
-                                    .collect::<Result<_>>()?;
+                                let arr = v
+                                    .as_array()
+                                    .ok_or_else(|| Error::option(ctx(table), k, "expected an array of stage names"))?;
+                                p.chain = arr.iter().map(|s| string(s, &ctx(table), k)).collect::<Result<_>>()?;
                             }
                             other => {
                                 return Err(unknown_key(
@@ -260,11 +190,7 @@ impl Profile {
                             "pcd" => p.outputs.pcd = boolean(v, &ctx(table), k)?,
                             "shapefile" => p.outputs.shapefile = boolean(v, &ctx(table), k)?,
                             other => {
-                                return Err(unknown_key(
-                                    &ctx(table),
-                                    other,
-                                    &["classified_cloud", "pcd", "shapefile"],
-                                ));
+                                return Err(unknown_key(&ctx(table), other, &["classified_cloud", "pcd", "shapefile"]));
                             }
                         }
                     }
@@ -319,21 +245,14 @@ impl Profile {
                 return Err(Error::option(
                     &ctx,
                     "chain",
-                    format!(
-                        "stage `{name}` is out of order or repeated; the order is {}",
-                        STAGE_ORDER.join(" → ")
-                    ),
+                    format!("stage `{name}` is out of order or repeated; the order is {}", STAGE_ORDER.join(" → ")),
                 ));
             }
             last = Some(pos);
         }
         for needed in ["intensity", "cluster"] {
             if !self.chain.iter().any(|s| s == needed) {
-                return Err(Error::option(
-                    &ctx,
-                    "chain",
-                    format!("the chain must include `{needed}`"),
-                ));
+                return Err(Error::option(&ctx, "chain", format!("the chain must include `{needed}`")));
             }
         }
         Ok(())
@@ -371,10 +290,7 @@ impl Profile {
             "tiling" => self.tiling.set(TILING_OPTIONS, key, raw, &ctx),
             stage => {
                 let step = steps::find(stage)?;
-                self.stages
-                    .get_mut(stage)
-                    .expect("every stage has defaults")
-                    .set(step.info().options, key, raw, &ctx)
+                self.stages.get_mut(stage).expect("every stage has defaults").set(step.info().options, key, raw, &ctx)
             }
         }
     }
@@ -382,33 +298,24 @@ impl Profile {
 
 fn apply(opts: &mut Options, specs: &[OptionSpec], tbl: &toml::Table, ctx: &str) -> Result<()> {
     for (k, v) in tbl {
-        let raw = RawValue::from_toml(v)
-            .ok_or_else(|| Error::option(ctx, k, "expected a number, boolean or string"))?;
+        let raw =
+            RawValue::from_toml(v).ok_or_else(|| Error::option(ctx, k, "expected a number, boolean or string"))?;
         opts.set(specs, k, raw, ctx)?;
     }
     Ok(())
 }
 
 fn string(v: &toml::Value, ctx: &str, key: &str) -> Result<String> {
-    v.as_str()
-        .map(str::to_string)
-        .ok_or_else(|| Error::option(ctx, key, "expected a string"))
+    v.as_str().map(str::to_string).ok_or_else(|| Error::option(ctx, key, "expected a string"))
 }
 
 fn boolean(v: &toml::Value, ctx: &str, key: &str) -> Result<bool> {
-    v.as_bool()
-        .ok_or_else(|| Error::option(ctx, key, "expected true or false"))
+    v.as_bool().ok_or_else(|| Error::option(ctx, key, "expected true or false"))
 }
 
 fn unknown_key(ctx: &str, key: &str, known: &[&str]) -> Error {
-    let hint = crate::util::did_you_mean(key, known)
-        .map(|s| format!("did you mean `{s}`? "))
-        .unwrap_or_default();
-    Error::option(
-        ctx,
-        key,
-        format!("unknown key; {hint}keys are: {}", known.join(", ")),
-    )
+    let hint = crate::util::did_you_mean(key, known).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
+    Error::option(ctx, key, format!("unknown key; {hint}keys are: {}", known.join(", ")))
 }
 
 #[cfg(test)]
@@ -421,32 +328,15 @@ mod tests {
         let ok = Profile::parse("[voxel]\nedge = 0.1\n[tiling]\ntile_length = 100\n", p).unwrap();
         assert_eq!(ok.stage("voxel").f64("edge"), 0.1);
         assert_eq!(ok.tiling.f64("tile_length"), 100.0);
-        let e = Profile::parse("[voxel]\nedgee = 0.1\n", p)
+        let e = Profile::parse("[voxel]\nedgee = 0.1\n", p).unwrap_err().to_string();
+        assert!(e.contains("p.toml [voxel]") && e.contains("edgee") && e.contains("did you mean `edge`"), "{e}");
+        let e = Profile::parse("[voxle]\nedge = 0.1\n", p).unwrap_err().to_string();
+        assert!(e.contains("[voxle]") && e.contains("did you mean [voxel]"), "{e}");
+        let e = Profile::parse("[profile]\nchain = [\"voxel\", \"ground\", \"intensity\", \"cluster\"]\n", p)
             .unwrap_err()
             .to_string();
-        assert!(
-            e.contains("p.toml [voxel]")
-                && e.contains("edgee")
-                && e.contains("did you mean `edge`"),
-            "{e}"
-        );
-        let e = Profile::parse("[voxle]\nedge = 0.1\n", p)
-            .unwrap_err()
-            .to_string();
-        assert!(
-            e.contains("[voxle]") && e.contains("did you mean [voxel]"),
-            "{e}"
-        );
-        let e = Profile::parse(
-            "[profile]\nchain = [\"voxel\", \"ground\", \"intensity\", \"cluster\"]\n",
-            p,
-        )
-        .unwrap_err()
-        .to_string();
         assert!(e.contains("out of order"), "{e}");
-        let e = Profile::parse("[voxel\nedge = 1\n", p)
-            .unwrap_err()
-            .to_string();
+        let e = Profile::parse("[voxel\nedge = 1\n", p).unwrap_err().to_string();
         assert!(e.contains("p.toml: line 1"), "{e}");
     }
 }

@@ -62,30 +62,21 @@ pub struct Plan {
 }
 
 /// Resolves the CRS from the file and the flag; `warnings` collects the missing-CRS case.
-fn resolve_crs(
-    req: &RunRequest,
-    file_crs: Option<Crs>,
-    warnings: &mut Vec<String>,
-) -> Result<Option<Crs>> {
+fn resolve_crs(req: &RunRequest, file_crs: Option<Crs>, warnings: &mut Vec<String>) -> Result<Option<Crs>> {
     match (file_crs, &req.crs_flag) {
-        (Some(f), Some(flag)) if f.epsg.is_some() && f.epsg != flag.epsg && !req.assign_crs => {
-            Err(Error::input(
-                &req.cloud,
-                "CRS record",
-                format!(
-                    "the file declares {} but --crs says {} (use --assign-crs to override the file)",
-                    f.name(),
-                    flag.name()
-                ),
-            ))
-        }
+        (Some(f), Some(flag)) if f.epsg.is_some() && f.epsg != flag.epsg && !req.assign_crs => Err(Error::input(
+            &req.cloud,
+            "CRS record",
+            format!(
+                "the file declares {} but --crs says {} (use --assign-crs to override the file)",
+                f.name(),
+                flag.name()
+            ),
+        )),
         (_, Some(flag)) => Ok(Some(flag.clone())),
         (Some(f), None) => Ok(Some(f)),
         (None, None) => {
-            warnings.push(format!(
-                "{}: no CRS record and no --crs; outputs will carry no CRS",
-                req.cloud.display()
-            ));
+            warnings.push(format!("{}: no CRS record and no --crs; outputs will carry no CRS", req.cloud.display()));
             Ok(None)
         }
     }
@@ -106,11 +97,7 @@ fn output_names(p: &Profile) -> Vec<String> {
     v
 }
 
-fn check_overlap(
-    req: &RunRequest,
-    info: &crate::io::las::LasInfo,
-    traj: &Trajectory,
-) -> Result<()> {
+fn check_overlap(req: &RunRequest, info: &crate::io::las::LasInfo, traj: &Trajectory) -> Result<()> {
     let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
     for s in &traj.samples {
         lo = [lo[0].min(s.x), lo[1].min(s.y)];
@@ -146,22 +133,14 @@ fn check_overlap(
 pub fn plan(req: &RunRequest) -> Result<Plan> {
     let info = crate::io::las::info(&req.cloud)?;
     if info.points == 0 {
-        return Err(Error::input(
-            &req.cloud,
-            "header",
-            "the cloud has no points",
-        ));
+        return Err(Error::input(&req.cloud, "header", "the cloud has no points"));
     }
     let traj = Trajectory::load_csv(&req.trajectory)?;
     let mut warnings = Vec::new();
     let crs = resolve_crs(req, info.crs.clone(), &mut warnings)?;
     check_overlap(req, &info, &traj)?;
     let tiling = &req.profile.tiling;
-    let tiles = tiles::plan(
-        traj.length(),
-        tiling.f64("tile_length"),
-        tiling.f64("overlap"),
-    );
+    let tiles = tiles::plan(traj.length(), tiling.f64("tile_length"), tiling.f64("overlap"));
     Ok(Plan {
         cloud: info,
         crs: crs.map(|c| c.name()),
@@ -169,12 +148,7 @@ pub fn plan(req: &RunRequest) -> Result<Plan> {
         trajectory_length_m: traj.length(),
         tiles,
         chain: req.profile.chain.clone(),
-        stages: req
-            .profile
-            .chain
-            .iter()
-            .map(|s| (s.clone(), req.profile.stage(s).clone()))
-            .collect(),
+        stages: req.profile.chain.iter().map(|s| (s.clone(), req.profile.stage(s).clone())).collect(),
         outputs: output_names(&req.profile),
         warnings,
     })
@@ -187,21 +161,11 @@ struct StageStats {
 }
 
 impl StageStats {
-    fn add(
-        &mut self,
-        name: &str,
-        seconds: f64,
-        points_in: usize,
-        points_out: usize,
-        cache: Option<bool>,
-    ) {
+    fn add(&mut self, name: &str, seconds: f64, points_in: usize, points_out: usize, cache: Option<bool>) {
         let e = self
             .stats
             .entry(name.to_string())
-            .or_insert_with(|| StageReport {
-                name: name.to_string(),
-                ..Default::default()
-            });
+            .or_insert_with(|| StageReport { name: name.to_string(), ..Default::default() });
         e.seconds += seconds;
         e.points_in += points_in as u64;
         e.points_out += points_out as u64;
@@ -230,16 +194,9 @@ struct TileWork {
 impl TileWork {
     fn encode(&self) -> Vec<u8> {
         let mut e = Enc::default();
-        e.f64(self.anchor[0] as f64)
-            .f64(self.anchor[1] as f64)
-            .f64(self.anchor[2] as f64)
-            .f64(self.edge as f64);
-        e.xyz(&self.work.xyz)
-            .u16s(&self.work.intensity)
-            .bytes(&self.work.classification);
-        e.u32s(&self.marking)
-            .u32s(&self.labels)
-            .u64(self.clusters as u64);
+        e.f64(self.anchor[0] as f64).f64(self.anchor[1] as f64).f64(self.anchor[2] as f64).f64(self.edge as f64);
+        e.xyz(&self.work.xyz).u16s(&self.work.intensity).bytes(&self.work.classification);
+        e.u32s(&self.marking).u32s(&self.labels).u64(self.clusters as u64);
         e.bytes(&serde_json::to_vec(&self.model).expect("model serialises"));
         e.0
     }
@@ -261,24 +218,12 @@ impl TileWork {
             && work.classification.len() == n
             && marking.len() == labels.len()
             && marking.iter().all(|m| (*m as usize) < n))
-        .then_some(TileWork {
-            anchor,
-            edge,
-            work,
-            marking,
-            labels,
-            clusters,
-            model,
-        })
+        .then_some(TileWork { anchor, edge, work, marking, labels, clusters, model })
     }
 }
 
 /// Runs the job. `rules` classifies; `identity` goes into the report.
-pub fn run(
-    req: &RunRequest,
-    rules: &dyn RuleEngine,
-    identity: &RulesIdentity,
-) -> Result<RunOutcome> {
+pub fn run(req: &RunRequest, rules: &dyn RuleEngine, identity: &RulesIdentity) -> Result<RunOutcome> {
     let started = Instant::now();
     let plan = plan(req)?;
     let mut warnings = plan.warnings.clone();
@@ -376,32 +321,16 @@ fn run_staged(
 
     // Tiling: one streaming pass.
     let t = Instant::now();
-    let origin_guess = [
-        plan.cloud.min[0].floor(),
-        plan.cloud.min[1].floor(),
-        plan.cloud.min[2].floor(),
-    ];
+    let origin_guess = [plan.cloud.min[0].floor(), plan.cloud.min[1].floor(), plan.cloud.min[2].floor()];
     let track = TrackIndex::new(traj, origin_guess, corridor + profile.tiling.f64("overlap"));
-    let spill_dir = req
-        .cache_dir
-        .clone()
-        .unwrap_or_else(|| staging.to_path_buf());
+    let spill_dir = req.cache_dir.clone().unwrap_or_else(|| staging.to_path_buf());
     let spill = tiles::distribute(&req.cloud, &track, plan.tiles.clone(), &spill_dir)?;
-    stats.add(
-        "tiling",
-        t.elapsed().as_secs_f64(),
-        spill.total as usize,
-        spill.total as usize,
-        None,
-    );
+    stats.add("tiling", t.elapsed().as_secs_f64(), spill.total as usize, spill.total as usize, None);
     if spill.far == spill.total {
         return Err(Error::input(
             &req.trajectory,
             "x,y",
-            format!(
-                "no point of {} lies within {corridor} m of the trajectory",
-                req.cloud.display()
-            ),
+            format!("no point of {} lies within {corridor} m of the trajectory", req.cloud.display()),
         ));
     }
 
@@ -409,8 +338,7 @@ fn run_staged(
     let mut las_out = match profile.outputs.classified_cloud.as_str() {
         "none" => None,
         ext => {
-            let vlr = crate::export::las::lookup_vlr(&crate::export::las::class_table())
-                .map_err(Error::usage)?;
+            let vlr = crate::export::las::lookup_vlr(&crate::export::las::class_table()).map_err(Error::usage)?;
             Some(crate::io::las::LasStream::create(
                 &staging.join(format!("cloud.{ext}")),
                 spill.origin,
@@ -419,9 +347,7 @@ fn run_staged(
             )?)
         }
     };
-    let metas: Vec<_> = (0..rules.class_count())
-        .map(|c| rules.class_meta(c))
-        .collect();
+    let metas: Vec<_> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
     let mut all_pieces: Vec<Piece> = Vec::new();
     let mut markings = PointCloud::with_origin(spill.origin);
     markings.crs = crs.clone();
@@ -460,13 +386,8 @@ fn run_staged(
             }
             None if profile.has("ground") => {
                 let step = steps::find("ground")?;
-                let (out, _) = step.run(
-                    StepInput {
-                        cloud: cloud.clone(),
-                        track: Some(&track),
-                    },
-                    profile.stage("ground"),
-                )?;
+                let (out, _) =
+                    step.run(StepInput { cloud: cloud.clone(), track: Some(&track) }, profile.stage("ground"))?;
                 if out.len() != cloud.len() {
                     return Err(Error::usage("stage `ground` must keep every point"));
                 }
@@ -475,10 +396,7 @@ fn run_staged(
                     "ground",
                     t.elapsed().as_secs_f64(),
                     cloud.len(),
-                    out.classification
-                        .iter()
-                        .filter(|v| **v == class::GROUND)
-                        .count(),
+                    out.classification.iter().filter(|v| **v == class::GROUND).count(),
                     Some(false),
                 );
                 out.classification
@@ -492,30 +410,12 @@ fn run_staged(
         let work_key = Cache::key(&[
             &ground_key,
             &profile.chain.join(","),
-            &[
-                "corridor",
-                "voxel",
-                "outliers",
-                "kerb",
-                "intensity",
-                "cluster",
-            ]
-            .map(|s| stage_key(profile, s))
-            .join("|"),
+            &["corridor", "voxel", "outliers", "kerb", "intensity", "cluster"].map(|s| stage_key(profile, s)).join("|"),
         ]);
         let t = Instant::now();
-        let work = match cache
-            .get("cluster", &work_key)
-            .and_then(|b| TileWork::decode(&b, cloud.origin, crs.clone()))
-        {
+        let work = match cache.get("cluster", &work_key).and_then(|b| TileWork::decode(&b, cloud.origin, crs.clone())) {
             Some(w) => {
-                stats.add(
-                    "cluster",
-                    t.elapsed().as_secs_f64(),
-                    w.work.len(),
-                    w.marking.len(),
-                    Some(true),
-                );
+                stats.add("cluster", t.elapsed().as_secs_f64(), w.work.len(), w.marking.len(), Some(true));
                 w
             }
             None => {
@@ -534,52 +434,26 @@ fn run_staged(
             m
         });
         // `filtered` keeps index order; marking indices are ascending, so labels line up.
-        let mut order: Vec<(u32, u32)> = work
-            .marking
-            .iter()
-            .copied()
-            .zip(work.labels.iter().copied())
-            .collect();
+        let mut order: Vec<(u32, u32)> = work.marking.iter().copied().zip(work.labels.iter().copied()).collect();
         order.sort_unstable();
         mcloud.label = order.iter().map(|(_, l)| *l).collect();
-        let mut pieces = classify::make_pieces(
-            &mcloud,
-            &mcloud.label,
-            work.clusters,
-            Some(&track),
-            Some(&work.model),
-            &opts,
-        );
+        let mut pieces =
+            classify::make_pieces(&mcloud, &mcloud.label, work.clusters, Some(&track), Some(&work.model), &opts);
         pieces.retain(|p| {
             let s = p.features.get(crate::features::registry::idx::STATION);
             s >= tile.core.0 && s < tile.core.1
         });
         classify::classify_pieces(&mut pieces, rules);
-        stats.add(
-            "features",
-            t.elapsed().as_secs_f64(),
-            mcloud.len(),
-            pieces.len(),
-            None,
-        );
+        stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
 
         // Full-resolution classes of the tile's core points.
         let t = Instant::now();
-        let core_idx: Vec<u32> = (0..cloud.len() as u32)
-            .filter(|i| core[*i as usize])
-            .collect();
+        let core_idx: Vec<u32> = (0..cloud.len() as u32).filter(|i| core[*i as usize]).collect();
         if let Some(w) = las_out.as_mut() {
-            let classes =
-                full_resolution_classes(&cloud, &core_idx, &work, &mcloud, &pieces, &metas)?;
+            let classes = full_resolution_classes(&cloud, &core_idx, &work, &mcloud, &pieces, &metas)?;
             w.write(&cloud, &core_idx, &classes)?;
         }
-        stats.add(
-            "classified_cloud",
-            t.elapsed().as_secs_f64(),
-            core_idx.len(),
-            core_idx.len(),
-            None,
-        );
+        stats.add("classified_cloud", t.elapsed().as_secs_f64(), core_idx.len(), core_idx.len(), None);
 
         // Ground voxels of the core for the PCD.
         if profile.outputs.pcd {
@@ -590,16 +464,14 @@ fn run_staged(
                 .xyz
                 .par_iter()
                 .map(|p| {
-                    let s = track
-                        .project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]])
-                        .station;
+                    let s = track.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).station;
                     s >= tile.core.0 && s < tile.core.1
                 })
                 .collect();
             ground_pcd.extend(&work.work.filtered(&keep));
         }
-        // Move the kept, classified pieces' points into the survey-wide marking cloud.
-        for mut p in pieces.into_iter().filter(|p| p.decision.is_some()) {
+        // Move the kept pieces (classified or not: a changed rule may classify them) into the survey-wide marking cloud.
+        for mut p in pieces.into_iter() {
             let base = markings.len() as u32;
             let sub = mcloud.filtered(&{
                 let mut m = vec![false; mcloud.len()];
@@ -608,11 +480,7 @@ fn run_staged(
             });
             let mut sorted = p.members.clone();
             sorted.sort_unstable();
-            let remap: BTreeMap<u32, u32> = sorted
-                .iter()
-                .enumerate()
-                .map(|(k, i)| (*i, base + k as u32))
-                .collect();
+            let remap: BTreeMap<u32, u32> = sorted.iter().enumerate().map(|(k, i)| (*i, base + k as u32)).collect();
             p.members = p.members.iter().map(|i| remap[i]).collect();
             markings.extend(&sub);
             all_pieces.push(p);
@@ -634,17 +502,16 @@ fn run_staged(
     let t = Instant::now();
     markings.label.clear();
     let candidates = classify::assemble(&mut all_pieces, &markings, Some(&track), rules, &opts);
-    stats.add(
-        "classify",
-        t.elapsed().as_secs_f64(),
-        all_pieces.len(),
-        candidates.len(),
-        None,
-    );
+    let clusters = cluster_records(&all_pieces, &markings, &metas);
+    stats.add("classify", t.elapsed().as_secs_f64(), all_pieces.len(), candidates.len(), None);
 
     // Outputs.
     let t = Instant::now();
     crate::export::geojson::write(&staging.join("features.geojson"), &candidates, crs.as_ref())?;
+    crate::util::write_atomic(
+        &staging.join("clusters.json"),
+        &serde_json::to_vec(&clusters).expect("clusters serialise"),
+    )?;
     if profile.outputs.shapefile {
         let dir = staging.join("shp");
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
@@ -654,18 +521,10 @@ fn run_staged(
         crate::io::pcd::write(&staging.join("ground.pcd"), &ground_pcd)?;
         crate::io::pcd::write(&staging.join("markings.pcd"), &markings)?;
     }
-    stats.add(
-        "write_outputs",
-        t.elapsed().as_secs_f64(),
-        candidates.len(),
-        candidates.len(),
-        None,
-    );
+    stats.add("write_outputs", t.elapsed().as_secs_f64(), candidates.len(), candidates.len(), None);
 
-    let mut counts: BTreeMap<String, u64> = crate::model::MarkingClass::ALL
-        .iter()
-        .map(|c| (c.as_str().to_string(), 0))
-        .collect();
+    let mut counts: BTreeMap<String, u64> =
+        crate::model::MarkingClass::ALL.iter().map(|c| (c.as_str().to_string(), 0)).collect();
     for c in &candidates {
         *counts.get_mut(c.class.as_str()).unwrap() += 1;
     }
@@ -707,19 +566,14 @@ fn run_staged(
 }
 
 fn stage_key(profile: &Profile, stage: &str) -> String {
-    if profile.has(stage) {
-        profile.stage(stage).cache_key()
-    } else {
-        format!("{stage}:off")
-    }
+    if profile.has(stage) { profile.stage(stage).cache_key() } else { format!("{stage}:off") }
 }
 
 fn progress(show: bool, n: u64) -> indicatif::ProgressBar {
     if !show {
         return indicatif::ProgressBar::hidden();
     }
-    let bar =
-        indicatif::ProgressBar::with_draw_target(Some(n), indicatif::ProgressDrawTarget::stderr());
+    let bar = indicatif::ProgressBar::with_draw_target(Some(n), indicatif::ProgressDrawTarget::stderr());
     bar.set_style(
         indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} tiles {elapsed}")
             .unwrap()
@@ -737,17 +591,9 @@ fn point_stages(
     profile: &Profile,
     stats: &mut StageStats,
 ) -> Result<TileWork> {
-    let ground: Vec<bool> = cloud
-        .classification
-        .iter()
-        .map(|c| *c == class::GROUND)
-        .collect();
+    let ground: Vec<bool> = cloud.classification.iter().map(|c| *c == class::GROUND).collect();
     let mut work = cloud.filtered(&ground);
-    let edge = if profile.has("voxel") {
-        profile.stage("voxel").f64("edge") as f32
-    } else {
-        0.05
-    };
+    let edge = if profile.has("voxel") { profile.stage("voxel").f64("edge") as f32 } else { 0.05 };
     for name in ["corridor", "voxel", "outliers", "kerb"] {
         if !profile.has(name) {
             continue;
@@ -758,31 +604,14 @@ fn point_stages(
             // Anchored on the tile so full-resolution points find their voxel later.
             voxel::downsample_from(&work, edge, Some(anchor))?
         } else {
-            steps::find(name)?
-                .run(
-                    StepInput {
-                        cloud: work,
-                        track: Some(track),
-                    },
-                    profile.stage(name),
-                )?
-                .0
+            steps::find(name)?.run(StepInput { cloud: work, track: Some(track) }, profile.stage(name))?.0
         };
         stats.add(name, t.elapsed().as_secs_f64(), n, work.len(), None);
     }
     let t = Instant::now();
-    let (model, mask) =
-        crate::steps::intensity::analyse(&work, Some(track), profile.stage("intensity"));
-    let marking: Vec<u32> = (0..work.len() as u32)
-        .filter(|i| mask[*i as usize])
-        .collect();
-    stats.add(
-        "intensity",
-        t.elapsed().as_secs_f64(),
-        work.len(),
-        marking.len(),
-        None,
-    );
+    let (model, mask) = crate::steps::intensity::analyse(&work, Some(track), profile.stage("intensity"));
+    let marking: Vec<u32> = (0..work.len() as u32).filter(|i| mask[*i as usize]).collect();
+    stats.add("intensity", t.elapsed().as_secs_f64(), work.len(), marking.len(), None);
     let t = Instant::now();
     let c = profile.stage("cluster");
     let pts: Vec<[f32; 3]> = marking.iter().map(|i| work.xyz[*i as usize]).collect();
@@ -794,28 +623,10 @@ fn point_stages(
         c.bool("planar"),
     );
     // Only clustered paint points are kept.
-    let (marking, labels): (Vec<u32>, Vec<u32>) = marking
-        .iter()
-        .zip(&labels)
-        .filter(|(_, l)| **l != crate::steps::cluster::NOISE)
-        .map(|(m, l)| (*m, *l))
-        .unzip();
-    stats.add(
-        "cluster",
-        t.elapsed().as_secs_f64(),
-        pts.len(),
-        marking.len(),
-        Some(false),
-    );
-    Ok(TileWork {
-        anchor,
-        edge,
-        work,
-        marking,
-        labels,
-        clusters,
-        model,
-    })
+    let (marking, labels): (Vec<u32>, Vec<u32>) =
+        marking.iter().zip(&labels).filter(|(_, l)| **l != crate::steps::cluster::NOISE).map(|(m, l)| (*m, *l)).unzip();
+    stats.add("cluster", t.elapsed().as_secs_f64(), pts.len(), marking.len(), Some(false));
+    Ok(TileWork { anchor, edge, work, marking, labels, clusters, model })
 }
 
 /// Classes of the core points: marking class where the point's voxel belongs to a classified
@@ -844,11 +655,7 @@ fn full_resolution_classes(
     let mut paint: Vec<(u64, u8)> = pieces
         .iter()
         .filter_map(|p| p.decision.map(|(c, _)| (p, metas[c].output.las_class())))
-        .flat_map(|(p, code)| {
-            p.members
-                .iter()
-                .filter_map(move |m| key(&mcloud.xyz[*m as usize]).map(|k| (k, code)))
-        })
+        .flat_map(|(p, code)| p.members.iter().filter_map(move |m| key(&mcloud.xyz[*m as usize]).map(|k| (k, code))))
         .collect();
     paint.par_sort_unstable();
     Ok(core
@@ -864,11 +671,53 @@ fn full_resolution_classes(
             if let Ok(pos) = paint.binary_search_by(|e| e.0.cmp(&k)) {
                 return paint[pos].1;
             }
-            if road.binary_search(&k).is_ok() {
-                class::ROAD_SURFACE
-            } else {
-                class::GROUND
-            }
+            if road.binary_search(&k).is_ok() { class::ROAD_SURFACE } else { class::GROUND }
         })
         .collect())
+}
+
+/// One classified piece as `clusters.json` stores it: what `rules explain --run` and
+/// `rules diff --run` re-classify without touching the points.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct ClusterRecord {
+    pub id: String,
+    pub class: Option<String>,
+    pub confidence: Option<f64>,
+    pub features: BTreeMap<String, Option<f64>>,
+    /// Oriented-box footprint, projected coordinates (closed ring).
+    pub footprint: Vec<[f64; 2]>,
+}
+
+fn cluster_records(pieces: &[Piece], cloud: &PointCloud, metas: &[classify::ClassMeta]) -> Vec<ClusterRecord> {
+    let mut seen: BTreeMap<String, usize> = BTreeMap::new();
+    pieces
+        .iter()
+        .map(|p| {
+            let c = p.shape.centroid;
+            let key = format!(
+                "{:.0},{:.0},{:.0}",
+                (cloud.origin[0] + c[0]) * 20.0,
+                (cloud.origin[1] + c[1]) * 20.0,
+                p.members.len()
+            );
+            let base = format!("c-{}", &crate::util::hash_bytes(key.as_bytes())[..10]);
+            let n = seen.entry(base.clone()).or_default();
+            let id = if *n == 0 { base.clone() } else { format!("{base}-{n}") };
+            *n += 1;
+            let mut footprint: Vec<[f64; 2]> =
+                p.shape.corners.iter().map(|q| [cloud.origin[0] + q[0], cloud.origin[1] + q[1]]).collect();
+            footprint.push(footprint[0]);
+            ClusterRecord {
+                id,
+                class: p.decision.map(|(k, _)| metas[k].name.clone()),
+                confidence: p.decision.map(|(_, c)| c),
+                features: crate::features::FEATURES
+                    .iter()
+                    .zip(p.features.values.iter())
+                    .map(|(d, v)| (d.name.to_string(), v.is_finite().then_some(*v)))
+                    .collect(),
+                footprint,
+            }
+        })
+        .collect()
 }

@@ -30,21 +30,9 @@ pub fn plan(length: f64, tile_length: f64, overlap: f64) -> Vec<Tile> {
     let step = length / n as f64;
     (0..n)
         .map(|i| {
-            let lo = if i == 0 {
-                f64::NEG_INFINITY
-            } else {
-                i as f64 * step
-            };
-            let hi = if i + 1 == n {
-                f64::INFINITY
-            } else {
-                (i + 1) as f64 * step
-            };
-            Tile {
-                index: i,
-                core: (lo, hi),
-                ext: (lo - overlap, hi + overlap),
-            }
+            let lo = if i == 0 { f64::NEG_INFINITY } else { i as f64 * step };
+            let hi = if i + 1 == n { f64::INFINITY } else { (i + 1) as f64 * step };
+            Tile { index: i, core: (lo, hi), ext: (lo - overlap, hi + overlap) }
         })
         .collect()
 }
@@ -92,18 +80,9 @@ impl Drop for Spill {
 
 /// Streams `path` once and distributes its points over `tiles` (index `tiles.len()` holds the
 /// far points). `spill_dir` receives temporary files for large surveys.
-pub fn distribute(
-    path: &Path,
-    track: &TrackIndex,
-    tiles: Vec<Tile>,
-    spill_dir: &Path,
-) -> Result<Spill> {
+pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: &Path) -> Result<Spill> {
     let info = crate::io::las::info(path)?;
-    let origin = [
-        info.min[0].floor(),
-        info.min[1].floor(),
-        info.min[2].floor(),
-    ];
+    let origin = [info.min[0].floor(), info.min[1].floor(), info.min[2].floor()];
     let to = track.origin();
     let n_sinks = tiles.len() + 1;
     let dir = if info.points > IN_MEMORY_POINTS {
@@ -132,17 +111,12 @@ pub fn distribute(
         // Station per point (parallel), then append records per destination.
         let stations: Vec<Option<f64>> = (0..b.x.len())
             .into_par_iter()
-            .map(|i| {
-                track
-                    .project_within([b.x[i] - to[0], b.y[i] - to[1]])
-                    .map(|c| c.station)
-            })
+            .map(|i| track.project_within([b.x[i] - to[0], b.y[i] - to[1]]).map(|c| c.station))
             .collect();
         let mut rec = [0u8; RECORD];
         for i in 0..b.x.len() {
             let enc = |v: f64, o: f64| {
-                (((v - o) * SPILL_SCALE).round() as i64).clamp(i32::MIN as i64, i32::MAX as i64)
-                    as i32
+                (((v - o) * SPILL_SCALE).round() as i64).clamp(i32::MIN as i64, i32::MAX as i64) as i32
             };
             rec[0..4].copy_from_slice(&enc(b.x[i], origin[0]).to_le_bytes());
             rec[4..8].copy_from_slice(&enc(b.y[i], origin[1]).to_le_bytes());
@@ -152,18 +126,14 @@ pub fn distribute(
             match stations[i] {
                 None => {
                     rec[22] = 1;
-                    sinks[tiles.len()]
-                        .write(&rec)
-                        .map_err(|e| Error::io(spill_dir, e))?;
+                    sinks[tiles.len()].write(&rec).map_err(|e| Error::io(spill_dir, e))?;
                     counts[tiles.len()] += 1;
                 }
                 Some(s) => {
                     for t in &tiles {
                         if s >= t.ext.0 && s < t.ext.1 {
                             rec[22] = u8::from(s >= t.core.0 && s < t.core.1);
-                            sinks[t.index]
-                                .write(&rec)
-                                .map_err(|e| Error::io(spill_dir, e))?;
+                            sinks[t.index].write(&rec).map_err(|e| Error::io(spill_dir, e))?;
                             counts[t.index] += 1;
                         }
                     }
@@ -178,17 +148,7 @@ pub fn distribute(
         }
     }
     let far = counts[n_sinks - 1];
-    Ok(Spill {
-        origin,
-        has_time,
-        crs: info.crs,
-        tiles,
-        sinks,
-        counts,
-        far,
-        total,
-        dir,
-    })
+    Ok(Spill { origin, has_time, crs: info.crs, tiles, sinks, counts, far, total, dir })
 }
 
 impl Spill {
@@ -199,9 +159,7 @@ impl Spill {
             Sink::Memory(v) => std::borrow::Cow::Borrowed(v),
             Sink::File(p, _) => {
                 let mut v = Vec::new();
-                std::fs::File::open(p)
-                    .and_then(|mut f| f.read_to_end(&mut v))
-                    .map_err(|e| Error::io(p, e))?;
+                std::fs::File::open(p).and_then(|mut f| f.read_to_end(&mut v)).map_err(|e| Error::io(p, e))?;
                 std::borrow::Cow::Owned(v)
             }
         };
@@ -211,23 +169,12 @@ impl Spill {
         let dec = |b: &[u8]| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64 / SPILL_SCALE;
         cloud.xyz = bytes
             .par_chunks_exact(RECORD)
-            .map(|r| {
-                [
-                    dec(&r[0..4]) as f32,
-                    dec(&r[4..8]) as f32,
-                    dec(&r[8..12]) as f32,
-                ]
-            })
+            .map(|r| [dec(&r[0..4]) as f32, dec(&r[4..8]) as f32, dec(&r[8..12]) as f32])
             .collect();
-        cloud.intensity = bytes
-            .par_chunks_exact(RECORD)
-            .map(|r| u16::from_le_bytes([r[12], r[13]]))
-            .collect();
+        cloud.intensity = bytes.par_chunks_exact(RECORD).map(|r| u16::from_le_bytes([r[12], r[13]])).collect();
         if self.has_time {
-            cloud.gps_time = bytes
-                .par_chunks_exact(RECORD)
-                .map(|r| f64::from_le_bytes(r[14..22].try_into().unwrap()))
-                .collect();
+            cloud.gps_time =
+                bytes.par_chunks_exact(RECORD).map(|r| f64::from_le_bytes(r[14..22].try_into().unwrap())).collect();
         }
         cloud.classification = vec![crate::model::cloud::class::UNCLASSIFIED; n];
         let core = bytes.par_chunks_exact(RECORD).map(|r| r[22] == 1).collect();

@@ -53,10 +53,7 @@ pub struct SceneOptions {
 
 impl Default for SceneOptions {
     fn default() -> Self {
-        SceneOptions {
-            density_scale: 1.0,
-            length_m: None,
-        }
+        SceneOptions { density_scale: 1.0, length_m: None }
     }
 }
 
@@ -92,20 +89,12 @@ const TRAJECTORY_RATE: f64 = 20.0;
 
 fn check_options(opts: &SceneOptions) -> Result<()> {
     if !(opts.density_scale.is_finite() && opts.density_scale > 0.0 && opts.density_scale <= 50.0) {
-        return Err(Error::option(
-            "scene",
-            "density_scale",
-            format!("{} is not in (0, 50]", opts.density_scale),
-        ));
+        return Err(Error::option("scene", "density_scale", format!("{} is not in (0, 50]", opts.density_scale)));
     }
     if let Some(l) = opts.length_m
         && !(l.is_finite() && (200.0..=200_000.0).contains(&l))
     {
-        return Err(Error::option(
-            "scene",
-            "length_m",
-            format!("{l} m is not in [200, 200000]"),
-        ));
+        return Err(Error::option("scene", "length_m", format!("{l} m is not in [200, 200000]")));
     }
     Ok(())
 }
@@ -119,13 +108,9 @@ pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
         "highway" => presets::highway(seed, opts.length_m.unwrap_or(1000.0)),
         other => {
             let names: Vec<&str> = PRESETS.iter().map(|p| p.name).collect();
-            let hint = crate::util::did_you_mean(other, &names)
-                .map(|n| format!(" (did you mean `{n}`?)"))
-                .unwrap_or_default();
-            return Err(Error::usage(format!(
-                "unknown scene preset `{other}`{hint}; presets: {}",
-                names.join(", ")
-            )));
+            let hint =
+                crate::util::did_you_mean(other, &names).map(|n| format!(" (did you mean `{n}`?)")).unwrap_or_default();
+            return Err(Error::usage(format!("unknown scene preset `{other}`{hint}; presets: {}", names.join(", "))));
         }
     };
     layout.scan.line_rate *= opts.density_scale;
@@ -145,29 +130,14 @@ pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
     }
     // The pipeline must not see truth: every point is written unclassified (0).
     cloud.classification = vec![0; total];
-    let trajectory = Trajectory {
-        samples: layout
-            .drive
-            .trajectory(&layout.world, TRAJECTORY_RATE, layout.origin),
-    };
+    let trajectory = Trajectory { samples: layout.drive.trajectory(&layout.world, TRAJECTORY_RATE, layout.origin) };
     let truth = truth_features(&layout);
-    Ok(Scene {
-        cloud,
-        trajectory,
-        truth,
-        truth_classes,
-    })
+    Ok(Scene { cloud, trajectory, truth, truth_classes })
 }
 
 fn truth_features(layout: &presets::Layout) -> Vec<TruthFeature> {
     let o = layout.origin;
-    let lift = |p: &[f64; 2]| {
-        [
-            o[0] + p[0],
-            o[1] + p[1],
-            o[2] + layout.world.ground_at(*p).z,
-        ]
-    };
+    let lift = |p: &[f64; 2]| [o[0] + p[0], o[1] + p[1], o[2] + layout.world.ground_at(*p).z];
     let mut per_class = [0usize; 6];
     layout
         .plan
@@ -177,9 +147,7 @@ fn truth_features(layout: &presets::Layout) -> Vec<TruthFeature> {
             let k = t.class.index() as usize;
             per_class[k] += 1;
             let geometry = match &t.geometry {
-                PlanGeometry::LineString(pts) => {
-                    Geometry::LineString(pts.iter().map(lift).collect())
-                }
+                PlanGeometry::LineString(pts) => Geometry::LineString(pts.iter().map(lift).collect()),
                 PlanGeometry::Polygon(pts) => Geometry::Polygon(pts.iter().map(lift).collect()),
             };
             TruthFeature {
@@ -202,16 +170,10 @@ pub fn truth_geojson(truth: &[TruthFeature]) -> String {
     let json = |v: &str| serde_json::to_string(v).expect("strings always serialise");
     for (i, f) in truth.iter().enumerate() {
         let coords = |pts: &[[f64; 3]]| {
-            pts.iter()
-                .map(|p| format!("[{:.3},{:.3},{:.3}]", p[0], p[1], p[2]))
-                .collect::<Vec<_>>()
-                .join(",")
+            pts.iter().map(|p| format!("[{:.3},{:.3},{:.3}]", p[0], p[1], p[2])).collect::<Vec<_>>().join(",")
         };
         let geometry = match &f.geometry {
-            Geometry::LineString(p) => format!(
-                "{{\"type\":\"LineString\",\"coordinates\":[{}]}}",
-                coords(p)
-            ),
+            Geometry::LineString(p) => format!("{{\"type\":\"LineString\",\"coordinates\":[{}]}}", coords(p)),
             Geometry::Polygon(p) => {
                 format!("{{\"type\":\"Polygon\",\"coordinates\":[[{}]]}}", coords(p))
             }
@@ -237,23 +199,12 @@ pub fn truth_geojson(truth: &[TruthFeature]) -> String {
 
 /// Builds the scene and writes `cloud.laz`, `trajectory.csv`, `truth.geojson` and
 /// `truth_classes.bin` into `out_dir` (created if missing), each atomically.
-pub fn generate(
-    preset: &str,
-    seed: u64,
-    opts: &SceneOptions,
-    out_dir: &Path,
-) -> Result<SceneSummary> {
+pub fn generate(preset: &str, seed: u64, opts: &SceneOptions, out_dir: &Path) -> Result<SceneSummary> {
     let scene = build(preset, seed, opts)?;
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     crate::io::las::write(&out_dir.join("cloud.laz"), &scene.cloud)?;
-    crate::util::write_atomic(
-        &out_dir.join("trajectory.csv"),
-        scene.trajectory.to_csv().as_bytes(),
-    )?;
-    crate::util::write_atomic(
-        &out_dir.join("truth.geojson"),
-        truth_geojson(&scene.truth).as_bytes(),
-    )?;
+    crate::util::write_atomic(&out_dir.join("trajectory.csv"), scene.trajectory.to_csv().as_bytes())?;
+    crate::util::write_atomic(&out_dir.join("truth.geojson"), truth_geojson(&scene.truth).as_bytes())?;
     crate::util::write_atomic(&out_dir.join("truth_classes.bin"), &scene.truth_classes)?;
     Ok(SceneSummary {
         points: scene.cloud.len(),

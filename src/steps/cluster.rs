@@ -122,11 +122,8 @@ impl Step for Cluster {
         let keep: Vec<bool> = label.iter().map(|l| *l != NOISE).collect();
         cloud.label = label;
         let out = cloud.filtered(&keep);
-        let report = StepReport {
-            points_in: cloud.len(),
-            points_out: out.len(),
-            figures: vec![("clusters".into(), n as f64)],
-        };
+        let report =
+            StepReport { points_in: cloud.len(), points_out: out.len(), figures: vec![("clusters".into(), n as f64)] };
         Ok((out, report))
     }
 }

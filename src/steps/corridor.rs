@@ -40,9 +40,7 @@ impl Step for Corridor {
         &INFO
     }
     fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
-        let track = input
-            .track
-            .ok_or_else(|| Error::usage("stage `corridor` needs a trajectory (--trajectory)"))?;
+        let track = input.track.ok_or_else(|| Error::usage("stage `corridor` needs a trajectory (--trajectory)"))?;
         let (max_off, margin) = (options.f64("max_offset"), options.f64("end_margin"));
         let cloud = input.cloud;
         let o = cloud.origin;
@@ -52,17 +50,12 @@ impl Step for Corridor {
             .xyz
             .par_iter()
             .map(|p| {
-                let c =
-                    track.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]);
+                let c = track.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]);
                 c.offset.abs() <= max_off && c.station >= -margin && c.station <= len + margin
             })
             .collect();
         let out = cloud.filtered(&keep);
-        let report = StepReport {
-            points_in: cloud.len(),
-            points_out: out.len(),
-            figures: vec![],
-        };
+        let report = StepReport { points_in: cloud.len(), points_out: out.len(), figures: vec![] };
         Ok((out, report))
     }
 }

@@ -37,10 +37,7 @@ impl Grid2 {
             cell *= (need / MAX_CELLS).sqrt();
         }
         let cell = cell as f32;
-        let dims = [
-            (extent[0] / cell as f64) as usize + 1,
-            (extent[1] / cell as f64) as usize + 1,
-        ];
+        let dims = [(extent[0] / cell as f64) as usize + 1, (extent[1] / cell as f64) as usize + 1];
         let ncell = dims[0] * dims[1];
         let cell_of: Vec<u32> = xyz
             .iter()
@@ -63,13 +60,7 @@ impl Grid2 {
             order[fill[c as usize] as usize] = i as u32;
             fill[c as usize] += 1;
         }
-        Grid2 {
-            cell,
-            min: lo,
-            dims,
-            starts,
-            order,
-        }
+        Grid2 { cell, min: lo, dims, starts, order }
     }
 
     pub fn cell_size(&self) -> f32 {
@@ -90,13 +81,7 @@ impl Grid2 {
     }
 
     /// Calls `visit(index, squared_distance)` for every point within `r` (3-D) of `p`.
-    pub fn for_each_within(
-        &self,
-        xyz: &[[f32; 3]],
-        p: [f32; 3],
-        r: f32,
-        mut visit: impl FnMut(u32, f32),
-    ) {
+    pub fn for_each_within(&self, xyz: &[[f32; 3]], p: [f32; 3], r: f32, mut visit: impl FnMut(u32, f32)) {
         let r2 = r * r;
         let (x0, x1) = (self.cell_coord(p[0] - r, 0), self.cell_coord(p[0] + r, 0));
         let (y0, y1) = (self.cell_coord(p[1] - r, 1), self.cell_coord(p[1] + r, 1));
@@ -183,18 +168,15 @@ mod tests {
     use super::*;
 
     fn lcg(seed: &mut u64) -> f32 {
-        *seed = seed
-            .wrapping_mul(6364136223846793005)
-            .wrapping_add(1442695040888963407);
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
         ((*seed >> 40) as f32) / (1u64 << 24) as f32
     }
 
     #[test]
     fn knn_matches_brute_force() {
         let mut s = 7u64;
-        let pts: Vec<[f32; 3]> = (0..2000)
-            .map(|_| [lcg(&mut s) * 20.0, lcg(&mut s) * 5.0, lcg(&mut s) * 0.2])
-            .collect();
+        let pts: Vec<[f32; 3]> =
+            (0..2000).map(|_| [lcg(&mut s) * 20.0, lcg(&mut s) * 5.0, lcg(&mut s) * 0.2]).collect();
         let g = Grid2::new(&pts, 0.3);
         let mut out = Vec::new();
         for i in (0..pts.len()).step_by(97) {
@@ -203,10 +185,7 @@ mod tests {
                 .filter(|j| *j != i)
                 .map(|j| {
                     let (p, q) = (pts[i], pts[j]);
-                    (
-                        (p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2),
-                        j as u32,
-                    )
+                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2), j as u32)
                 })
                 .collect();
             brute.sort_by(|a, b| a.partial_cmp(b).unwrap());
@@ -216,10 +195,7 @@ mod tests {
         g.for_each_within(&pts, pts[0], 0.5, |_, _| n += 1);
         let brute = pts
             .iter()
-            .filter(|q| {
-                (q[0] - pts[0][0]).powi(2) + (q[1] - pts[0][1]).powi(2) + (q[2] - pts[0][2]).powi(2)
-                    <= 0.25
-            })
+            .filter(|q| (q[0] - pts[0][0]).powi(2) + (q[1] - pts[0][1]).powi(2) + (q[2] - pts[0][2]).powi(2) <= 0.25)
             .count();
         assert_eq!(n, brute);
     }

@@ -247,40 +247,12 @@ fn finite_bounds(xyz: &[[f32; 3]]) -> Option<[f32; 4]> {
         .par_iter()
         .filter(|p| is_finite3(p))
         .fold(
-            || {
-                [
-                    f32::INFINITY,
-                    f32::INFINITY,
-                    f32::NEG_INFINITY,
-                    f32::NEG_INFINITY,
-                ]
-            },
-            |b, p| {
-                [
-                    b[0].min(p[0]),
-                    b[1].min(p[1]),
-                    b[2].max(p[0]),
-                    b[3].max(p[1]),
-                ]
-            },
+            || [f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY],
+            |b, p| [b[0].min(p[0]), b[1].min(p[1]), b[2].max(p[0]), b[3].max(p[1])],
         )
         .reduce(
-            || {
-                [
-                    f32::INFINITY,
-                    f32::INFINITY,
-                    f32::NEG_INFINITY,
-                    f32::NEG_INFINITY,
-                ]
-            },
-            |a, b| {
-                [
-                    a[0].min(b[0]),
-                    a[1].min(b[1]),
-                    a[2].max(b[2]),
-                    a[3].max(b[3]),
-                ]
-            },
+            || [f32::INFINITY, f32::INFINITY, f32::NEG_INFINITY, f32::NEG_INFINITY],
+            |a, b| [a[0].min(b[0]), a[1].min(b[1]), a[2].max(b[2]), a[3].max(b[3])],
         );
     (b[0] <= b[2]).then_some(b)
 }
@@ -340,9 +312,7 @@ fn rasterize(grid: &Grid, xyz: &[[f32; 3]], nearest: bool) -> Vec<f32> {
     if nearest {
         // Key: squared distance (non-negative float bits order as integers) in the high half,
         // then the inverted height reversed, so ties go to the highest inverted point.
-        let best: Vec<AtomicU64> = (0..grid.cells())
-            .map(|_| AtomicU64::new(u64::MAX))
-            .collect();
+        let best: Vec<AtomicU64> = (0..grid.cells()).map(|_| AtomicU64::new(u64::MAX)).collect();
         xyz.par_iter().filter(|p| is_finite3(p)).for_each(|p| {
             let (i, d2) = grid.nearest(p);
             let key = ((d2.to_bits() as u64) << 32) | (!ordered_key(-p[2]) as u64);
@@ -351,11 +321,7 @@ fn rasterize(grid: &Grid, xyz: &[[f32; 3]], nearest: bool) -> Vec<f32> {
         best.into_par_iter()
             .map(|k| {
                 let k = k.into_inner();
-                if k == u64::MAX {
-                    f32::NAN
-                } else {
-                    from_ordered_key(!(k as u32))
-                }
+                if k == u64::MAX { f32::NAN } else { from_ordered_key(!(k as u32)) }
             })
             .collect()
     } else {
@@ -367,11 +333,7 @@ fn rasterize(grid: &Grid, xyz: &[[f32; 3]], nearest: bool) -> Vec<f32> {
         best.into_par_iter()
             .map(|k| {
                 let k = k.into_inner();
-                if k == 0 {
-                    f32::NAN
-                } else {
-                    from_ordered_key(k)
-                }
+                if k == 0 { f32::NAN } else { from_ordered_key(k) }
             })
             .collect()
     }
@@ -396,12 +358,7 @@ fn despike(ihv: &mut Vec<f32>, cols: usize, rows: usize, depth: f32) -> usize {
                 for dr in -1i64..=1 {
                     for dc in -1i64..=1 {
                         let (rr, cc) = (r as i64 + dr, c as i64 + dc);
-                        if (dr == 0 && dc == 0)
-                            || rr < 0
-                            || cc < 0
-                            || rr >= rows as i64
-                            || cc >= cols as i64
-                        {
+                        if (dr == 0 && dc == 0) || rr < 0 || cc < 0 || rr >= rows as i64 || cc >= cols as i64 {
                             continue;
                         }
                         let w = src[rr as usize * cols + cc as usize];
@@ -417,11 +374,7 @@ fn despike(ihv: &mut Vec<f32>, cols: usize, rows: usize, depth: f32) -> usize {
                         }
                     }
                 }
-                if n >= 4 && v - second > depth {
-                    (second, true)
-                } else {
-                    (v, false)
-                }
+                if n >= 4 && v - second > depth { (second, true) } else { (v, false) }
             })
         })
         .collect();
@@ -437,33 +390,30 @@ fn fill_holes(ihv: &mut [f32], cols: usize, rows: usize) -> bool {
     let mut sum = vec![0f32; ihv.len()];
     let mut count = vec![0u8; ihv.len()];
     // Rows: left-to-right and right-to-left sweeps, in parallel per row.
-    ihv.par_chunks(cols)
-        .zip(sum.par_chunks_mut(cols))
-        .zip(count.par_chunks_mut(cols))
-        .for_each(|((h, s), n)| {
-            let mut last = f32::NAN;
-            for c in 0..cols {
-                if h[c].is_nan() {
-                    if !last.is_nan() {
-                        s[c] += last;
-                        n[c] += 1;
-                    }
-                } else {
-                    last = h[c];
+    ihv.par_chunks(cols).zip(sum.par_chunks_mut(cols)).zip(count.par_chunks_mut(cols)).for_each(|((h, s), n)| {
+        let mut last = f32::NAN;
+        for c in 0..cols {
+            if h[c].is_nan() {
+                if !last.is_nan() {
+                    s[c] += last;
+                    n[c] += 1;
                 }
+            } else {
+                last = h[c];
             }
-            last = f32::NAN;
-            for c in (0..cols).rev() {
-                if h[c].is_nan() {
-                    if !last.is_nan() {
-                        s[c] += last;
-                        n[c] += 1;
-                    }
-                } else {
-                    last = h[c];
+        }
+        last = f32::NAN;
+        for c in (0..cols).rev() {
+            if h[c].is_nan() {
+                if !last.is_nan() {
+                    s[c] += last;
+                    n[c] += 1;
                 }
+            } else {
+                last = h[c];
             }
-        });
+        }
+    });
     // Columns: top-down and bottom-up, one row at a time (cache-friendly).
     let mut last = vec![f32::NAN; cols];
     for order in [false, true] {
@@ -552,11 +502,7 @@ fn relax(src: &[f32], dst: &mut [f32], movable: &[bool], cols: usize, rows: usiz
                     wsum += w;
                 }
             }
-            out[c] = if wsum > 0.0 {
-                h + 0.5 * (acc / wsum - h)
-            } else {
-                h
-            };
+            out[c] = if wsum > 0.0 { h + 0.5 * (acc / wsum - h) } else { h };
         }
     });
 }
@@ -566,14 +512,7 @@ fn relax(src: &[f32], dst: &mut [f32], movable: &[bool], cols: usize, rows: usiz
 /// slope rather than over an object), particles next to a settled one whose IHV differs from it
 /// by less than `step` are snapped onto their IHV, and the snapping spreads through the region
 /// while neighbouring IHVs stay within `step` of each other.
-fn slope_postprocess(
-    height: &mut [f32],
-    movable: &mut [bool],
-    ihv: &[f32],
-    cols: usize,
-    rows: usize,
-    step: f32,
-) {
+fn slope_postprocess(height: &mut [f32], movable: &mut [bool], ihv: &[f32], cols: usize, rows: usize, step: f32) {
     let n = cols * rows;
     let mut seen = vec![false; n];
     let mut members = Vec::new();
@@ -609,11 +548,7 @@ fn slope_postprocess(
         }
         // Seeds: members next to a settled particle with a similar IHV.
         for &i in &members {
-            if neighbours(i)
-                .into_iter()
-                .flatten()
-                .any(|j| !movable[j] && close(ihv[i], ihv[j]))
-            {
+            if neighbours(i).into_iter().flatten().any(|j| !movable[j] && close(ihv[i], ihv[j])) {
                 height[i] = ihv[i];
                 movable[i] = false;
                 queue.push_back(i);
@@ -633,10 +568,7 @@ fn slope_postprocess(
 
 /// Runs the cloth simulation over local points `xyz` and returns the settled cloth with the
 /// number of steps run and whether it converged; `None` when no point is finite.
-pub fn simulate_cloth(
-    xyz: &[[f32; 3]],
-    params: &CsfParams,
-) -> Result<Option<(Cloth, usize, bool)>> {
+pub fn simulate_cloth(xyz: &[[f32; 3]], params: &CsfParams) -> Result<Option<(Cloth, usize, bool)>> {
     let Some(bounds) = finite_bounds(xyz) else {
         return Ok(None);
     };
@@ -649,11 +581,7 @@ pub fn simulate_cloth(
     if !fill_holes(&mut ihv, cols, rows) {
         return Ok(None);
     }
-    let top = ihv
-        .par_iter()
-        .copied()
-        .filter(|v| !v.is_nan())
-        .reduce(|| f32::NEG_INFINITY, f32::max);
+    let top = ihv.par_iter().copied().filter(|v| !v.is_nan()).reduce(|| f32::NEG_INFINITY, f32::max);
     let start = top + START_CLEARANCE;
     let n = cols * rows;
     let mut height = vec![start; n];
@@ -668,17 +596,13 @@ pub fn simulate_cloth(
     for _ in 0..params.iterations {
         steps += 1;
         // Verlet step: x' = x + (x - x_old)(1 - damping) - g dt².
-        height
-            .par_iter_mut()
-            .zip(previous.par_iter_mut())
-            .zip(movable.par_iter())
-            .for_each(|((h, old), &m)| {
-                if m {
-                    let now = *h;
-                    *h = now + (now - *old) * (1.0 - DAMPING) - gravity;
-                    *old = now;
-                }
-            });
+        height.par_iter_mut().zip(previous.par_iter_mut()).zip(movable.par_iter()).for_each(|((h, old), &m)| {
+            if m {
+                let now = *h;
+                *h = now + (now - *old) * (1.0 - DAMPING) - gravity;
+                *old = now;
+            }
+        });
         for _ in 0..params.rigidness {
             relax(&height, &mut scratch, &movable, cols, rows);
             std::mem::swap(&mut height, &mut scratch);
@@ -712,39 +636,16 @@ pub fn simulate_cloth(
         }
     }
     if params.slope_smooth {
-        slope_postprocess(
-            &mut height,
-            &mut movable,
-            &ihv,
-            cols,
-            rows,
-            params.slope_step as f32,
-        );
+        slope_postprocess(&mut height, &mut movable, &ihv, cols, rows, params.slope_step as f32);
     }
-    Ok(Some((
-        Cloth {
-            cols,
-            rows,
-            origin: grid.origin,
-            resolution: grid.res,
-            height,
-        },
-        steps,
-        converged,
-    )))
+    Ok(Some((Cloth { cols, rows, origin: grid.origin, resolution: grid.res, height }, steps, converged)))
 }
 
 /// Classifies every point of `xyz` into `classes` (ground 2 / unclassified 1) by the CSF.
-pub fn classify_ground(
-    xyz: &[[f32; 3]],
-    params: &CsfParams,
-    classes: &mut [u8],
-) -> Result<CsfStats> {
+pub fn classify_ground(xyz: &[[f32; 3]], params: &CsfParams, classes: &mut [u8]) -> Result<CsfStats> {
     debug_assert_eq!(xyz.len(), classes.len());
     let Some((cloth, iterations, converged)) = simulate_cloth(xyz, params)? else {
-        classes
-            .par_iter_mut()
-            .for_each(|c| *c = class::UNCLASSIFIED);
+        classes.par_iter_mut().for_each(|c| *c = class::UNCLASSIFIED);
         return Ok(CsfStats::default());
     };
     let threshold = params.class_threshold as f32;
@@ -753,20 +654,11 @@ pub fn classify_ground(
         .zip(classes.par_iter_mut())
         .map(|(p, c)| {
             let ground = is_finite3(p) && (p[2] - cloth.z_at(p[0], p[1])).abs() < threshold;
-            *c = if ground {
-                class::GROUND
-            } else {
-                class::UNCLASSIFIED
-            };
+            *c = if ground { class::GROUND } else { class::UNCLASSIFIED };
             ground as usize
         })
         .sum();
-    Ok(CsfStats {
-        ground_points,
-        cloth_cells: cloth.cols * cloth.rows,
-        iterations,
-        converged,
-    })
+    Ok(CsfStats { ground_points, cloth_cells: cloth.cols * cloth.rows, iterations, converged })
 }
 
 impl Step for Ground {
@@ -778,9 +670,7 @@ impl Step for Ground {
         let params = CsfParams::from_options(options);
         let mut cloud = input.cloud;
         // A malformed cloud (classification shorter than xyz) must not panic below.
-        cloud
-            .classification
-            .resize(cloud.xyz.len(), class::UNCLASSIFIED);
+        cloud.classification.resize(cloud.xyz.len(), class::UNCLASSIFIED);
         let stats = classify_ground(&cloud.xyz, &params, &mut cloud.classification)?;
         let report = StepReport {
             points_in: cloud.len(),
@@ -802,16 +692,8 @@ mod tests {
 
     fn run(xyz: Vec<[f32; 3]>) -> Result<(PointCloud, StepReport)> {
         let n = xyz.len();
-        let cloud = PointCloud {
-            xyz,
-            intensity: vec![0; n],
-            classification: vec![0; n],
-            ..Default::default()
-        };
-        Ground.run(
-            StepInput { cloud, track: None },
-            &Options::defaults("ground", OPTIONS),
-        )
+        let cloud = PointCloud { xyz, intensity: vec![0; n], classification: vec![0; n], ..Default::default() };
+        Ground.run(StepInput { cloud, track: None }, &Options::defaults("ground", OPTIONS))
     }
 
     #[test]
@@ -835,31 +717,16 @@ mod tests {
         let (out, _) = run(vec![[5.0, 5.0, 1.0]; 1000]).unwrap();
         assert!(out.classification.iter().all(|c| *c == class::GROUND));
         // Non-finite points are kept, unclassified, and do not disturb the others.
-        let (out, _) = run(vec![
-            [0.0, 0.0, 0.0],
-            [f32::NAN, 0.0, 0.0],
-            [1.0, 0.0, f32::INFINITY],
-            [1.0, 1.0, 0.0],
-        ])
-        .unwrap();
-        assert_eq!(
-            out.classification,
-            vec![
-                class::GROUND,
-                class::UNCLASSIFIED,
-                class::UNCLASSIFIED,
-                class::GROUND
-            ]
-        );
+        let (out, _) =
+            run(vec![[0.0, 0.0, 0.0], [f32::NAN, 0.0, 0.0], [1.0, 0.0, f32::INFINITY], [1.0, 1.0, 0.0]]).unwrap();
+        assert_eq!(out.classification, vec![class::GROUND, class::UNCLASSIFIED, class::UNCLASSIFIED, class::GROUND]);
         let (out, _) = run(vec![[f32::NAN; 3]; 3]).unwrap();
         assert_eq!(out.classification, vec![class::UNCLASSIFIED; 3]);
     }
 
     #[test]
     fn an_absurd_extent_is_a_clear_error() {
-        let e = run(vec![[0.0, 0.0, 0.0], [1.0e6, 1.0e6, 0.0]])
-            .unwrap_err()
-            .to_string();
+        let e = run(vec![[0.0, 0.0, 0.0], [1.0e6, 1.0e6, 0.0]]).unwrap_err().to_string();
         assert!(e.contains("cloth_resolution") && e.contains("tiles"), "{e}");
     }
 
@@ -876,11 +743,7 @@ mod tests {
         }
         let (out, report) = run(xyz.clone()).unwrap();
         for (p, c) in xyz.iter().zip(&out.classification) {
-            let expect = if p[2] > 1.0 {
-                class::UNCLASSIFIED
-            } else {
-                class::GROUND
-            };
+            let expect = if p[2] > 1.0 { class::UNCLASSIFIED } else { class::GROUND };
             assert_eq!(*c, expect, "{p:?}");
         }
         assert_eq!(report.figures[0].1 as usize, 200 * 200 - 20 * 20);

@@ -94,17 +94,11 @@ impl IntensityModel {
     }
     /// Background (asphalt) intensity at a lateral distance.
     pub fn background_at(&self, abs_offset: f64) -> f64 {
-        self.bands
-            .get(self.band_index(abs_offset))
-            .map(|b| b.background)
-            .unwrap_or(f64::NAN)
+        self.bands.get(self.band_index(abs_offset)).map(|b| b.background).unwrap_or(f64::NAN)
     }
     /// Raw threshold at a lateral distance.
     pub fn threshold_at(&self, abs_offset: f64) -> f64 {
-        self.bands
-            .get(self.band_index(abs_offset))
-            .map(|b| b.threshold)
-            .unwrap_or(f64::INFINITY)
+        self.bands.get(self.band_index(abs_offset)).map(|b| b.threshold).unwrap_or(f64::INFINITY)
     }
 }
 
@@ -116,11 +110,7 @@ pub fn otsu(hist: &[u64]) -> Option<(usize, f64)> {
     if hist.iter().filter(|c| **c > 0).count() < 2 {
         return None;
     }
-    let sum_all: f64 = hist
-        .iter()
-        .enumerate()
-        .map(|(i, c)| i as f64 * *c as f64)
-        .sum();
+    let sum_all: f64 = hist.iter().enumerate().map(|(i, c)| i as f64 * *c as f64).sum();
     let (mut w0, mut sum0) = (0f64, 0f64);
     let mut best = (0usize, -1f64);
     for (t, &c) in hist.iter().enumerate() {
@@ -161,37 +151,21 @@ pub fn abs_offsets(cloud: &PointCloud, track: Option<&TrackIndex>) -> Vec<f64> {
             cloud
                 .xyz
                 .par_iter()
-                .map(|p| {
-                    t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]])
-                        .offset
-                        .abs()
-                })
+                .map(|p| t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).offset.abs())
                 .collect()
         }
     }
 }
 
 /// Analyses the ground points' intensity and returns the model and the paint mask.
-pub fn analyse(
-    cloud: &PointCloud,
-    track: Option<&TrackIndex>,
-    options: &Options,
-) -> (IntensityModel, Vec<bool>) {
-    let band_width = if track.is_some() {
-        options.f64("band_width")
-    } else {
-        0.0
-    };
+pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options) -> (IntensityModel, Vec<bool>) {
+    let band_width = if track.is_some() { options.f64("band_width") } else { 0.0 };
     let normalized = options.bool("normalize");
     let min_ratio = options.f64("min_ratio");
     let bins = options.usize("bins");
     let offsets = abs_offsets(cloud, track);
     let band_of = |off: f64| {
-        if band_width > 0.0 {
-            (off / band_width) as usize
-        } else {
-            0
-        }
+        if band_width > 0.0 { (off / band_width) as usize } else { 0 }
     };
     let n_bands = offsets
         .iter()
@@ -201,11 +175,7 @@ pub fn analyse(
         .max()
         .unwrap_or(1);
     let mut per_band: Vec<Vec<u16>> = vec![Vec::new(); n_bands];
-    for ((o, c), v) in offsets
-        .iter()
-        .zip(&cloud.classification)
-        .zip(&cloud.intensity)
-    {
+    for ((o, c), v) in offsets.iter().zip(&cloud.classification).zip(&cloud.intensity) {
         if is_ground(*c) {
             per_band[band_of(*o)].push(*v);
         }
@@ -215,11 +185,7 @@ pub fn analyse(
         .enumerate()
         .map(|(b, vals)| Band {
             from_m: b as f64 * band_width,
-            to_m: if band_width > 0.0 {
-                (b + 1) as f64 * band_width
-            } else {
-                f64::MAX
-            },
+            to_m: if band_width > 0.0 { (b + 1) as f64 * band_width } else { f64::MAX },
             points: vals.len(),
             background: median(vals).max(1.0),
             threshold: f64::MAX,
@@ -228,27 +194,17 @@ pub fn analyse(
     // Sparse bands (far range) borrow the background of the nearest well-populated band.
     for b in 0..bands.len() {
         if bands[b].points < 50 {
-            let donor = (0..bands.len())
-                .filter(|d| bands[*d].points >= 50)
-                .min_by_key(|d| d.abs_diff(b));
+            let donor = (0..bands.len()).filter(|d| bands[*d].points >= 50).min_by_key(|d| d.abs_diff(b));
             if let Some(d) = donor {
                 bands[b].background = bands[d].background;
             }
         }
     }
     // Histogram of the analysed quantity.
-    let max_value = if normalized {
-        8.0
-    } else {
-        cloud.intensity.iter().copied().max().unwrap_or(1) as f64 + 1.0
-    };
+    let max_value = if normalized { 8.0 } else { cloud.intensity.iter().copied().max().unwrap_or(1) as f64 + 1.0 };
     let value = |i: usize| -> f64 {
         let v = cloud.intensity[i] as f64;
-        if normalized {
-            v / bands[band_of(offsets[i])].background
-        } else {
-            v
-        }
+        if normalized { v / bands[band_of(offsets[i])].background } else { v }
     };
     let mut hist = vec![0u64; bins];
     for i in 0..cloud.len() {
@@ -262,24 +218,13 @@ pub fn analyse(
     // Class 0 holds bins ..= t, so the threshold value is the upper edge of bin t.
     let otsu_threshold = (t_bin + 1) as f64 * bin_width;
     let between = var * bin_width * bin_width;
-    let applied = if normalized {
-        otsu_threshold.max(min_ratio)
-    } else {
-        otsu_threshold
-    };
+    let applied = if normalized { otsu_threshold.max(min_ratio) } else { otsu_threshold };
     for b in &mut bands {
-        b.threshold = if normalized {
-            applied * b.background
-        } else {
-            applied.max(min_ratio * b.background)
-        };
+        b.threshold = if normalized { applied * b.background } else { applied.max(min_ratio * b.background) };
     }
     let mask: Vec<bool> = (0..cloud.len())
         .into_par_iter()
-        .map(|i| {
-            is_ground(cloud.classification[i])
-                && cloud.intensity[i] as f64 > bands[band_of(offsets[i])].threshold
-        })
+        .map(|i| is_ground(cloud.classification[i]) && cloud.intensity[i] as f64 > bands[band_of(offsets[i])].threshold)
         .collect();
     let model = IntensityModel {
         otsu_threshold,
@@ -305,10 +250,7 @@ impl Step for Intensity {
             points_out: out.len(),
             figures: vec![
                 ("otsu_threshold".into(), model.otsu_threshold),
-                (
-                    "between_class_variance".into(),
-                    model.between_class_variance,
-                ),
+                ("between_class_variance".into(), model.between_class_variance),
                 ("applied_threshold".into(), model.applied_threshold),
             ],
         };
@@ -325,8 +267,7 @@ mod tests {
         let mut h = vec![0u64; 100];
         for (i, c) in h.iter_mut().enumerate() {
             let x = i as f64;
-            *c = (1000.0 * (-((x - 20.0) / 5.0).powi(2)).exp()
-                + 300.0 * (-((x - 80.0) / 5.0).powi(2)).exp()) as u64;
+            *c = (1000.0 * (-((x - 20.0) / 5.0).powi(2)).exp() + 300.0 * (-((x - 80.0) / 5.0).powi(2)).exp()) as u64;
         }
         let (t, var) = otsu(&h).unwrap();
         assert!((40..=60).contains(&t), "threshold bin {t}");
@@ -367,10 +308,6 @@ mod tests {
         let (model, mask) = analyse(&c, Some(&idx), &opts);
         let expected: Vec<bool> = (0..4000).map(|i| i % 17 == 0).collect();
         assert_eq!(mask, expected);
-        assert!(
-            model.otsu_threshold > 1.0 && model.otsu_threshold < 3.0,
-            "{}",
-            model.otsu_threshold
-        );
+        assert!(model.otsu_threshold > 1.0 && model.otsu_threshold < 3.0, "{}", model.otsu_threshold);
     }
 }

@@ -187,10 +187,7 @@ impl RoadEdges {
         let i = (f.floor() as usize).min(n - 1);
         let j = (i + 1).min(n - 1);
         let t = f - i as f64;
-        (
-            self.left[i] + (self.left[j] - self.left[i]) * t,
-            self.right[i] + (self.right[j] - self.right[i]) * t,
-        )
+        (self.left[i] + (self.left[j] - self.left[i]) * t, self.right[i] + (self.right[j] - self.right[i]) * t)
     }
 }
 
@@ -205,11 +202,7 @@ fn median(v: &mut [f64]) -> Option<f64> {
     }
     v.sort_unstable_by(f64::total_cmp);
     let m = v.len() / 2;
-    Some(if v.len() % 2 == 1 {
-        v[m]
-    } else {
-        0.5 * (v[m - 1] + v[m])
-    })
+    Some(if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) })
 }
 
 /// The first edge outward along one profile (`z[k]`: mean height of lateral cell k from `n[k]`
@@ -231,8 +224,7 @@ fn first_edge(z: &[f64], n: &[u32], p: &KerbParams) -> Option<(f64, bool)> {
         }
         // Point-weighted least-squares line through the road cells just inside the candidate.
         let inside = (k + 1 - gap - reference)..(k + 1 - gap);
-        let (mut cells, mut w, mut sx, mut sy, mut sxx, mut sxy, mut syy) =
-            (0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+        let (mut cells, mut w, mut sx, mut sy, mut sxx, mut sxy, mut syy) = (0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
         for j in inside.clone().filter(|&j| n[j] > 0) {
             let (x, v, wj) = ((j as f64 + 0.5) * cell, z[j], n[j] as f64);
             cells += 1;
@@ -247,11 +239,8 @@ fn first_edge(z: &[f64], n: &[u32], p: &KerbParams) -> Option<(f64, bool)> {
             continue;
         }
         let det = w * sxx - sx * sx;
-        let slope = if det > 1e-12 {
-            ((w * sxy - sx * sy) / det).clamp(-MAX_CROSS_SLOPE, MAX_CROSS_SLOPE)
-        } else {
-            0.0
-        };
+        let slope =
+            if det > 1e-12 { ((w * sxy - sx * sy) / det).clamp(-MAX_CROSS_SLOPE, MAX_CROSS_SLOPE) } else { 0.0 };
         let fit = ((sy - slope * sx) / w, slope);
         if z[k] - line_at(fit, k) < p.min_step {
             continue;
@@ -277,9 +266,7 @@ fn first_edge(z: &[f64], n: &[u32], p: &KerbParams) -> Option<(f64, bool)> {
             + 2.0 * fit.0 * fit.1 * sx
             + fit.1 * fit.1 * sxx)
             / w;
-        let sigma = (residual.max(0.0) * w / (cells as f64 - 2.0).max(1.0))
-            .sqrt()
-            .max(MIN_POINT_NOISE);
+        let sigma = (residual.max(0.0) * w / (cells as f64 - 2.0).max(1.0)).sqrt().max(MIN_POINT_NOISE);
         // Standard error of (high-side mean − plane extrapolated there): the plane's
         // prediction error grows with the distance from the fitted cells' centre.
         let spread = (sxx - sx * sx / w).max(1e-12);
@@ -290,9 +277,7 @@ fn first_edge(z: &[f64], n: &[u32], p: &KerbParams) -> Option<(f64, bool)> {
         }
         // Locate the face: the first cell after the road that is partly up, with the fraction
         // of it that is up interpolated from its mean height.
-        let first = (k + 1 - gap..=k)
-            .find(|&j| n[j] > 0 && z[j] - line_at(fit, j) > 0.1 * rise)
-            .unwrap_or(k);
+        let first = (k + 1 - gap..=k).find(|&j| n[j] > 0 && z[j] - line_at(fit, j) > 0.1 * rise).unwrap_or(k);
         let up = ((z[first] - line_at(fit, first)) / rise).clamp(0.0, 1.0);
         return Some(((first as f64 + 1.0 - up) * cell, rise <= p.max_step));
     }
@@ -308,11 +293,7 @@ fn smooth_side(raw: &[Option<f64>], window: usize, max_gap_bins: usize, fallback
         .map_init(Vec::new, |buf: &mut Vec<f64>, i| {
             raw[i]?;
             buf.clear();
-            buf.extend(
-                raw[i.saturating_sub(half)..(i + half + 1).min(raw.len())]
-                    .iter()
-                    .flatten(),
-            );
+            buf.extend(raw[i.saturating_sub(half)..(i + half + 1).min(raw.len())].iter().flatten());
             median(buf)
         })
         .collect();
@@ -356,23 +337,13 @@ pub fn project_ground(cloud: &PointCloud, track: &TrackIndex) -> Vec<[f32; 2]> {
 /// Finds the road edges of `cloud`'s ground points along `track`; `None` when no ground point
 /// lies within `max_half_width` of the track.
 /// `coords` are the points' track coordinates from [`project_ground`].
-pub fn find_edges(
-    cloud: &PointCloud,
-    coords: &[[f32; 2]],
-    p: &KerbParams,
-) -> Result<Option<RoadEdges>> {
+pub fn find_edges(cloud: &PointCloud, coords: &[[f32; 2]], p: &KerbParams) -> Result<Option<RoadEdges>> {
     let half = p.max_half_width;
     let (lo, hi) = coords
         .par_iter()
         .filter(|c| !c[0].is_nan() && c[1].abs() < half as f32)
-        .fold(
-            || (f64::INFINITY, f64::NEG_INFINITY),
-            |(lo, hi), c| (lo.min(c[0] as f64), hi.max(c[0] as f64)),
-        )
-        .reduce(
-            || (f64::INFINITY, f64::NEG_INFINITY),
-            |a, b| (a.0.min(b.0), a.1.max(b.1)),
-        );
+        .fold(|| (f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), c| (lo.min(c[0] as f64), hi.max(c[0] as f64)))
+        .reduce(|| (f64::INFINITY, f64::NEG_INFINITY), |a, b| (a.0.min(b.0), a.1.max(b.1)));
     if lo > hi {
         return Ok(None);
     }
@@ -394,23 +365,20 @@ pub fn find_edges(
     let (bins, ncell) = (bins_f as usize, ncell as usize);
     let sums: Vec<AtomicI64> = (0..bins * 2 * ncell).map(|_| AtomicI64::new(0)).collect();
     let counts: Vec<AtomicU32> = (0..bins * 2 * ncell).map(|_| AtomicU32::new(0)).collect();
-    coords
-        .par_iter()
-        .zip(cloud.xyz.par_iter())
-        .for_each(|(c, xyz)| {
-            if c[0].is_nan() {
-                return;
-            }
-            let k = (c[1].abs() as f64 / p.cell) as usize;
-            if k >= ncell {
-                return;
-            }
-            let b = (((c[0] as f64 - lo) / p.station_bin) as usize).min(bins - 1);
-            let side = usize::from(c[1] < 0.0);
-            let i = (b * 2 + side) * ncell + k;
-            sums[i].fetch_add((xyz[2] as f64 * Z_UNITS).round() as i64, Ordering::Relaxed);
-            counts[i].fetch_add(1, Ordering::Relaxed);
-        });
+    coords.par_iter().zip(cloud.xyz.par_iter()).for_each(|(c, xyz)| {
+        if c[0].is_nan() {
+            return;
+        }
+        let k = (c[1].abs() as f64 / p.cell) as usize;
+        if k >= ncell {
+            return;
+        }
+        let b = (((c[0] as f64 - lo) / p.station_bin) as usize).min(bins - 1);
+        let side = usize::from(c[1] < 0.0);
+        let i = (b * 2 + side) * ncell + k;
+        sums[i].fetch_add((xyz[2] as f64 * Z_UNITS).round() as i64, Ordering::Relaxed);
+        counts[i].fetch_add(1, Ordering::Relaxed);
+    });
     // Detect per (bin, side) in parallel.
     let detections: Vec<(bool, Option<(f64, bool)>)> = (0..bins * 2)
         .into_par_iter()
@@ -428,25 +396,14 @@ pub fn find_edges(
                         sums[bs * ncell + k].load(Ordering::Relaxed) as f64 / Z_UNITS / n as f64
                     };
                 }
-                (
-                    any,
-                    if any {
-                        first_edge(profile, points, p)
-                    } else {
-                        None
-                    },
-                )
+                (any, if any { first_edge(profile, points, p) } else { None })
             },
         )
         .collect();
     let side = |s: usize| -> (Vec<Option<f64>>, Vec<bool>, usize) {
-        let raw: Vec<Option<f64>> = (0..bins)
-            .map(|b| detections[b * 2 + s].1.map(|d| d.0))
-            .collect();
+        let raw: Vec<Option<f64>> = (0..bins).map(|b| detections[b * 2 + s].1.map(|d| d.0)).collect();
         let data = (0..bins).map(|b| detections[b * 2 + s].0).collect();
-        let kerbs = (0..bins)
-            .filter(|b| matches!(detections[b * 2 + s].1, Some((_, true))))
-            .count();
+        let kerbs = (0..bins).filter(|b| matches!(detections[b * 2 + s].1, Some((_, true)))).count();
         (raw, data, kerbs)
     };
     let (raw_left, has_data_left, kerbs_left) = side(0);
@@ -474,24 +431,20 @@ impl Step for Kerb {
 
     fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
         let track = input.track.ok_or_else(|| {
-            Error::usage("stage `kerb` needs the vehicle trajectory to search outward from (give --trajectory TRAJ.csv)")
+            Error::usage(
+                "stage `kerb` needs the vehicle trajectory to search outward from (give --trajectory TRAJ.csv)",
+            )
         })?;
         if options.f64("min_step") >= options.f64("max_step") {
             return Err(Error::option(
                 "stage `kerb`",
                 "min_step",
-                format!(
-                    "min_step {} must be below max_step {}",
-                    options.f64("min_step"),
-                    options.f64("max_step")
-                ),
+                format!("min_step {} must be below max_step {}", options.f64("min_step"), options.f64("max_step")),
             ));
         }
         let p = KerbParams::from_options(options);
         let mut cloud = input.cloud;
-        cloud
-            .classification
-            .resize(cloud.xyz.len(), class::UNCLASSIFIED);
+        cloud.classification.resize(cloud.xyz.len(), class::UNCLASSIFIED);
         let points_in = cloud.len();
         let coords = project_ground(&cloud, track);
         let edges = find_edges(&cloud, &coords, &p)?;
@@ -507,11 +460,7 @@ impl Step for Kerb {
                     let (left, right) = e.at(t[0] as f64);
                     let o = t[1] as f64;
                     let road = o <= left && -o <= right;
-                    *c = if road {
-                        class::ROAD_SURFACE
-                    } else {
-                        class::GROUND
-                    };
+                    *c = if road { class::ROAD_SURFACE } else { class::GROUND };
                     usize::from(road)
                 })
                 .sum(),
@@ -527,43 +476,24 @@ impl Step for Kerb {
         };
         drop(coords);
         if p.drop_outside {
-            let keep: Vec<bool> = cloud
-                .classification
-                .par_iter()
-                .map(|c| *c == class::ROAD_SURFACE)
-                .collect();
+            let keep: Vec<bool> = cloud.classification.par_iter().map(|c| *c == class::ROAD_SURFACE).collect();
             cloud = cloud.filtered(&keep);
         }
         let fraction = |kerbs: usize, data: &[bool]| {
             let with_data = data.iter().filter(|d| **d).count();
-            if with_data == 0 {
-                0.0
-            } else {
-                kerbs as f64 / with_data as f64
-            }
+            if with_data == 0 { 0.0 } else { kerbs as f64 / with_data as f64 }
         };
         let mut figures = vec![("road_points".to_string(), road_points as f64)];
         if let Some(e) = &edges {
-            let bins_with_data: Vec<usize> = (0..e.left.len())
-                .filter(|&b| e.has_data_left[b] || e.has_data_right[b])
-                .collect();
+            let bins_with_data: Vec<usize> =
+                (0..e.left.len()).filter(|&b| e.has_data_left[b] || e.has_data_right[b]).collect();
             let mean_width = if bins_with_data.is_empty() {
                 0.0
             } else {
-                bins_with_data
-                    .iter()
-                    .map(|&b| e.left[b] + e.right[b])
-                    .sum::<f64>()
-                    / bins_with_data.len() as f64
+                bins_with_data.iter().map(|&b| e.left[b] + e.right[b]).sum::<f64>() / bins_with_data.len() as f64
             };
-            figures.push((
-                "kerb_found_left".into(),
-                fraction(e.kerbs_left, &e.has_data_left),
-            ));
-            figures.push((
-                "kerb_found_right".into(),
-                fraction(e.kerbs_right, &e.has_data_right),
-            ));
+            figures.push(("kerb_found_left".into(), fraction(e.kerbs_left, &e.has_data_left)));
+            figures.push(("kerb_found_right".into(), fraction(e.kerbs_right, &e.has_data_right)));
             figures.push(("mean_width".into(), mean_width));
             figures.push(("stations".into(), e.left.len() as f64));
         } else {
@@ -574,11 +504,7 @@ impl Step for Kerb {
                 ("stations".into(), 0.0),
             ]);
         }
-        let report = StepReport {
-            points_in,
-            points_out: cloud.len(),
-            figures,
-        };
+        let report = StepReport { points_in, points_out: cloud.len(), figures };
         Ok((cloud, report))
     }
 }

@@ -71,9 +71,7 @@ pub fn find(name: &str) -> Result<Box<dyn Step>> {
         Some(s) => Ok(s),
         None => Err(crate::error::Error::usage(format!(
             "unknown stage `{name}`{}; stages are: {}",
-            crate::util::did_you_mean(name, &names)
-                .map(|s| format!(" (did you mean `{s}`?)"))
-                .unwrap_or_default(),
+            crate::util::did_you_mean(name, &names).map(|s| format!(" (did you mean `{s}`?)")).unwrap_or_default(),
             names.join(", ")
         ))),
     }

@@ -53,37 +53,20 @@ pub struct Options {
 impl Options {
     /// Defaults for every option of `specs`.
     pub fn defaults(stage: &str, specs: &[OptionSpec]) -> Self {
-        Options {
-            stage: stage.to_string(),
-            values: specs
-                .iter()
-                .map(|s| (s.name.to_string(), s.default))
-                .collect(),
-        }
+        Options { stage: stage.to_string(), values: specs.iter().map(|s| (s.name.to_string(), s.default)).collect() }
     }
 
     /// Applies one raw setting (from TOML or `key=value`), checking name, type and range.
     /// `context` names where the value came from (a profile path and table, or `--set`).
-    pub fn set(
-        &mut self,
-        specs: &[OptionSpec],
-        key: &str,
-        raw: RawValue,
-        context: &str,
-    ) -> Result<()> {
+    pub fn set(&mut self, specs: &[OptionSpec], key: &str, raw: RawValue, context: &str) -> Result<()> {
         let spec = specs.iter().find(|s| s.name == key).ok_or_else(|| {
             let names: Vec<&str> = specs.iter().map(|s| s.name).collect();
-            let hint = crate::util::did_you_mean(key, &names)
-                .map(|s| format!("did you mean `{s}`? "))
-                .unwrap_or_default();
+            let hint =
+                crate::util::did_you_mean(key, &names).map(|s| format!("did you mean `{s}`? ")).unwrap_or_default();
             Error::option(
                 context,
                 key,
-                format!(
-                    "unknown option of stage `{}`; {hint}options are: {}",
-                    self.stage,
-                    names.join(", ")
-                ),
+                format!("unknown option of stage `{}`; {hint}options are: {}", self.stage, names.join(", ")),
             )
         })?;
         let value = match (spec.kind, raw) {
@@ -93,19 +76,11 @@ impl Options {
             (OptKind::Bool, RawValue::Bool(v)) => OptValue::Bool(v),
             (OptKind::Float | OptKind::Int | OptKind::Bool, RawValue::Text(t)) => {
                 parse_text(spec, &t).ok_or_else(|| {
-                    Error::option(
-                        context,
-                        key,
-                        format!("`{t}` is not a valid {:?}", spec.kind).to_lowercase(),
-                    )
+                    Error::option(context, key, format!("`{t}` is not a valid {:?}", spec.kind).to_lowercase())
                 })?
             }
             (kind, other) => {
-                return Err(Error::option(
-                    context,
-                    key,
-                    format!("expected {kind:?}, got {other:?}").to_lowercase(),
-                ));
+                return Err(Error::option(context, key, format!("expected {kind:?}, got {other:?}").to_lowercase()));
             }
         };
         let num = match value {
@@ -119,12 +94,9 @@ impl Options {
             return Err(Error::option(
                 context,
                 key,
-                format!(
-                    "{v} is outside the valid range {} .. {} {}",
-                    spec.min, spec.max, spec.unit
-                )
-                .trim_end()
-                .to_string(),
+                format!("{v} is outside the valid range {} .. {} {}", spec.min, spec.max, spec.unit)
+                    .trim_end()
+                    .to_string(),
             ));
         }
         self.values.insert(key.to_string(), value);
@@ -135,28 +107,25 @@ impl Options {
         match self.values.get(key) {
             Some(OptValue::Float(v)) => *v,
             Some(OptValue::Int(v)) => *v as f64,
-            other => panic!(
-                "stage {}: option {key} is {other:?} (stage code asked for an undeclared option)",
-                self.stage
-            ),
+            other => {
+                panic!("stage {}: option {key} is {other:?} (stage code asked for an undeclared option)", self.stage)
+            }
         }
     }
     pub fn usize(&self, key: &str) -> usize {
         match self.values.get(key) {
             Some(OptValue::Int(v)) => *v as usize,
-            other => panic!(
-                "stage {}: option {key} is {other:?} (stage code asked for an undeclared option)",
-                self.stage
-            ),
+            other => {
+                panic!("stage {}: option {key} is {other:?} (stage code asked for an undeclared option)", self.stage)
+            }
         }
     }
     pub fn bool(&self, key: &str) -> bool {
         match self.values.get(key) {
             Some(OptValue::Bool(v)) => *v,
-            other => panic!(
-                "stage {}: option {key} is {other:?} (stage code asked for an undeclared option)",
-                self.stage
-            ),
+            other => {
+                panic!("stage {}: option {key} is {other:?} (stage code asked for an undeclared option)", self.stage)
+            }
         }
     }
     /// Stable text form for cache keys.
@@ -193,11 +162,7 @@ impl RawValue {
 fn parse_text(spec: &OptionSpec, t: &str) -> Option<OptValue> {
     let t = t.trim();
     // Accept a trailing unit matching the spec ("0.05m", "30 deg").
-    let t = if !spec.unit.is_empty() {
-        t.strip_suffix(spec.unit).map(str::trim).unwrap_or(t)
-    } else {
-        t
-    };
+    let t = if !spec.unit.is_empty() { t.strip_suffix(spec.unit).map(str::trim).unwrap_or(t) } else { t };
     match spec.kind {
         OptKind::Float => t.parse().ok().map(OptValue::Float),
         OptKind::Int => t.parse().ok().map(OptValue::Int),
@@ -207,9 +172,7 @@ fn parse_text(spec: &OptionSpec, t: &str) -> Option<OptValue> {
 
 /// Parses `key=value` from the command line.
 pub fn parse_set(s: &str) -> Result<(String, RawValue)> {
-    let (k, v) = s
-        .split_once('=')
-        .ok_or_else(|| Error::usage(format!("--set `{s}`: expected key=value")))?;
+    let (k, v) = s.split_once('=').ok_or_else(|| Error::usage(format!("--set `{s}`: expected key=value")))?;
     Ok((k.trim().to_string(), RawValue::Text(v.trim().to_string())))
 }
 
@@ -229,18 +192,11 @@ mod tests {
     fn unknown_and_bad_values_are_errors() {
         let mut o = Options::defaults("voxel", SPECS);
         assert_eq!(o.f64("edge"), 0.05);
-        o.set(SPECS, "edge", RawValue::Text("0.1 m".into()), "--set")
-            .unwrap();
+        o.set(SPECS, "edge", RawValue::Text("0.1 m".into()), "--set").unwrap();
         assert_eq!(o.f64("edge"), 0.1);
-        let e = o
-            .set(SPECS, "edg", RawValue::Float(0.1), "p.toml [voxel]")
-            .unwrap_err()
-            .to_string();
+        let e = o.set(SPECS, "edg", RawValue::Float(0.1), "p.toml [voxel]").unwrap_err().to_string();
         assert!(e.contains("did you mean `edge`"), "{e}");
-        let e = o
-            .set(SPECS, "edge", RawValue::Float(-1.0), "p.toml [voxel]")
-            .unwrap_err()
-            .to_string();
+        let e = o.set(SPECS, "edge", RawValue::Float(-1.0), "p.toml [voxel]").unwrap_err().to_string();
         assert!(e.contains("outside"), "{e}");
         assert!(o.set(SPECS, "edge", RawValue::Bool(true), "x").is_err());
     }

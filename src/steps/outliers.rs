@@ -53,12 +53,8 @@ impl Step for Outliers {
     }
     fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
         let cloud = input.cloud;
-        let keep = inliers(
-            &cloud.xyz,
-            options.usize("k"),
-            options.f64("std_mult") as f32,
-            options.f64("max_search") as f32,
-        );
+        let keep =
+            inliers(&cloud.xyz, options.usize("k"), options.f64("std_mult") as f32, options.f64("max_search") as f32);
         let out = cloud.filtered(&keep);
         let removed = cloud.len() - out.len();
         let report = StepReport {
@@ -76,15 +72,13 @@ pub fn inliers(xyz: &[[f32; 3]], k: usize, std_mult: f32, max_search: f32) -> Ve
         return vec![true; xyz.len()];
     }
     // A cell of about the expected k-NN radius keeps rings small; estimate it from density.
-    let (lo, hi) = xyz
-        .iter()
-        .fold(([f32::MAX; 2], [f32::MIN; 2]), |(mut lo, mut hi), p| {
-            for d in 0..2 {
-                lo[d] = lo[d].min(p[d]);
-                hi[d] = hi[d].max(p[d]);
-            }
-            (lo, hi)
-        });
+    let (lo, hi) = xyz.iter().fold(([f32::MAX; 2], [f32::MIN; 2]), |(mut lo, mut hi), p| {
+        for d in 0..2 {
+            lo[d] = lo[d].min(p[d]);
+            hi[d] = hi[d].max(p[d]);
+        }
+        (lo, hi)
+    });
     let area = ((hi[0] - lo[0]).max(0.01) * (hi[1] - lo[1]).max(0.01)) as f64;
     let cell = ((area / xyz.len() as f64 * k as f64).sqrt() as f32).clamp(0.01, max_search);
     let grid = Grid2::new(xyz, cell);
@@ -101,17 +95,12 @@ pub fn inliers(xyz: &[[f32; 3]], k: usize, std_mult: f32, max_search: f32) -> Ve
             },
         )
         .collect();
-    let finite: Vec<f64> = mean_dist
-        .iter()
-        .filter(|d| d.is_finite())
-        .map(|d| *d as f64)
-        .collect();
+    let finite: Vec<f64> = mean_dist.iter().filter(|d| d.is_finite()).map(|d| *d as f64).collect();
     if finite.is_empty() {
         return vec![false; xyz.len()];
     }
     let mean = finite.iter().sum::<f64>() / finite.len() as f64;
-    let var =
-        finite.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (finite.len().max(2) - 1) as f64;
+    let var = finite.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (finite.len().max(2) - 1) as f64;
     let limit = (mean + std_mult as f64 * var.sqrt()) as f32;
     mean_dist.iter().map(|d| *d <= limit).collect()
 }

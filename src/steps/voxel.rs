@@ -35,11 +35,7 @@ impl Step for Voxel {
     fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
         let n = input.cloud.len();
         let out = downsample(&input.cloud, options.f64("edge") as f32)?;
-        let report = StepReport {
-            points_in: n,
-            points_out: out.len(),
-            figures: vec![],
-        };
+        let report = StepReport { points_in: n, points_out: out.len(), figures: vec![] };
         Ok((out, report))
     }
 }
@@ -53,9 +49,7 @@ pub fn voxel_keys(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> Result
     let lo = lo.unwrap_or(min);
     for k in 0..3 {
         if min[k] < lo[k] {
-            return Err(Error::usage(format!(
-                "voxel grid anchor {lo:?} is not below the cloud's minimum {min:?}"
-            )));
+            return Err(Error::usage(format!("voxel grid anchor {lo:?} is not below the cloud's minimum {min:?}")));
         }
         if ((hi[k] - lo[k]) / edge) as u64 >= (1 << BITS) {
             return Err(Error::option(
@@ -87,11 +81,7 @@ pub fn downsample(cloud: &PointCloud, edge: f32) -> Result<PointCloud> {
 /// The down-sampled cloud on a grid anchored at `lo`.
 pub fn downsample_from(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> Result<PointCloud> {
     let keys = voxel_keys(cloud, edge, lo)?;
-    let mut order: Vec<(u64, u32)> = keys
-        .iter()
-        .enumerate()
-        .map(|(i, k)| (*k, i as u32))
-        .collect();
+    let mut order: Vec<(u64, u32)> = keys.iter().enumerate().map(|(i, k)| (*k, i as u32)).collect();
     order.par_sort_unstable();
     // Run boundaries of equal keys.
     let mut runs: Vec<(u32, u32)> = Vec::new();
@@ -130,11 +120,7 @@ pub fn downsample_from(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> R
             )
         })
         .collect();
-    let mut out = PointCloud {
-        origin: cloud.origin,
-        crs: cloud.crs.clone(),
-        ..Default::default()
-    };
+    let mut out = PointCloud { origin: cloud.origin, crs: cloud.crs.clone(), ..Default::default() };
     out.xyz = reduced.iter().map(|r| r.0).collect();
     out.intensity = reduced.iter().map(|r| r.1).collect();
     if has_time {
