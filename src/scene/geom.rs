@@ -3,12 +3,14 @@
 //! counter-based seeded RNG and hash value noise. Everything is deterministic in its inputs.
 use std::f64::consts::PI;
 
-/// One alignment element. `heading` is the math angle (radians, counter-clockwise from +x) at its start.
+/// One alignment element, with its trigonometry precomputed (projection is the hot path).
 #[derive(Clone, Copy, Debug)]
 enum Element {
     Line {
         start: [f64; 2],
         heading: f64,
+        cos: f64,
+        sin: f64,
         length: f64,
     },
     /// `radius > 0` turns left, `< 0` turns right.
@@ -17,10 +19,39 @@ enum Element {
         heading: f64,
         radius: f64,
         length: f64,
+        centre: [f64; 2],
     },
 }
 
+/// √(x² + y²) without `hypot`'s overflow care (inputs are metres).
+#[inline]
+pub fn norm2(x: f64, y: f64) -> f64 {
+    (x * x + y * y).sqrt()
+}
+
 impl Element {
+    fn line(start: [f64; 2], heading: f64, length: f64) -> Self {
+        Element::Line {
+            start,
+            heading,
+            cos: heading.cos(),
+            sin: heading.sin(),
+            length,
+        }
+    }
+    fn arc(start: [f64; 2], heading: f64, radius: f64, length: f64) -> Self {
+        let centre = [
+            start[0] - radius * heading.sin(),
+            start[1] + radius * heading.cos(),
+        ];
+        Element::Arc {
+            start,
+            heading,
+            radius,
+            length,
+            centre,
+        }
+    }
     fn length(&self) -> f64 {
         match *self {
             Element::Line { length, .. } | Element::Arc { length, .. } => length,
@@ -28,16 +59,26 @@ impl Element {
     }
     fn start(&self) -> ([f64; 2], f64) {
         match *self {
-            Element::Line { start, heading, .. } | Element::Arc { start, heading, .. } => (start, heading),
+            Element::Line { start, heading, .. } | Element::Arc { start, heading, .. } => {
+                (start, heading)
+            }
         }
     }
     fn eval(&self, s: f64) -> ([f64; 2], f64) {
         match *self {
-            Element::Line { start, heading, .. } => {
-                ([start[0] + s * heading.cos(), start[1] + s * heading.sin()], heading)
-            }
-            Element::Arc { start, heading, radius, .. } => {
-                let c = [start[0] - radius * heading.sin(), start[1] + radius * heading.cos()];
+            Element::Line {
+                start,
+                heading,
+                cos,
+                sin,
+                ..
+            } => ([start[0] + s * cos, start[1] + s * sin], heading),
+            Element::Arc {
+                heading,
+                radius,
+                centre: c,
+                ..
+            } => {
                 let th = heading + s / radius;
                 ([c[0] + radius * th.sin(), c[1] - radius * th.cos()], th)
             }
@@ -46,11 +87,21 @@ impl Element {
     /// Local station and signed left offset of `p` (station unclamped).
     fn project(&self, p: [f64; 2]) -> (f64, f64) {
         match *self {
-            Element::Line { start, heading, .. } => line_project(start, heading, p),
-            Element::Arc { start, heading, radius, length } => {
-                let c = [start[0] - radius * heading.sin(), start[1] + radius * heading.cos()];
+            Element::Line {
+                start, cos, sin, ..
+            } => {
+                let v = [p[0] - start[0], p[1] - start[1]];
+                (v[0] * cos + v[1] * sin, cos * v[1] - sin * v[0])
+            }
+            Element::Arc {
+                heading,
+                radius,
+                length,
+                centre: c,
+                ..
+            } => {
                 let v = [p[0] - c[0], p[1] - c[1]];
-                let r = v[0].hypot(v[1]).max(1e-12);
+                let r = norm2(v[0], v[1]).max(1e-12);
                 let sg = radius.signum();
                 let u = [sg * v[0] / r, sg * v[1] / r];
                 let th = u[0].atan2(-u[1]);
@@ -87,6 +138,9 @@ pub struct Alignment {
     elements: Vec<Element>,
     starts: Vec<f64>,
     total: f64,
+    /// Start and end point of each element, and a bounding circle (centre, radius) of each.
+    ends: Vec<([f64; 2], [f64; 2])>,
+    bounds: Vec<([f64; 2], f64)>,
 }
 
 impl Alignment {
@@ -97,16 +151,43 @@ impl Alignment {
         let (mut p, mut h, mut s) = (start, heading, 0.0);
         for &(length, radius) in parts {
             let e = if radius == 0.0 {
-                Element::Line { start: p, heading: h, length }
+                Element::line(p, h, length)
             } else {
-                Element::Arc { start: p, heading: h, radius, length }
+                Element::arc(p, h, radius, length)
             };
             starts.push(s);
             (p, h) = e.eval(length);
             s += length;
             elements.push(e);
         }
-        Alignment { elements, starts, total: s }
+        let n = elements.len();
+        let ends = elements
+            .iter()
+            .map(|e| (e.eval(0.0).0, e.eval(e.length()).0))
+            .collect();
+        // Every point of an element lies within half its length of its middle; the first and
+        // last elements also extrapolate, so they are never skipped.
+        let bounds = elements
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                (
+                    e.eval(0.5 * e.length()).0,
+                    if i == 0 || i + 1 == n {
+                        f64::INFINITY
+                    } else {
+                        0.5 * e.length() + 1e-6
+                    },
+                )
+            })
+            .collect();
+        Alignment {
+            elements,
+            starts,
+            total: s,
+            ends,
+            bounds,
+        }
     }
 
     pub fn length(&self) -> f64 {
@@ -141,17 +222,35 @@ impl Alignment {
         let last = self.elements.len() - 1;
         let mut best = (f64::INFINITY, 0.0, 0.0);
         for (i, e) in self.elements.iter().enumerate() {
+            // Skip elements that cannot be nearer than the best so far (saves the arcs' atan2).
+            let (bc, br) = self.bounds[i];
+            if norm2(p[0] - bc[0], p[1] - bc[1]) - br > best.0 {
+                continue;
+            }
             let (sl, d) = e.project(p);
             let len = e.length();
             let (dist, s, d) = if sl < 0.0 && i > 0 || sl > len && i < last {
                 // Outside an inner element: distance to its nearer end point.
-                let (q, _) = e.eval(sl.clamp(0.0, len));
-                ((p[0] - q[0]).hypot(p[1] - q[1]), self.starts[i] + sl.clamp(0.0, len), d)
+                let q = if sl < 0.0 {
+                    self.ends[i].0
+                } else {
+                    self.ends[i].1
+                };
+                (
+                    norm2(p[0] - q[0], p[1] - q[1]),
+                    self.starts[i] + sl.clamp(0.0, len),
+                    d,
+                )
             } else if sl < 0.0 || sl > len {
                 // Beyond the ends of the whole alignment: along the end tangent.
                 let at = if sl < 0.0 { 0.0 } else { len };
-                let (q, h) = e.eval(at);
-                let (ts, td) = line_project(q, h, p);
+                let (ts, td) = match e {
+                    Element::Line { .. } => (sl - at, d),
+                    Element::Arc { .. } => {
+                        let (q, h) = e.eval(at);
+                        line_project(q, h, p)
+                    }
+                };
                 (td.abs() + (ts.abs() * 1e-9), self.starts[i] + at + ts, td)
             } else {
                 (d.abs(), self.starts[i] + sl, d)
@@ -179,7 +278,7 @@ impl Profile {
     }
     pub fn at(&self, s: f64) -> f64 {
         let k = &self.0;
-        if s <= k[0].0 {
+        if k.len() == 1 || s <= k[0].0 {
             return k[0].1;
         }
         let i = k.partition_point(|&(ks, _)| ks <= s);
@@ -187,7 +286,11 @@ impl Profile {
             return k[k.len() - 1].1;
         }
         let (a, b) = (k[i - 1], k[i]);
-        if b.0 - a.0 <= 0.0 { b.1 } else { a.1 + (b.1 - a.1) * (s - a.0) / (b.0 - a.0) }
+        if b.0 - a.0 <= 0.0 {
+            b.1
+        } else {
+            a.1 + (b.1 - a.1) * (s - a.0) / (b.0 - a.0)
+        }
     }
 }
 
@@ -202,7 +305,9 @@ impl SplitMix64 {
     }
     /// A generator for stream `stream` of `seed` (e.g. one per scan line).
     pub fn stream(seed: u64, stream: u64) -> Self {
-        SplitMix64(mix64(seed ^ mix64(stream.wrapping_add(0x9E37_79B9_7F4A_7C15))))
+        SplitMix64(mix64(
+            seed ^ mix64(stream.wrapping_add(0x9E37_79B9_7F4A_7C15)),
+        ))
     }
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -235,7 +340,9 @@ pub fn mix64(mut z: u64) -> u64 {
 
 /// Hash of a lattice cell, uniform in [0, 1).
 pub fn hash01(ix: i64, iy: i64, seed: u64) -> f64 {
-    let h = mix64(seed ^ mix64((ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (iy as u64).rotate_left(29)));
+    let h = mix64(
+        seed ^ mix64((ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (iy as u64).rotate_left(29)),
+    );
     (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
@@ -262,12 +369,19 @@ mod tests {
     #[test]
     fn arc_eval_and_project_agree() {
         for radius in [150.0, -150.0] {
-            let al = Alignment::new([10.0, 20.0], 0.3, &[(50.0, 0.0), (200.0, radius), (60.0, 0.0)]);
+            let al = Alignment::new(
+                [10.0, 20.0],
+                0.3,
+                &[(50.0, 0.0), (200.0, radius), (60.0, 0.0)],
+            );
             for &s in &[-10.0, 0.0, 25.0, 60.0, 130.0, 249.0, 300.0, 320.0] {
                 for &d in &[-8.0, 0.0, 5.5] {
                     let p = al.offset_point(s, d);
                     let (ps, pd) = al.project(p);
-                    assert!((ps - s).abs() < 1e-6 && (pd - d).abs() < 1e-6, "r {radius} s {s} d {d}: {ps} {pd}");
+                    assert!(
+                        (ps - s).abs() < 1e-6 && (pd - d).abs() < 1e-6,
+                        "r {radius} s {s} d {d}: {ps} {pd}"
+                    );
                 }
             }
             // Tangent continuity: heading at the arc end equals start + length / radius.
@@ -286,9 +400,18 @@ mod tests {
 
     #[test]
     fn rng_streams_differ_and_repeat() {
-        let a: Vec<u64> = (0..4).map(|_| 0).scan(SplitMix64::stream(7, 1), |r, _| Some(r.next_u64())).collect();
-        let b: Vec<u64> = (0..4).map(|_| 0).scan(SplitMix64::stream(7, 1), |r, _| Some(r.next_u64())).collect();
-        let c: Vec<u64> = (0..4).map(|_| 0).scan(SplitMix64::stream(7, 2), |r, _| Some(r.next_u64())).collect();
+        let a: Vec<u64> = (0..4)
+            .map(|_| 0)
+            .scan(SplitMix64::stream(7, 1), |r, _| Some(r.next_u64()))
+            .collect();
+        let b: Vec<u64> = (0..4)
+            .map(|_| 0)
+            .scan(SplitMix64::stream(7, 1), |r, _| Some(r.next_u64()))
+            .collect();
+        let c: Vec<u64> = (0..4)
+            .map(|_| 0)
+            .scan(SplitMix64::stream(7, 2), |r, _| Some(r.next_u64()))
+            .collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
         let mut r = SplitMix64::new(3);

@@ -85,10 +85,17 @@ impl Drive {
     }
     /// Time from the first to the last scan line.
     pub fn duration(&self) -> f64 {
-        let (mut lo, mut hi) = (0.0, (self.s_end - self.s_start) / (self.speed.0 - self.speed.1).max(0.5));
+        let (mut lo, mut hi) = (
+            0.0,
+            (self.s_end - self.s_start) / (self.speed.0 - self.speed.1).max(0.5),
+        );
         for _ in 0..80 {
             let m = 0.5 * (lo + hi);
-            if self.station(m) < self.s_end { lo = m } else { hi = m }
+            if self.station(m) < self.s_end {
+                lo = m
+            } else {
+                hi = m
+            }
         }
         lo
     }
@@ -96,8 +103,8 @@ impl Drive {
     fn offset(&self, s: f64) -> (f64, f64) {
         let k = 2.0 * PI / 173.0;
         let d = self.lane_offset.at(s) + self.wander * (k * s + 1.3).sin();
-        let slope =
-            (self.lane_offset.at(s + 0.5) - self.lane_offset.at(s - 0.5)) + self.wander * k * (k * s + 1.3).cos();
+        let slope = (self.lane_offset.at(s + 0.5) - self.lane_offset.at(s - 0.5))
+            + self.wander * k * (k * s + 1.3).cos();
         (d, slope)
     }
 
@@ -110,7 +117,11 @@ impl Drive {
         let (ch, sh) = (heading.cos(), heading.sin());
         // Attitude from the four wheel contacts on the real ground (wheelbase 2.8 m, track 1.6 m),
         // plus a little suspension vibration.
-        let z = |a: f64, c: f64| world.ground_at([p[0] + a * ch - c * sh, p[1] + a * sh + c * ch]).z;
+        let z = |a: f64, c: f64| {
+            world
+                .ground_at([p[0] + a * ch - c * sh, p[1] + a * sh + c * ch])
+                .z
+        };
         let (zfl, zfr, zbl, zbr) = (z(1.4, 0.8), z(1.4, -0.8), z(-1.4, 0.8), z(-1.4, -0.8));
         let vib = 0.0006 * (37.0 * tau).sin() + 0.0004 * (23.0 * tau + 1.0).sin();
         let pitch = ((zfl + zfr - zbl - zbr) * 0.5 / 2.8).atan() + vib;
@@ -122,15 +133,25 @@ impl Drive {
         let up = [-ch * sp * cr + sh * sr, -sh * sp * cr - ch * sr, cp * cr];
         let hi = self.imu_height;
         let imu = [p[0] + up[0] * hi, p[1] + up[1] * hi, zc + up[2] * hi];
-        Pose { imu, forward, left, up, heading, roll, pitch, speed: self.speed_at(tau) }
+        Pose {
+            imu,
+            forward,
+            left,
+            up,
+            heading,
+            roll,
+            pitch,
+            speed: self.speed_at(tau),
+        }
     }
 
     /// Trajectory samples at `rate` Hz over the drive, in absolute coordinates.
     pub fn trajectory(&self, world: &World, rate: f64, origin: [f64; 3]) -> Vec<TrajectorySample> {
-        let n = (self.duration() * rate).floor() as usize;
+        // Like a real INS record, the trajectory runs a second beyond the scan at both ends.
+        let n = ((self.duration() + 2.0) * rate).ceil() as usize;
         (0..=n)
             .map(|i| {
-                let tau = i as f64 / rate;
+                let tau = i as f64 / rate - 1.0;
                 let p = self.pose(world, tau);
                 TrajectorySample {
                     time: self.t0 + tau,
@@ -147,6 +168,14 @@ impl Drive {
     }
 }
 
+#[derive(Clone, Copy)]
+struct Echo {
+    xyz: [f32; 3],
+    intensity: u16,
+    time: f64,
+    class: u8,
+}
+
 /// The echoes of one scan line (local coordinates).
 #[derive(Default)]
 pub struct LineEchoes {
@@ -160,7 +189,10 @@ pub struct LineEchoes {
 /// identical for any number of threads.
 pub fn scan(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64) -> Vec<LineEchoes> {
     let lines = (drive.duration() * cfg.line_rate).floor() as usize + 1;
-    (0..lines).into_par_iter().map(|i| scan_line(world, drive, cfg, seed, i)).collect()
+    (0..lines)
+        .into_par_iter()
+        .map(|i| scan_line(world, drive, cfg, seed, i))
+        .collect()
 }
 
 fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: usize) -> LineEchoes {
@@ -168,73 +200,169 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
     let tau = line as f64 / cfg.line_rate;
     let pose = drive.pose(world, tau);
     let la = cfg.lever_arm;
-    let origin: [f64; 3] =
-        std::array::from_fn(|k| pose.imu[k] + pose.forward[k] * la[0] + pose.left[k] * la[1] + pose.up[k] * la[2]);
+    let origin: [f64; 3] = std::array::from_fn(|k| {
+        pose.imu[k] + pose.forward[k] * la[0] + pose.left[k] * la[1] + pose.up[k] * la[2]
+    });
     let step = cfg.angle_step_deg.to_radians();
     let pulses = (2.0 * PI / step).round() as usize;
     let pulse_dt = 1.0 / (cfg.line_rate * pulses as f64);
     let travel = pose.speed / cfg.line_rate;
-    // Objects the scan plane (swept over one rotation) can reach.
-    let candidates: Vec<u32> = world
-        .objects
-        .iter()
-        .enumerate()
-        .filter(|(_, o)| {
-            let v: [f64; 3] = std::array::from_fn(|k| o.bound_centre[k] - origin[k]);
-            let along = v[0] * pose.forward[0] + v[1] * pose.forward[1] + v[2] * pose.forward[2];
-            let dist = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-            along > -o.bound_radius - 0.05
-                && along < o.bound_radius + travel + 0.05
-                && dist < cfg.max_range + o.bound_radius
-        })
-        .map(|(i, _)| i as u32)
-        .collect();
+    // Objects the scan plane (swept over one rotation) can reach, binned by their angular
+    // extent in the plane so each pulse tests only the objects in its direction.
+    let bins = AngularBins::new(world, &pose, origin, travel, cfg.max_range);
     let phase = rng.uniform() * step;
-    let mut out = LineEchoes::default();
-    let cap = pulses * 3 / 5;
-    out.xyz.reserve(cap);
-    out.intensity.reserve(cap);
-    out.time.reserve(cap);
-    out.class.reserve(cap);
     let (sigma, sigma_wide, wide_share) = cfg.range_sigma;
-    for k in 0..pulses {
-        let theta = phase + k as f64 * step;
-        let (st, ct) = theta.sin_cos();
-        let d: [f64; 3] = std::array::from_fn(|j| ct * pose.left[j] + st * pose.up[j]);
-        let dt = k as f64 * pulse_dt;
-        let o: [f64; 3] = std::array::from_fn(|j| origin[j] + pose.forward[j] * pose.speed * dt);
-        let Some(hit) = world.cast(o, d, cfg.max_range, &candidates, &mut rng) else {
-            continue;
-        };
-        let r = hit.t;
-        // Received power ∝ ρ·cos(incidence)/r²; paint with glass beads is retro-reflective, so
-        // its return depends far less on the incidence angle.
-        let angular = if hit.retro { hit.cos_incidence.max(1e-3).powf(0.3) } else { hit.cos_incidence };
-        let received = hit.reflectance * angular / (r * r).max(1.0);
-        let threshold = 1.2e-6;
-        let p_detect = 1.0 / (1.0 + (threshold / received.max(1e-12)).powi(3));
-        if !rng.chance(p_detect) {
-            continue;
+    let line_seed = rng.next_u64();
+    let mut echoes: Vec<Option<Echo>> = vec![None; pulses];
+    // Two sweeps outward from the nadir (left side then up, right side then up). In a vertical
+    // plane a ray above its neighbour first meets a height field farther out, so each pulse's
+    // ground search starts where the previous one's ended (less a margin for tilt and motion).
+    let nadir = ((1.5 * PI - phase) / step).round() as i64;
+    let half = pulses as i64 / 2;
+    for (dir, count) in [(1i64, half), (-1i64, pulses as i64 - half)] {
+        let mut reached = 0.0f64;
+        for j in 0..count {
+            let k = (nadir + dir * (j + (dir < 0) as i64)).rem_euclid(pulses as i64) as usize;
+            let mut rng = SplitMix64::stream(line_seed, k as u64);
+            let theta = phase + k as f64 * step;
+            let (st, ct) = theta.sin_cos();
+            let d: [f64; 3] = std::array::from_fn(|i| ct * pose.left[i] + st * pose.up[i]);
+            let dt = k as f64 * pulse_dt;
+            let o: [f64; 3] =
+                std::array::from_fn(|i| origin[i] + pose.forward[i] * pose.speed * dt);
+            let ground_from = ((reached - 0.02) / ct.abs().max(1e-6)).max(0.0);
+            let hit = world.cast(o, d, cfg.max_range, ground_from, bins.at(theta), &mut rng);
+            reached = hit.map_or(cfg.max_range, |h| h.t) * ct.abs();
+            let Some(hit) = hit else { continue };
+            let r = hit.t;
+            // Received power ∝ ρ·cos(incidence)/r²; paint with glass beads is retro-reflective, so
+            // its return depends far less on the incidence angle.
+            let angular = if hit.retro {
+                hit.cos_incidence.max(1e-3).powf(0.3)
+            } else {
+                hit.cos_incidence
+            };
+            let received = hit.reflectance * angular / (r * r).max(1.0);
+            let threshold = 1.2e-6;
+            let p_detect = 1.0 / (1.0 + (threshold / received.max(1e-12)).powi(3));
+            if !rng.chance(p_detect) {
+                continue;
+            }
+            let noisy = if rng.chance(wide_share) {
+                sigma_wide
+            } else {
+                sigma
+            };
+            let mut range = r + noisy * rng.normal();
+            let mut class = hit.class;
+            // Range fall-off after the sensor's near-range compensation: flat near, ~1/r² far.
+            let falloff = 1.0 / (1.0 + (r / 18.0).powi(2));
+            let gain = 62_000.0;
+            let mut intensity =
+                gain * hit.reflectance * angular * falloff * (1.0 + 0.04 * rng.normal())
+                    + 40.0
+                    + 15.0 * rng.normal();
+            if rng.chance(cfg.stray_rate) {
+                // Multipath below the surface or an echo from dust in the air.
+                range = if rng.chance(0.5) {
+                    r * rng.range(0.15, 0.85)
+                } else {
+                    r + rng.range(0.5, 3.0)
+                };
+                intensity = rng.range(30.0, 900.0);
+                class = STRAY_CLASS;
+            }
+            let p: [f64; 3] = std::array::from_fn(|i| o[i] + d[i] * range);
+            echoes[k] = Some(Echo {
+                xyz: [p[0] as f32, p[1] as f32, p[2] as f32],
+                intensity: intensity.clamp(0.0, 65535.0) as u16,
+                time: drive.t0 + tau + dt,
+                class,
+            });
         }
-        let noisy = if rng.chance(wide_share) { sigma_wide } else { sigma };
-        let mut range = r + noisy * rng.normal();
-        let mut class = hit.class;
-        // Range fall-off after the sensor's near-range compensation: flat near, ~1/r² far.
-        let falloff = 1.0 / (1.0 + (r / 18.0).powi(2));
-        let gain = 62_000.0;
-        let mut intensity =
-            gain * hit.reflectance * angular * falloff * (1.0 + 0.04 * rng.normal()) + 40.0 + 15.0 * rng.normal();
-        if rng.chance(cfg.stray_rate) {
-            // Multipath below the surface or an echo from dust in the air.
-            range = if rng.chance(0.5) { r * rng.range(0.15, 0.85) } else { r + rng.range(0.5, 3.0) };
-            intensity = rng.range(30.0, 900.0);
-            class = STRAY_CLASS;
-        }
-        let p: [f64; 3] = std::array::from_fn(|j| o[j] + d[j] * range);
-        out.xyz.push([p[0] as f32, p[1] as f32, p[2] as f32]);
-        out.intensity.push(intensity.clamp(0.0, 65535.0) as u16);
-        out.time.push(drive.t0 + tau + dt);
-        out.class.push(class);
+    }
+    let mut out = LineEchoes::default();
+    let n = echoes.iter().flatten().count();
+    out.xyz.reserve_exact(n);
+    out.intensity.reserve_exact(n);
+    out.time.reserve_exact(n);
+    out.class.reserve_exact(n);
+    // Firing order.
+    for e in echoes.into_iter().flatten() {
+        out.xyz.push(e.xyz);
+        out.intensity.push(e.intensity);
+        out.time.push(e.time);
+        out.class.push(e.class);
     }
     out
+}
+
+/// Objects near the scan plane, indexed by in-plane angle (`BINS` equal sectors, compressed rows).
+struct AngularBins {
+    starts: Vec<u32>,
+    items: Vec<u32>,
+}
+
+const BINS: usize = 720;
+
+impl AngularBins {
+    fn new(world: &World, pose: &Pose, origin: [f64; 3], travel: f64, max_range: f64) -> Self {
+        let mut spans: Vec<(u32, i64, i64)> = Vec::new();
+        let bin = 2.0 * PI / BINS as f64;
+        for (i, o) in world.objects.iter().enumerate() {
+            let v: [f64; 3] = std::array::from_fn(|k| o.bound_centre[k] - origin[k]);
+            let dot = |a: [f64; 3]| v[0] * a[0] + v[1] * a[1] + v[2] * a[2];
+            let along = dot(pose.forward);
+            let r = o.bound_radius + travel + 0.05;
+            if along < -r || along > r + travel {
+                continue;
+            }
+            let (x, y) = (dot(pose.left), dot(pose.up));
+            let dist = x.hypot(y);
+            if dist - r > max_range {
+                continue;
+            }
+            let (lo, hi) = if dist <= r {
+                (0, BINS as i64 - 1)
+            } else {
+                let centre = y.atan2(x).rem_euclid(2.0 * PI);
+                let half = (r / dist).asin();
+                (
+                    ((centre - half) / bin).floor() as i64,
+                    ((centre + half) / bin).floor() as i64,
+                )
+            };
+            spans.push((i as u32, lo, hi));
+        }
+        let mut counts = vec![0u32; BINS + 1];
+        let each = |lo: i64, hi: i64, f: &mut dyn FnMut(usize)| {
+            let n = (hi - lo + 1).min(BINS as i64);
+            for k in 0..n {
+                f((lo + k).rem_euclid(BINS as i64) as usize);
+            }
+        };
+        for &(_, lo, hi) in &spans {
+            each(lo, hi, &mut |b| counts[b + 1] += 1);
+        }
+        for b in 1..=BINS {
+            counts[b] += counts[b - 1];
+        }
+        let mut fill = counts.clone();
+        let mut items = vec![0u32; counts[BINS] as usize];
+        for &(i, lo, hi) in &spans {
+            each(lo, hi, &mut |b| {
+                items[fill[b] as usize] = i;
+                fill[b] += 1;
+            });
+        }
+        AngularBins {
+            starts: counts,
+            items,
+        }
+    }
+
+    fn at(&self, theta: f64) -> &[u32] {
+        let b = ((theta.rem_euclid(2.0 * PI)) / (2.0 * PI) * BINS as f64) as usize % BINS;
+        &self.items[self.starts[b] as usize..self.starts[b + 1] as usize]
+    }
 }
