@@ -90,8 +90,16 @@ impl Term {
         if self.not_equal {
             return v == v && v != self.lo;
         }
-        let above = if self.lo_incl { v >= self.lo } else { v > self.lo };
-        let below = if self.hi_incl { v <= self.hi } else { v < self.hi };
+        let above = if self.lo_incl {
+            v >= self.lo
+        } else {
+            v > self.lo
+        };
+        let below = if self.hi_incl {
+            v <= self.hi
+        } else {
+            v < self.hi
+        };
         above & below
     }
 
@@ -105,10 +113,54 @@ impl Term {
         if self.not_equal {
             return (v - self.lo).abs() / self.scale - if v == self.lo { 1.0 } else { 0.0 };
         }
-        let from_lo = if self.lo.is_finite() { (v - self.lo) / self.scale } else { f64::INFINITY };
-        let from_hi = if self.hi.is_finite() { (self.hi - v) / self.scale } else { f64::INFINITY };
+        let from_lo = if self.lo.is_finite() {
+            (v - self.lo) / self.scale
+        } else {
+            f64::INFINITY
+        };
+        let from_hi = if self.hi.is_finite() {
+            (self.hi - v) / self.scale
+        } else {
+            f64::INFINITY
+        };
         let m = from_lo.min(from_hi);
-        if m.is_infinite() && m > 0.0 { f64::MAX } else { m }
+        if m.is_infinite() && m > 0.0 {
+            f64::MAX
+        } else {
+            m
+        }
+    }
+}
+
+/// A term of a plain conjunction, copied next to its class for the fast path: closed bounds
+/// (open ones moved one ulp inwards), so the test is two comparisons; NaN fails both.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FastTerm {
+    pub operand: Operand,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+impl FastTerm {
+    pub fn of(t: &Term) -> Option<FastTerm> {
+        if t.not_equal {
+            return None;
+        }
+        let lo = if t.lo_incl || t.lo.is_infinite() {
+            t.lo
+        } else {
+            t.lo.next_up()
+        };
+        let hi = if t.hi_incl || t.hi.is_infinite() {
+            t.hi
+        } else {
+            t.hi.next_down()
+        };
+        Some(FastTerm {
+            operand: t.operand,
+            lo,
+            hi,
+        })
     }
 }
 
@@ -130,11 +182,26 @@ pub struct Predicate {
     pub code: Vec<BOp>,
     /// Set when the predicate is a plain conjunction of these terms.
     pub conjunction: Option<Vec<u32>>,
+    /// The same conjunction as contiguous closed-interval terms (empty when not applicable).
+    pub fast: Vec<FastTerm>,
 }
 
 impl Predicate {
     #[inline]
     pub fn holds(&self, terms: &[Term], code: &[AOp], f: &[f64; N_FEATURES]) -> bool {
+        if !self.fast.is_empty() {
+            for t in &self.fast {
+                let v = match t.operand {
+                    Operand::Feature(i) => f[i as usize],
+                    Operand::Ratio(a, b) => f[a as usize] / f[b as usize],
+                    Operand::Code(s, l) => eval_code(&code[s as usize..(s + l) as usize], f),
+                };
+                if !(v >= t.lo && v <= t.hi) {
+                    return false;
+                }
+            }
+            return true;
+        }
         if let Some(list) = &self.conjunction {
             for &t in list {
                 let t = &terms[t as usize];
@@ -194,7 +261,11 @@ impl Predicate {
                 }
             }
         }
-        if sp == 0 { f64::NEG_INFINITY } else { stack[sp - 1] }
+        if sp == 0 {
+            f64::NEG_INFINITY
+        } else {
+            stack[sp - 1]
+        }
     }
 }
 
