@@ -10,13 +10,7 @@ fn warnings(src: &str) -> Vec<(String, (usize, usize), String)> {
     assert_eq!(rep.errors(), 0);
     rep.diagnostics
         .iter()
-        .map(|d| {
-            (
-                d.code.to_string(),
-                r.sources().line_col(d.span.file, d.span.start),
-                d.message.clone(),
-            )
-        })
+        .map(|d| (d.code.to_string(), r.sources().line_col(d.span.file, d.span.start), d.message.clone()))
         .collect()
 }
 
@@ -25,23 +19,13 @@ fn never_matches_and_physical_range() {
     let w = warnings(
         "standard \"T\"\nclass arrow { when width > 1 m and width < 0.5 m }\nclass text { when angle_to_track in 60 deg .. 120 deg }\n",
     );
+    assert!(w.iter().any(|(c, at, _)| c == "never-matches" && *at == (2, 7)), "{w:?}");
     assert!(
-        w.iter()
-            .any(|(c, at, _)| c == "never-matches" && *at == (2, 7)),
-        "{w:?}"
-    );
-    assert!(
-        w.iter().any(|(c, at, m)| c == "outside-physical-range"
-            && *at == (3, 37)
-            && m.contains("120 deg")),
+        w.iter().any(|(c, at, m)| c == "outside-physical-range" && *at == (3, 37) && m.contains("120 deg")),
         "{w:?}"
     );
     let w = warnings("standard \"T\"\nclass arrow { when width < -0.1 m }\n");
-    assert!(
-        w.iter()
-            .any(|(c, at, _)| c == "never-holds" && *at == (2, 20)),
-        "{w:?}"
-    );
+    assert!(w.iter().any(|(c, at, _)| c == "never-holds" && *at == (2, 20)), "{w:?}");
 }
 
 #[test]
@@ -49,11 +33,7 @@ fn shadowed_overlap_and_gap() {
     let w = warnings(
         "standard \"T\"\nclass lane_line { when width in 0.05 m .. 0.30 m }\nclass edge_line output lane_line { when width in 0.12 m .. 0.20 m }\nclass crosswalk_line { when width in 0.25 m .. 0.60 m }\nclass guiding_line { when width in 0.80 m .. 1.5 m }\n",
     );
-    assert!(
-        w.iter()
-            .any(|(c, at, m)| c == "shadowed" && *at == (3, 7) && m.contains("`lane_line`")),
-        "{w:?}"
-    );
+    assert!(w.iter().any(|(c, at, m)| c == "shadowed" && *at == (3, 7) && m.contains("`lane_line`")), "{w:?}");
     assert!(
         w.iter().any(|(c, at, m)| c == "overlap"
             && *at == (4, 7)
@@ -61,21 +41,13 @@ fn shadowed_overlap_and_gap() {
             && m.contains("`lane_line` wins")),
         "{w:?}"
     );
-    assert!(
-        w.iter()
-            .any(|(c, at, m)| c == "gap" && *at == (5, 7) && m.contains("(0.6 m .. 0.8 m)")),
-        "{w:?}"
-    );
+    assert!(w.iter().any(|(c, at, m)| c == "gap" && *at == (5, 7) && m.contains("(0.6 m .. 0.8 m)")), "{w:?}");
     // priority changes who wins and removes the shadowing
     let w = warnings(
         "standard \"T\"\nclass lane_line { when width in 0.05 m .. 0.30 m }\nclass edge_line output lane_line priority 1 { when width in 0.12 m .. 0.20 m }\n",
     );
     assert!(w.iter().all(|(c, _, _)| c != "shadowed"), "{w:?}");
-    assert!(
-        w.iter()
-            .any(|(c, _, m)| c == "overlap" && m.contains("`edge_line` wins (priority 1 > 0)")),
-        "{w:?}"
-    );
+    assert!(w.iter().any(|(c, _, m)| c == "overlap" && m.contains("`edge_line` wins (priority 1 > 0)")), "{w:?}");
 }
 
 #[test]
@@ -104,10 +76,7 @@ fn explain_terms_winner_and_closest_loser() {
     assert!((stop.terms[0].margin.unwrap() - (0.2 - 2.5) / 2.5).abs() < 1e-12);
     assert_eq!(stop.terms[0].at, "e.rules:2:24");
     let text = e.render(&r);
-    assert!(
-        text.contains("winner: lane_line") && text.contains("FAIL across > 2.5 m"),
-        "{text}"
-    );
+    assert!(text.contains("winner: lane_line") && text.contains("FAIL across > 2.5 m"), "{text}");
     let json = serde_json::to_value(&e).unwrap();
     assert_eq!(json["winner"], "lane_line");
     assert_eq!(json["classes"][1]["terms"][0]["pass"], true);

@@ -33,11 +33,7 @@ class crosswalk_line priority 5 {
 fn classify_order_units_and_priority() {
     let r = RuleSet::compile_str("small.rules", SMALL).unwrap();
     let names: Vec<&str> = r.classes().iter().map(|c| c.name.as_str()).collect();
-    assert_eq!(
-        names,
-        ["crosswalk_line", "lane_line", "stop_line"],
-        "priority 5 is tried first"
-    );
+    assert_eq!(names, ["crosswalk_line", "lane_line", "stop_line"], "priority 5 is tried first");
     assert_eq!(r.classes()[1].rule_id, "T/lane_line");
     assert_eq!(r.classes()[1].layer, "lanes");
     assert_eq!(r.classes()[2].layer, "stop_lines");
@@ -46,41 +42,19 @@ fn classify_order_units_and_priority() {
     assert_eq!(r.classes()[d.class].name, "lane_line");
     assert!(d.confidence > 0.5 && d.confidence < 1.0, "{}", d.confidence);
     // 0.265 m is inside 0.27 with the 2 cm tolerance; 0.28 is outside
-    assert!(
-        r.classify(&fv(&[(idx::WIDTH, 0.265), (idx::LENGTH, 4.0)]))
-            .is_some()
-    );
-    assert!(
-        r.classify(&fv(&[(idx::WIDTH, 0.28), (idx::LENGTH, 4.0)]))
-            .is_none()
-    );
-    let stop = fv(&[
-        (idx::ACROSS, 3.5),
-        (idx::ALONG, 0.35),
-        (idx::ANGLE_TO_TRACK, 85.0),
-    ]);
-    assert_eq!(
-        r.classes()[r.classify(&stop).unwrap().class].name,
-        "stop_line"
-    );
+    assert!(r.classify(&fv(&[(idx::WIDTH, 0.265), (idx::LENGTH, 4.0)])).is_some());
+    assert!(r.classify(&fv(&[(idx::WIDTH, 0.28), (idx::LENGTH, 4.0)])).is_none());
+    let stop = fv(&[(idx::ACROSS, 3.5), (idx::ALONG, 0.35), (idx::ANGLE_TO_TRACK, 85.0)]);
+    assert_eq!(r.classes()[r.classify(&stop).unwrap().class].name, "stop_line");
 }
 
 #[test]
 fn nan_never_matches_and_confidence_grows_with_margin() {
     let r = RuleSet::compile_str("small.rules", SMALL).unwrap();
     assert!(r.classify(&FeatureVector::default()).is_none());
-    assert!(
-        r.classify(&fv(&[(idx::WIDTH, 0.15)])).is_none(),
-        "length unknown → ratio NaN → no match"
-    );
-    let edge = r
-        .classify(&fv(&[(idx::WIDTH, 0.09), (idx::LENGTH, 40.0)]))
-        .unwrap()
-        .confidence;
-    let centre = r
-        .classify(&fv(&[(idx::WIDTH, 0.175), (idx::LENGTH, 40.0)]))
-        .unwrap()
-        .confidence;
+    assert!(r.classify(&fv(&[(idx::WIDTH, 0.15)])).is_none(), "length unknown → ratio NaN → no match");
+    let edge = r.classify(&fv(&[(idx::WIDTH, 0.09), (idx::LENGTH, 40.0)])).unwrap().confidence;
+    let centre = r.classify(&fv(&[(idx::WIDTH, 0.175), (idx::LENGTH, 40.0)])).unwrap().confidence;
     assert!(centre > edge, "{centre} vs {edge}");
     assert!(centre > 0.9);
 }
@@ -92,10 +66,7 @@ fn derive_uses_chain_features() {
     let dashed = fv(&[(idx::GAP_MEAN, 6.0)]);
     assert_eq!(
         r.derive(lane, &dashed),
-        vec![
-            ("kind".to_string(), "line".to_string()),
-            ("style".to_string(), "dashed".to_string())
-        ]
+        vec![("kind".to_string(), "line".to_string()), ("style".to_string(), "dashed".to_string())]
     );
     assert_eq!(r.derive(lane, &FeatureVector::default())[1].1, "solid");
 }
@@ -105,12 +76,7 @@ fn source_hash_changes_with_source() {
     let a = RuleSet::compile_str("small.rules", SMALL).unwrap();
     let b = RuleSet::compile_str("small.rules", &SMALL.replace("2 cm", "3 cm")).unwrap();
     assert_ne!(a.source_hash(), b.source_hash());
-    assert_eq!(
-        a.source_hash(),
-        RuleSet::compile_str("small.rules", SMALL)
-            .unwrap()
-            .source_hash()
-    );
+    assert_eq!(a.source_hash(), RuleSet::compile_str("small.rules", SMALL).unwrap().source_hash());
 }
 
 #[test]
@@ -118,38 +84,10 @@ fn or_not_and_arithmetic() {
     let src = r#"standard "T"
 class arrow { when (fill_ratio < 0.6 or not (aspect > 3)) and area - 1 m² > 0 m² }"#;
     let r = RuleSet::compile_str("x.rules", src).unwrap();
-    assert!(
-        r.classify(&fv(&[
-            (idx::FILL, 0.4),
-            (idx::ASPECT, 5.0),
-            (idx::AREA, 2.0)
-        ]))
-        .is_some()
-    );
-    assert!(
-        r.classify(&fv(&[
-            (idx::FILL, 0.9),
-            (idx::ASPECT, 2.0),
-            (idx::AREA, 2.0)
-        ]))
-        .is_some()
-    );
-    assert!(
-        r.classify(&fv(&[
-            (idx::FILL, 0.9),
-            (idx::ASPECT, 5.0),
-            (idx::AREA, 2.0)
-        ]))
-        .is_none()
-    );
-    assert!(
-        r.classify(&fv(&[
-            (idx::FILL, 0.4),
-            (idx::ASPECT, 5.0),
-            (idx::AREA, 0.5)
-        ]))
-        .is_none()
-    );
+    assert!(r.classify(&fv(&[(idx::FILL, 0.4), (idx::ASPECT, 5.0), (idx::AREA, 2.0)])).is_some());
+    assert!(r.classify(&fv(&[(idx::FILL, 0.9), (idx::ASPECT, 2.0), (idx::AREA, 2.0)])).is_some());
+    assert!(r.classify(&fv(&[(idx::FILL, 0.9), (idx::ASPECT, 5.0), (idx::AREA, 2.0)])).is_none());
+    assert!(r.classify(&fv(&[(idx::FILL, 0.4), (idx::ASPECT, 5.0), (idx::AREA, 0.5)])).is_none());
 }
 
 #[test]
@@ -178,16 +116,9 @@ class text { when fill_ratio < 0.4 }
     assert_eq!(r.standard().id, "R");
     let f = fv(&[(idx::WIDTH, 0.40), (idx::ACROSS, 3.0)]);
     assert!(n.classify(&f).is_some());
-    assert!(
-        r.classify(&f).is_none(),
-        "regional constant applies to the national class"
-    );
+    assert!(r.classify(&f).is_none(), "regional constant applies to the national class");
     let names: Vec<&str> = r.classes().iter().map(|c| c.name.as_str()).collect();
-    assert_eq!(
-        names,
-        ["stop_line", "text"],
-        "override keeps the base order"
-    );
+    assert_eq!(names, ["stop_line", "text"], "override keeps the base order");
     assert!(r.classify(&fv(&[(idx::FILL, 0.45)])).is_none());
     assert_eq!(r.classes()[0].rule_id, "R/stop_line");
 }
@@ -198,10 +129,7 @@ fn open_and_closed_bounds_are_exact() {
 class lane_line { when width > 0.10 m and width < 0.30 m }
 class crosswalk_line { when width >= 0.30 m and width <= 0.60 m and width != 0.45 m }"#;
     let r = RuleSet::compile_str("x.rules", src).unwrap();
-    let at = |w: f64| {
-        r.classify(&fv(&[(idx::WIDTH, w)]))
-            .map(|d| r.classes()[d.class].name.clone())
-    };
+    let at = |w: f64| r.classify(&fv(&[(idx::WIDTH, w)])).map(|d| r.classes()[d.class].name.clone());
     assert_eq!(at(0.10), None, "open lower bound");
     assert_eq!(
         at(0.30).as_deref(),

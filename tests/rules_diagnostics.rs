@@ -8,27 +8,15 @@ const HEAD: &str = "standard \"T\" version \"1\"\n";
 /// containing `msg`, and snapshots the rendered diagnostics.
 fn expect(name: &str, src: &str, code: &str, line: usize, col: usize, msg: &str) {
     let out = compile_str_diagnostics("test.rules", src);
-    assert!(
-        out.has_errors() && out.rules.is_none(),
-        "{name}: expected errors"
-    );
+    assert!(out.has_errors() && out.rules.is_none(), "{name}: expected errors");
     let d = out
         .diagnostics
         .iter()
         .find(|d| d.code == code)
         .unwrap_or_else(|| panic!("{name}: no `{code}` diagnostic in:\n{}", out.render()));
     assert_eq!(d.severity, Severity::Error);
-    assert_eq!(
-        out.sources.line_col(d.span.file, d.span.start),
-        (line, col),
-        "{name}:\n{}",
-        out.render()
-    );
-    assert!(
-        d.message.contains(msg),
-        "{name}: message `{}` lacks `{msg}`",
-        d.message
-    );
+    assert_eq!(out.sources.line_col(d.span.file, d.span.start), (line, col), "{name}:\n{}", out.render());
+    assert!(d.message.contains(msg), "{name}: message `{}` lacks `{msg}`", d.message);
     // the one-line summary of the Err names file:line:col
     let err = RuleSet::compile_str("test.rules", src).unwrap_err();
     assert!(err.to_string().starts_with("test.rules:"), "{err}");
@@ -41,9 +29,7 @@ fn expect(name: &str, src: &str, code: &str, line: usize, col: usize, msg: &str)
 fn missing_brace() {
     expect(
         "missing_brace",
-        &format!(
-            "{HEAD}class lane_line {{\n  when width < 0.3 m\nclass stop_line {{ when across > 2.5 m }}\n"
-        ),
+        &format!("{HEAD}class lane_line {{\n  when width < 0.3 m\nclass stop_line {{ when across > 2.5 m }}\n"),
         "syntax",
         4,
         1,
@@ -54,19 +40,9 @@ fn missing_brace() {
 #[test]
 fn unknown_feature_with_suggestion() {
     let src = format!("{HEAD}class lane_line {{ when widht < 0.3 m }}\n");
-    expect(
-        "unknown_feature",
-        &src,
-        "unknown-name",
-        2,
-        24,
-        "unknown feature or constant `widht`",
-    );
+    expect("unknown_feature", &src, "unknown-name", 2, 24, "unknown feature or constant `widht`");
     let out = compile_str_diagnostics("test.rules", &src);
-    assert_eq!(
-        out.diagnostics[0].hint.as_deref(),
-        Some("did you mean `width`?")
-    );
+    assert_eq!(out.diagnostics[0].hint.as_deref(), Some("did you mean `width`?"));
 }
 
 #[test]
@@ -109,9 +85,7 @@ fn inverted_range() {
 fn duplicate_class() {
     expect(
         "duplicate_class",
-        &format!(
-            "{HEAD}class text {{ when fill_ratio < 0.5 }}\nclass text {{ when fill_ratio < 0.4 }}\n"
-        ),
+        &format!("{HEAD}class text {{ when fill_ratio < 0.5 }}\nclass text {{ when fill_ratio < 0.4 }}\n"),
         "duplicate-class",
         3,
         7,
@@ -208,14 +182,7 @@ fn unknown_anchor_class() {
     let src = format!(
         "{HEAD}tier marking rank 1 confidence 0.8\nevidence stop_line tier marking\nnode stop_at_junction {{\n  anchor stop_lin\n  place -2 m\n}}\n"
     );
-    expect(
-        "unknown_anchor",
-        &src,
-        "unknown-anchor",
-        5,
-        10,
-        "unknown anchor class `stop_lin`",
-    );
+    expect("unknown_anchor", &src, "unknown-anchor", 5, 10, "unknown anchor class `stop_lin`");
 }
 
 #[test]
@@ -235,14 +202,7 @@ fn missing_place() {
     let src = format!(
         "{HEAD}tier marking rank 1 confidence 0.8\nevidence crosswalk tier marking\nnode yield_at_crosswalk {{ anchor crosswalk }}\n"
     );
-    expect(
-        "missing_place",
-        &src,
-        "missing-place",
-        4,
-        6,
-        "has no `place` offset",
-    );
+    expect("missing_place", &src, "missing-place", 4, 6, "has no `place` offset");
 }
 
 #[test]
@@ -250,14 +210,7 @@ fn unknown_node_in_group() {
     let src = format!(
         "{HEAD}tier marking rank 1 confidence 0.8\nevidence crosswalk tier marking\nnode yield_at_crosswalk {{ anchor crosswalk place -10.5 m }}\ngroup yield = yield_at_crosswlk\n"
     );
-    expect(
-        "unknown_node",
-        &src,
-        "unknown-node",
-        5,
-        15,
-        "unknown node `yield_at_crosswlk`",
-    );
+    expect("unknown_node", &src, "unknown-node", 5, 15, "unknown node `yield_at_crosswlk`");
 }
 
 #[test]
@@ -313,14 +266,7 @@ fn unreachable_derive() {
     let src = format!(
         "{HEAD}class lane_line {{\n  when width < 0.3 m\n  derive style = \"solid\" otherwise\n  derive style = \"dashed\" when gap_mean > 2 m\n}}\n"
     );
-    expect(
-        "unreachable_derive",
-        &src,
-        "unreachable-derive",
-        5,
-        3,
-        "can never apply",
-    );
+    expect("unreachable_derive", &src, "unreachable-derive", 5, 3, "can never apply");
 }
 
 #[test]
@@ -328,10 +274,7 @@ fn misspelled_keyword() {
     let src = format!("{HEAD}clas lane_line {{ when width < 0.3 m }}\n");
     expect("misspelled_keyword", &src, "syntax", 2, 1, "expected");
     let out = compile_str_diagnostics("test.rules", &src);
-    assert_eq!(
-        out.diagnostics[0].hint.as_deref(),
-        Some("did you mean the keyword `class`?")
-    );
+    assert_eq!(out.diagnostics[0].hint.as_deref(), Some("did you mean the keyword `class`?"));
 }
 
 #[test]
@@ -356,13 +299,7 @@ fn all_errors_of_a_file_at_once() {
     let codes: Vec<&str> = out.diagnostics.iter().map(|d| d.code).collect();
     assert_eq!(
         codes,
-        [
-            "unknown-name",
-            "unit-mismatch",
-            "syntax",
-            "inverted-range",
-            "duplicate-class"
-        ],
+        ["unknown-name", "unit-mismatch", "syntax", "inverted-range", "duplicate-class"],
         "{}",
         out.render()
     );
@@ -373,10 +310,7 @@ fn all_errors_of_a_file_at_once() {
 
 #[test]
 fn json_diagnostics() {
-    let out = compile_str_diagnostics(
-        "test.rules",
-        &format!("{HEAD}class lane_line {{ when widht < 0.3 m }}\n"),
-    );
+    let out = compile_str_diagnostics("test.rules", &format!("{HEAD}class lane_line {{ when widht < 0.3 m }}\n"));
     let v: serde_json::Value = serde_json::from_str(&out.render_json()).unwrap();
     assert_eq!(v[0]["code"], "unknown-name");
     assert_eq!(v[0]["file"], "test.rules");
@@ -388,14 +322,8 @@ fn json_diagnostics() {
 
 #[test]
 fn chain_feature_in_class_is_a_warning() {
-    let out = compile_str_diagnostics(
-        "test.rules",
-        &format!("{HEAD}class lane_line {{ when dash_mean > 3 m }}\n"),
-    );
+    let out = compile_str_diagnostics("test.rules", &format!("{HEAD}class lane_line {{ when dash_mean > 3 m }}\n"));
     assert!(!out.has_errors());
     assert_eq!(out.diagnostics[0].code, "chain-feature");
-    assert_eq!(
-        out.sources.line_col(0, out.diagnostics[0].span.start),
-        (2, 24)
-    );
+    assert_eq!(out.sources.line_col(0, out.diagnostics[0].span.start), (2, 24));
 }

@@ -94,10 +94,7 @@ fn mutate(rng: &mut Rng, src: &str) -> String {
             _ => {
                 if !bytes.is_empty() {
                     let i = at.min(bytes.len() - 1);
-                    bytes[i] = TOKENS[rng.below(TOKENS.len())]
-                        .chars()
-                        .next()
-                        .unwrap_or('x');
+                    bytes[i] = TOKENS[rng.below(TOKENS.len())].chars().next().unwrap_or('x');
                 }
             }
         }
@@ -111,10 +108,7 @@ fn random_vector(rng: &mut Rng) -> FeatureVector {
         f.values[i] = match rng.below(8) {
             0 => f64::NAN,
             1 => -1.0,
-            _ => {
-                d.min.max(0.0)
-                    + (rng.next() % 10_000) as f64 / 10_000.0 * (d.max.min(100.0) - d.min.max(0.0))
-            }
+            _ => d.min.max(0.0) + (rng.next() % 10_000) as f64 / 10_000.0 * (d.max.min(100.0) - d.min.max(0.0)),
         };
     }
     f
@@ -123,10 +117,8 @@ fn random_vector(rng: &mut Rng) -> FeatureVector {
 /// Mutates the shipped files for `budget` (env ROADCODE_FUZZ_SECS, default 5 s); returns the count.
 fn fuzz(budget: Duration) -> u64 {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("rules");
-    let seeds: Vec<String> = ["tw-motc.rules", "it-cds.rules"]
-        .iter()
-        .map(|f| std::fs::read_to_string(dir.join(f)).unwrap())
-        .collect();
+    let seeds: Vec<String> =
+        ["tw-motc.rules", "it-cds.rules"].iter().map(|f| std::fs::read_to_string(dir.join(f)).unwrap()).collect();
     let mut rng = Rng(0x9E37_79B9_7F4A_7C15);
     let start = Instant::now();
     let mut n = 0u64;
@@ -153,10 +145,7 @@ fn fuzz(budget: Duration) -> u64 {
 
 #[test]
 fn mutated_rule_files_never_panic() {
-    let secs: u64 = std::env::var("ROADCODE_FUZZ_SECS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(5);
+    let secs: u64 = std::env::var("ROADCODE_FUZZ_SECS").ok().and_then(|s| s.parse().ok()).unwrap_or(5);
     let n = fuzz(Duration::from_secs(secs));
     eprintln!("fuzz: {n} mutated rule files in {secs} s, no panic");
     assert!(n > 10, "the fuzz loop must actually run ({n})");
@@ -165,8 +154,7 @@ fn mutated_rule_files_never_panic() {
 #[test]
 #[ignore = "benchmark: run with --release -- --ignored --nocapture"]
 fn bench_cluster_evaluations_per_second() {
-    let r =
-        RuleSet::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("rules/tw-motc.rules")).unwrap();
+    let r = RuleSet::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("rules/tw-motc.rules")).unwrap();
     let mut rng = Rng(42);
     // a realistic mix: mostly lane-line-like bars, some symbols, some noise
     let vectors: Vec<FeatureVector> = (0..4096)
@@ -199,9 +187,5 @@ fn bench_cluster_evaluations_per_second() {
         "rules bench: {n} classify calls in {secs:.3} s = {:.1} M evaluations/s on one core (checksum {hits})",
         rate / 1e6
     );
-    assert!(
-        rate >= 10.0e6,
-        "{:.1} M/s is below the 10 M/s target",
-        rate / 1e6
-    );
+    assert!(rate >= 10.0e6, "{:.1} M/s is below the 10 M/s target", rate / 1e6);
 }

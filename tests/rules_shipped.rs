@@ -7,9 +7,7 @@ use roadcode::rules::{Evidence, RuleSet, Severity, check, explain, render_doc};
 use std::path::{Path, PathBuf};
 
 fn path(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("rules")
-        .join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("rules").join(name)
 }
 
 fn load(name: &str) -> RuleSet {
@@ -55,10 +53,7 @@ fn shipped_files_check_clean_and_every_warning_is_explained() {
         let report = check(&r);
         assert_eq!(report.errors(), 0, "{}", report.render());
         let text = std::fs::read_to_string(path(name)).unwrap();
-        let explained: Vec<&str> = text
-            .lines()
-            .filter(|l| l.trim_start().starts_with("# check:"))
-            .collect();
+        let explained: Vec<&str> = text.lines().filter(|l| l.trim_start().starts_with("# check:")).collect();
         for d in &report.diagnostics {
             assert_eq!(d.severity, Severity::Warning);
             // the warning names classes; one `# check:` comment must name the class it points at
@@ -77,30 +72,15 @@ fn tw_table1_lane_stop_guiding() {
     let r = load("tw-motc.rules");
     assert_eq!(r.standard().id, "TW-MOTC");
     // Art. 182 lane line 10 cm (measured 12 cm), 4 m dash
-    assert_eq!(
-        class_of(&r, &bar(4.0, 0.12, 2.0)).as_deref(),
-        Some("lane_line")
-    );
+    assert_eq!(class_of(&r, &bar(4.0, 0.12, 2.0)).as_deref(), Some("lane_line"));
     // Art. 183 edge line 15 cm
-    assert_eq!(
-        class_of(&r, &bar(30.0, 0.17, 1.0)).as_deref(),
-        Some("edge_line")
-    );
+    assert_eq!(class_of(&r, &bar(30.0, 0.17, 1.0)).as_deref(), Some("edge_line"));
     // Art. 170 stop line 35 cm across a 3.5 m lane, perpendicular
-    assert_eq!(
-        class_of(&r, &bar(3.5, 0.35, 88.0)).as_deref(),
-        Some("stop_line")
-    );
+    assert_eq!(class_of(&r, &bar(3.5, 0.35, 88.0)).as_deref(), Some("stop_line"));
     // ... and on a skewed junction at 65°
-    assert_eq!(
-        class_of(&r, &bar(3.5, 0.35, 65.0)).as_deref(),
-        Some("stop_line")
-    );
+    assert_eq!(class_of(&r, &bar(3.5, 0.35, 65.0)).as_deref(), Some("stop_line"));
     // Art. 189-1 merge dash 1 m x 0.30 m: Table 1 guiding line (L/W 3.3)
-    assert_eq!(
-        class_of(&r, &bar(1.0, 0.30, 0.0)).as_deref(),
-        Some("guiding_line")
-    );
+    assert_eq!(class_of(&r, &bar(1.0, 0.30, 0.0)).as_deref(), Some("guiding_line"));
     // Art. 165 double line merged into one cluster: 30 cm, two stripes
     let mut double = bar(12.0, 0.30, 0.0);
     double.values[idx::STRIPES] = 2.0;
@@ -110,10 +90,7 @@ fn tw_table1_lane_stop_guiding() {
     // the stable rule id the pipeline publishes
     let i = r.class_index("edge_line").unwrap();
     assert_eq!(r.classes()[i].rule_id, "TW-MOTC/edge_line");
-    assert_eq!(
-        r.classes()[i].output,
-        roadcode::model::MarkingClass::LaneLine
-    );
+    assert_eq!(r.classes()[i].output, roadcode::model::MarkingClass::LaneLine);
 }
 
 #[test]
@@ -124,20 +101,12 @@ fn tw_crosswalk_follows_the_regulation_not_table1() {
         let f = bar(len, 0.40, 3.0);
         let aspect = len / 0.40;
         assert!((5.0..=20.0).contains(&aspect));
-        assert_eq!(
-            class_of(&r, &f).as_deref(),
-            Some("crosswalk_line"),
-            "{len} m bar (L/W {aspect})"
-        );
+        assert_eq!(class_of(&r, &f).as_deref(), Some("crosswalk_line"), "{len} m bar (L/W {aspect})");
     }
     // and explain shows the aspect term passing with the regulation's bound
     let e = explain(&r, &bar(8.0, 0.40, 3.0));
     assert_eq!(e.winner.as_deref(), Some("crosswalk_line"));
-    let cw = e
-        .classes
-        .iter()
-        .find(|c| c.class == "crosswalk_line")
-        .unwrap();
+    let cw = e.classes.iter().find(|c| c.class == "crosswalk_line").unwrap();
     let aspect = cw.terms.iter().find(|t| t.quantity == "aspect").unwrap();
     assert!(aspect.pass && (aspect.value.unwrap() - 20.0).abs() < 1e-9);
 }
@@ -151,24 +120,15 @@ fn tw_derive_style_and_colour() {
     f.values[idx::PAINTED_FRACTION] = 0.4; // Art. 182 4 m / 6 m
     f.values[idx::CONTRAST] = 4.0;
     let attrs = r.derive(lane, &f);
-    assert!(
-        attrs.contains(&("style".into(), "dashed".into())),
-        "{attrs:?}"
-    );
+    assert!(attrs.contains(&("style".into(), "dashed".into())), "{attrs:?}");
     assert!(attrs.contains(&("color".into(), "white".into())));
     f.values[idx::PAINTED_FRACTION] = 0.98;
     f.values[idx::CONTRAST] = 1.5;
     let attrs = r.derive(lane, &f);
-    assert!(
-        attrs.contains(&("style".into(), "solid".into())),
-        "{attrs:?}"
-    );
+    assert!(attrs.contains(&("style".into(), "solid".into())), "{attrs:?}");
     assert!(attrs.contains(&("color".into(), "yellow".into())));
     f.values[idx::PARALLEL_GAP] = 0.10; // Art. 165 double
-    assert!(
-        r.derive(lane, &f)
-            .contains(&("style".into(), "double".into()))
-    );
+    assert!(r.derive(lane, &f).contains(&("style".into(), "double".into())));
     // unknown contrast: colour is left out, not guessed
     f.values[idx::CONTRAST] = f64::NAN;
     assert!(!r.derive(lane, &f).iter().any(|(k, _)| k == "color"));
@@ -178,26 +138,14 @@ fn tw_derive_style_and_colour() {
 fn it_markings() {
     let r = load("it-cds.rules");
     // Art. 144: stop line >= 50 cm across the lane
-    assert_eq!(
-        class_of(&r, &bar(3.5, 0.52, 89.0)).as_deref(),
-        Some("stop_line")
-    );
+    assert_eq!(class_of(&r, &bar(3.5, 0.52, 89.0)).as_deref(), Some("stop_line"));
     // a 35 cm bar across the lane is too narrow for an Italian stop line
     assert_eq!(class_of(&r, &bar(3.5, 0.35, 89.0)), None);
     // Art. 145: crosswalk stripe 50 cm x 4 m along the track
-    assert_eq!(
-        class_of(&r, &bar(4.0, 0.50, 2.0)).as_deref(),
-        Some("crosswalk_line")
-    );
+    assert_eq!(class_of(&r, &bar(4.0, 0.50, 2.0)).as_deref(), Some("crosswalk_line"));
     // Art. 138: 15 cm lane line; Art. 141: 25 cm edge line
-    assert_eq!(
-        class_of(&r, &bar(4.5, 0.17, 1.0)).as_deref(),
-        Some("lane_line")
-    );
-    assert_eq!(
-        class_of(&r, &bar(40.0, 0.26, 1.0)).as_deref(),
-        Some("edge_line")
-    );
+    assert_eq!(class_of(&r, &bar(4.5, 0.17, 1.0)).as_deref(), Some("lane_line"));
+    assert_eq!(class_of(&r, &bar(40.0, 0.26, 1.0)).as_deref(), Some("edge_line"));
     // Art. 144 c.4 give-way triangle 50 cm base, 65 cm high: half-filled box
     let mut tooth = bar(0.65, 0.50, 90.0);
     tooth.values[idx::FILL] = 0.5;
@@ -219,10 +167,7 @@ fn annotate_stop_line_with_stop_sign() {
     let n = &a.nodes[0];
     assert_eq!(n.node_type, "stop_at_junction");
     assert_eq!(n.group.as_deref(), Some("stop"));
-    assert!(
-        (n.s - 98.0).abs() < 1e-9,
-        "stop line at 100 m, placed -2.0 m"
-    );
+    assert!((n.s - 98.0).abs() < 1e-9, "stop line at 100 m, placed -2.0 m");
     assert_eq!(n.anchor, 1);
     assert_eq!(n.evidence, vec![1, 0, 2]);
     assert!(n.confidence > 0.8 && n.confidence < 1.0);
@@ -231,19 +176,13 @@ fn annotate_stop_line_with_stop_sign() {
 
 #[test]
 fn annotate_stop_line_with_traffic_light_ahead() {
-    let a = it_nodes(&[
-        Evidence::new("stop_line", 100.0),
-        Evidence::new("traffic_light", 112.0),
-    ]);
+    let a = it_nodes(&[Evidence::new("stop_line", 100.0), Evidence::new("traffic_light", 112.0)]);
     assert_eq!(a.nodes.len(), 1);
     assert_eq!(a.nodes[0].node_type, "stop_at_traffic_light");
     assert!((a.nodes[0].s - 94.0).abs() < 1e-9);
     assert_eq!(a.nodes[0].evidence, vec![0, 1]);
     // the light far away (200 m on) does not refine this stop line
-    let a = it_nodes(&[
-        Evidence::new("stop_line", 100.0),
-        Evidence::new("traffic_light", 300.0),
-    ]);
+    let a = it_nodes(&[Evidence::new("stop_line", 100.0), Evidence::new("traffic_light", 300.0)]);
     assert_eq!(a.nodes[0].node_type, "stop_at_junction");
     assert_eq!(a.unused, vec![1]);
 }
@@ -254,10 +193,7 @@ fn annotate_crosswalk_alone() {
     assert_eq!(a.nodes.len(), 1);
     assert_eq!(a.nodes[0].node_type, "yield_at_crosswalk");
     assert!((a.nodes[0].s - 39.5).abs() < 1e-9);
-    assert!(
-        (a.nodes[0].confidence - 0.8).abs() < 1e-9,
-        "marking tier, no support"
-    );
+    assert!((a.nodes[0].confidence - 0.8).abs() < 1e-9, "marking tier, no support");
     assert_eq!(a.nodes[0].group, None);
 }
 
@@ -274,25 +210,15 @@ fn annotate_give_way_line_at_roundabout() {
     assert!((a.nodes[0].s - 196.5).abs() < 1e-9);
     assert_eq!(a.nodes[0].evidence, vec![0, 1, 2]);
     // without the roundabout sign it is a plain junction
-    let a = it_nodes(&[
-        Evidence::new("give_way_line", 200.0),
-        Evidence::new("give_way_sign", 198.5),
-    ]);
+    let a = it_nodes(&[Evidence::new("give_way_line", 200.0), Evidence::new("give_way_sign", 198.5)]);
     assert_eq!(a.nodes[0].node_type, "yield_at_junction");
 }
 
 #[test]
 fn annotate_advance_stop_sign_150m() {
     // "STOP 150 m" (Art. 108, panel II.1) at 0 m, the real STOP sign at 151 m, no marking
-    let a = it_nodes(&[
-        Evidence::new("stop_sign", 0.0).with_panel(150.0),
-        Evidence::new("stop_sign", 151.0),
-    ]);
-    assert_eq!(
-        a.nodes.len(),
-        1,
-        "the advance sign must not make a node of its own: {a:?}"
-    );
+    let a = it_nodes(&[Evidence::new("stop_sign", 0.0).with_panel(150.0), Evidence::new("stop_sign", 151.0)]);
+    assert_eq!(a.nodes.len(), 1, "the advance sign must not make a node of its own: {a:?}");
     let n = &a.nodes[0];
     assert_eq!(n.node_type, "stop_at_junction");
     assert_eq!(n.anchor, 1);
@@ -331,13 +257,7 @@ fn doc_lists_classes_thresholds_and_sources() {
     assert!(d.starts_with("# TW-MOTC"));
     assert!(d.contains("### `crosswalk_line`"));
     assert!(d.contains("Art. 185"));
-    assert!(
-        d.contains("`width` 0.25 m … 0.45 m"),
-        "stop line width with tolerance:\n{d}"
-    );
+    assert!(d.contains("`width` 0.25 m … 0.45 m"), "stop line width with tolerance:\n{d}");
     let it = render_doc(&load("it-cds.rules"));
-    assert!(
-        it.contains("| `stop_at_traffic_light` | stop_line | -6 m | -7 .. 5 m | stop |"),
-        "{it}"
-    );
+    assert!(it.contains("| `stop_at_traffic_light` | stop_line | -6 m | -7 .. 5 m | stop |"), "{it}");
 }

@@ -5,10 +5,7 @@ use roadcode::scene::{self, Scene, SceneOptions, TruthFeature};
 use std::collections::BTreeMap;
 
 fn opts(density: f64) -> SceneOptions {
-    SceneOptions {
-        density_scale: density,
-        length_m: None,
-    }
+    SceneOptions { density_scale: density, length_m: None }
 }
 
 fn class_counts(truth: &[TruthFeature]) -> BTreeMap<&'static str, usize> {
@@ -20,9 +17,7 @@ fn class_counts(truth: &[TruthFeature]) -> BTreeMap<&'static str, usize> {
 }
 
 fn polyline_length(p: &[[f64; 3]]) -> f64 {
-    p.windows(2)
-        .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
-        .sum()
+    p.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum()
 }
 
 fn dist2(a: [f64; 3], b: [f64; 3]) -> f64 {
@@ -32,19 +27,13 @@ fn dist2(a: [f64; 3], b: [f64; 3]) -> f64 {
 #[test]
 fn same_seed_same_scene_other_seed_other_scene_any_thread_count() {
     let a = scene::build("junction", 5, &opts(0.1)).unwrap();
-    let single = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap();
+    let single = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let b = single.install(|| scene::build("junction", 5, &opts(0.1)).unwrap());
     assert_eq!(a.cloud.xyz, b.cloud.xyz);
     assert_eq!(a.cloud.intensity, b.cloud.intensity);
     assert_eq!(a.cloud.gps_time, b.cloud.gps_time);
     assert_eq!(a.truth_classes, b.truth_classes);
-    assert_eq!(
-        scene::truth_geojson(&a.truth),
-        scene::truth_geojson(&b.truth)
-    );
+    assert_eq!(scene::truth_geojson(&a.truth), scene::truth_geojson(&b.truth));
     let c = scene::build("junction", 6, &opts(0.1)).unwrap();
     assert_ne!(a.cloud.xyz, c.cloud.xyz);
     assert_ne!(a.trajectory.to_csv(), c.trajectory.to_csv());
@@ -56,16 +45,8 @@ fn generate_writes_four_byte_stable_files_that_read_back() {
     let (d1, d2) = (dir.path().join("a"), dir.path().join("b"));
     let s1 = scene::generate("curve", 9, &opts(0.1), &d1).unwrap();
     let s2 = scene::generate("curve", 9, &opts(0.1), &d2).unwrap();
-    for name in [
-        "cloud.laz",
-        "trajectory.csv",
-        "truth.geojson",
-        "truth_classes.bin",
-    ] {
-        let (a, b) = (
-            std::fs::read(d1.join(name)).unwrap(),
-            std::fs::read(d2.join(name)).unwrap(),
-        );
+    for name in ["cloud.laz", "trajectory.csv", "truth.geojson", "truth_classes.bin"] {
+        let (a, b) = (std::fs::read(d1.join(name)).unwrap(), std::fs::read(d2.join(name)).unwrap());
         assert!(!a.is_empty(), "{name} is empty");
         assert!(a == b, "{name} differs between two runs with the same seed");
     }
@@ -73,22 +54,13 @@ fn generate_writes_four_byte_stable_files_that_read_back() {
     let cloud = roadcode::io::las::read(&d1.join("cloud.laz")).unwrap();
     assert_eq!(cloud.len(), s1.points);
     assert_eq!(cloud.crs.as_ref().and_then(|c| c.epsg), Some(3826));
-    assert!(
-        cloud.classification.iter().all(|&c| c == 0),
-        "the cloud must not carry truth classes"
-    );
+    assert!(cloud.classification.iter().all(|&c| c == 0), "the cloud must not carry truth classes");
     assert!(cloud.has_time());
     let info = roadcode::io::las::info(&d1.join("cloud.laz")).unwrap();
-    assert_eq!(
-        (info.version.as_str(), info.point_format, info.compressed),
-        ("1.4", 6, true)
-    );
+    assert_eq!((info.version.as_str(), info.point_format, info.compressed), ("1.4", 6, true));
     // TWD97 / TM2 coordinates of Taiwan, ~20–60 m above sea level.
     assert!(
-        info.min[0] > 250_000.0
-            && info.max[0] < 350_000.0
-            && info.min[1] > 2_700_000.0
-            && info.max[1] < 2_800_000.0,
+        info.min[0] > 250_000.0 && info.max[0] < 350_000.0 && info.min[1] > 2_700_000.0 && info.max[1] < 2_800_000.0,
         "{info:?}"
     );
     let classes = std::fs::read(d1.join("truth_classes.bin")).unwrap();
@@ -97,18 +69,9 @@ fn generate_writes_four_byte_stable_files_that_read_back() {
     let traj = Trajectory::load_csv(&d1.join("trajectory.csv")).unwrap();
     let text = std::fs::read_to_string(d1.join("trajectory.csv")).unwrap();
     assert!(text.starts_with("time,x,y,z,roll,pitch,heading\n"));
-    let dt = (traj.samples.last().unwrap().time - traj.samples[0].time)
-        / (traj.samples.len() - 1) as f64;
-    assert!(
-        (1.0 / 20.0 - 1e-9..=1.0 / 10.0).contains(&dt),
-        "trajectory rate {} Hz",
-        1.0 / dt
-    );
-    assert!(
-        (s1.length_m - traj.length()).abs() < 0.05 && s1.length_m > 300.0,
-        "{}",
-        s1.length_m
-    );
+    let dt = (traj.samples.last().unwrap().time - traj.samples[0].time) / (traj.samples.len() - 1) as f64;
+    assert!((1.0 / 20.0 - 1e-9..=1.0 / 10.0).contains(&dt), "trajectory rate {} Hz", 1.0 / dt);
+    assert!((s1.length_m - traj.length()).abs() < 0.05 && s1.length_m > 300.0, "{}", s1.length_m);
     // Point times lie within the trajectory.
     let (t0, t1) = (traj.samples[0].time, traj.samples.last().unwrap().time);
     assert!(cloud.gps_time.iter().all(|t| *t >= t0 && *t <= t1));
@@ -116,10 +79,7 @@ fn generate_writes_four_byte_stable_files_that_read_back() {
     let gj: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(d1.join("truth.geojson")).unwrap()).unwrap();
     assert_eq!(gj["type"], "FeatureCollection");
-    assert_eq!(
-        gj["crs"]["properties"]["name"],
-        "urn:ogc:def:crs:EPSG::3826"
-    );
+    assert_eq!(gj["crs"]["properties"]["name"], "urn:ogc:def:crs:EPSG::3826");
     let feats = gj["features"].as_array().unwrap();
     assert_eq!(feats.len(), s1.truth_features);
     for f in feats {
@@ -150,16 +110,7 @@ fn unknown_preset_and_bad_options_are_errors() {
     assert!(scene::presets().len() >= 3);
     let e = scene::build("curve", 1, &opts(0.0)).err().unwrap();
     assert!(e.to_string().contains("density_scale"), "{e}");
-    let e = scene::build(
-        "highway",
-        1,
-        &SceneOptions {
-            density_scale: 1.0,
-            length_m: Some(f64::NAN),
-        },
-    )
-    .err()
-    .unwrap();
+    let e = scene::build("highway", 1, &SceneOptions { density_scale: 1.0, length_m: Some(f64::NAN) }).err().unwrap();
     assert!(e.to_string().contains("length_m"), "{e}");
 }
 
@@ -180,21 +131,14 @@ fn truth_follows_the_motc_dimensions() {
         let s = scene::build(preset, 2, &opts(0.05)).unwrap();
         let counts = class_counts(&s.truth);
         for class in ["lane_line", "stop_line", "crosswalk_line", "arrow", "text"] {
-            assert!(
-                counts.get(class).copied().unwrap_or(0) > 0,
-                "{preset}: no {class}: {counts:?}"
-            );
+            assert!(counts.get(class).copied().unwrap_or(0) > 0, "{preset}: no {class}: {counts:?}");
         }
         // Dashes 4 m long, 6 m apart (Art. 181/182).
         let dashed = lane_lines(&s.truth, "dashed");
         assert!(dashed.len() > 10);
         let mut gaps = 0;
         for (line, _) in &dashed {
-            assert!(
-                (polyline_length(line) - 4.0).abs() < 0.02,
-                "{preset}: dash {}",
-                polyline_length(line)
-            );
+            assert!((polyline_length(line) - 4.0).abs() < 0.02, "{preset}: dash {}", polyline_length(line));
         }
         for w in dashed.windows(2) {
             let gap = dist2(*w[0].0.last().unwrap(), w[1].0[0]);
@@ -203,23 +147,13 @@ fn truth_follows_the_motc_dimensions() {
                 gaps += 1;
             }
         }
-        assert!(
-            gaps > dashed.len() / 2,
-            "{preset}: only {gaps} regular gaps"
-        );
+        assert!(gaps > dashed.len() / 2, "{preset}: only {gaps} regular gaps");
         // Solid lines: vertices ≤ 2 m apart; double lines come in pairs 20 cm apart (Art. 165).
-        for (line, _) in lane_lines(&s.truth, "solid")
-            .iter()
-            .chain(&lane_lines(&s.truth, "double"))
-        {
+        for (line, _) in lane_lines(&s.truth, "solid").iter().chain(&lane_lines(&s.truth, "double")) {
             assert!(line.windows(2).all(|w| dist2(w[0], w[1]) <= 2.0 + 1e-9));
         }
         let doubles = lane_lines(&s.truth, "double");
-        assert!(
-            !doubles.is_empty() && doubles.len() % 2 == 0,
-            "{preset}: {} double lines",
-            doubles.len()
-        );
+        assert!(!doubles.is_empty() && doubles.len() % 2 == 0, "{preset}: {} double lines", doubles.len());
         for pair in doubles.chunks(2) {
             let (a, b) = (&pair[0].0, &pair[1].0);
             assert!((dist2(a[0], b[0]) - 0.2).abs() < 0.01 && pair[0].1 == "yellow");
@@ -232,20 +166,14 @@ fn truth_follows_the_motc_dimensions() {
                     let ring = f.geometry.points();
                     let (e1, e2) = (dist2(ring[0], ring[1]), dist2(ring[1], ring[2]));
                     let (short, long) = (e1.min(e2), e1.max(e2));
-                    assert!(
-                        (short - 0.4).abs() < 1e-3 && (2.0..=8.0).contains(&long),
-                        "{short} × {long}"
-                    );
+                    assert!((short - 0.4).abs() < 1e-3 && (2.0..=8.0).contains(&long), "{short} × {long}");
                 }
                 _ => {}
             }
         }
         // Coordinates are absolute TWD97 with a plausible elevation.
         let p = s.truth[0].geometry.points()[0];
-        assert!(
-            p[0] > 250_000.0 && p[1] > 2_700_000.0 && p[2] > 5.0 && p[2] < 100.0,
-            "{p:?}"
-        );
+        assert!(p[0] > 250_000.0 && p[1] > 2_700_000.0 && p[2] > 5.0 && p[2] < 100.0, "{p:?}");
     }
 }
 
@@ -254,43 +182,17 @@ fn highway_has_guiding_lines_at_the_ramp_and_honours_length() {
     let s = scene::build("highway", 4, &opts(0.05)).unwrap();
     let counts = class_counts(&s.truth);
     for class in ["lane_line", "guiding_line", "arrow", "text"] {
-        assert!(
-            counts.get(class).copied().unwrap_or(0) > 0,
-            "highway: no {class}: {counts:?}"
-        );
+        assert!(counts.get(class).copied().unwrap_or(0) > 0, "highway: no {class}: {counts:?}");
     }
-    for f in s
-        .truth
-        .iter()
-        .filter(|f| f.class == MarkingClass::GuidingLine)
-    {
+    for f in s.truth.iter().filter(|f| f.class == MarkingClass::GuidingLine) {
         // Art. 189-1: 30 cm wide, 1 m dashes.
         let ring = f.geometry.points();
         let (e1, e2) = (dist2(ring[0], ring[1]), dist2(ring[1], ring[2]));
-        assert!(
-            (e1.min(e2) - 0.3).abs() < 1e-3 && (e1.max(e2) - 1.0).abs() < 0.01,
-            "{e1} {e2}"
-        );
+        assert!((e1.min(e2) - 0.3).abs() < 1e-3 && (e1.max(e2) - 1.0).abs() < 0.01, "{e1} {e2}");
     }
-    assert!(
-        (s.trajectory.length() - 1020.0).abs() < 5.0,
-        "{}",
-        s.trajectory.length()
-    );
-    let short = scene::build(
-        "highway",
-        4,
-        &SceneOptions {
-            density_scale: 0.05,
-            length_m: Some(400.0),
-        },
-    )
-    .unwrap();
-    assert!(
-        (short.trajectory.length() - 420.0).abs() < 5.0,
-        "{}",
-        short.trajectory.length()
-    );
+    assert!((s.trajectory.length() - 1020.0).abs() < 5.0, "{}", s.trajectory.length());
+    let short = scene::build("highway", 4, &SceneOptions { density_scale: 0.05, length_m: Some(400.0) }).unwrap();
+    assert!((short.trajectory.length() - 420.0).abs() < 5.0, "{}", short.trajectory.length());
     assert!(short.cloud.len() < s.cloud.len() / 2);
 }
 
@@ -310,8 +212,7 @@ fn offsets(s: &Scene) -> Vec<(f64, f64)> {
 fn classes_are_plausible_and_density_and_intensity_follow_range() {
     let s = scene::build("curve", 3, &opts(0.3)).unwrap();
     let n = s.truth_classes.len() as f64;
-    let share =
-        |f: &dyn Fn(u8) -> bool| s.truth_classes.iter().filter(|c| f(**c)).count() as f64 / n;
+    let share = |f: &dyn Fn(u8) -> bool| s.truth_classes.iter().filter(|c| f(**c)).count() as f64 / n;
     let ground = share(&|c| c == 2);
     let paint = share(&|c| c >= 64);
     let object = share(&|c| c == 1);
@@ -320,11 +221,7 @@ fn classes_are_plausible_and_density_and_intensity_follow_range() {
     assert!((0.01..0.15).contains(&paint), "paint {paint}");
     assert!((0.05..0.6).contains(&object), "objects {object}");
     assert!((0.0001..0.002).contains(&stray), "stray {stray}");
-    assert!(
-        s.truth_classes
-            .iter()
-            .all(|c| matches!(c, 1 | 2 | 7 | 64..=69))
-    );
+    assert!(s.truth_classes.iter().all(|c| matches!(c, 1 | 2 | 7 | 64..=69)));
 
     // Ground density (points per m²) on the road falls with lateral range.
     let off = offsets(&s);
@@ -336,17 +233,12 @@ fn classes_are_plausible_and_density_and_intensity_follow_range() {
             let k = off
                 .iter()
                 .zip(&s.truth_classes)
-                .filter(|((st, o), c)| {
-                    **c == 2 && *st > s0 && *st < s1 && o.abs() >= a && o.abs() < b
-                })
+                .filter(|((st, o), c)| **c == 2 && *st > s0 && *st < s1 && o.abs() >= a && o.abs() < b)
                 .count();
             k as f64 / ((s1 - s0) * 2.0 * (b - a))
         })
         .collect();
-    assert!(
-        density[0] > density[1] && density[1] > density[2],
-        "density by range {density:?}"
-    );
+    assert!(density[0] > density[1] && density[1] > density[2], "density by range {density:?}");
     assert!(density[0] > 1.5 * density[2], "{density:?}");
 
     // Paint is brighter than asphalt at the same range.
@@ -374,9 +266,7 @@ fn coverage(s: &Scene) -> Vec<usize> {
     for (i, c) in s.truth_classes.iter().enumerate() {
         if *c >= 64 {
             let p = s.cloud.world(i);
-            grid.entry(((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64))
-                .or_default()
-                .push(p);
+            grid.entry(((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64)).or_default().push(p);
         }
     }
     s.truth
@@ -395,9 +285,9 @@ fn coverage(s: &Scene) -> Vec<usize> {
                 for gy in (lo[1] / cell).floor() as i64..=(hi[1] / cell).floor() as i64 {
                     for p in grid.get(&(gx, gy)).into_iter().flatten() {
                         let inside = match &f.geometry {
-                            Geometry::LineString(l) => l
-                                .windows(2)
-                                .any(|w| seg_dist(*p, w[0], w[1]) <= 0.5 * f.width + 0.05),
+                            Geometry::LineString(l) => {
+                                l.windows(2).any(|w| seg_dist(*p, w[0], w[1]) <= 0.5 * f.width + 0.05)
+                            }
                             Geometry::Polygon(r) => in_ring(*p, r),
                         };
                         n += inside as usize;
@@ -411,8 +301,7 @@ fn coverage(s: &Scene) -> Vec<usize> {
 
 fn seg_dist(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
     let d = [b[0] - a[0], b[1] - a[1]];
-    let t = (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / (d[0] * d[0] + d[1] * d[1]))
-        .clamp(0.0, 1.0);
+    let t = (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / (d[0] * d[0] + d[1] * d[1])).clamp(0.0, 1.0);
     (p[0] - a[0] - t * d[0]).hypot(p[1] - a[1] - t * d[1])
 }
 
@@ -420,9 +309,7 @@ fn in_ring(p: [f64; 3], r: &[[f64; 3]]) -> bool {
     let mut inside = false;
     for w in r.windows(2) {
         let (a, b) = (w[0], w[1]);
-        if (a[1] > p[1]) != (b[1] > p[1])
-            && p[0] < (b[0] - a[0]) * (p[1] - a[1]) / (b[1] - a[1]) + a[0]
-        {
+        if (a[1] > p[1]) != (b[1] > p[1]) && p[0] < (b[0] - a[0]) * (p[1] - a[1]) / (b[1] - a[1]) + a[0] {
             inside = !inside;
         }
     }
@@ -435,13 +322,8 @@ fn markings_are_scanned_and_marking_points_lie_on_truth() {
         let s = scene::build(preset, 8, &opts(0.5)).unwrap();
         let cov = coverage(&s);
         let seen = cov.iter().filter(|n| **n > 0).count();
-        let missing: Vec<&str> = s
-            .truth
-            .iter()
-            .zip(&cov)
-            .filter(|(_, n)| **n == 0)
-            .map(|(f, _)| f.id.as_str())
-            .collect();
+        let missing: Vec<&str> =
+            s.truth.iter().zip(&cov).filter(|(_, n)| **n == 0).map(|(f, _)| f.id.as_str()).collect();
         assert!(
             seen as f64 >= 0.95 * s.truth.len() as f64,
             "{preset}: {} of {} markings unscanned: {missing:?}",

@@ -615,12 +615,15 @@ fn point_stages(
     let t = Instant::now();
     let c = profile.stage("cluster");
     let pts: Vec<[f32; 3]> = marking.iter().map(|i| work.xyz[*i as usize]).collect();
-    let (labels, clusters) = crate::steps::cluster::euclidean(
+    let (labels, clusters, _along) = crate::steps::cluster::track_clusters(
         &pts,
+        work.origin,
+        track,
         c.f64("tolerance") as f32,
+        c.f64("along_tolerance") as f32,
+        c.f64("max_along") as f32,
         c.usize("min_points"),
         c.usize("max_points"),
-        c.bool("planar"),
     );
     // Only clustered paint points are kept.
     let (marking, labels): (Vec<u32>, Vec<u32>) =

@@ -82,12 +82,7 @@ pub struct Evidence {
 
 impl Evidence {
     pub fn new(class: &str, s: f64) -> Evidence {
-        Evidence {
-            class: class.to_string(),
-            s,
-            lateral: 0.0,
-            panel_distance: None,
-        }
+        Evidence { class: class.to_string(), s, lateral: 0.0, panel_distance: None }
     }
     pub fn with_panel(mut self, d: f64) -> Evidence {
         self.panel_distance = Some(d);
@@ -132,20 +127,12 @@ impl AnnotationProgram {
 
     /// Runs the seed-004 iteration over `items`. Deterministic: ties break by input order.
     pub fn annotate(&self, items: &[Evidence]) -> Annotation {
-        let class_of: Vec<Option<usize>> = items
-            .iter()
-            .map(|e| self.evidence_index(&e.class))
-            .collect();
+        let class_of: Vec<Option<usize>> = items.iter().map(|e| self.evidence_index(&e.class)).collect();
         let mut left: Vec<bool> = items.iter().map(|e| e.s.is_finite()).collect();
         let mut nodes = Vec::new();
         // Tier order: by rank, then declaration.
         let mut tier_order: Vec<usize> = (0..self.tiers.len()).collect();
-        tier_order.sort_by(|a, b| {
-            self.tiers[*a]
-                .rank
-                .total_cmp(&self.tiers[*b].rank)
-                .then(a.cmp(b))
-        });
+        tier_order.sort_by(|a, b| self.tiers[*a].rank.total_cmp(&self.tiers[*b].rank).then(a.cmp(b)));
         let in_window = |i: usize, anchor_s: f64, w: &WindowCond, left: &[bool]| {
             left[i] && class_of[i] == Some(w.class) && {
                 let d = items[i].s - anchor_s;
@@ -159,10 +146,7 @@ impl AnnotationProgram {
                 let mut best: Option<usize> = None;
                 for i in 0..items.len() {
                     let Some(c) = class_of[i] else { continue };
-                    if !left[i]
-                        || self.evidence[c].tier != Some(t)
-                        || items[i].panel_distance.is_some()
-                    {
+                    if !left[i] || self.evidence[c].tier != Some(t) || items[i].panel_distance.is_some() {
                         continue;
                     }
                     if !self.nodes.iter().any(|n| n.anchors.contains(&c)) {
@@ -184,13 +168,8 @@ impl AnnotationProgram {
             // 2. node type (refinement by require/unless)
             let node = self.nodes.iter().find(|n| {
                 n.anchors.contains(&ac)
-                    && n.requires
-                        .iter()
-                        .all(|w| (0..items.len()).any(|i| in_window(i, anchor_s, w, &left)))
-                    && !n
-                        .unless
-                        .iter()
-                        .any(|w| (0..items.len()).any(|i| in_window(i, anchor_s, w, &left)))
+                    && n.requires.iter().all(|w| (0..items.len()).any(|i| in_window(i, anchor_s, w, &left)))
+                    && !n.unless.iter().any(|w| (0..items.len()).any(|i| in_window(i, anchor_s, w, &left)))
             });
             let Some(node) = node else { continue };
             // 3. aggregation of redundant evidence and advance signs
@@ -234,10 +213,7 @@ impl AnnotationProgram {
             });
         }
         nodes.sort_by(|x, y| x.s.total_cmp(&y.s).then(x.anchor.cmp(&y.anchor)));
-        let used: std::collections::BTreeSet<usize> = nodes
-            .iter()
-            .flat_map(|n| n.evidence.iter().copied())
-            .collect();
+        let used: std::collections::BTreeSet<usize> = nodes.iter().flat_map(|n| n.evidence.iter().copied()).collect();
         let unused = (0..items.len()).filter(|i| !used.contains(i)).collect();
         Annotation { nodes, unused }
     }

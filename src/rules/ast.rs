@@ -11,11 +11,7 @@ pub struct Span {
 
 impl Span {
     pub fn to(self, other: Span) -> Span {
-        Span {
-            file: self.file,
-            start: self.start.min(other.start),
-            end: self.end.max(other.end),
-        }
+        Span { file: self.file, start: self.start.min(other.start), end: self.end.max(other.end) }
     }
 }
 
@@ -109,17 +105,8 @@ pub struct Range {
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum Pred {
-    Compare {
-        lhs: Expr,
-        op: CmpOp,
-        rhs: Expr,
-        span: Span,
-    },
-    InRange {
-        value: Expr,
-        range: Range,
-        span: Span,
-    },
+    Compare { lhs: Expr, op: CmpOp, rhs: Expr, span: Span },
+    InRange { value: Expr, range: Range, span: Span },
     And(Vec<Pred>, Span),
     Or(Vec<Pred>, Span),
     Not(Box<Pred>, Span),
@@ -201,30 +188,12 @@ pub enum Item {
     Standard(StandardAst),
     Include(StringLit),
     Extends(StringLit),
-    Const {
-        name: Ident,
-        value: Expr,
-        span: Span,
-    },
+    Const { name: Ident, value: Expr, span: Span },
     DefaultConfidence(Expr, Span),
     Class(ClassAst),
-    Tier {
-        name: Ident,
-        rank: Expr,
-        confidence: Expr,
-        span: Span,
-    },
-    Evidence {
-        name: Ident,
-        tier: Option<Ident>,
-        advance_tolerance: Option<Expr>,
-        span: Span,
-    },
-    Group {
-        name: Ident,
-        members: Vec<Ident>,
-        span: Span,
-    },
+    Tier { name: Ident, rank: Expr, confidence: Expr, span: Span },
+    Evidence { name: Ident, tier: Option<Ident>, advance_tolerance: Option<Expr>, span: Span },
+    Group { name: Ident, members: Vec<Ident>, span: Span },
     SupportGain(Expr, Span),
     Node(NodeAst),
 }

@@ -24,20 +24,10 @@ pub struct Interval {
 }
 
 impl Interval {
-    pub const FULL: Interval = Interval {
-        lo: f64::NEG_INFINITY,
-        hi: f64::INFINITY,
-        lo_open: false,
-        hi_open: false,
-    };
+    pub const FULL: Interval = Interval { lo: f64::NEG_INFINITY, hi: f64::INFINITY, lo_open: false, hi_open: false };
 
     pub fn closed(lo: f64, hi: f64) -> Interval {
-        Interval {
-            lo,
-            hi,
-            lo_open: false,
-            hi_open: false,
-        }
+        Interval { lo, hi, lo_open: false, hi_open: false }
     }
     pub fn is_empty(&self) -> bool {
         self.lo > self.hi
@@ -60,12 +50,7 @@ impl Interval {
         } else {
             (self.hi, self.hi_open || o.hi_open)
         };
-        Interval {
-            lo,
-            hi,
-            lo_open,
-            hi_open,
-        }
+        Interval { lo, hi, lo_open, hi_open }
     }
     pub fn hull(&self, o: &Interval) -> Interval {
         let (lo, lo_open) = if self.lo < o.lo {
@@ -82,12 +67,7 @@ impl Interval {
         } else {
             (self.hi, self.hi_open && o.hi_open)
         };
-        Interval {
-            lo,
-            hi,
-            lo_open,
-            hi_open,
-        }
+        Interval { lo, hi, lo_open, hi_open }
     }
     /// Whether `self` ⊆ `o`.
     pub fn within(&self, o: &Interval) -> bool {
@@ -114,10 +94,7 @@ fn div(a: Interval, b: Interval) -> Interval {
         return Interval::FULL;
     }
     let c = [a.lo / b.lo, a.lo / b.hi, a.hi / b.lo, a.hi / b.hi];
-    let c: Vec<f64> = c
-        .into_iter()
-        .map(|v| if v.is_nan() { 0.0 } else { v })
-        .collect();
+    let c: Vec<f64> = c.into_iter().map(|v| if v.is_nan() { 0.0 } else { v }).collect();
     Interval::closed(
         c.iter().cloned().fold(f64::INFINITY, f64::min),
         c.iter().cloned().fold(f64::NEG_INFINITY, f64::max),
@@ -170,11 +147,7 @@ pub fn operand_range(t: &Term, code: &[AOp]) -> Interval {
                 }
             }
             let r = st.pop().unwrap_or(Interval::FULL);
-            if r.lo.is_nan() || r.hi.is_nan() {
-                Interval::FULL
-            } else {
-                r
-            }
+            if r.lo.is_nan() || r.hi.is_nan() { Interval::FULL } else { r }
         }
     }
 }
@@ -183,12 +156,7 @@ fn term_interval(t: &Term) -> Option<Interval> {
     if t.not_equal {
         return None;
     }
-    Some(Interval {
-        lo: t.lo,
-        hi: t.hi,
-        lo_open: !t.lo_incl,
-        hi_open: !t.hi_incl,
-    })
+    Some(Interval { lo: t.lo, hi: t.hi, lo_open: !t.lo_incl, hi_open: !t.hi_incl })
 }
 
 /// Over-approximating box of a predicate; `exact` when the predicate is exactly the box.
@@ -203,33 +171,18 @@ fn build_box(tree: &PredTree, terms: &[Term], meta: &[TermMeta]) -> ClassBox {
         PredTree::Term(i) => {
             let (t, m) = (&terms[*i as usize], &meta[*i as usize]);
             match term_interval(t) {
-                Some(iv) => ClassBox {
-                    dims: BTreeMap::from([(m.key.clone(), (iv, m.dims))]),
-                    exact: true,
-                },
-                None => ClassBox {
-                    dims: BTreeMap::new(),
-                    exact: false,
-                },
+                Some(iv) => ClassBox { dims: BTreeMap::from([(m.key.clone(), (iv, m.dims))]), exact: true },
+                None => ClassBox { dims: BTreeMap::new(), exact: false },
             }
         }
-        PredTree::Not(_) => ClassBox {
-            dims: BTreeMap::new(),
-            exact: false,
-        },
+        PredTree::Not(_) => ClassBox { dims: BTreeMap::new(), exact: false },
         PredTree::And(parts) => {
-            let mut b = ClassBox {
-                dims: BTreeMap::new(),
-                exact: true,
-            };
+            let mut b = ClassBox { dims: BTreeMap::new(), exact: true };
             for p in parts {
                 let c = build_box(p, terms, meta);
                 b.exact &= c.exact;
                 for (k, (iv, d)) in c.dims {
-                    b.dims
-                        .entry(k)
-                        .and_modify(|e| e.0 = e.0.intersect(&iv))
-                        .or_insert((iv, d));
+                    b.dims.entry(k).and_modify(|e| e.0 = e.0.intersect(&iv)).or_insert((iv, d));
                 }
             }
             b
@@ -252,10 +205,7 @@ fn build_box(tree: &PredTree, terms: &[Term], meta: &[TermMeta]) -> ClassBox {
                     }
                 }
             }
-            ClassBox {
-                dims,
-                exact: boxes.len() == 1 && boxes[0].exact,
-            }
+            ClassBox { dims, exact: boxes.len() == 1 && boxes[0].exact }
         }
     }
 }
@@ -278,26 +228,15 @@ pub struct CheckJson {
 
 impl CheckReport {
     pub fn errors(&self) -> usize {
-        self.diagnostics
-            .iter()
-            .filter(|d| d.severity == Severity::Error)
-            .count()
+        self.diagnostics.iter().filter(|d| d.severity == Severity::Error).count()
     }
     pub fn warnings(&self) -> usize {
-        self.diagnostics
-            .iter()
-            .filter(|d| d.severity == Severity::Warning)
-            .count()
+        self.diagnostics.iter().filter(|d| d.severity == Severity::Warning).count()
     }
     /// codespan-reporting text of every finding, then a one-line tally.
     pub fn render(&self) -> String {
         let mut s = diag::render_text(&self.sources, &self.diagnostics);
-        s.push_str(&format!(
-            "{}: {} error(s), {} warning(s)\n",
-            self.sources.name(0),
-            self.errors(),
-            self.warnings()
-        ));
+        s.push_str(&format!("{}: {} error(s), {} warning(s)\n", self.sources.name(0), self.errors(), self.warnings()));
         s
     }
     pub fn to_json(&self) -> CheckJson {
@@ -315,10 +254,7 @@ pub fn check_file(path: &Path) -> crate::Result<CheckReport> {
     let out = compile_file_diagnostics(path)?;
     match (&out.rules, out.has_errors()) {
         (Some(r), false) => Ok(check(r)),
-        _ => Ok(CheckReport {
-            diagnostics: out.diagnostics,
-            sources: out.sources,
-        }),
+        _ => Ok(CheckReport { diagnostics: out.diagnostics, sources: out.sources }),
     }
 }
 
@@ -335,12 +271,7 @@ pub fn check(rules: &RuleSet) -> CheckReport {
                 Diag::warning(
                     "never-holds",
                     m.span,
-                    format!(
-                        "`{}` can never hold: `{}` is physically in {}",
-                        m.text,
-                        m.key,
-                        phys.show(m.dims)
-                    ),
+                    format!("`{}` can never hold: `{}` is physically in {}", m.text, m.key, phys.show(m.dims)),
                 )
                 .label("outside the physical range")
                 .hint("check the threshold's unit and sign"),
@@ -361,9 +292,7 @@ pub fn check(rules: &RuleSet) -> CheckReport {
                         ),
                     )
                     .label("never reached")
-                    .hint(
-                        "the bound has no effect; tighten it to the physical range or fix the unit",
-                    ),
+                    .hint("the bound has no effect; tighten it to the physical range or fix the unit"),
                 );
             }
         }
@@ -383,18 +312,11 @@ pub fn check(rules: &RuleSet) -> CheckReport {
         })
         .collect();
     let infos = rules.classes();
-    let empty: Vec<bool> = boxes
-        .iter()
-        .map(|b| b.dims.values().any(|(iv, _)| iv.is_empty()))
-        .collect();
+    let empty: Vec<bool> = boxes.iter().map(|b| b.dims.values().any(|(iv, _)| iv.is_empty())).collect();
     for (i, b) in boxes.iter().enumerate() {
         if empty[i] {
-            let why: Vec<String> = b
-                .dims
-                .iter()
-                .filter(|(_, (iv, _))| iv.is_empty())
-                .map(|(k, _)| format!("`{k}`"))
-                .collect();
+            let why: Vec<String> =
+                b.dims.iter().filter(|(_, (iv, _))| iv.is_empty()).map(|(k, _)| format!("`{k}`")).collect();
             out.push(
                 Diag::warning(
                     "never-matches",
@@ -414,9 +336,7 @@ pub fn check(rules: &RuleSet) -> CheckReport {
         if let Some((iv, _)) = b.dims.get(key) {
             return *iv;
         }
-        lookup(key)
-            .map(|i| feature_range(i as u16))
-            .unwrap_or(Interval::FULL)
+        lookup(key).map(|i| feature_range(i as u16)).unwrap_or(Interval::FULL)
     };
     let why_first = |i: usize, j: usize| -> String {
         let (a, b) = (&c.classes[i], &c.classes[j]);
@@ -435,17 +355,23 @@ pub fn check(rules: &RuleSet) -> CheckReport {
                 continue;
             }
             let (bi, bj) = (&boxes[i], &boxes[j]);
-            let shadowed = bi.exact
-                && bi
-                    .dims
-                    .iter()
-                    .all(|(k, (iv, _))| range_of(bj, k).within(iv));
+            let shadowed = bi.exact && bi.dims.iter().all(|(k, (iv, _))| range_of(bj, k).within(iv));
             if shadowed {
                 out.push(
-                    Diag::warning("shadowed", c.classes[j].name_span, format!("class `{}` is fully shadowed by `{}`: every feature it matches is taken by `{}` first", infos[j].name, infos[i].name, infos[i].name))
-                        .label("never wins")
-                        .related(c.classes[i].name_span, format!("`{}` is tried first ({})", infos[i].name, why_first(i, j)))
-                        .hint("narrow the earlier class, or raise this class's `priority`"),
+                    Diag::warning(
+                        "shadowed",
+                        c.classes[j].name_span,
+                        format!(
+                            "class `{}` is fully shadowed by `{}`: every feature it matches is taken by `{}` first",
+                            infos[j].name, infos[i].name, infos[i].name
+                        ),
+                    )
+                    .label("never wins")
+                    .related(
+                        c.classes[i].name_span,
+                        format!("`{}` is tried first ({})", infos[i].name, why_first(i, j)),
+                    )
+                    .hint("narrow the earlier class, or raise this class's `priority`"),
                 );
                 continue;
             }
@@ -512,33 +438,29 @@ pub fn check(rules: &RuleSet) -> CheckReport {
         for (iv, k, d) in &bands[1..] {
             let gap = iv.lo > reach.hi || (iv.lo == reach.hi && reach.hi_open && iv.lo_open);
             if gap && reach.hi.is_finite() {
-                let g = Interval {
-                    lo: reach.hi,
-                    hi: iv.lo,
-                    lo_open: !reach.hi_open,
-                    hi_open: !iv.lo_open,
-                };
+                let g = Interval { lo: reach.hi, hi: iv.lo, lo_open: !reach.hi_open, hi_open: !iv.lo_open };
                 out.push(
-                    Diag::warning("gap", c.classes[*k].name_span, format!("no class covers `{key}` in {} between `{}` and `{}`", g.show(*d), infos[reach_class].name, infos[*k].name))
-                        .label("band starts here")
-                        .related(c.classes[reach_class].name_span, "band below ends here")
-                        .hint("features in the gap stay unclassified; widen a band or add a class if that is not intended"),
+                    Diag::warning(
+                        "gap",
+                        c.classes[*k].name_span,
+                        format!(
+                            "no class covers `{key}` in {} between `{}` and `{}`",
+                            g.show(*d),
+                            infos[reach_class].name,
+                            infos[*k].name
+                        ),
+                    )
+                    .label("band starts here")
+                    .related(c.classes[reach_class].name_span, "band below ends here")
+                    .hint("features in the gap stay unclassified; widen a band or add a class if that is not intended"),
                 );
             }
             if iv.hi > reach.hi || (iv.hi == reach.hi && !iv.hi_open) {
-                reach = Interval {
-                    lo: reach.lo,
-                    hi: iv.hi,
-                    lo_open: reach.lo_open,
-                    hi_open: iv.hi_open,
-                };
+                reach = Interval { lo: reach.lo, hi: iv.hi, lo_open: reach.lo_open, hi_open: iv.hi_open };
                 reach_class = *k;
             }
         }
     }
     diag::sort(&mut out);
-    CheckReport {
-        diagnostics: out,
-        sources: Arc::new(rules.sources().clone()),
-    }
+    CheckReport { diagnostics: out, sources: Arc::new(rules.sources().clone()) }
 }

@@ -120,29 +120,17 @@ impl Merged {
     }
 }
 
-fn put<T>(
-    list: &mut Vec<Entry<T>>,
-    e: Entry<T>,
-    code: &'static str,
-    what: &str,
-    diags: &mut Vec<Diag>,
-) {
+fn put<T>(list: &mut Vec<Entry<T>>, e: Entry<T>, code: &'static str, what: &str, diags: &mut Vec<Diag>) {
     if let Some(old) = list.iter_mut().find(|o| o.name == e.name) {
         if old.base {
             // A regional file overrides its national base in place (order is kept).
             *old = e;
         } else {
             diags.push(
-                Diag::error(
-                    code,
-                    e.span,
-                    format!("{what} `{}` is defined twice", e.name),
-                )
-                .label("second definition")
-                .related(old.span, "first defined here")
-                .hint(format!(
-                    "rename one of them, or remove the duplicate {what}"
-                )),
+                Diag::error(code, e.span, format!("{what} `{}` is defined twice", e.name))
+                    .label("second definition")
+                    .related(old.span, "first defined here")
+                    .hint(format!("rename one of them, or remove the duplicate {what}")),
             );
         }
     } else {
@@ -161,13 +149,7 @@ fn absorb(into: &mut Merged, from: Merged, diags: &mut Vec<Diag>) {
         put(&mut into.tiers, e, "duplicate-tier", "tier", diags);
     }
     for e in from.evidence {
-        put(
-            &mut into.evidence,
-            e,
-            "duplicate-evidence",
-            "evidence class",
-            diags,
-        );
+        put(&mut into.evidence, e, "duplicate-evidence", "evidence class", diags);
     }
     for e in from.groups {
         put(&mut into.groups, e, "duplicate-group", "group", diags);
@@ -192,11 +174,7 @@ pub struct Loader {
 
 impl Loader {
     pub fn new() -> Loader {
-        Loader {
-            map: SourceMap::default(),
-            diags: vec![],
-            stack: vec![],
-        }
+        Loader { map: SourceMap::default(), diags: vec![], stack: vec![] }
     }
 
     fn load_path(&mut self, path: &Path, at: Option<Span>) -> Option<Merged> {
@@ -207,11 +185,7 @@ impl Loader {
                 Diag::error(
                     "include-cycle",
                     span,
-                    format!(
-                        "`{}` includes itself (through {})",
-                        path.display(),
-                        self.stack.len()
-                    ),
+                    format!("`{}` includes itself (through {})", path.display(), self.stack.len()),
                 )
                 .label("cycle")
                 .hint("remove one of the `include`/`extends` lines that close the loop"),
@@ -219,14 +193,8 @@ impl Loader {
             return None;
         }
         if self.stack.len() >= MAX_INCLUDE_DEPTH {
-            self.diags.push(
-                Diag::error(
-                    "include-cycle",
-                    at.unwrap_or_default(),
-                    "includes nested too deeply",
-                )
-                .label("here"),
-            );
+            self.diags
+                .push(Diag::error("include-cycle", at.unwrap_or_default(), "includes nested too deeply").label("here"));
             return None;
         }
         let src = match std::fs::read_to_string(path) {
@@ -234,13 +202,9 @@ impl Loader {
             Err(e) => {
                 let span = at.unwrap_or_default();
                 self.diags.push(
-                    Diag::error(
-                        "bad-include",
-                        span,
-                        format!("cannot read `{}`: {e}", path.display()),
-                    )
-                    .label("this file")
-                    .hint("paths are relative to the including file's directory"),
+                    Diag::error("bad-include", span, format!("cannot read `{}`: {e}", path.display()))
+                        .label("this file")
+                        .hint("paths are relative to the including file's directory"),
                 );
                 return None;
             }
@@ -270,14 +234,10 @@ impl Loader {
             if let Item::Extends(s) = item {
                 if let Some(first) = extended {
                     self.diags.push(
-                        Diag::error(
-                            "multiple-extends",
-                            s.span,
-                            "a file can extend only one base",
-                        )
-                        .label("second `extends`")
-                        .related(first, "first `extends` here")
-                        .hint("use `include` for further files"),
+                        Diag::error("multiple-extends", s.span, "a file can extend only one base")
+                            .label("second `extends`")
+                            .related(first, "first `extends` here")
+                            .hint("use `include` for further files"),
                     );
                     continue;
                 }
@@ -305,13 +265,9 @@ impl Loader {
                 Item::Standard(s) => {
                     if let Some(first) = &own_standard {
                         d.push(
-                            Diag::error(
-                                "duplicate-standard",
-                                s.span,
-                                "a file has one `standard` header",
-                            )
-                            .label("second header")
-                            .related(first.span, "first header here"),
+                            Diag::error("duplicate-standard", s.span, "a file has one `standard` header")
+                                .label("second header")
+                                .related(first.span, "first header here"),
                         );
                     } else {
                         own_standard = Some(s);
@@ -319,12 +275,7 @@ impl Loader {
                 }
                 Item::Const { name, value, .. } => put(
                     &mut own.consts,
-                    Entry {
-                        name: name.name.clone(),
-                        span: name.span,
-                        base: false,
-                        item: value,
-                    },
+                    Entry { name: name.name.clone(), span: name.span, base: false, item: value },
                     "duplicate-constant",
                     "constant",
                     d,
@@ -333,59 +284,29 @@ impl Loader {
                     let Some(n) = c.name.clone() else { continue };
                     put(
                         &mut own.classes,
-                        Entry {
-                            name: n.name,
-                            span: n.span,
-                            base: false,
-                            item: c,
-                        },
+                        Entry { name: n.name, span: n.span, base: false, item: c },
                         "duplicate-class",
                         "class",
                         d,
                     )
                 }
-                Item::Tier {
-                    name,
-                    rank,
-                    confidence,
-                    ..
-                } => put(
+                Item::Tier { name, rank, confidence, .. } => put(
                     &mut own.tiers,
-                    Entry {
-                        name: name.name.clone(),
-                        span: name.span,
-                        base: false,
-                        item: (rank, confidence),
-                    },
+                    Entry { name: name.name.clone(), span: name.span, base: false, item: (rank, confidence) },
                     "duplicate-tier",
                     "tier",
                     d,
                 ),
-                Item::Evidence {
-                    name,
-                    tier,
-                    advance_tolerance,
-                    ..
-                } => put(
+                Item::Evidence { name, tier, advance_tolerance, .. } => put(
                     &mut own.evidence,
-                    Entry {
-                        name: name.name.clone(),
-                        span: name.span,
-                        base: false,
-                        item: (tier, advance_tolerance),
-                    },
+                    Entry { name: name.name.clone(), span: name.span, base: false, item: (tier, advance_tolerance) },
                     "duplicate-evidence",
                     "evidence class",
                     d,
                 ),
                 Item::Group { name, members, .. } => put(
                     &mut own.groups,
-                    Entry {
-                        name: name.name.clone(),
-                        span: name.span,
-                        base: false,
-                        item: members,
-                    },
+                    Entry { name: name.name.clone(), span: name.span, base: false, item: members },
                     "duplicate-group",
                     "group",
                     d,
@@ -394,12 +315,7 @@ impl Loader {
                     let Some(id) = n.name.clone() else { continue };
                     put(
                         &mut own.nodes,
-                        Entry {
-                            name: id.name,
-                            span: id.span,
-                            base: false,
-                            item: n,
-                        },
+                        Entry { name: id.name, span: id.span, base: false, item: n },
                         "duplicate-node",
                         "node",
                         d,
@@ -448,11 +364,7 @@ fn finish(loader: &mut Loader, m: Merged) -> Option<Compiled> {
     let mut cx = Cx {
         map: &loader.map,
         diags: vec![],
-        consts: m
-            .consts
-            .iter()
-            .map(|e| (e.name.clone(), e.span, e.item.clone()))
-            .collect(),
+        consts: m.consts.iter().map(|e| (e.name.clone(), e.span, e.item.clone())).collect(),
         const_values: vec![None; m.consts.len()],
         resolving: vec![false; m.consts.len()],
         terms: vec![],
@@ -465,36 +377,25 @@ fn finish(loader: &mut Loader, m: Merged) -> Option<Compiled> {
     let standard = match &m.standard {
         Some(s) => Standard {
             id: s.id.value.clone(),
-            title: s
-                .title
-                .as_ref()
-                .map(|t| t.value.clone())
-                .unwrap_or_else(|| s.id.value.clone()),
-            version: s
-                .version
-                .as_ref()
-                .map(|t| t.value.clone())
-                .unwrap_or_default(),
+            title: s.title.as_ref().map(|t| t.value.clone()).unwrap_or_else(|| s.id.value.clone()),
+            version: s.version.as_ref().map(|t| t.value.clone()).unwrap_or_default(),
             sources: s.sources.iter().map(|t| t.value.clone()).collect(),
         },
         None => {
             cx.diags.push(
-                Diag::error("missing-standard", Span { file: 0, start: 0, end: 0 }, "the file has no `standard` header")
-                    .label("expected `standard \"ID\" version \"…\" source \"…\"` here")
-                    .hint("start the file with e.g. `standard \"TW-MOTC\" title \"…\" version \"2024-07\" source \"…\"`"),
+                Diag::error(
+                    "missing-standard",
+                    Span { file: 0, start: 0, end: 0 },
+                    "the file has no `standard` header",
+                )
+                .label("expected `standard \"ID\" version \"…\" source \"…\"` here")
+                .hint("start the file with e.g. `standard \"TW-MOTC\" title \"…\" version \"2024-07\" source \"…\"`"),
             );
-            Standard {
-                id: String::new(),
-                title: String::new(),
-                version: String::new(),
-                sources: vec![],
-            }
+            Standard { id: String::new(), title: String::new(), version: String::new(), sources: vec![] }
         }
     };
     let default_steepness = match &m.default_conf {
-        Some(e) => cx
-            .positive_number(e, "confidence steepness")
-            .unwrap_or(DEFAULT_STEEPNESS),
+        Some(e) => cx.positive_number(e, "confidence steepness").unwrap_or(DEFAULT_STEEPNESS),
         None => DEFAULT_STEEPNESS,
     };
     // ---- classes
@@ -504,11 +405,7 @@ fn finish(loader: &mut Loader, m: Merged) -> Option<Compiled> {
             classes.push(c);
         }
     }
-    classes.sort_by(|a, b| {
-        b.0.priority
-            .cmp(&a.0.priority)
-            .then(a.0.declared.cmp(&b.0.declared))
-    });
+    classes.sort_by(|a, b| b.0.priority.cmp(&a.0.priority).then(a.0.declared.cmp(&b.0.declared)));
     // ---- annotation
     let annotation = cx.annotation(&m);
     let mut errors: Vec<Diag> = std::mem::take(&mut cx.diags);
@@ -518,35 +415,19 @@ fn finish(loader: &mut Loader, m: Merged) -> Option<Compiled> {
         .iter()
         .zip(&cx.const_values)
         .filter_map(|((name, span, _), v)| {
-            v.map(|(value, dims)| ConstInfo {
-                name: name.clone(),
-                value,
-                dims,
-                span: *span,
-            })
+            v.map(|(value, dims)| ConstInfo { name: name.clone(), value, dims, span: *span })
         })
         .collect();
     loader.diags.append(&mut errors);
-    let (warnings, errs): (Vec<Diag>, Vec<Diag>) = std::mem::take(&mut loader.diags)
-        .into_iter()
-        .partition(|d| d.severity == super::diag::Severity::Warning);
+    let (warnings, errs): (Vec<Diag>, Vec<Diag>) =
+        std::mem::take(&mut loader.diags).into_iter().partition(|d| d.severity == super::diag::Severity::Warning);
     loader.diags = errs;
     if !loader.diags.is_empty() {
         loader.diags.extend(warnings);
         return None;
     }
     let (classes, infos) = classes.into_iter().unzip();
-    Some(Compiled {
-        standard,
-        infos,
-        classes,
-        terms,
-        meta,
-        code,
-        constants,
-        annotation,
-        warnings,
-    })
+    Some(Compiled { standard, infos, classes, terms, meta, code, constants, annotation, warnings })
 }
 
 /// A typed, folded expression.
@@ -560,11 +441,7 @@ enum CE {
 
 impl CE {
     fn constant(&self) -> Option<f64> {
-        if let CE::Const(c) = self {
-            Some(*c)
-        } else {
-            None
-        }
+        if let CE::Const(c) = self { Some(*c) } else { None }
     }
     fn text(&self) -> String {
         match self {
@@ -639,9 +516,7 @@ fn is_bare_literal(e: &Expr) -> bool {
 
 fn is_zero_literal(e: &Expr) -> bool {
     match e {
-        Expr::Num {
-            value, unit: None, ..
-        } => *value == 0.0,
+        Expr::Num { value, unit: None, .. } => *value == 0.0,
         Expr::Neg(inner, _) => is_zero_literal(inner),
         _ => false,
     }
@@ -649,11 +524,7 @@ fn is_zero_literal(e: &Expr) -> bool {
 
 impl Cx<'_> {
     fn names(&self) -> Vec<&str> {
-        FEATURES
-            .iter()
-            .map(|f| f.name)
-            .chain(self.consts.iter().map(|c| c.0.as_str()))
-            .collect()
+        FEATURES.iter().map(|f| f.name).chain(self.consts.iter().map(|c| c.0.as_str())).collect()
     }
 
     fn resolve_const(&mut self, i: usize, depth: usize) -> Option<(f64, Dims)> {
@@ -663,25 +534,17 @@ impl Cx<'_> {
         let (name, span, expr) = self.consts[i].clone();
         if self.resolving[i] || depth > 64 {
             self.diags.push(
-                Diag::error(
-                    "constant-cycle",
-                    span,
-                    format!("constant `{name}` depends on itself"),
-                )
-                .label("defined in terms of itself")
-                .hint("give one constant of the cycle a literal value"),
+                Diag::error("constant-cycle", span, format!("constant `{name}` depends on itself"))
+                    .label("defined in terms of itself")
+                    .hint("give one constant of the cycle a literal value"),
             );
             return None;
         }
         if lookup(&name).is_some() {
             self.diags.push(
-                Diag::error(
-                    "constant-shadows-feature",
-                    span,
-                    format!("constant `{name}` has the name of a feature"),
-                )
-                .label("a feature of the registry")
-                .hint("constants and features share one namespace: rename the constant"),
+                Diag::error("constant-shadows-feature", span, format!("constant `{name}` has the name of a feature"))
+                    .label("a feature of the registry")
+                    .hint("constants and features share one namespace: rename the constant"),
             );
             return None;
         }
@@ -719,12 +582,7 @@ impl Cx<'_> {
                     Some((scale, dims)) => Some((CE::Const(value * scale), dims)),
                     None => {
                         self.diags.push(
-                            Diag::error(
-                                "unknown-unit",
-                                u.span,
-                                format!("unknown unit `{}`", u.name),
-                            )
-                            .label("unit"),
+                            Diag::error("unknown-unit", u.span, format!("unknown unit `{}`", u.name)).label("unit"),
                         );
                         None
                     }
@@ -739,18 +597,11 @@ impl Cx<'_> {
                     return Some((CE::Feat(i as u16), Dims::of(FEATURES[i].dim)));
                 }
                 let names = self.names();
-                let hint = crate::util::did_you_mean(&id.name, &names)
-                    .map(|s| format!("did you mean `{s}`?"));
+                let hint = crate::util::did_you_mean(&id.name, &names).map(|s| format!("did you mean `{s}`?"));
                 self.diags.push(
-                    Diag::error(
-                        "unknown-name",
-                        id.span,
-                        format!("unknown feature or constant `{}`", id.name),
-                    )
-                    .label("not a feature of the registry nor a constant")
-                    .hint_opt(
-                        hint.or_else(|| Some("`roadcode features` lists the feature names".into())),
-                    ),
+                    Diag::error("unknown-name", id.span, format!("unknown feature or constant `{}`", id.name))
+                        .label("not a feature of the registry nor a constant")
+                        .hint_opt(hint.or_else(|| Some("`roadcode features` lists the feature names".into()))),
                 );
                 None
             }
@@ -774,14 +625,7 @@ impl Cx<'_> {
                                 da,
                                 b,
                                 db,
-                                &format!(
-                                    "cannot {} them",
-                                    if *op == ArithOp::Add {
-                                        "add"
-                                    } else {
-                                        "subtract"
-                                    }
-                                ),
+                                &format!("cannot {} them", if *op == ArithOp::Add { "add" } else { "subtract" }),
                             );
                             return None;
                         }
@@ -829,11 +673,7 @@ impl Cx<'_> {
             (None, da)
         };
         let hint = match bare {
-            Some(lit) => format!(
-                "write the unit: `{lit} {}` ({})",
-                other_dims.symbol(),
-                other_dims.suggestion()
-            ),
+            Some(lit) => format!("write the unit: `{lit} {}` ({})", other_dims.symbol(), other_dims.suggestion()),
             None => format!(
                 "both sides must have the same dimension; `{ta}` is {} and `{tb}` is {}",
                 da.describe(),
@@ -844,11 +684,7 @@ impl Cx<'_> {
             Diag::error(
                 "unit-mismatch",
                 span,
-                format!(
-                    "unit mismatch: `{ta}` is {} but `{tb}` is {}; {what}",
-                    da.describe(),
-                    db.describe()
-                ),
+                format!("unit mismatch: `{ta}` is {} but `{tb}` is {}; {what}", da.describe(), db.describe()),
             )
             .label("mismatched units")
             .hint(hint),
@@ -861,15 +697,9 @@ impl Cx<'_> {
             Some(v) if d.is_none() && v > 0.0 => Some(v),
             _ => {
                 self.diags.push(
-                    Diag::error(
-                        "bad-confidence",
-                        e.span(),
-                        format!("{what} must be a positive number without unit"),
-                    )
-                    .label("here")
-                    .hint(
-                        "e.g. `confidence 4` (steeper = confidence rises faster with the margin)",
-                    ),
+                    Diag::error("bad-confidence", e.span(), format!("{what} must be a positive number without unit"))
+                        .label("here")
+                        .hint("e.g. `confidence 4` (steeper = confidence rises faster with the margin)"),
                 );
                 None
             }
@@ -880,24 +710,16 @@ impl Cx<'_> {
         let (ce, d) = self.expr(e, None)?;
         let Some(v) = ce.constant() else {
             self.diags.push(
-                Diag::error(
-                    "non-constant-bound",
-                    e.span(),
-                    format!("{what} must be a constant"),
-                )
-                .label("reads a feature")
-                .hint("use a number with a unit or a named constant"),
+                Diag::error("non-constant-bound", e.span(), format!("{what} must be a constant"))
+                    .label("reads a feature")
+                    .hint("use a number with a unit or a named constant"),
             );
             return None;
         };
         if d != want && !is_zero_literal(e) {
             let text = self.map.text(e.span()).to_string();
             let hint = if d.is_none() && is_bare_literal(e) {
-                format!(
-                    "write the unit: `{text} {}` ({})",
-                    want.symbol(),
-                    want.suggestion()
-                )
+                format!("write the unit: `{text} {}` ({})", want.symbol(), want.suggestion())
             } else {
                 format!("use {}", want.suggestion())
             };
@@ -905,11 +727,7 @@ impl Cx<'_> {
                 Diag::error(
                     "unit-mismatch",
                     e.span(),
-                    format!(
-                        "unit mismatch: {what} must be {} but `{text}` is {}",
-                        want.describe(),
-                        d.describe()
-                    ),
+                    format!("unit mismatch: {what} must be {} but `{text}` is {}", want.describe(), d.describe()),
                 )
                 .label("mismatched units")
                 .hint(hint),
@@ -923,9 +741,7 @@ impl Cx<'_> {
         Some(match ce {
             CE::Feat(i) => Operand::Feature(*i),
             CE::Bin(a, ArithOp::Div, b) if matches!((&**a, &**b), (CE::Feat(_), CE::Feat(_))) => {
-                let (CE::Feat(x), CE::Feat(y)) = (&**a, &**b) else {
-                    unreachable!()
-                };
+                let (CE::Feat(x), CE::Feat(y)) = (&**a, &**b) else { unreachable!() };
                 Operand::Ratio(*x, *y)
             }
             other => {
@@ -934,10 +750,7 @@ impl Cx<'_> {
                 other.emit(&mut self.code, 0, &mut max);
                 if max > MAX_STACK {
                     self.code.truncate(start);
-                    self.diags.push(
-                        Diag::error("too-long", span, "expression too complex to evaluate")
-                            .label("here"),
-                    );
+                    self.diags.push(Diag::error("too-long", span, "expression too complex to evaluate").label("here"));
                     return None;
                 }
                 Operand::Code(start as u32, (self.code.len() - start) as u32)
@@ -969,22 +782,9 @@ impl Cx<'_> {
         };
         let mut features = vec![];
         ce.features(&mut features);
-        self.terms.push(Term {
-            operand,
-            lo,
-            hi,
-            lo_incl,
-            hi_incl,
-            not_equal,
-            scale,
-        });
+        self.terms.push(Term { operand, lo, hi, lo_incl, hi_incl, not_equal, scale });
         self.meta.push(TermMeta {
-            text: self
-                .map
-                .text(span)
-                .split_whitespace()
-                .collect::<Vec<_>>()
-                .join(" "),
+            text: self.map.text(span).split_whitespace().collect::<Vec<_>>().join(" "),
             key: ce.text(),
             dims,
             span,
@@ -1008,11 +808,7 @@ impl Cx<'_> {
                 if !ok {
                     return None;
                 }
-                Some(if matches!(p, Pred::And(..)) {
-                    PredTree::And(out)
-                } else {
-                    PredTree::Or(out)
-                })
+                Some(if matches!(p, Pred::And(..)) { PredTree::And(out) } else { PredTree::Or(out) })
             }
             Pred::Not(inner, _) => Some(PredTree::Not(Box::new(self.pred(inner)?))),
             Pred::Compare { lhs, op, rhs, span } => {
@@ -1027,17 +823,16 @@ impl Cx<'_> {
                 let (operand, op, c, bound) = match (cl.constant(), cr.constant()) {
                     (None, Some(c)) => (cl, *op, c, rhs.span()),
                     (Some(c), None) => (cr, op.flipped(), c, lhs.span()),
-                    (None, None) => (
-                        CE::Bin(Box::new(cl), ArithOp::Sub, Box::new(cr)),
-                        *op,
-                        0.0,
-                        *span,
-                    ),
+                    (None, None) => (CE::Bin(Box::new(cl), ArithOp::Sub, Box::new(cr)), *op, 0.0, *span),
                     (Some(_), Some(_)) => {
                         self.diags.push(
-                            Diag::error("comparison-of-constants", *span, "this comparison reads no feature: it is always true or always false")
-                                .label("constant comparison")
-                                .hint("compare a feature (`width`, `length / width`, …) with a threshold"),
+                            Diag::error(
+                                "comparison-of-constants",
+                                *span,
+                                "this comparison reads no feature: it is always true or always false",
+                            )
+                            .label("constant comparison")
+                            .hint("compare a feature (`width`, `length / width`, …) with a threshold"),
                         );
                         return None;
                     }
@@ -1051,9 +846,7 @@ impl Cx<'_> {
                     CmpOp::Eq => (c, c, true, true, false),
                     CmpOp::Ne => (c, c, true, true, true),
                 };
-                Some(PredTree::Term(self.push_term(
-                    operand, dims, lo, hi, li, hi_i, ne, *span, bound,
-                )?))
+                Some(PredTree::Term(self.push_term(operand, dims, lo, hi, li, hi_i, ne, *span, bound)?))
             }
             Pred::InRange { value, range, span } => {
                 let v = self.expr(value, None);
@@ -1070,11 +863,7 @@ impl Cx<'_> {
                     );
                     return None;
                 }
-                let want = if is_zero_literal(value) {
-                    Dims::NONE
-                } else {
-                    dv
-                };
+                let want = if is_zero_literal(value) { Dims::NONE } else { dv };
                 let lo = self.constant_of(&range.lo, want, "the lower bound of the range");
                 let hi = self.constant_of(&range.hi, want, "the upper bound of the range");
                 let (lo, hi) = (lo?, hi?);
@@ -1087,18 +876,12 @@ impl Cx<'_> {
                             range.span,
                             format!("range is inverted: `{lt}` is greater than `{ht}`"),
                         )
-                        .label(format!(
-                            "{} > {}",
-                            fmt_quantity(lo, dv),
-                            fmt_quantity(hi, dv)
-                        ))
+                        .label(format!("{} > {}", fmt_quantity(lo, dv), fmt_quantity(hi, dv)))
                         .hint(format!("write `{ht} .. {lt}`")),
                     );
                     return None;
                 }
-                Some(PredTree::Term(self.push_term(
-                    cv, dv, lo, hi, true, true, false, *span, range.span,
-                )?))
+                Some(PredTree::Term(self.push_term(cv, dv, lo, hi, true, true, false, *span, range.span)?))
             }
         }
     }
@@ -1109,19 +892,14 @@ impl Cx<'_> {
         let mut max = 0;
         emit_bool(&tree, &mut code, 0, &mut max);
         if max > MAX_BOOL_STACK {
-            self.diags.push(
-                Diag::error("too-deep", p.span(), "predicate nested too deeply").label("here"),
-            );
+            self.diags.push(Diag::error("too-deep", p.span(), "predicate nested too deeply").label("here"));
             return None;
         }
         let conjunction = match &tree {
             PredTree::Term(t) => Some(vec![*t]),
-            PredTree::And(parts) if parts.iter().all(|q| matches!(q, PredTree::Term(_))) => Some(
-                parts
-                    .iter()
-                    .map(|q| if let PredTree::Term(t) = q { *t } else { 0 })
-                    .collect(),
-            ),
+            PredTree::And(parts) if parts.iter().all(|q| matches!(q, PredTree::Term(_))) => {
+                Some(parts.iter().map(|q| if let PredTree::Term(t) = q { *t } else { 0 }).collect())
+            }
             _ => None,
         };
         // The fast path copies a plain conjunction's terms next to the class (no `!=` terms).
@@ -1133,15 +911,7 @@ impl Cx<'_> {
                 .unwrap_or_default(),
             None => vec![],
         };
-        Some(CompiledPred {
-            pred: Predicate {
-                code,
-                conjunction,
-                fast,
-            },
-            tree,
-            span: p.span(),
-        })
+        Some(CompiledPred { pred: Predicate { code, conjunction, fast }, tree, span: p.span() })
     }
 
     fn class(
@@ -1163,13 +933,9 @@ impl Cx<'_> {
                         .map(|s| format!("did you mean `{s}`?"))
                         .unwrap_or_else(|| format!("output classes are: {}", all.join(", ")));
                     self.diags.push(
-                        Diag::error(
-                            "unknown-output",
-                            o.span,
-                            format!("unknown output class `{}`", o.name),
-                        )
-                        .label("not an output class")
-                        .hint(hint),
+                        Diag::error("unknown-output", o.span, format!("unknown output class `{}`", o.name))
+                            .label("not an output class")
+                            .hint(hint),
                     );
                     None
                 }
@@ -1182,16 +948,10 @@ impl Cx<'_> {
                         Diag::error(
                             "unknown-output",
                             name.span,
-                            format!(
-                                "class `{}` does not say which output class it publishes as",
-                                name.name
-                            ),
+                            format!("class `{}` does not say which output class it publishes as", name.name),
                         )
                         .label("no `output` clause, and not itself an output class")
-                        .hint(format!(
-                            "add `output CLASS` with one of: {}",
-                            all.join(", ")
-                        )),
+                        .hint(format!("add `output CLASS` with one of: {}", all.join(", "))),
                     );
                     None
                 }
@@ -1199,13 +959,9 @@ impl Cx<'_> {
         };
         if c.when.is_empty() {
             self.diags.push(
-                Diag::error(
-                    "missing-when",
-                    name.span,
-                    format!("class `{}` has no `when` predicate", name.name),
-                )
-                .label("never classifies anything")
-                .hint("add e.g. `when width in 0.10 m .. 0.25 m`"),
+                Diag::error("missing-when", name.span, format!("class `{}` has no `when` predicate", name.name))
+                    .label("never classifies anything")
+                    .hint("add e.g. `when width in 0.10 m .. 0.25 m`"),
             );
             ok = false;
         }
@@ -1219,11 +975,7 @@ impl Cx<'_> {
         if let Some(p) = &pred {
             for t in tree_terms(&p.tree) {
                 let m = &self.meta[t as usize];
-                if let Some(f) = m
-                    .features
-                    .iter()
-                    .find(|f| FEATURES[**f as usize].scope == Scope::Chain)
-                {
+                if let Some(f) = m.features.iter().find(|f| FEATURES[**f as usize].scope == Scope::Chain) {
                     let fname = FEATURES[*f as usize].name;
                     self.diags.push(
                         Diag::warning("chain-feature", m.span, format!("`{fname}` is a chain feature: it is unknown while clusters are classified, so this term never holds"))
@@ -1240,13 +992,9 @@ impl Cx<'_> {
                     Some(v) if d.is_none() && v.fract() == 0.0 && v.abs() < 1.0e9 => v as i64,
                     _ => {
                         self.diags.push(
-                            Diag::error(
-                                "bad-priority",
-                                e.span(),
-                                "priority must be a whole number without unit",
-                            )
-                            .label("here")
-                            .hint("e.g. `priority 10` (higher is tried first)"),
+                            Diag::error("bad-priority", e.span(), "priority must be a whole number without unit")
+                                .label("here")
+                                .hint("e.g. `priority 10` (higher is tried first)"),
                         );
                         return None;
                     }
@@ -1263,13 +1011,9 @@ impl Cx<'_> {
         for (k, v) in &c.attrs {
             if let Some(i) = attrs.iter().position(|a| a.0 == k.name) {
                 self.diags.push(
-                    Diag::error(
-                        "duplicate-attr",
-                        k.span,
-                        format!("attribute `{}` is set twice", k.name),
-                    )
-                    .label("second")
-                    .related(attr_spans[i], "first set here"),
+                    Diag::error("duplicate-attr", k.span, format!("attribute `{}` is set twice", k.name))
+                        .label("second")
+                        .related(attr_spans[i], "first set here"),
                 );
                 ok = false;
                 continue;
@@ -1285,10 +1029,7 @@ impl Cx<'_> {
                     Diag::error(
                         "duplicate-attr",
                         d.attr.span,
-                        format!(
-                            "attribute `{}` is both fixed (`attr`) and derived",
-                            d.attr.name
-                        ),
+                        format!("attribute `{}` is both fixed (`attr`) and derived", d.attr.name),
                     )
                     .label("derived here"),
                 );
@@ -1300,10 +1041,7 @@ impl Cx<'_> {
                     Diag::error(
                         "unreachable-derive",
                         d.span,
-                        format!(
-                            "this `derive {}` comes after its `otherwise` and can never apply",
-                            d.attr.name
-                        ),
+                        format!("this `derive {}` comes after its `otherwise` and can never apply", d.attr.name),
                     )
                     .label("unreachable")
                     .related(*at, "`otherwise` here")
@@ -1327,40 +1065,17 @@ impl Cx<'_> {
             };
             match derives.iter_mut().find(|x| x.attr == d.attr.name) {
                 Some(x) => x.rules.push((cond, d.value.value.clone())),
-                None => derives.push(CDerive {
-                    attr: d.attr.name.clone(),
-                    rules: vec![(cond, d.value.value.clone())],
-                }),
+                None => derives.push(CDerive { attr: d.attr.name.clone(), rules: vec![(cond, d.value.value.clone())] }),
             }
         }
         let (pred, output) = (pred?, output?);
         if !ok {
             return None;
         }
-        let layer = c
-            .layer
-            .as_ref()
-            .map(|l| l.value.clone())
-            .unwrap_or_else(|| format!("{}s", output.as_str()));
-        let info = ClassInfo {
-            name: name.name.clone(),
-            output,
-            layer,
-            rule_id: format!("{}/{}", standard.id, name.name),
-        };
-        Some((
-            CClass {
-                pred,
-                steepness,
-                priority,
-                attrs,
-                derives,
-                name_span: name.span,
-                body: c.body,
-                declared,
-            },
-            info,
-        ))
+        let layer = c.layer.as_ref().map(|l| l.value.clone()).unwrap_or_else(|| format!("{}s", output.as_str()));
+        let info =
+            ClassInfo { name: name.name.clone(), output, layer, rule_id: format!("{}/{}", standard.id, name.name) };
+        Some((CClass { pred, steepness, priority, attrs, derives, name_span: name.span, body: c.body, declared }, info))
     }
 
     fn window(&mut self, r: &Range) -> Option<(f64, f64)> {
@@ -1371,13 +1086,9 @@ impl Cx<'_> {
             let lt = self.map.text(r.lo.span()).to_string();
             let ht = self.map.text(r.hi.span()).to_string();
             self.diags.push(
-                Diag::error(
-                    "inverted-range",
-                    r.span,
-                    format!("range is inverted: `{lt}` is greater than `{ht}`"),
-                )
-                .label("lower bound above upper bound")
-                .hint(format!("write `{ht} .. {lt}`")),
+                Diag::error("inverted-range", r.span, format!("range is inverted: `{lt}` is greater than `{ht}`"))
+                    .label("lower bound above upper bound")
+                    .hint(format!("write `{ht} .. {lt}`")),
             );
             return None;
         }
@@ -1385,20 +1096,12 @@ impl Cx<'_> {
     }
 
     fn annotation(&mut self, m: &Merged) -> AnnotationProgram {
-        let mut p = AnnotationProgram {
-            gain: DEFAULT_GAIN,
-            ..Default::default()
-        };
+        let mut p = AnnotationProgram { gain: DEFAULT_GAIN, ..Default::default() };
         if let Some(g) = &m.gain {
             match self.expr(g, None) {
                 Some((CE::Const(v), d)) if d.is_none() && (0.0..1.0).contains(&v) => p.gain = v,
                 Some(_) => self.diags.push(
-                    Diag::error(
-                        "bad-confidence",
-                        g.span(),
-                        "support gain must be a number in [0, 1)",
-                    )
-                    .label("here"),
+                    Diag::error("bad-confidence", g.span(), "support gain must be a number in [0, 1)").label("here"),
                 ),
                 None => {}
             }
@@ -1410,20 +1113,13 @@ impl Cx<'_> {
                 (Some((CE::Const(r), dr)), Some((CE::Const(c), dc)))
                     if dr.is_none() && dc.is_none() && (0.0..=1.0).contains(&c) =>
                 {
-                    p.tiers.push(TierInfo {
-                        name: t.name.clone(),
-                        rank: r,
-                        confidence: c,
-                    })
+                    p.tiers.push(TierInfo { name: t.name.clone(), rank: r, confidence: c })
                 }
                 (Some(_), Some(_)) => self.diags.push(
                     Diag::error(
                         "bad-confidence",
                         t.span,
-                        format!(
-                            "tier `{}`: rank must be a number and confidence a number in [0, 1]",
-                            t.name
-                        ),
+                        format!("tier `{}`: rank must be a number and confidence a number in [0, 1]", t.name),
                     )
                     .label("this tier"),
                 ),
@@ -1440,32 +1136,19 @@ impl Cx<'_> {
                         let names: Vec<&str> = tier_names.iter().map(String::as_str).collect();
                         let hint = crate::util::did_you_mean(&t.name, &names)
                             .map(|s| format!("did you mean `{s}`?"))
-                            .unwrap_or_else(|| {
-                                "declare it with `tier NAME rank N confidence C`".into()
-                            });
+                            .unwrap_or_else(|| "declare it with `tier NAME rank N confidence C`".into());
                         self.diags.push(
-                            Diag::error(
-                                "unknown-tier",
-                                t.span,
-                                format!("unknown tier `{}`", t.name),
-                            )
-                            .label("not a declared tier")
-                            .hint(hint),
+                            Diag::error("unknown-tier", t.span, format!("unknown tier `{}`", t.name))
+                                .label("not a declared tier")
+                                .hint(hint),
                         );
                         None
                     }
                 },
             };
-            let advance_tolerance = e
-                .item
-                .1
-                .as_ref()
-                .and_then(|x| self.constant_of(x, Dims::LENGTH, "an advance tolerance"));
-            p.evidence.push(EvidenceClass {
-                name: e.name.clone(),
-                tier,
-                advance_tolerance,
-            });
+            let advance_tolerance =
+                e.item.1.as_ref().and_then(|x| self.constant_of(x, Dims::LENGTH, "an advance tolerance"));
+            p.evidence.push(EvidenceClass { name: e.name.clone(), tier, advance_tolerance });
         }
         let ev_names: Vec<String> = p.evidence.iter().map(|e| e.name.clone()).collect();
         let find_ev = |cx: &mut Cx, id: &Ident, code: &'static str, what: &str| -> Option<usize> {
@@ -1496,10 +1179,7 @@ impl Cx<'_> {
                             Diag::error(
                                 "auxiliary-anchor",
                                 a.span,
-                                format!(
-                                    "`{}` is auxiliary evidence and cannot anchor a node",
-                                    a.name
-                                ),
+                                format!("`{}` is auxiliary evidence and cannot anchor a node", a.name),
                             )
                             .label("auxiliary")
                             .hint("use it in `require`/`unless`, or give it a tier"),
@@ -1511,13 +1191,9 @@ impl Cx<'_> {
             }
             if ast.anchors.is_empty() {
                 self.diags.push(
-                    Diag::error(
-                        "missing-anchor",
-                        name_span,
-                        format!("node `{}` has no `anchor`", n.name),
-                    )
-                    .label("cannot be placed")
-                    .hint("add e.g. `anchor stop_line`"),
+                    Diag::error("missing-anchor", name_span, format!("node `{}` has no `anchor`", n.name))
+                        .label("cannot be placed")
+                        .hint("add e.g. `anchor stop_line`"),
                 );
             }
             let conds = |cx: &mut Cx, refs: &[WindowRef]| -> Vec<WindowCond> {
@@ -1535,18 +1211,12 @@ impl Cx<'_> {
             let requires = conds(self, &ast.requires);
             let unless = conds(self, &ast.unless);
             let place = match &ast.place {
-                Some(e) => self
-                    .constant_of(e, Dims::LENGTH, "a placement offset")
-                    .unwrap_or(0.0),
+                Some(e) => self.constant_of(e, Dims::LENGTH, "a placement offset").unwrap_or(0.0),
                 None => {
                     self.diags.push(
-                        Diag::error(
-                            "missing-place",
-                            name_span,
-                            format!("node `{}` has no `place` offset", n.name),
-                        )
-                        .label("where is it placed?")
-                        .hint("add e.g. `place -2.0 m` (negative = before the anchor)"),
+                        Diag::error("missing-place", name_span, format!("node `{}` has no `place` offset", n.name))
+                            .label("where is it placed?")
+                            .hint("add e.g. `place -2.0 m` (negative = before the anchor)"),
                     );
                     0.0
                 }
@@ -1584,16 +1254,11 @@ impl Cx<'_> {
                     }
                     None => {
                         let names: Vec<&str> = p.nodes.iter().map(|n| n.name.as_str()).collect();
-                        let hint = crate::util::did_you_mean(&id.name, &names)
-                            .map(|s| format!("did you mean `{s}`?"));
+                        let hint = crate::util::did_you_mean(&id.name, &names).map(|s| format!("did you mean `{s}`?"));
                         self.diags.push(
-                            Diag::error(
-                                "unknown-node",
-                                id.span,
-                                format!("unknown node `{}`", id.name),
-                            )
-                            .label("not a declared node")
-                            .hint_opt(hint),
+                            Diag::error("unknown-node", id.span, format!("unknown node `{}`", id.name))
+                                .label("not a declared node")
+                                .hint_opt(hint),
                         );
                     }
                 }
@@ -1613,11 +1278,7 @@ fn emit_bool(t: &PredTree, code: &mut Vec<BOp>, depth: usize, max: &mut usize) {
             code.push(BOp::Not);
         }
         PredTree::And(parts) | PredTree::Or(parts) => {
-            let op = if matches!(t, PredTree::And(_)) {
-                BOp::And
-            } else {
-                BOp::Or
-            };
+            let op = if matches!(t, PredTree::And(_)) { BOp::And } else { BOp::Or };
             for (k, q) in parts.iter().enumerate() {
                 emit_bool(q, code, depth + usize::from(k > 0), max);
                 if k > 0 {

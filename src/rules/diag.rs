@@ -46,10 +46,7 @@ impl Diag {
         }
     }
     pub fn warning(code: &'static str, span: Span, message: impl Into<String>) -> Diag {
-        Diag {
-            severity: Severity::Warning,
-            ..Diag::error(code, span, message)
-        }
+        Diag { severity: Severity::Warning, ..Diag::error(code, span, message) }
     }
     pub fn label(mut self, label: impl Into<String>) -> Diag {
         self.label = label.into();
@@ -64,10 +61,7 @@ impl Diag {
         self
     }
     pub fn related(mut self, span: Span, message: impl Into<String>) -> Diag {
-        self.related.push(Related {
-            span,
-            message: message.into(),
-        });
+        self.related.push(Related { span, message: message.into() });
         self
     }
 }
@@ -84,10 +78,7 @@ impl SourceMap {
         self.files.len() - 1
     }
     pub fn name(&self, file: usize) -> &str {
-        self.files
-            .get(file)
-            .map(|f| f.0.as_str())
-            .unwrap_or("<unknown>")
+        self.files.get(file).map(|f| f.0.as_str()).unwrap_or("<unknown>")
     }
     pub fn source(&self, file: usize) -> &str {
         self.files.get(file).map(|f| f.1.as_str()).unwrap_or("")
@@ -135,17 +126,11 @@ fn to_codespan(d: &Diag) -> Diagnostic<usize> {
         Severity::Error => Diagnostic::error(),
         Severity::Warning => Diagnostic::warning(),
     };
-    let mut labels =
-        vec![Label::primary(d.span.file, d.span.start..d.span.end).with_message(d.label.clone())];
+    let mut labels = vec![Label::primary(d.span.file, d.span.start..d.span.end).with_message(d.label.clone())];
     for r in &d.related {
-        labels.push(
-            Label::secondary(r.span.file, r.span.start..r.span.end).with_message(r.message.clone()),
-        );
+        labels.push(Label::secondary(r.span.file, r.span.start..r.span.end).with_message(r.message.clone()));
     }
-    let mut diag = base
-        .with_code(d.code)
-        .with_message(d.message.clone())
-        .with_labels(labels);
+    let mut diag = base.with_code(d.code).with_message(d.message.clone()).with_labels(labels);
     if let Some(h) = &d.hint {
         diag = diag.with_notes(vec![format!("hint: {h}")]);
     }
@@ -165,22 +150,17 @@ pub fn render_text(map: &SourceMap, diags: &[Diag]) -> String {
         // Clamp spans to their file so a bad span can never make rendering fail.
         let len = map.source(d.span.file).len();
         d2.span.start = floor_char_boundary(map.source(d.span.file), d.span.start.min(len));
-        d2.span.end =
-            floor_char_boundary(map.source(d.span.file), d.span.end.min(len)).max(d2.span.start);
+        d2.span.end = floor_char_boundary(map.source(d.span.file), d.span.end.min(len)).max(d2.span.start);
         for r in &mut d2.related {
             let len = map.source(r.span.file).len();
             r.span.start = floor_char_boundary(map.source(r.span.file), r.span.start.min(len));
-            r.span.end =
-                floor_char_boundary(map.source(r.span.file), r.span.end.min(len)).max(r.span.start);
+            r.span.end = floor_char_boundary(map.source(r.span.file), r.span.end.min(len)).max(r.span.start);
         }
         match term::emit_into_string(&config, &files, &to_codespan(&d2)) {
             Ok(s) => out.push_str(&s),
-            Err(e) => out.push_str(&format!(
-                "{}: {}: {} (render failed: {e})\n",
-                map.name(d.span.file),
-                d.code,
-                d.message
-            )),
+            Err(e) => {
+                out.push_str(&format!("{}: {}: {} (render failed: {e})\n", map.name(d.span.file), d.code, d.message))
+            }
         }
     }
     out
@@ -193,12 +173,7 @@ pub fn one_line(map: &SourceMap, d: &Diag) -> String {
         Severity::Error => "error",
         Severity::Warning => "warning",
     };
-    format!(
-        "{}:{line}:{col}: {sev}[{}]: {}",
-        map.name(d.span.file),
-        d.code,
-        d.message
-    )
+    format!("{}:{line}:{col}: {sev}[{}]: {}", map.name(d.span.file), d.code, d.message)
 }
 
 /// The JSON form of one diagnostic (`--format json`).

@@ -90,16 +90,8 @@ impl Term {
         if self.not_equal {
             return v == v && v != self.lo;
         }
-        let above = if self.lo_incl {
-            v >= self.lo
-        } else {
-            v > self.lo
-        };
-        let below = if self.hi_incl {
-            v <= self.hi
-        } else {
-            v < self.hi
-        };
+        let above = if self.lo_incl { v >= self.lo } else { v > self.lo };
+        let below = if self.hi_incl { v <= self.hi } else { v < self.hi };
         above & below
     }
 
@@ -113,22 +105,10 @@ impl Term {
         if self.not_equal {
             return (v - self.lo).abs() / self.scale - if v == self.lo { 1.0 } else { 0.0 };
         }
-        let from_lo = if self.lo.is_finite() {
-            (v - self.lo) / self.scale
-        } else {
-            f64::INFINITY
-        };
-        let from_hi = if self.hi.is_finite() {
-            (self.hi - v) / self.scale
-        } else {
-            f64::INFINITY
-        };
+        let from_lo = if self.lo.is_finite() { (v - self.lo) / self.scale } else { f64::INFINITY };
+        let from_hi = if self.hi.is_finite() { (self.hi - v) / self.scale } else { f64::INFINITY };
         let m = from_lo.min(from_hi);
-        if m.is_infinite() && m > 0.0 {
-            f64::MAX
-        } else {
-            m
-        }
+        if m.is_infinite() && m > 0.0 { f64::MAX } else { m }
     }
 }
 
@@ -146,21 +126,9 @@ impl FastTerm {
         if t.not_equal {
             return None;
         }
-        let lo = if t.lo_incl || t.lo.is_infinite() {
-            t.lo
-        } else {
-            t.lo.next_up()
-        };
-        let hi = if t.hi_incl || t.hi.is_infinite() {
-            t.hi
-        } else {
-            t.hi.next_down()
-        };
-        Some(FastTerm {
-            operand: t.operand,
-            lo,
-            hi,
-        })
+        let lo = if t.lo_incl || t.lo.is_infinite() { t.lo } else { t.lo.next_up() };
+        let hi = if t.hi_incl || t.hi.is_infinite() { t.hi } else { t.hi.next_down() };
+        Some(FastTerm { operand: t.operand, lo, hi })
     }
 }
 
@@ -261,11 +229,7 @@ impl Predicate {
                 }
             }
         }
-        if sp == 0 {
-            f64::NEG_INFINITY
-        } else {
-            stack[sp - 1]
-        }
+        if sp == 0 { f64::NEG_INFINITY } else { stack[sp - 1] }
     }
 }
 

@@ -80,11 +80,7 @@ pub fn explain(rules: &RuleSet, f: &FeatureVector) -> Explanation {
             rule_id: info.rule_id.clone(),
             matched,
             margin: finite(margin),
-            confidence: if matched {
-                confidence_from_margin(margin, k.steepness)
-            } else {
-                0.0
-            },
+            confidence: if matched { confidence_from_margin(margin, k.steepness) } else { 0.0 },
             terms,
         });
     }
@@ -102,25 +98,15 @@ pub fn explain(rules: &RuleSet, f: &FeatureVector) -> Explanation {
         .map(|(_, x)| x.class.clone());
     let reason = match winner {
         Some(w) => {
-            let also: Vec<&str> = classes[w + 1..]
-                .iter()
-                .filter(|x| x.matched)
-                .map(|x| x.class.as_str())
-                .collect();
+            let also: Vec<&str> = classes[w + 1..].iter().filter(|x| x.matched).map(|x| x.class.as_str()).collect();
             let mut r = format!(
                 "`{}` is the first class in evaluation order whose predicate holds (margin {}, confidence {})",
                 classes[w].class,
-                classes[w]
-                    .margin
-                    .map(fmt_num)
-                    .unwrap_or_else(|| "unknown".into()),
+                classes[w].margin.map(fmt_num).unwrap_or_else(|| "unknown".into()),
                 fmt_num(classes[w].confidence)
             );
             if !also.is_empty() {
-                r.push_str(&format!(
-                    "; also matched but tried later: {}",
-                    also.join(", ")
-                ));
+                r.push_str(&format!("; also matched but tried later: {}", also.join(", ")));
             }
             r
         }
@@ -147,9 +133,7 @@ impl Explanation {
                 x.class,
                 x.rule_id,
                 if x.matched { "matches" } else { "fails" },
-                x.margin
-                    .map(|m| format!(", margin {}", fmt_num(m)))
-                    .unwrap_or_default()
+                x.margin.map(|m| format!(", margin {}", fmt_num(m))).unwrap_or_default()
             ));
             for (t, ti) in x.terms.iter().zip(tree_terms(&k.pred.tree)) {
                 let dims = c.meta[ti as usize].dims;
@@ -158,20 +142,13 @@ impl Explanation {
                     if t.pass { "pass" } else { "FAIL" },
                     t.text,
                     t.quantity,
-                    t.value
-                        .map(|v| fmt_quantity(v, dims))
-                        .unwrap_or_else(|| "unknown".into()),
-                    t.margin
-                        .map(|m| format!(", margin {}", fmt_num(m)))
-                        .unwrap_or_default(),
+                    t.value.map(|v| fmt_quantity(v, dims)).unwrap_or_else(|| "unknown".into()),
+                    t.margin.map(|m| format!(", margin {}", fmt_num(m))).unwrap_or_default(),
                     t.at
                 ));
             }
         }
-        s.push_str(&format!(
-            "winner: {}\n",
-            self.winner.as_deref().unwrap_or("none")
-        ));
+        s.push_str(&format!("winner: {}\n", self.winner.as_deref().unwrap_or("none")));
         s.push_str(&format!("why: {}\n", self.reason));
         if let Some(l) = &self.closest_loser {
             s.push_str(&format!("closest loser: {l}\n"));

@@ -68,10 +68,7 @@ pub struct RuleSet {
 
 impl std::fmt::Debug for RuleSet {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RuleSet")
-            .field("standard", &self.inner.standard)
-            .field("classes", &self.inner.infos)
-            .finish()
+        f.debug_struct("RuleSet").field("standard", &self.inner.standard).field("classes", &self.inner.infos).finish()
     }
 }
 
@@ -85,9 +82,7 @@ pub struct CompileOutput {
 
 impl CompileOutput {
     pub fn has_errors(&self) -> bool {
-        self.diagnostics
-            .iter()
-            .any(|d| d.severity == Severity::Error)
+        self.diagnostics.iter().any(|d| d.severity == Severity::Error)
     }
     /// All diagnostics rendered by codespan-reporting.
     pub fn render(&self) -> String {
@@ -101,25 +96,14 @@ impl CompileOutput {
         if let (Some(r), false) = (&self.rules, self.has_errors()) {
             return Ok(r.clone());
         }
-        let errors: Vec<&Diag> = self
-            .diagnostics
-            .iter()
-            .filter(|d| d.severity == Severity::Error)
-            .collect();
+        let errors: Vec<&Diag> = self.diagnostics.iter().filter(|d| d.severity == Severity::Error).collect();
         let first = errors
             .first()
             .map(|d| diag::one_line(&self.sources, d))
             .unwrap_or_else(|| "rule file does not compile".into());
-        let summary = if errors.len() > 1 {
-            format!("{first} (+{} more)", errors.len() - 1)
-        } else {
-            first
-        };
+        let summary = if errors.len() > 1 { format!("{first} (+{} more)", errors.len() - 1) } else { first };
         let only_errors: Vec<Diag> = errors.into_iter().cloned().collect();
-        Err(Error::Rules {
-            summary,
-            rendered: diag::render_text(&self.sources, &only_errors),
-        })
+        Err(Error::Rules { summary, rendered: diag::render_text(&self.sources, &only_errors) })
     }
 }
 
@@ -138,18 +122,10 @@ fn finish(loader: compile::Loader, compiled: Option<compile::Compiled>) -> Compi
     let sources = Arc::new(loader.map);
     let rules = compiled.map(|c| {
         diagnostics.extend(c.warnings.iter().cloned());
-        RuleSet {
-            inner: Arc::new(c),
-            map: sources.clone(),
-            hash,
-        }
+        RuleSet { inner: Arc::new(c), map: sources.clone(), hash }
     });
     diag::sort(&mut diagnostics);
-    CompileOutput {
-        rules,
-        diagnostics,
-        sources,
-    }
+    CompileOutput { rules, diagnostics, sources }
 }
 
 /// Compiles a file from disk and returns every diagnostic (never fails; for `rules check`).
@@ -157,10 +133,7 @@ pub fn compile_file_diagnostics(path: &Path) -> Result<CompileOutput> {
     std::fs::metadata(path).map_err(|e| Error::io(path, e))?;
     let (loader, compiled) = compile::compile_path(path);
     if loader.map.files.is_empty() {
-        return Err(Error::io(
-            path,
-            std::io::Error::other("cannot read the rule file"),
-        ));
+        return Err(Error::io(path, std::io::Error::other("cannot read the rule file")));
     }
     Ok(finish(loader, compiled))
 }
@@ -230,10 +203,7 @@ impl RuleSet {
         for (i, class) in c.classes.iter().enumerate() {
             if class.pred.pred.holds(&c.terms, &c.code, &f.values) {
                 let m = class.pred.pred.margin(&c.terms, &c.code, &f.values);
-                return Some(Decision {
-                    class: i,
-                    confidence: eval::confidence_from_margin(m, class.steepness),
-                });
+                return Some(Decision { class: i, confidence: eval::confidence_from_margin(m, class.steepness) });
             }
         }
         None
@@ -242,9 +212,7 @@ impl RuleSet {
     /// Whether class `class`'s predicate holds (regardless of order).
     pub fn matches(&self, class: usize, f: &FeatureVector) -> bool {
         let c = &*self.inner;
-        c.classes
-            .get(class)
-            .is_some_and(|k| k.pred.pred.holds(&c.terms, &c.code, &f.values))
+        c.classes.get(class).is_some_and(|k| k.pred.pred.holds(&c.terms, &c.code, &f.values))
     }
 
     /// Attributes of a feature of class `class`: fixed `attr`s first, then each derived

@@ -13,19 +13,8 @@ use pest::iterators::Pair;
 struct RuleParser;
 
 /// Keywords that start a top-level item (resynchronisation points after a syntax error).
-const TOP_LEVEL: &[&str] = &[
-    "standard",
-    "include",
-    "extends",
-    "const",
-    "confidence",
-    "class",
-    "tier",
-    "evidence",
-    "group",
-    "support",
-    "node",
-];
+const TOP_LEVEL: &[&str] =
+    &["standard", "include", "extends", "const", "confidence", "class", "tier", "evidence", "group", "support", "node"];
 
 /// Every keyword of the language (for "did you mean" on syntax errors).
 pub const KEYWORDS: &[&str] = &[
@@ -89,11 +78,7 @@ pub fn parse_file(file: usize, src: &str) -> (FileAst, Vec<Diag>) {
             Ok(mut pairs) => {
                 let top = pairs.next().expect("one_item yields one pair");
                 let consumed = top.as_span().end();
-                let mut cx = Cx {
-                    file,
-                    base: pos,
-                    diags: &mut diags,
-                };
+                let mut cx = Cx { file, base: pos, diags: &mut diags };
                 for p in top.into_inner() {
                     if p.as_rule() != Rule::EOI {
                         if let Some(item) = cx.item(p) {
@@ -165,11 +150,7 @@ fn check_nesting(file: usize, src: &str) -> Option<Diag> {
                         return Some(
                             Diag::error(
                                 "too-deep",
-                                Span {
-                                    file,
-                                    start: i,
-                                    end: i + 1,
-                                },
+                                Span { file, start: i, end: i + 1 },
                                 format!("parentheses nested deeper than {MAX_PAREN_DEPTH} levels"),
                             )
                             .label("too deep")
@@ -186,10 +167,7 @@ fn check_nesting(file: usize, src: &str) -> Option<Diag> {
 }
 
 fn line_start(src: &str, pos: usize) -> usize {
-    src[..pos.min(src.len())]
-        .rfind('\n')
-        .map(|i| i + 1)
-        .unwrap_or(0)
+    src[..pos.min(src.len())].rfind('\n').map(|i| i + 1).unwrap_or(0)
 }
 
 /// The next line at or after the error's line that begins with a top-level keyword.
@@ -198,10 +176,7 @@ fn resync(src: &str, item_start: usize, err_at: usize) -> Option<usize> {
     loop {
         if ls > item_start {
             let first = skip_trivia_inline(src, ls);
-            let word: String = src[first..]
-                .chars()
-                .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-                .collect();
+            let word: String = src[first..].chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_').collect();
             if TOP_LEVEL.contains(&word.as_str()) {
                 return Some(first);
             }
@@ -298,53 +273,30 @@ fn syntax_diag(file: usize, src: &str, base: usize, e: pest::error::Error<Rule>)
     };
     let start = start.min(src.len());
     // Underline the offending token (up to the next whitespace) so the caret has a width.
-    let token_end = src[start..]
-        .find(|c: char| c.is_whitespace())
-        .map(|n| start + n)
-        .unwrap_or(src.len());
+    let token_end = src[start..].find(|c: char| c.is_whitespace()).map(|n| start + n).unwrap_or(src.len());
     let end = end.max(token_end.min(start + 24)).max(start);
     let end = super::diag::floor_char_boundary(src, end);
     let message = e.variant.message().to_string();
-    let word: String = src[start..]
-        .chars()
-        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-        .collect();
-    let mut d = Diag::error(
-        "syntax",
-        Span { file, start, end },
-        format!("syntax error: {message}"),
-    )
-    .label("unexpected here");
+    let word: String = src[start..].chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_').collect();
+    let mut d =
+        Diag::error("syntax", Span { file, start, end }, format!("syntax error: {message}")).label("unexpected here");
     if !word.is_empty() && !KEYWORDS.contains(&word.as_str()) {
         if let Some(k) = crate::util::did_you_mean(&word, KEYWORDS) {
             d = d.hint(format!("did you mean the keyword `{k}`?"));
         }
     }
     // A block whose closing brace is missing runs into the next top-level item.
-    let item_word: String = src[base..]
-        .chars()
-        .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
-        .collect();
+    let item_word: String = src[base..].chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_').collect();
     if (item_word == "class" || item_word == "node") && d.hint.is_none() {
         let at_line_start = skip_trivia_inline(src, line_start(src, start)) == start;
         if at_line_start && TOP_LEVEL.contains(&word.as_str()) {
             if let Some(b) = src[base..start].find('{') {
-                d = d.related(
-                    Span {
-                        file,
-                        start: base + b,
-                        end: base + b + 1,
-                    },
-                    "this `{` is never closed",
-                );
+                d = d.related(Span { file, start: base + b, end: base + b + 1 }, "this `{` is never closed");
             }
-            d = d.hint(format!(
-                "the `{item_word}` block above is missing its closing `}}`"
-            ));
+            d = d.hint(format!("the `{item_word}` block above is missing its closing `}}`"));
         }
     }
-    if src[start..].starts_with('"') && !src[start + 1..].lines().next().unwrap_or("").contains('"')
-    {
+    if src[start..].starts_with('"') && !src[start + 1..].lines().next().unwrap_or("").contains('"') {
         d = d.hint("this string is not closed on its line");
     }
     (start, d)
@@ -362,13 +314,7 @@ fn children(p: Pair<'_, Rule>) -> impl Iterator<Item = Pair<'_, Rule>> {
     p.into_inner().filter(|q| {
         !matches!(
             q.as_rule(),
-            Rule::lbrace
-                | Rule::rbrace
-                | Rule::lparen
-                | Rule::rparen
-                | Rule::dotdot
-                | Rule::equals
-                | Rule::comma
+            Rule::lbrace | Rule::rbrace | Rule::lparen | Rule::rparen | Rule::dotdot | Rule::equals | Rule::comma
         )
     })
 }
@@ -376,18 +322,11 @@ fn children(p: Pair<'_, Rule>) -> impl Iterator<Item = Pair<'_, Rule>> {
 impl Cx<'_> {
     fn span(&self, p: &Pair<Rule>) -> Span {
         let s = p.as_span();
-        Span {
-            file: self.file,
-            start: self.base + s.start(),
-            end: self.base + s.end(),
-        }
+        Span { file: self.file, start: self.base + s.start(), end: self.base + s.end() }
     }
 
     fn ident(&self, p: Pair<Rule>) -> Ident {
-        Ident {
-            name: p.as_str().to_string(),
-            span: self.span(&p),
-        }
+        Ident { name: p.as_str().to_string(), span: self.span(&p) }
     }
 
     fn string(&self, p: Pair<Rule>) -> StringLit {
@@ -417,13 +356,7 @@ impl Cx<'_> {
                 let mut inner = children(p);
                 inner.next(); // k_standard
                 let id = self.string(inner.next()?);
-                let mut st = StandardAst {
-                    id,
-                    title: None,
-                    version: None,
-                    sources: vec![],
-                    span,
-                };
+                let mut st = StandardAst { id, title: None, version: None, sources: vec![], span };
                 for f in inner {
                     let mut fi = f.into_inner();
                     let k = fi.next()?;
@@ -444,9 +377,7 @@ impl Cx<'_> {
                 let value = self.arith(inner.next()?)?;
                 Item::Const { name, value, span }
             }
-            Rule::default_confidence => {
-                Item::DefaultConfidence(self.arith(children(p).nth(1)?)?, span)
-            }
+            Rule::default_confidence => Item::DefaultConfidence(self.arith(children(p).nth(1)?)?, span),
             Rule::gain_def => Item::SupportGain(self.arith(children(p).nth(2)?)?, span),
             Rule::class_def => Item::Class(self.class(p)?),
             Rule::node_def => Item::Node(self.node(p)?),
@@ -458,12 +389,7 @@ impl Cx<'_> {
                 let rank = self.arith(inner.next()?)?;
                 inner.next();
                 let confidence = self.arith(inner.next()?)?;
-                Item::Tier {
-                    name,
-                    rank,
-                    confidence,
-                    span,
-                }
+                Item::Tier { name, rank, confidence, span }
             }
             Rule::evidence_def => {
                 let mut inner = children(p);
@@ -474,28 +400,17 @@ impl Cx<'_> {
                 while let Some(q) = inner.next() {
                     match q.as_rule() {
                         Rule::k_tier => tier = Some(self.ident(inner.next()?)),
-                        Rule::advance_c => {
-                            advance_tolerance = Some(self.arith(children(q).nth(2)?)?)
-                        }
+                        Rule::advance_c => advance_tolerance = Some(self.arith(children(q).nth(2)?)?),
                         _ => {}
                     }
                 }
-                Item::Evidence {
-                    name,
-                    tier,
-                    advance_tolerance,
-                    span,
-                }
+                Item::Evidence { name, tier, advance_tolerance, span }
             }
             Rule::group_def => {
                 let mut inner = children(p).skip(1);
                 let name = self.ident(inner.next()?);
                 let members = inner.map(|q| self.ident(q)).collect();
-                Item::Group {
-                    name,
-                    members,
-                    span,
-                }
+                Item::Group { name, members, span }
             }
             _ => return None,
         })
@@ -505,18 +420,10 @@ impl Cx<'_> {
         let span = self.span(&p);
         let src = p.as_str();
         let body = match (src.find('{'), src.rfind('}')) {
-            (Some(a), Some(b)) if b > a => Span {
-                file: self.file,
-                start: span.start + a + 1,
-                end: span.start + b,
-            },
+            (Some(a), Some(b)) if b > a => Span { file: self.file, start: span.start + a + 1, end: span.start + b },
             _ => span,
         };
-        let mut c = ClassAst {
-            span,
-            body,
-            ..Default::default()
-        };
+        let mut c = ClassAst { span, body, ..Default::default() };
         for q in children(p) {
             match q.as_rule() {
                 Rule::ident => c.name = Some(self.ident(q)),
@@ -526,10 +433,7 @@ impl Cx<'_> {
                     c.layer = Some(if v.as_rule() == Rule::string {
                         self.string(v)
                     } else {
-                        StringLit {
-                            value: v.as_str().to_string(),
-                            span: self.span(&v),
-                        }
+                        StringLit { value: v.as_str().to_string(), span: self.span(&v) }
                     });
                 }
                 Rule::priority_c => c.priority = Some(self.arith(children(q).nth(1)?)?),
@@ -546,17 +450,8 @@ impl Cx<'_> {
                     let attr = self.ident(i.next()?);
                     let value = self.string(i.next()?);
                     let next = i.next()?;
-                    let when = if next.as_rule() == Rule::k_when {
-                        Some(self.pred(i.next()?)?)
-                    } else {
-                        None
-                    };
-                    c.derives.push(DeriveAst {
-                        attr,
-                        value,
-                        when,
-                        span: dspan,
-                    });
+                    let when = if next.as_rule() == Rule::k_when { Some(self.pred(i.next()?)?) } else { None };
+                    c.derives.push(DeriveAst { attr, value, when, span: dspan });
                 }
                 Rule::confidence_c => c.confidence = Some(self.arith(children(q).nth(1)?)?),
                 _ => {}
@@ -569,18 +464,10 @@ impl Cx<'_> {
         let span = self.span(&p);
         let src = p.as_str();
         let body = match (src.find('{'), src.rfind('}')) {
-            (Some(a), Some(b)) if b > a => Span {
-                file: self.file,
-                start: span.start + a + 1,
-                end: span.start + b,
-            },
+            (Some(a), Some(b)) if b > a => Span { file: self.file, start: span.start + a + 1, end: span.start + b },
             _ => span,
         };
-        let mut n = NodeAst {
-            span,
-            body,
-            ..Default::default()
-        };
+        let mut n = NodeAst { span, body, ..Default::default() };
         for q in children(p) {
             match q.as_rule() {
                 Rule::ident => n.name = Some(self.ident(q)),
@@ -654,8 +541,7 @@ impl Cx<'_> {
                 }
                 let mut e = inner?;
                 if nots.len() > MAX_CHAIN {
-                    self.diags
-                        .push(Diag::error("too-long", span, "too many `not`s").label("here"));
+                    self.diags.push(Diag::error("too-long", span, "too many `not`s").label("here"));
                     return None;
                 }
                 for s in nots.into_iter().rev() {
@@ -701,12 +587,8 @@ impl Cx<'_> {
                     n += 1;
                     if n > MAX_CHAIN {
                         self.diags.push(
-                            Diag::error(
-                                "too-long",
-                                span,
-                                format!("expression has more than {MAX_CHAIN} operators"),
-                            )
-                            .label("too long"),
+                            Diag::error("too-long", span, format!("expression has more than {MAX_CHAIN} operators"))
+                                .label("too long"),
                         );
                         return None;
                     }
@@ -734,8 +616,7 @@ impl Cx<'_> {
                 }
                 let mut e = atom?;
                 if negs.len() > MAX_CHAIN {
-                    self.diags
-                        .push(Diag::error("too-long", span, "too many `-` signs").label("here"));
+                    self.diags.push(Diag::error("too-long", span, "too many `-` signs").label("here"));
                     return None;
                 }
                 for s in negs.into_iter().rev() {
@@ -751,32 +632,20 @@ impl Cx<'_> {
                 let value: f64 = match num.as_str().parse() {
                     Ok(v) => v,
                     Err(_) => {
-                        self.diags.push(Diag::error(
-                            "bad-number",
-                            span,
-                            format!("`{}` is not a number", num.as_str()),
-                        ));
+                        self.diags.push(Diag::error("bad-number", span, format!("`{}` is not a number", num.as_str())));
                         return None;
                     }
                 };
                 if !value.is_finite() {
                     self.diags.push(
-                        Diag::error(
-                            "bad-number",
-                            span,
-                            format!("`{}` is too large", num.as_str()),
-                        )
-                        .label("not finite"),
+                        Diag::error("bad-number", span, format!("`{}` is too large", num.as_str())).label("not finite"),
                     );
                     return None;
                 }
                 let unit = i.next().map(|u| self.ident(u));
                 // The span ends at the last token: pest's implicit whitespace before an absent unit
                 // would otherwise be included.
-                let end = unit
-                    .as_ref()
-                    .map(|u| u.span.end)
-                    .unwrap_or(self.base + num.as_span().end());
+                let end = unit.as_ref().map(|u| u.span.end).unwrap_or(self.base + num.as_span().end());
                 let span = Span { end, ..span };
                 Some(Expr::Num { value, unit, span })
             }
@@ -809,11 +678,7 @@ mod tests {
 
     #[test]
     fn deep_nesting_rejected() {
-        let src = format!(
-            "class a {{ when {}width < 1 m{} }}",
-            "(".repeat(200),
-            ")".repeat(200)
-        );
+        let src = format!("class a {{ when {}width < 1 m{} }}", "(".repeat(200), ")".repeat(200));
         let (_, d) = parse_file(0, &src);
         assert_eq!(d[0].code, "too-deep");
     }

@@ -13,41 +13,17 @@ pub struct Dims {
 }
 
 impl Dims {
-    pub const NONE: Dims = Dims {
-        len: 0,
-        ang: 0,
-        inten: 0,
-        px: 0,
-        time: 0,
-    };
-    pub const LENGTH: Dims = Dims {
-        len: 1,
-        ..Dims::NONE
-    };
+    pub const NONE: Dims = Dims { len: 0, ang: 0, inten: 0, px: 0, time: 0 };
+    pub const LENGTH: Dims = Dims { len: 1, ..Dims::NONE };
 
     pub fn of(dim: Dim) -> Dims {
         match dim {
-            Dim::Length => Dims {
-                len: 1,
-                ..Dims::NONE
-            },
-            Dim::Area => Dims {
-                len: 2,
-                ..Dims::NONE
-            },
-            Dim::Angle => Dims {
-                ang: 1,
-                ..Dims::NONE
-            },
+            Dim::Length => Dims { len: 1, ..Dims::NONE },
+            Dim::Area => Dims { len: 2, ..Dims::NONE },
+            Dim::Angle => Dims { ang: 1, ..Dims::NONE },
             Dim::Ratio | Dim::Count => Dims::NONE,
-            Dim::Density => Dims {
-                len: -2,
-                ..Dims::NONE
-            },
-            Dim::Intensity => Dims {
-                inten: 1,
-                ..Dims::NONE
-            },
+            Dim::Density => Dims { len: -2, ..Dims::NONE },
+            Dim::Intensity => Dims { inten: 1, ..Dims::NONE },
         }
     }
     pub fn mul(self, o: Dims) -> Dims {
@@ -76,55 +52,13 @@ impl Dims {
     pub fn describe(self) -> String {
         match self {
             d if d == Dims::NONE => "a pure number".into(),
-            Dims {
-                len: 1,
-                ang: 0,
-                inten: 0,
-                px: 0,
-                time: 0,
-            } => "a length (m)".into(),
-            Dims {
-                len: 2,
-                ang: 0,
-                inten: 0,
-                px: 0,
-                time: 0,
-            } => "an area (m²)".into(),
-            Dims {
-                len: -2,
-                ang: 0,
-                inten: 0,
-                px: 0,
-                time: 0,
-            } => "a density (pts/m²)".into(),
-            Dims {
-                len: 0,
-                ang: 1,
-                inten: 0,
-                px: 0,
-                time: 0,
-            } => "an angle (deg)".into(),
-            Dims {
-                len: 0,
-                ang: 0,
-                inten: 1,
-                px: 0,
-                time: 0,
-            } => "an intensity (sensor units)".into(),
-            Dims {
-                len: 0,
-                ang: 0,
-                inten: 0,
-                px: 1,
-                time: 0,
-            } => "a pixel count (px)".into(),
-            Dims {
-                len: 0,
-                ang: 0,
-                inten: 0,
-                px: 0,
-                time: 1,
-            } => "a time (s)".into(),
+            Dims { len: 1, ang: 0, inten: 0, px: 0, time: 0 } => "a length (m)".into(),
+            Dims { len: 2, ang: 0, inten: 0, px: 0, time: 0 } => "an area (m²)".into(),
+            Dims { len: -2, ang: 0, inten: 0, px: 0, time: 0 } => "a density (pts/m²)".into(),
+            Dims { len: 0, ang: 1, inten: 0, px: 0, time: 0 } => "an angle (deg)".into(),
+            Dims { len: 0, ang: 0, inten: 1, px: 0, time: 0 } => "an intensity (sensor units)".into(),
+            Dims { len: 0, ang: 0, inten: 0, px: 1, time: 0 } => "a pixel count (px)".into(),
+            Dims { len: 0, ang: 0, inten: 0, px: 0, time: 1 } => "a time (s)".into(),
             d => format!("a quantity in {}", d.symbol()),
         }
     }
@@ -132,13 +66,7 @@ impl Dims {
     /// Base-unit symbol: "m", "m²", "deg", "m^-2 deg" …
     pub fn symbol(self) -> String {
         let mut parts = Vec::new();
-        for (name, e) in [
-            ("m", self.len),
-            ("deg", self.ang),
-            ("I", self.inten),
-            ("px", self.px),
-            ("s", self.time),
-        ] {
+        for (name, e) in [("m", self.len), ("deg", self.ang), ("I", self.inten), ("px", self.px), ("s", self.time)] {
             match e {
                 0 => {}
                 1 => parts.push(name.to_string()),
@@ -146,58 +74,18 @@ impl Dims {
                 e => parts.push(format!("{name}^{e}")),
             }
         }
-        if parts.is_empty() {
-            String::new()
-        } else {
-            parts.join(" ")
-        }
+        if parts.is_empty() { String::new() } else { parts.join(" ") }
     }
 
     /// Units a user may write for this dimension (for hints).
     pub fn suggestion(self) -> &'static str {
         match self {
-            Dims {
-                len: 1,
-                ang: 0,
-                inten: 0,
-                px: 0,
-                time: 0,
-            } => "m, cm or mm",
-            Dims {
-                len: 2,
-                ang: 0,
-                inten: 0,
-                px: 0,
-                time: 0,
-            } => "m² or cm²",
-            Dims {
-                len: -2,
-                ang: 0,
-                inten: 0,
-                px: 0,
-                time: 0,
-            } => "pts/m²",
-            Dims {
-                len: 0,
-                ang: 1,
-                inten: 0,
-                px: 0,
-                time: 0,
-            } => "deg, ° or rad",
-            Dims {
-                len: 0,
-                ang: 0,
-                inten: 0,
-                px: 1,
-                time: 0,
-            } => "px",
-            Dims {
-                len: 0,
-                ang: 0,
-                inten: 0,
-                px: 0,
-                time: 1,
-            } => "s",
+            Dims { len: 1, ang: 0, inten: 0, px: 0, time: 0 } => "m, cm or mm",
+            Dims { len: 2, ang: 0, inten: 0, px: 0, time: 0 } => "m² or cm²",
+            Dims { len: -2, ang: 0, inten: 0, px: 0, time: 0 } => "pts/m²",
+            Dims { len: 0, ang: 1, inten: 0, px: 0, time: 0 } => "deg, ° or rad",
+            Dims { len: 0, ang: 0, inten: 0, px: 1, time: 0 } => "px",
+            Dims { len: 0, ang: 0, inten: 0, px: 0, time: 1 } => "s",
             d if d.is_none() => "no unit (or %)",
             _ => "a matching unit",
         }
@@ -206,10 +94,7 @@ impl Dims {
 
 /// Scale to base units and dimension of a unit as written; `None` if unknown.
 pub fn unit(symbol: &str) -> Option<(f64, Dims)> {
-    let l = |e: i8| Dims {
-        len: e,
-        ..Dims::NONE
-    };
+    let l = |e: i8| Dims { len: e, ..Dims::NONE };
     Some(match symbol {
         "m" => (1.0, l(1)),
         "cm" => (0.01, l(1)),
@@ -218,35 +103,11 @@ pub fn unit(symbol: &str) -> Option<(f64, Dims)> {
         "m²" | "m2" => (1.0, l(2)),
         "cm²" | "cm2" => (1.0e-4, l(2)),
         "pts/m²" | "pts/m2" | "/m²" | "/m2" => (1.0, l(-2)),
-        "deg" | "°" => (
-            1.0,
-            Dims {
-                ang: 1,
-                ..Dims::NONE
-            },
-        ),
-        "rad" => (
-            180.0 / std::f64::consts::PI,
-            Dims {
-                ang: 1,
-                ..Dims::NONE
-            },
-        ),
+        "deg" | "°" => (1.0, Dims { ang: 1, ..Dims::NONE }),
+        "rad" => (180.0 / std::f64::consts::PI, Dims { ang: 1, ..Dims::NONE }),
         "%" => (0.01, Dims::NONE),
-        "px" => (
-            1.0,
-            Dims {
-                px: 1,
-                ..Dims::NONE
-            },
-        ),
-        "s" => (
-            1.0,
-            Dims {
-                time: 1,
-                ..Dims::NONE
-            },
-        ),
+        "px" => (1.0, Dims { px: 1, ..Dims::NONE }),
+        "s" => (1.0, Dims { time: 1, ..Dims::NONE }),
         _ => return None,
     })
 }
@@ -255,11 +116,7 @@ pub fn unit(symbol: &str) -> Option<(f64, Dims)> {
 pub fn fmt_quantity(v: f64, d: Dims) -> String {
     let num = fmt_num(v);
     let sym = d.symbol();
-    if sym.is_empty() {
-        num
-    } else {
-        format!("{num} {sym}")
-    }
+    if sym.is_empty() { num } else { format!("{num} {sym}") }
 }
 
 /// Stable short float formatting: up to 4 significant decimals, no trailing zeros.

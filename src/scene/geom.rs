@@ -31,26 +31,11 @@ pub fn norm2(x: f64, y: f64) -> f64 {
 
 impl Element {
     fn line(start: [f64; 2], heading: f64, length: f64) -> Self {
-        Element::Line {
-            start,
-            heading,
-            cos: heading.cos(),
-            sin: heading.sin(),
-            length,
-        }
+        Element::Line { start, heading, cos: heading.cos(), sin: heading.sin(), length }
     }
     fn arc(start: [f64; 2], heading: f64, radius: f64, length: f64) -> Self {
-        let centre = [
-            start[0] - radius * heading.sin(),
-            start[1] + radius * heading.cos(),
-        ];
-        Element::Arc {
-            start,
-            heading,
-            radius,
-            length,
-            centre,
-        }
+        let centre = [start[0] - radius * heading.sin(), start[1] + radius * heading.cos()];
+        Element::Arc { start, heading, radius, length, centre }
     }
     fn length(&self) -> f64 {
         match *self {
@@ -59,26 +44,13 @@ impl Element {
     }
     fn start(&self) -> ([f64; 2], f64) {
         match *self {
-            Element::Line { start, heading, .. } | Element::Arc { start, heading, .. } => {
-                (start, heading)
-            }
+            Element::Line { start, heading, .. } | Element::Arc { start, heading, .. } => (start, heading),
         }
     }
     fn eval(&self, s: f64) -> ([f64; 2], f64) {
         match *self {
-            Element::Line {
-                start,
-                heading,
-                cos,
-                sin,
-                ..
-            } => ([start[0] + s * cos, start[1] + s * sin], heading),
-            Element::Arc {
-                heading,
-                radius,
-                centre: c,
-                ..
-            } => {
+            Element::Line { start, heading, cos, sin, .. } => ([start[0] + s * cos, start[1] + s * sin], heading),
+            Element::Arc { heading, radius, centre: c, .. } => {
                 let th = heading + s / radius;
                 ([c[0] + radius * th.sin(), c[1] - radius * th.cos()], th)
             }
@@ -87,19 +59,11 @@ impl Element {
     /// Local station and signed left offset of `p` (station unclamped).
     fn project(&self, p: [f64; 2]) -> (f64, f64) {
         match *self {
-            Element::Line {
-                start, cos, sin, ..
-            } => {
+            Element::Line { start, cos, sin, .. } => {
                 let v = [p[0] - start[0], p[1] - start[1]];
                 (v[0] * cos + v[1] * sin, cos * v[1] - sin * v[0])
             }
-            Element::Arc {
-                heading,
-                radius,
-                length,
-                centre: c,
-                ..
-            } => {
+            Element::Arc { heading, radius, length, centre: c, .. } => {
                 let v = [p[0] - c[0], p[1] - c[1]];
                 let r = norm2(v[0], v[1]).max(1e-12);
                 let sg = radius.signum();
@@ -150,44 +114,24 @@ impl Alignment {
         let mut starts = Vec::with_capacity(parts.len());
         let (mut p, mut h, mut s) = (start, heading, 0.0);
         for &(length, radius) in parts {
-            let e = if radius == 0.0 {
-                Element::line(p, h, length)
-            } else {
-                Element::arc(p, h, radius, length)
-            };
+            let e = if radius == 0.0 { Element::line(p, h, length) } else { Element::arc(p, h, radius, length) };
             starts.push(s);
             (p, h) = e.eval(length);
             s += length;
             elements.push(e);
         }
         let n = elements.len();
-        let ends = elements
-            .iter()
-            .map(|e| (e.eval(0.0).0, e.eval(e.length()).0))
-            .collect();
+        let ends = elements.iter().map(|e| (e.eval(0.0).0, e.eval(e.length()).0)).collect();
         // Every point of an element lies within half its length of its middle; the first and
         // last elements also extrapolate, so they are never skipped.
         let bounds = elements
             .iter()
             .enumerate()
             .map(|(i, e)| {
-                (
-                    e.eval(0.5 * e.length()).0,
-                    if i == 0 || i + 1 == n {
-                        f64::INFINITY
-                    } else {
-                        0.5 * e.length() + 1e-6
-                    },
-                )
+                (e.eval(0.5 * e.length()).0, if i == 0 || i + 1 == n { f64::INFINITY } else { 0.5 * e.length() + 1e-6 })
             })
             .collect();
-        Alignment {
-            elements,
-            starts,
-            total: s,
-            ends,
-            bounds,
-        }
+        Alignment { elements, starts, total: s, ends, bounds }
     }
 
     pub fn length(&self) -> f64 {
@@ -231,16 +175,8 @@ impl Alignment {
             let len = e.length();
             let (dist, s, d) = if sl < 0.0 && i > 0 || sl > len && i < last {
                 // Outside an inner element: distance to its nearer end point.
-                let q = if sl < 0.0 {
-                    self.ends[i].0
-                } else {
-                    self.ends[i].1
-                };
-                (
-                    norm2(p[0] - q[0], p[1] - q[1]),
-                    self.starts[i] + sl.clamp(0.0, len),
-                    d,
-                )
+                let q = if sl < 0.0 { self.ends[i].0 } else { self.ends[i].1 };
+                (norm2(p[0] - q[0], p[1] - q[1]), self.starts[i] + sl.clamp(0.0, len), d)
             } else if sl < 0.0 || sl > len {
                 // Beyond the ends of the whole alignment: along the end tangent.
                 let at = if sl < 0.0 { 0.0 } else { len };
@@ -286,11 +222,7 @@ impl Profile {
             return k[k.len() - 1].1;
         }
         let (a, b) = (k[i - 1], k[i]);
-        if b.0 - a.0 <= 0.0 {
-            b.1
-        } else {
-            a.1 + (b.1 - a.1) * (s - a.0) / (b.0 - a.0)
-        }
+        if b.0 - a.0 <= 0.0 { b.1 } else { a.1 + (b.1 - a.1) * (s - a.0) / (b.0 - a.0) }
     }
 }
 
@@ -305,9 +237,7 @@ impl SplitMix64 {
     }
     /// A generator for stream `stream` of `seed` (e.g. one per scan line).
     pub fn stream(seed: u64, stream: u64) -> Self {
-        SplitMix64(mix64(
-            seed ^ mix64(stream.wrapping_add(0x9E37_79B9_7F4A_7C15)),
-        ))
+        SplitMix64(mix64(seed ^ mix64(stream.wrapping_add(0x9E37_79B9_7F4A_7C15))))
     }
     pub fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
@@ -340,9 +270,7 @@ pub fn mix64(mut z: u64) -> u64 {
 
 /// Hash of a lattice cell, uniform in [0, 1).
 pub fn hash01(ix: i64, iy: i64, seed: u64) -> f64 {
-    let h = mix64(
-        seed ^ mix64((ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (iy as u64).rotate_left(29)),
-    );
+    let h = mix64(seed ^ mix64((ix as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (iy as u64).rotate_left(29)));
     (h >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
 }
 
@@ -369,19 +297,12 @@ mod tests {
     #[test]
     fn arc_eval_and_project_agree() {
         for radius in [150.0, -150.0] {
-            let al = Alignment::new(
-                [10.0, 20.0],
-                0.3,
-                &[(50.0, 0.0), (200.0, radius), (60.0, 0.0)],
-            );
+            let al = Alignment::new([10.0, 20.0], 0.3, &[(50.0, 0.0), (200.0, radius), (60.0, 0.0)]);
             for &s in &[-10.0, 0.0, 25.0, 60.0, 130.0, 249.0, 300.0, 320.0] {
                 for &d in &[-8.0, 0.0, 5.5] {
                     let p = al.offset_point(s, d);
                     let (ps, pd) = al.project(p);
-                    assert!(
-                        (ps - s).abs() < 1e-6 && (pd - d).abs() < 1e-6,
-                        "r {radius} s {s} d {d}: {ps} {pd}"
-                    );
+                    assert!((ps - s).abs() < 1e-6 && (pd - d).abs() < 1e-6, "r {radius} s {s} d {d}: {ps} {pd}");
                 }
             }
             // Tangent continuity: heading at the arc end equals start + length / radius.
@@ -400,18 +321,9 @@ mod tests {
 
     #[test]
     fn rng_streams_differ_and_repeat() {
-        let a: Vec<u64> = (0..4)
-            .map(|_| 0)
-            .scan(SplitMix64::stream(7, 1), |r, _| Some(r.next_u64()))
-            .collect();
-        let b: Vec<u64> = (0..4)
-            .map(|_| 0)
-            .scan(SplitMix64::stream(7, 1), |r, _| Some(r.next_u64()))
-            .collect();
-        let c: Vec<u64> = (0..4)
-            .map(|_| 0)
-            .scan(SplitMix64::stream(7, 2), |r, _| Some(r.next_u64()))
-            .collect();
+        let a: Vec<u64> = (0..4).map(|_| 0).scan(SplitMix64::stream(7, 1), |r, _| Some(r.next_u64())).collect();
+        let b: Vec<u64> = (0..4).map(|_| 0).scan(SplitMix64::stream(7, 1), |r, _| Some(r.next_u64())).collect();
+        let c: Vec<u64> = (0..4).map(|_| 0).scan(SplitMix64::stream(7, 2), |r, _| Some(r.next_u64())).collect();
         assert_eq!(a, b);
         assert_ne!(a, c);
         let mut r = SplitMix64::new(3);

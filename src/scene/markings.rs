@@ -60,11 +60,7 @@ const MAX_VERTEX_SPACING: f64 = 2.0;
 
 impl MarkingPlan {
     pub fn new(seed: u64) -> Self {
-        MarkingPlan {
-            paints: Vec::new(),
-            truth: Vec::new(),
-            rng: SplitMix64::stream(seed, 0xA11CE),
-        }
+        MarkingPlan { paints: Vec::new(), truth: Vec::new(), rng: SplitMix64::stream(seed, 0xA11CE) }
     }
 
     fn reflectance(&mut self, color: Color) -> f64 {
@@ -78,12 +74,7 @@ impl MarkingPlan {
         let feature = self.truth.len() as u32;
         let reflectance = self.reflectance(draft.color);
         for shape in shapes {
-            self.paints.push(Paint {
-                shape,
-                class: draft.class,
-                feature,
-                reflectance,
-            });
+            self.paints.push(Paint { shape, class: draft.class, feature, reflectance });
         }
         self.truth.push(draft);
     }
@@ -99,10 +90,7 @@ impl MarkingPlan {
                 })
                 .collect();
             // Outside a bend the painted line is longer than the station span: refine until it fits.
-            if line
-                .windows(2)
-                .all(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) <= MAX_VERTEX_SPACING)
-            {
+            if line.windows(2).all(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]) <= MAX_VERTEX_SPACING) {
                 return line;
             }
             n += n / 8 + 1;
@@ -110,13 +98,7 @@ impl MarkingPlan {
     }
 
     fn stripes(line: &[[f64; 2]], width: f64) -> Vec<PaintShape> {
-        line.windows(2)
-            .map(|w| PaintShape::Stripe {
-                a: w[0],
-                b: w[1],
-                half_width: 0.5 * width,
-            })
-            .collect()
+        line.windows(2).map(|w| PaintShape::Stripe { a: w[0], b: w[1], half_width: 0.5 * width }).collect()
     }
 
     /// A continuous line (`style` solid or double) from `s0` to `s1`.
@@ -145,16 +127,7 @@ impl MarkingPlan {
     }
 
     /// Double line (Art. 165: two lines of `width`, `gap` apart), both features styled "double".
-    pub fn double(
-        &mut self,
-        al: &Alignment,
-        centre: f64,
-        s0: f64,
-        s1: f64,
-        width: f64,
-        gap: f64,
-        color: Color,
-    ) {
+    pub fn double(&mut self, al: &Alignment, centre: f64, s0: f64, s1: f64, width: f64, gap: f64, color: Color) {
         let half = 0.5 * (width + gap);
         for d in [centre + half, centre - half] {
             self.solid(al, &Profile::constant(d), s0, s1, width, color, "double");
@@ -192,30 +165,13 @@ impl MarkingPlan {
                 PlanGeometry::Polygon(strip_ring(&line, width))
             };
             let style = class.is_linear().then_some("dashed");
-            self.push(
-                TruthDraft {
-                    class,
-                    style,
-                    color,
-                    width,
-                    geometry,
-                },
-                shapes,
-            );
+            self.push(TruthDraft { class, style, color, width, geometry }, shapes);
             s = station_after(al, offset, end, gap);
         }
     }
 
     /// A transverse bar at station `s` from offset `d0` to `d1` (stop line), `width` along the road.
-    pub fn transverse(
-        &mut self,
-        al: &Alignment,
-        s: f64,
-        d0: f64,
-        d1: f64,
-        width: f64,
-        class: MarkingClass,
-    ) {
+    pub fn transverse(&mut self, al: &Alignment, s: f64, d0: f64, d1: f64, width: f64, class: MarkingClass) {
         let line = vec![al.offset_point(s, d0), al.offset_point(s, d1)];
         let ring = strip_ring(&line, width);
         let shapes = Self::stripes(&line, width);
@@ -250,10 +206,7 @@ impl MarkingPlan {
         let first = centre - 0.5 * (n as f64 * pitch - gap) + 0.5 * bar_width;
         for k in 0..n {
             let d = first + k as f64 * pitch;
-            let line = vec![
-                al.offset_point(s_near, d),
-                al.offset_point(s_near + bar_length, d),
-            ];
+            let line = vec![al.offset_point(s_near, d), al.offset_point(s_near + bar_length, d)];
             let ring = strip_ring(&line, bar_width);
             let shapes = Self::stripes(&line, bar_width);
             self.push(
@@ -274,11 +227,7 @@ impl MarkingPlan {
     fn frame(al: &Alignment, s: f64, d: f64, reversed: bool) -> ([f64; 2], [f64; 2], [f64; 2]) {
         let (_, h) = al.eval(s);
         let sg = if reversed { -1.0 } else { 1.0 };
-        (
-            al.offset_point(s, d),
-            [sg * h.cos(), sg * h.sin()],
-            [-sg * h.sin(), sg * h.cos()],
-        )
+        (al.offset_point(s, d), [sg * h.cos(), sg * h.sin()], [-sg * h.sin(), sg * h.cos()])
     }
 
     /// An arrow (Art. 188; sizes only in figures → UNCONFIRMED: 5 m long, 1 m head, 0.25 m shaft)
@@ -286,10 +235,8 @@ impl MarkingPlan {
     pub fn arrow(&mut self, al: &Alignment, s: f64, d: f64, kind: ArrowKind, reversed: bool) {
         let (o, ax, cx) = Self::frame(al, s, d, reversed);
         let local = arrow_outline(kind);
-        let mut ring: Vec<[f64; 2]> = local
-            .iter()
-            .map(|&(a, c)| [o[0] + a * ax[0] + c * cx[0], o[1] + a * ax[1] + c * cx[1]])
-            .collect();
+        let mut ring: Vec<[f64; 2]> =
+            local.iter().map(|&(a, c)| [o[0] + a * ax[0] + c * cx[0], o[1] + a * ax[1] + c * cx[1]]).collect();
         make_ccw(&mut ring);
         let shapes = vec![PaintShape::Polygon { ring: ring.clone() }];
         ring.push(ring[0]);
@@ -331,13 +278,7 @@ impl MarkingPlan {
             let mut ring = glyph_outline(&g, origin, ax, cx, cell);
             make_ccw(&mut ring);
             ring.push(ring[0]);
-            let shape = PaintShape::Glyph {
-                origin,
-                along: ax,
-                across: cx,
-                cell,
-                rows: g,
-            };
+            let shape = PaintShape::Glyph { origin, along: ax, across: cx, cell, rows: g };
             self.push(
                 TruthDraft {
                     class: MarkingClass::Text,
@@ -374,10 +315,7 @@ fn station_after(al: &Alignment, offset: &Profile, s: f64, length: f64) -> f64 {
 fn strip_ring(line: &[[f64; 2]], width: f64) -> Vec<[f64; 2]> {
     let (a, b) = (line[0], line[line.len() - 1]);
     let len = (b[0] - a[0]).hypot(b[1] - a[1]);
-    let n = [
-        -(b[1] - a[1]) / len * 0.5 * width,
-        (b[0] - a[0]) / len * 0.5 * width,
-    ];
+    let n = [-(b[1] - a[1]) / len * 0.5 * width, (b[0] - a[0]) / len * 0.5 * width];
     let mut ring = vec![
         [a[0] - n[0], a[1] - n[1]],
         [b[0] - n[0], b[1] - n[1]],
@@ -478,18 +416,10 @@ fn arrow_outline(kind: ArrowKind) -> Vec<(f64, f64)> {
 /// region so it paints as one marking. Digits 5×7, characters 9×11.
 fn glyph(c: char) -> Vec<Vec<bool>> {
     let rows: &[&str] = match c {
-        '0' => &[
-            "#####", "#...#", "#...#", "#...#", "#...#", "#...#", "#####",
-        ],
-        '1' => &[
-            ".##..", "..#..", "..#..", "..#..", "..#..", "..#..", ".###.",
-        ],
-        '5' => &[
-            "#####", "#....", "#####", "....#", "....#", "....#", "#####",
-        ],
-        '6' => &[
-            "#####", "#....", "#....", "#####", "#...#", "#...#", "#####",
-        ],
+        '0' => &["#####", "#...#", "#...#", "#...#", "#...#", "#...#", "#####"],
+        '1' => &[".##..", "..#..", "..#..", "..#..", "..#..", "..#..", ".###."],
+        '5' => &["#####", "#....", "#####", "....#", "....#", "....#", "#####"],
+        '6' => &["#####", "#....", "#....", "#####", "#...#", "#...#", "#####"],
         '停' => &[
             ".#...#...",
             ".#.#####.",
@@ -518,22 +448,13 @@ fn glyph(c: char) -> Vec<Vec<bool>> {
         ],
         _ => &["#"],
     };
-    rows.iter()
-        .map(|r| r.chars().map(|ch| ch == '#').collect())
-        .collect()
+    rows.iter().map(|r| r.chars().map(|ch| ch == '#').collect()).collect()
 }
 
 /// Outer boundary of a glyph's pixels, in world coordinates (open ring).
-fn glyph_outline(
-    rows: &[Vec<bool>],
-    origin: [f64; 2],
-    ax: [f64; 2],
-    cx: [f64; 2],
-    cell: (f64, f64),
-) -> Vec<[f64; 2]> {
+fn glyph_outline(rows: &[Vec<bool>], origin: [f64; 2], ax: [f64; 2], cx: [f64; 2], cell: (f64, f64)) -> Vec<[f64; 2]> {
     let (nr, nc) = (rows.len() as i64, rows[0].len() as i64);
-    let filled =
-        |r: i64, c: i64| r >= 0 && c >= 0 && r < nr && c < nc && rows[r as usize][c as usize];
+    let filled = |r: i64, c: i64| r >= 0 && c >= 0 && r < nr && c < nc && rows[r as usize][c as usize];
     // Directed boundary edges in grid vertex coordinates (col, row), filled cell on the left
     // when walking with row growing downward mirrored — orientation is fixed afterwards.
     let mut edges: Vec<((i64, i64), (i64, i64))> = Vec::new();
@@ -573,13 +494,11 @@ fn glyph_outline(
             lp.push(to);
             let dir = (to.0 - from.0, to.1 - from.1);
             // At a vertex with two ways out (diagonal pixels), take the sharper turn so loops stay simple.
-            let next = (0..edges.len())
-                .filter(|&i| !used[i] && edges[i].0 == to)
-                .min_by_key(|&i| {
-                    let nd = (edges[i].1.0 - to.0, edges[i].1.1 - to.1);
-                    let cross = dir.0 * nd.1 - dir.1 * nd.0;
-                    (cross <= 0) as i32
-                });
+            let next = (0..edges.len()).filter(|&i| !used[i] && edges[i].0 == to).min_by_key(|&i| {
+                let nd = (edges[i].1.0 - to.0, edges[i].1.1 - to.1);
+                let cross = dir.0 * nd.1 - dir.1 * nd.0;
+                (cross <= 0) as i32
+            });
             match next {
                 Some(i) => {
                     used[i] = true;
@@ -592,15 +511,9 @@ fn glyph_outline(
     }
     let area = |lp: &Vec<(i64, i64)>| {
         let n = lp.len();
-        (0..n)
-            .map(|i| (lp[i].0 * lp[(i + 1) % n].1 - lp[(i + 1) % n].0 * lp[i].1) as f64)
-            .sum::<f64>()
-            .abs()
+        (0..n).map(|i| (lp[i].0 * lp[(i + 1) % n].1 - lp[(i + 1) % n].0 * lp[i].1) as f64).sum::<f64>().abs()
     };
-    let outer = loops
-        .into_iter()
-        .max_by(|a, b| area(a).total_cmp(&area(b)))
-        .unwrap_or_default();
+    let outer = loops.into_iter().max_by(|a, b| area(a).total_cmp(&area(b))).unwrap_or_default();
     // Drop collinear vertices.
     let n = outer.len();
     let simplified: Vec<(i64, i64)> = (0..n)
@@ -616,10 +529,7 @@ fn glyph_outline(
         .map(|(c, r)| {
             let across = half_w - c as f64 * cell.0;
             let along = h - r as f64 * cell.1;
-            [
-                origin[0] + along * ax[0] + across * cx[0],
-                origin[1] + along * ax[1] + across * cx[1],
-            ]
+            [origin[0] + along * ax[0] + across * cx[0], origin[1] + along * ax[1] + across * cx[1]]
         })
         .collect()
 }
@@ -675,10 +585,7 @@ mod tests {
                     let p = [-across, along];
                     assert_eq!(shape_contains(&shape, p), on, "{ch} pixel {r},{c}");
                     if on {
-                        assert!(
-                            point_in_ring(p, &ring),
-                            "{ch} pixel {r},{c} outside its outline"
-                        );
+                        assert!(point_in_ring(p, &ring), "{ch} pixel {r},{c} outside its outline");
                     }
                 }
             }
@@ -686,15 +593,8 @@ mod tests {
     }
 
     fn shape_contains(s: &PaintShape, p: [f64; 2]) -> bool {
-        let paint = Paint {
-            shape: s.clone(),
-            class: MarkingClass::Text,
-            feature: 0,
-            reflectance: 0.7,
-        };
-        crate::scene::world::World::new(vec![], vec![], test_ground(), vec![], vec![paint], 1)
-            .paint_at(p)
-            .is_some()
+        let paint = Paint { shape: s.clone(), class: MarkingClass::Text, feature: 0, reflectance: 0.7 };
+        crate::scene::world::World::new(vec![], vec![], test_ground(), vec![], vec![paint], 1).paint_at(p).is_some()
     }
 
     fn test_ground() -> crate::scene::world::GroundParams {
@@ -712,13 +612,9 @@ mod tests {
 
     #[test]
     fn arrows_are_simple_counter_clockwise_and_sized() {
-        for kind in [
-            ArrowKind::Straight,
-            ArrowKind::Left,
-            ArrowKind::Right,
-            ArrowKind::StraightRight,
-            ArrowKind::StraightLeft,
-        ] {
+        for kind in
+            [ArrowKind::Straight, ArrowKind::Left, ArrowKind::Right, ArrowKind::StraightRight, ArrowKind::StraightLeft]
+        {
             let pts: Vec<[f64; 2]> = arrow_outline(kind).iter().map(|&(a, c)| [a, c]).collect();
             let area = signed_area(&pts).abs();
             assert!(area > 1.0 && area < 4.0, "{kind:?} area {area}");
@@ -741,9 +637,7 @@ mod tests {
     }
 
     fn segments_cross(a: [f64; 2], b: [f64; 2], c: [f64; 2], d: [f64; 2]) -> bool {
-        let o = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| {
-            (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
-        };
+        let o = |p: [f64; 2], q: [f64; 2], r: [f64; 2]| (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]);
         let (d1, d2, d3, d4) = (o(c, d, a), o(c, d, b), o(a, b, c), o(a, b, d));
         d1 * d2 < 0.0 && d3 * d4 < 0.0
     }

@@ -53,18 +53,11 @@ struct Furniture {
 
 impl Furniture {
     fn new(seed: u64) -> Self {
-        Furniture {
-            objects: Vec::new(),
-            rng: SplitMix64::stream(seed, 0xF00D),
-        }
+        Furniture { objects: Vec::new(), rng: SplitMix64::stream(seed, 0xF00D) }
     }
 
     fn boxed(&mut self, centre: [f64; 2], z0: f64, half: [f64; 3], yaw: f64, reflectance: f64) {
-        let shape = Shape::Box {
-            centre: [centre[0], centre[1], z0 + half[2]],
-            half,
-            yaw,
-        };
+        let shape = Shape::Box { centre: [centre[0], centre[1], z0 + half[2]], half, yaw };
         self.objects.push(Object::new(shape, reflectance, 0.0));
     }
 
@@ -74,13 +67,7 @@ impl Furniture {
         let body = self.rng.range(0.05, 0.6);
         let len = self.rng.range(4.2, 4.9);
         self.boxed(centre, z + 0.2, [0.5 * len, 0.88, 0.45], yaw, body);
-        self.boxed(
-            centre,
-            z + 1.1,
-            [0.3 * len, 0.78, 0.3],
-            yaw,
-            0.5 * body + 0.03,
-        );
+        self.boxed(centre, z + 1.1, [0.3 * len, 0.78, 0.3], yaw, 0.5 * body + 0.03);
     }
 
     fn tree(&mut self, world_z: &dyn Fn([f64; 2]) -> f64, at: [f64; 2]) {
@@ -88,65 +75,33 @@ impl Furniture {
         let trunk = self.rng.range(2.2, 3.2);
         let r = self.rng.range(0.12, 0.22);
         self.objects.push(Object::new(
-            Shape::Cylinder {
-                centre: at,
-                radius: r,
-                z0: z - 0.1,
-                z1: z + trunk + 0.5,
-            },
+            Shape::Cylinder { centre: at, radius: r, z0: z - 0.1, z1: z + trunk + 0.5 },
             0.18,
             0.0,
         ));
         let cr = self.rng.range(1.6, 2.8);
         let cz = self.rng.range(1.0, 1.8);
         self.objects.push(Object::new(
-            Shape::Ellipsoid {
-                centre: [at[0], at[1], z + trunk + cz],
-                radii: [cr, cr, cz],
-            },
+            Shape::Ellipsoid { centre: [at[0], at[1], z + trunk + cz], radii: [cr, cr, cz] },
             self.rng.range(0.25, 0.45),
             0.35,
         ));
     }
 
     /// A street-light pole with its arm reaching over the road towards `towards` (unit vector).
-    fn pole(
-        &mut self,
-        world_z: &dyn Fn([f64; 2]) -> f64,
-        at: [f64; 2],
-        height: f64,
-        towards: [f64; 2],
-    ) {
+    fn pole(&mut self, world_z: &dyn Fn([f64; 2]) -> f64, at: [f64; 2], height: f64, towards: [f64; 2]) {
         let z = world_z(at);
         self.objects.push(Object::new(
-            Shape::Cylinder {
-                centre: at,
-                radius: 0.1,
-                z0: z - 0.1,
-                z1: z + height,
-            },
+            Shape::Cylinder { centre: at, radius: 0.1, z0: z - 0.1, z1: z + height },
             0.35,
             0.0,
         ));
         let arm = [at[0] + towards[0] * 1.2, at[1] + towards[1] * 1.2];
-        self.boxed(
-            arm,
-            z + height - 0.15,
-            [1.2, 0.08, 0.08],
-            towards[1].atan2(towards[0]),
-            0.35,
-        );
+        self.boxed(arm, z + height - 0.15, [1.2, 0.08, 0.08], towards[1].atan2(towards[0]), 0.35);
     }
 
     /// Buildings along one side of `al` between stations, front face at `front` (signed offset, metres).
-    fn buildings(
-        &mut self,
-        world_z: &dyn Fn([f64; 2]) -> f64,
-        al: &Alignment,
-        s0: f64,
-        s1: f64,
-        front: f64,
-    ) {
+    fn buildings(&mut self, world_z: &dyn Fn([f64; 2]) -> f64, al: &Alignment, s0: f64, s1: f64, front: f64) {
         let side = front.signum();
         let mut s = s0 + self.rng.range(0.0, 4.0);
         while s < s1 {
@@ -160,26 +115,13 @@ impl Furniture {
             let c = al.offset_point(s + 0.5 * w, front + side * (setback + 0.5 * depth));
             let (_, yaw) = al.eval(s + 0.5 * w);
             let refl = self.rng.range(0.15, 0.55);
-            self.boxed(
-                c,
-                world_z(c) - 0.3,
-                [0.5 * w, 0.5 * depth, 0.5 * h + 0.15],
-                yaw,
-                refl,
-            );
+            self.boxed(c, world_z(c) - 0.3, [0.5 * w, 0.5 * depth, 0.5 * h + 0.15], yaw, refl);
             s += w + self.rng.range(0.0, 4.0);
         }
     }
 
     /// Cars parked along a kerb between stations (gaps random, some bays empty).
-    fn parked_row(
-        &mut self,
-        world_z: &dyn Fn([f64; 2]) -> f64,
-        al: &Alignment,
-        s0: f64,
-        s1: f64,
-        d: f64,
-    ) {
+    fn parked_row(&mut self, world_z: &dyn Fn([f64; 2]) -> f64, al: &Alignment, s0: f64, s1: f64, d: f64) {
         let mut s = s0 + self.rng.range(0.0, 3.0);
         while s + 4.9 < s1 {
             if self.rng.chance(0.7) {
@@ -224,13 +166,7 @@ impl Furniture {
     }
 }
 
-fn ground(
-    base_z: f64,
-    heading: f64,
-    kerb_height: f64,
-    sidewalk_width: f64,
-    sidewalk_slope: f64,
-) -> GroundParams {
+fn ground(base_z: f64, heading: f64, kerb_height: f64, sidewalk_width: f64, sidewalk_slope: f64) -> GroundParams {
     let e = [heading.cos(), heading.sin()];
     GroundParams {
         base_z,
@@ -246,30 +182,16 @@ fn ground(
 }
 
 fn ground_only(g: &GroundParams, roads: &[RoadSurface], fillets: &[Fillet]) -> World {
-    World::new(
-        roads.to_vec(),
-        fillets.to_vec(),
-        g.clone(),
-        Vec::new(),
-        Vec::new(),
-        0,
-    )
+    World::new(roads.to_vec(), fillets.to_vec(), g.clone(), Vec::new(), Vec::new(), 0)
 }
 
 /// Urban signalised 4-way junction; the vehicle drives through it in the inner lane.
 pub fn junction(seed: u64) -> Layout {
     let mut rng = SplitMix64::stream(seed, 1);
     let heading: f64 = 0.35;
-    let (e, n) = (
-        [heading.cos(), heading.sin()],
-        [-heading.sin(), heading.cos()],
-    );
+    let (e, n) = ([heading.cos(), heading.sin()], [-heading.sin(), heading.cos()]);
     let main = Alignment::new([-130.0 * e[0], -130.0 * e[1]], heading, &[(260.0, 0.0)]);
-    let cross = Alignment::new(
-        [-110.0 * n[0], -110.0 * n[1]],
-        heading + std::f64::consts::FRAC_PI_2,
-        &[(220.0, 0.0)],
-    );
+    let cross = Alignment::new([-110.0 * n[0], -110.0 * n[1]], heading + std::f64::consts::FRAC_PI_2, &[(220.0, 0.0)]);
     let (sj, sjc) = (130.0, 110.0);
     // Main road: 2 lanes each way inside a double yellow centre, 1.2 m kerb-side margin.
     let centre_half = 0.5 * (2.0 * CENTRE_WIDTH + DOUBLE_GAP);
@@ -302,10 +224,7 @@ pub fn junction(seed: u64) -> Layout {
     for sa in [-1.0, 1.0] {
         for sb in [-1.0, 1.0] {
             fillets.push(Fillet {
-                origin: [
-                    sa * hw_cross * e[0] + sb * hw_main * n[0],
-                    sa * hw_cross * e[1] + sb * hw_main * n[1],
-                ],
+                origin: [sa * hw_cross * e[0] + sb * hw_main * n[0], sa * hw_cross * e[1] + sb * hw_main * n[1]],
                 e1: [sa * e[0], sa * e[1]],
                 e2: [sb * n[0], sb * n[1]],
                 radius,
@@ -342,15 +261,7 @@ pub fn junction(seed: u64) -> Layout {
             );
         }
         for d in [-edge, edge] {
-            plan.solid(
-                &main,
-                &Profile::constant(d),
-                a,
-                b,
-                EDGE_WIDTH,
-                Color::White,
-                "solid",
-            );
+            plan.solid(&main, &Profile::constant(d), a, b, EDGE_WIDTH, Color::White, "solid");
         }
     }
     // Stop lines of the two main approaches; crosswalks across both main arms.
@@ -370,24 +281,8 @@ pub fn junction(seed: u64) -> Layout {
         STOP_WIDTH,
         MarkingClass::StopLine,
     );
-    plan.crosswalk(
-        &main,
-        sj - cw_near - bar_len,
-        bar_len,
-        BAR_WIDTH,
-        bar_gap,
-        0.0,
-        2.0 * hw_main - 1.0,
-    );
-    plan.crosswalk(
-        &main,
-        sj + cw_near,
-        bar_len,
-        BAR_WIDTH,
-        bar_gap,
-        0.0,
-        2.0 * hw_main - 1.0,
-    );
+    plan.crosswalk(&main, sj - cw_near - bar_len, bar_len, BAR_WIDTH, bar_gap, 0.0, 2.0 * hw_main - 1.0);
+    plan.crosswalk(&main, sj + cw_near, bar_len, BAR_WIDTH, bar_gap, 0.0, 2.0 * hw_main - 1.0);
     // Cross road arms (painted as far as the scanner reaches from the junction).
     let c_near = hw_main + CROSSWALK_FROM_EDGE;
     let c_stop = c_near + bar_len + STOP_TO_CROSSWALK + 0.5 * STOP_WIDTH;
@@ -405,129 +300,28 @@ pub fn junction(seed: u64) -> Layout {
             MarkingClass::LaneLine,
         );
         for d in [-cross_edge, cross_edge] {
-            plan.solid(
-                &cross,
-                &Profile::constant(d),
-                a,
-                b,
-                EDGE_WIDTH,
-                Color::White,
-                "solid",
-            );
+            plan.solid(&cross, &Profile::constant(d), a, b, EDGE_WIDTH, Color::White, "solid");
         }
     }
-    plan.transverse(
-        &cross,
-        sjc - c_stop,
-        -0.1,
-        -(cross_edge + 0.5 * EDGE_WIDTH),
-        STOP_WIDTH,
-        MarkingClass::StopLine,
-    );
-    plan.transverse(
-        &cross,
-        sjc + c_stop,
-        0.1,
-        cross_edge + 0.5 * EDGE_WIDTH,
-        STOP_WIDTH,
-        MarkingClass::StopLine,
-    );
-    plan.crosswalk(
-        &cross,
-        sjc - c_near - bar_len,
-        bar_len,
-        BAR_WIDTH,
-        bar_gap,
-        0.0,
-        2.0 * hw_cross - 1.0,
-    );
-    plan.crosswalk(
-        &cross,
-        sjc + c_near,
-        bar_len,
-        BAR_WIDTH,
-        bar_gap,
-        0.0,
-        2.0 * hw_cross - 1.0,
-    );
+    plan.transverse(&cross, sjc - c_stop, -0.1, -(cross_edge + 0.5 * EDGE_WIDTH), STOP_WIDTH, MarkingClass::StopLine);
+    plan.transverse(&cross, sjc + c_stop, 0.1, cross_edge + 0.5 * EDGE_WIDTH, STOP_WIDTH, MarkingClass::StopLine);
+    plan.crosswalk(&cross, sjc - c_near - bar_len, bar_len, BAR_WIDTH, bar_gap, 0.0, 2.0 * hw_cross - 1.0);
+    plan.crosswalk(&cross, sjc + c_near, bar_len, BAR_WIDTH, bar_gap, 0.0, 2.0 * hw_cross - 1.0);
     // Arrows: tails 6 m + one arrow length before the stop line, and again 30 m further back.
     let (lane1, lane2) = (centre_half + 0.5 * LANE, centre_half + 1.5 * LANE);
     for back in [11.0, 41.0] {
-        plan.arrow(
-            &main,
-            sj - line_end - back,
-            -lane1,
-            ArrowKind::StraightLeft,
-            false,
-        );
-        plan.arrow(
-            &main,
-            sj - line_end - back,
-            -lane2,
-            ArrowKind::StraightRight,
-            false,
-        );
-        plan.arrow(
-            &main,
-            sj + line_end + back,
-            lane1,
-            ArrowKind::StraightLeft,
-            true,
-        );
-        plan.arrow(
-            &main,
-            sj + line_end + back,
-            lane2,
-            ArrowKind::StraightRight,
-            true,
-        );
+        plan.arrow(&main, sj - line_end - back, -lane1, ArrowKind::StraightLeft, false);
+        plan.arrow(&main, sj - line_end - back, -lane2, ArrowKind::StraightRight, false);
+        plan.arrow(&main, sj + line_end + back, lane1, ArrowKind::StraightLeft, true);
+        plan.arrow(&main, sj + line_end + back, lane2, ArrowKind::StraightRight, true);
     }
     let cross_lane = 0.5 * CENTRE_WIDTH + 0.5 * LANE;
-    plan.arrow(
-        &cross,
-        sjc - c_end - 11.0,
-        -cross_lane,
-        ArrowKind::Straight,
-        false,
-    );
-    plan.arrow(
-        &cross,
-        sjc + c_end + 11.0,
-        cross_lane,
-        ArrowKind::Left,
-        true,
-    );
+    plan.arrow(&cross, sjc - c_end - 11.0, -cross_lane, ArrowKind::Straight, false);
+    plan.arrow(&cross, sjc + c_end + 11.0, cross_lane, ArrowKind::Left, true);
     // Text: speed numerals (yellow, Art. 179), 慢 (Art. 163), 停 near a stop line (Art. 177).
-    plan.text(
-        &main,
-        sj - line_end - 62.0,
-        -lane2,
-        "50",
-        DIGIT_CELL,
-        0.3,
-        Color::Yellow,
-        false,
-    );
-    plan.text(
-        &main,
-        sj + line_end + 60.0,
-        lane2,
-        "慢",
-        HANZI_CELL,
-        0.0,
-        Color::White,
-        true,
-    );
-    plan.text(
-        &cross,
-        sjc - c_end - 3.0 - 11.0 * HANZI_CELL.1,
-        -cross_lane,
-        "停",
-        HANZI_CELL,
-        0.0,
-        Color::White,
-        false,
-    );
+    plan.text(&main, sj - line_end - 62.0, -lane2, "50", DIGIT_CELL, 0.3, Color::Yellow, false);
+    plan.text(&main, sj + line_end + 60.0, lane2, "慢", HANZI_CELL, 0.0, Color::White, true);
+    plan.text(&cross, sjc - c_end - 3.0 - 11.0 * HANZI_CELL.1, -cross_lane, "停", HANZI_CELL, 0.0, Color::White, false);
 
     // Furniture.
     let mut fur = Furniture::new(seed);
@@ -538,14 +332,7 @@ pub fn junction(seed: u64) -> Layout {
     let junction_zone = [(sj - 24.0, sj + 24.0)];
     for side in [-1.0, 1.0] {
         fur.street_side(&zf, &main, 0.0, 260.0, side * hw_main, &junction_zone);
-        fur.street_side(
-            &zf,
-            &cross,
-            20.0,
-            200.0,
-            side * hw_cross,
-            &[(sjc - 22.0, sjc + 22.0)],
-        );
+        fur.street_side(&zf, &cross, 20.0, 200.0, side * hw_cross, &[(sjc - 22.0, sjc + 22.0)]);
         let front = side * (hw_main + sidewalk + 0.3);
         fur.buildings(&zf, &main, 0.0, sj - hw_cross - sidewalk - 2.0, front);
         fur.buildings(&zf, &main, sj + hw_cross + sidewalk + 2.0, 260.0, front);
@@ -562,12 +349,7 @@ pub fn junction(seed: u64) -> Layout {
             ];
             let z = zf(at);
             fur.objects.push(Object::new(
-                Shape::Cylinder {
-                    centre: at,
-                    radius: 0.14,
-                    z0: z - 0.1,
-                    z1: z + 6.5,
-                },
+                Shape::Cylinder { centre: at, radius: 0.14, z0: z - 0.1, z1: z + 6.5 },
                 0.4,
                 0.0,
             ));
@@ -587,17 +369,8 @@ pub fn junction(seed: u64) -> Layout {
         imu_height: 1.85,
     };
     // An urban canyon returns from both facades: a coarser angular step keeps ~1.5–2 M points.
-    let scan = ScanConfig {
-        angle_step_deg: 0.25,
-        ..ScanConfig::default()
-    };
-    Layout {
-        world,
-        drive,
-        scan,
-        plan,
-        origin: [302_150.0, 2_770_420.0, 0.0],
-    }
+    let scan = ScanConfig { angle_step_deg: 0.25, ..ScanConfig::default() };
+    Layout { world, drive, scan, plan, origin: [302_150.0, 2_770_420.0, 0.0] }
 }
 
 /// Curved two-way street (radius 150 m) with a signalised crosswalk at its far end.
@@ -605,11 +378,7 @@ pub fn curve(seed: u64) -> Layout {
     let mut rng = SplitMix64::stream(seed, 2);
     let heading: f64 = -0.5;
     let radius = 150.0;
-    let al = Alignment::new(
-        [0.0, 0.0],
-        heading,
-        &[(70.0, 0.0), (220.0, radius), (80.0, 0.0)],
-    );
+    let al = Alignment::new([0.0, 0.0], heading, &[(70.0, 0.0), (220.0, radius), (80.0, 0.0)]);
     let centre_half = 0.5 * (2.0 * CENTRE_WIDTH + DOUBLE_GAP);
     let lane_line = centre_half + LANE;
     let edge = centre_half + 2.0 * LANE + 0.5 * EDGE_WIDTH;
@@ -647,24 +416,8 @@ pub fn curve(seed: u64) -> Layout {
         Color::Yellow,
         MarkingClass::LaneLine,
     );
-    plan.double(
-        &al,
-        0.0,
-        70.0,
-        line_end,
-        CENTRE_WIDTH,
-        DOUBLE_GAP,
-        Color::Yellow,
-    );
-    plan.double(
-        &al,
-        0.0,
-        resume,
-        paint1,
-        CENTRE_WIDTH,
-        DOUBLE_GAP,
-        Color::Yellow,
-    );
+    plan.double(&al, 0.0, 70.0, line_end, CENTRE_WIDTH, DOUBLE_GAP, Color::Yellow);
+    plan.double(&al, 0.0, resume, paint1, CENTRE_WIDTH, DOUBLE_GAP, Color::Yellow);
     for (a, b) in [(paint0, line_end), (resume, paint1)] {
         for d in [-lane_line, lane_line] {
             plan.dashed(
@@ -680,25 +433,10 @@ pub fn curve(seed: u64) -> Layout {
             );
         }
         for d in [-edge, edge] {
-            plan.solid(
-                &al,
-                &Profile::constant(d),
-                a,
-                b,
-                EDGE_WIDTH,
-                Color::White,
-                "solid",
-            );
+            plan.solid(&al, &Profile::constant(d), a, b, EDGE_WIDTH, Color::White, "solid");
         }
     }
-    plan.transverse(
-        &al,
-        stop_s,
-        -centre_half - 0.1,
-        -(edge + 0.5 * EDGE_WIDTH),
-        STOP_WIDTH,
-        MarkingClass::StopLine,
-    );
+    plan.transverse(&al, stop_s, -centre_half - 0.1, -(edge + 0.5 * EDGE_WIDTH), STOP_WIDTH, MarkingClass::StopLine);
     plan.transverse(
         &al,
         resume - 0.5 * STOP_WIDTH,
@@ -707,69 +445,21 @@ pub fn curve(seed: u64) -> Layout {
         STOP_WIDTH,
         MarkingClass::StopLine,
     );
-    plan.crosswalk(
-        &al,
-        cw_near,
-        bar_len,
-        BAR_WIDTH,
-        bar_gap,
-        0.0,
-        2.0 * hw - 1.0,
-    );
+    plan.crosswalk(&al, cw_near, bar_len, BAR_WIDTH, bar_gap, 0.0, 2.0 * hw - 1.0);
     let (lane1, lane2) = (centre_half + 0.5 * LANE, centre_half + 1.5 * LANE);
     plan.arrow(&al, line_end - 11.0, -lane1, ArrowKind::Straight, false);
-    plan.arrow(
-        &al,
-        line_end - 11.0,
-        -lane2,
-        ArrowKind::StraightRight,
-        false,
-    );
+    plan.arrow(&al, line_end - 11.0, -lane2, ArrowKind::StraightRight, false);
     plan.arrow(&al, resume + 11.0, lane1, ArrowKind::Straight, true);
-    plan.text(
-        &al,
-        45.0,
-        -lane2,
-        "慢",
-        HANZI_CELL,
-        0.0,
-        Color::White,
-        false,
-    );
-    plan.text(
-        &al,
-        130.0,
-        -lane1,
-        "50",
-        DIGIT_CELL,
-        0.3,
-        Color::Yellow,
-        false,
-    );
-    plan.text(
-        &al,
-        200.0,
-        lane1,
-        "60",
-        DIGIT_CELL,
-        0.3,
-        Color::Yellow,
-        true,
-    );
+    plan.text(&al, 45.0, -lane2, "慢", HANZI_CELL, 0.0, Color::White, false);
+    plan.text(&al, 130.0, -lane1, "50", DIGIT_CELL, 0.3, Color::Yellow, false);
+    plan.text(&al, 200.0, lane1, "60", DIGIT_CELL, 0.3, Color::Yellow, true);
 
     let mut fur = Furniture::new(seed);
     let park = hw - 0.25 - 0.9;
     fur.parked_row(&zf, &al, 15.0, 62.0, -park);
     fur.parked_row(&zf, &al, 285.0, line_end - 20.0, park);
     for side in [-1.0, 1.0] {
-        fur.street_side(
-            &zf,
-            &al,
-            -20.0,
-            390.0,
-            side * hw,
-            &[(cw_near - 8.0, cw_near + 12.0)],
-        );
+        fur.street_side(&zf, &al, -20.0, 390.0, side * hw, &[(cw_near - 8.0, cw_near + 12.0)]);
     }
     // Buildings on the inside of the bend, a garden wall on the outside.
     fur.buildings(&zf, &al, -20.0, 390.0, hw + sidewalk + 0.3);
@@ -780,14 +470,7 @@ pub fn curve(seed: u64) -> Layout {
         fur.boxed(c, zf(c) - 0.2, [1.5, 0.15, 0.8], yaw, 0.3);
         s += 3.0;
     }
-    let world = World::new(
-        roads,
-        fillets_none(),
-        g,
-        fur.objects,
-        plan.paints.clone(),
-        seed,
-    );
+    let world = World::new(roads, fillets_none(), g, fur.objects, plan.paints.clone(), seed);
     let drive = Drive {
         path: al,
         s_start: 5.0,
@@ -799,17 +482,8 @@ pub fn curve(seed: u64) -> Layout {
         imu_height: 1.85,
     };
     // Long facades on the inside of the bend: a coarser angular step keeps ~2–2.5 M points.
-    let scan = ScanConfig {
-        angle_step_deg: 0.25,
-        ..ScanConfig::default()
-    };
-    Layout {
-        world,
-        drive,
-        scan,
-        plan,
-        origin: [303_420.0, 2_768_910.0, 0.0],
-    }
+    let scan = ScanConfig { angle_step_deg: 0.25, ..ScanConfig::default() };
+    Layout { world, drive, scan, plan, origin: [303_420.0, 2_768_910.0, 0.0] }
 }
 
 fn fillets_none() -> Vec<Fillet> {
@@ -843,12 +517,7 @@ pub fn highway(seed: u64, length: f64) -> Layout {
     let aux_end = |ra: f64| ra + 200.0;
     let mut right_knots = vec![(0.0, hw)];
     for &ra in &ramps {
-        right_knots.extend([
-            (ra - 20.0, hw),
-            (ra, hw + LANE),
-            (aux_end(ra), hw + LANE),
-            (aux_end(ra) + 80.0, hw),
-        ]);
+        right_knots.extend([(ra - 20.0, hw), (ra, hw + LANE), (aux_end(ra), hw + LANE), (aux_end(ra) + 80.0, hw)]);
     }
     let mut roads = vec![RoadSurface {
         align: al.clone(),
@@ -882,15 +551,7 @@ pub fn highway(seed: u64, length: f64) -> Layout {
     let (p0, p1) = (10.0, length - 10.0);
     // Opposite carriageway first (mirror), then the scanned one.
     for side in [1.0, -1.0] {
-        plan.solid(
-            &al,
-            &Profile::constant(side * inner),
-            p0,
-            p1,
-            EDGE_WIDTH,
-            Color::White,
-            "solid",
-        );
+        plan.solid(&al, &Profile::constant(side * inner), p0, p1, EDGE_WIDTH, Color::White, "solid");
         for d in lane_lines {
             plan.dashed(
                 &al,
@@ -905,35 +566,15 @@ pub fn highway(seed: u64, length: f64) -> Layout {
             );
         }
         if side > 0.0 {
-            plan.solid(
-                &al,
-                &Profile::constant(outer),
-                p0,
-                p1,
-                EDGE_WIDTH,
-                Color::White,
-                "solid",
-            );
+            plan.solid(&al, &Profile::constant(outer), p0, p1, EDGE_WIDTH, Color::White, "solid");
         }
     }
     // Scanned outer edge: broken at each ramp's gore, then along the auxiliary lane and its taper.
     let mut from = p0;
     for &ra in &ramps {
-        plan.solid(
-            &al,
-            &Profile::constant(-outer),
-            from,
-            ra - 60.0,
-            EDGE_WIDTH,
-            Color::White,
-            "solid",
-        );
+        plan.solid(&al, &Profile::constant(-outer), from, ra - 60.0, EDGE_WIDTH, Color::White, "solid");
         let aux_edge = outer + LANE + 0.5 * EDGE_WIDTH;
-        let prof = Profile::knots(&[
-            (ra, -aux_edge),
-            (aux_end(ra), -aux_edge),
-            (aux_end(ra) + 80.0, -outer),
-        ]);
+        let prof = Profile::knots(&[(ra, -aux_edge), (aux_end(ra), -aux_edge), (aux_end(ra) + 80.0, -outer)]);
         let next = (aux_end(ra) + 300.0).min(p1);
         plan.solid(&al, &prof, ra, next, EDGE_WIDTH, Color::White, "solid");
         // Merge line between lane 3 and the auxiliary lane (Art. 189-1), 30 cm, 1 m / 2 m.
@@ -952,34 +593,14 @@ pub fn highway(seed: u64, length: f64) -> Layout {
         from = next;
     }
     if from < p1 {
-        plan.solid(
-            &al,
-            &Profile::constant(-outer),
-            from,
-            p1,
-            EDGE_WIDTH,
-            Color::White,
-            "solid",
-        );
+        plan.solid(&al, &Profile::constant(-outer), from, p1, EDGE_WIDTH, Color::White, "solid");
     }
     for (ramp, len) in &ramp_aligns {
         for d in [-2.7, 2.7] {
-            plan.solid(
-                ramp,
-                &Profile::constant(d),
-                5.0,
-                len - 60.0,
-                EDGE_WIDTH,
-                Color::White,
-                "solid",
-            );
+            plan.solid(ramp, &Profile::constant(d), 5.0, len - 60.0, EDGE_WIDTH, Color::White, "solid");
         }
     }
-    let lane_centres = [
-        1.3 + EDGE_WIDTH + 0.5 * LANE,
-        1.3 + EDGE_WIDTH + 1.5 * LANE,
-        1.3 + EDGE_WIDTH + 2.5 * LANE,
-    ];
+    let lane_centres = [1.3 + EDGE_WIDTH + 0.5 * LANE, 1.3 + EDGE_WIDTH + 1.5 * LANE, 1.3 + EDGE_WIDTH + 2.5 * LANE];
     let mut s = 150.0;
     while s + 10.0 < p1 {
         for d in lane_centres {
@@ -987,29 +608,14 @@ pub fn highway(seed: u64, length: f64) -> Layout {
         }
         if s + 120.0 < p1 {
             for d in &lane_centres[1..] {
-                plan.text(
-                    &al,
-                    s + 110.0,
-                    -d,
-                    "100",
-                    NARROW_DIGIT_CELL,
-                    0.15,
-                    Color::Yellow,
-                    false,
-                );
+                plan.text(&al, s + 110.0, -d, "100", NARROW_DIGIT_CELL, 0.15, Color::Yellow, false);
             }
         }
         s += 500.0;
     }
     for &ra in &ramps {
         // Lane-reduction arrow in the auxiliary lane before it ends (Art. 188-1).
-        plan.arrow(
-            &al,
-            aux_end(ra) - 40.0,
-            -(outer + 0.5 * LANE),
-            ArrowKind::Left,
-            false,
-        );
+        plan.arrow(&al, aux_end(ra) - 40.0, -(outer + 0.5 * LANE), ArrowKind::Left, false);
     }
 
     let mut fur = Furniture::new(seed);
@@ -1020,11 +626,7 @@ pub fn highway(seed: u64, length: f64) -> Layout {
         let (_, yaw) = al.eval(s + 2.0);
         fur.boxed(c, zf(c) - 0.05, [2.0, 0.3, 0.45], yaw, 0.28);
         for side in [-1.0, 1.0] {
-            let edge_d = if side < 0.0 {
-                roads[0].right.at(s + 2.0)
-            } else {
-                hw
-            };
+            let edge_d = if side < 0.0 { roads[0].right.at(s + 2.0) } else { hw };
             let at_ramp = side < 0.0 && ramps.iter().any(|&ra| s > ra - 190.0 && s < ra + 5.0);
             if !at_ramp {
                 let c = al.offset_point(s + 2.0, side * (edge_d + 0.6));
@@ -1061,11 +663,5 @@ pub fn highway(seed: u64, length: f64) -> Layout {
         t0: 356_870.0 + (seed % 1000) as f64,
         imu_height: 1.85,
     };
-    Layout {
-        world,
-        drive,
-        scan: ScanConfig::default(),
-        plan,
-        origin: [298_760.0, 2_773_150.0, 0.0],
-    }
+    Layout { world, drive, scan: ScanConfig::default(), plan, origin: [298_760.0, 2_773_150.0, 0.0] }
 }

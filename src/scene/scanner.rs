@@ -85,17 +85,10 @@ impl Drive {
     }
     /// Time from the first to the last scan line.
     pub fn duration(&self) -> f64 {
-        let (mut lo, mut hi) = (
-            0.0,
-            (self.s_end - self.s_start) / (self.speed.0 - self.speed.1).max(0.5),
-        );
+        let (mut lo, mut hi) = (0.0, (self.s_end - self.s_start) / (self.speed.0 - self.speed.1).max(0.5));
         for _ in 0..80 {
             let m = 0.5 * (lo + hi);
-            if self.station(m) < self.s_end {
-                lo = m
-            } else {
-                hi = m
-            }
+            if self.station(m) < self.s_end { lo = m } else { hi = m }
         }
         lo
     }
@@ -103,8 +96,8 @@ impl Drive {
     fn offset(&self, s: f64) -> (f64, f64) {
         let k = 2.0 * PI / 173.0;
         let d = self.lane_offset.at(s) + self.wander * (k * s + 1.3).sin();
-        let slope = (self.lane_offset.at(s + 0.5) - self.lane_offset.at(s - 0.5))
-            + self.wander * k * (k * s + 1.3).cos();
+        let slope =
+            (self.lane_offset.at(s + 0.5) - self.lane_offset.at(s - 0.5)) + self.wander * k * (k * s + 1.3).cos();
         (d, slope)
     }
 
@@ -117,11 +110,7 @@ impl Drive {
         let (ch, sh) = (heading.cos(), heading.sin());
         // Attitude from the four wheel contacts on the real ground (wheelbase 2.8 m, track 1.6 m),
         // plus a little suspension vibration.
-        let z = |a: f64, c: f64| {
-            world
-                .ground_at([p[0] + a * ch - c * sh, p[1] + a * sh + c * ch])
-                .z
-        };
+        let z = |a: f64, c: f64| world.ground_at([p[0] + a * ch - c * sh, p[1] + a * sh + c * ch]).z;
         let (zfl, zfr, zbl, zbr) = (z(1.4, 0.8), z(1.4, -0.8), z(-1.4, 0.8), z(-1.4, -0.8));
         let vib = 0.0006 * (37.0 * tau).sin() + 0.0004 * (23.0 * tau + 1.0).sin();
         let pitch = ((zfl + zfr - zbl - zbr) * 0.5 / 2.8).atan() + vib;
@@ -133,16 +122,7 @@ impl Drive {
         let up = [-ch * sp * cr + sh * sr, -sh * sp * cr - ch * sr, cp * cr];
         let hi = self.imu_height;
         let imu = [p[0] + up[0] * hi, p[1] + up[1] * hi, zc + up[2] * hi];
-        Pose {
-            imu,
-            forward,
-            left,
-            up,
-            heading,
-            roll,
-            pitch,
-            speed: self.speed_at(tau),
-        }
+        Pose { imu, forward, left, up, heading, roll, pitch, speed: self.speed_at(tau) }
     }
 
     /// Trajectory samples at `rate` Hz over the drive, in absolute coordinates.
@@ -189,10 +169,7 @@ pub struct LineEchoes {
 /// identical for any number of threads.
 pub fn scan(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64) -> Vec<LineEchoes> {
     let lines = (drive.duration() * cfg.line_rate).floor() as usize + 1;
-    (0..lines)
-        .into_par_iter()
-        .map(|i| scan_line(world, drive, cfg, seed, i))
-        .collect()
+    (0..lines).into_par_iter().map(|i| scan_line(world, drive, cfg, seed, i)).collect()
 }
 
 fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: usize) -> LineEchoes {
@@ -200,9 +177,8 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
     let tau = line as f64 / cfg.line_rate;
     let pose = drive.pose(world, tau);
     let la = cfg.lever_arm;
-    let origin: [f64; 3] = std::array::from_fn(|k| {
-        pose.imu[k] + pose.forward[k] * la[0] + pose.left[k] * la[1] + pose.up[k] * la[2]
-    });
+    let origin: [f64; 3] =
+        std::array::from_fn(|k| pose.imu[k] + pose.forward[k] * la[0] + pose.left[k] * la[1] + pose.up[k] * la[2]);
     let step = cfg.angle_step_deg.to_radians();
     let pulses = (2.0 * PI / step).round() as usize;
     let pulse_dt = 1.0 / (cfg.line_rate * pulses as f64);
@@ -228,8 +204,7 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
             let (st, ct) = theta.sin_cos();
             let d: [f64; 3] = std::array::from_fn(|i| ct * pose.left[i] + st * pose.up[i]);
             let dt = k as f64 * pulse_dt;
-            let o: [f64; 3] =
-                std::array::from_fn(|i| origin[i] + pose.forward[i] * pose.speed * dt);
+            let o: [f64; 3] = std::array::from_fn(|i| origin[i] + pose.forward[i] * pose.speed * dt);
             let ground_from = ((reached - 0.02) / ct.abs().max(1e-6)).max(0.0);
             let hit = world.cast(o, d, cfg.max_range, ground_from, bins.at(theta), &mut rng);
             reached = hit.map_or(cfg.max_range, |h| h.t) * ct.abs();
@@ -237,38 +212,24 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
             let r = hit.t;
             // Received power ∝ ρ·cos(incidence)/r²; paint with glass beads is retro-reflective, so
             // its return depends far less on the incidence angle.
-            let angular = if hit.retro {
-                hit.cos_incidence.max(1e-3).powf(0.3)
-            } else {
-                hit.cos_incidence
-            };
+            let angular = if hit.retro { hit.cos_incidence.max(1e-3).powf(0.3) } else { hit.cos_incidence };
             let received = hit.reflectance * angular / (r * r).max(1.0);
             let threshold = 1.2e-6;
             let p_detect = 1.0 / (1.0 + (threshold / received.max(1e-12)).powi(3));
             if !rng.chance(p_detect) {
                 continue;
             }
-            let noisy = if rng.chance(wide_share) {
-                sigma_wide
-            } else {
-                sigma
-            };
+            let noisy = if rng.chance(wide_share) { sigma_wide } else { sigma };
             let mut range = r + noisy * rng.normal();
             let mut class = hit.class;
             // Range fall-off after the sensor's near-range compensation: flat near, ~1/r² far.
             let falloff = 1.0 / (1.0 + (r / 18.0).powi(2));
             let gain = 62_000.0;
             let mut intensity =
-                gain * hit.reflectance * angular * falloff * (1.0 + 0.04 * rng.normal())
-                    + 40.0
-                    + 15.0 * rng.normal();
+                gain * hit.reflectance * angular * falloff * (1.0 + 0.04 * rng.normal()) + 40.0 + 15.0 * rng.normal();
             if rng.chance(cfg.stray_rate) {
                 // Multipath below the surface or an echo from dust in the air.
-                range = if rng.chance(0.5) {
-                    r * rng.range(0.15, 0.85)
-                } else {
-                    r + rng.range(0.5, 3.0)
-                };
+                range = if rng.chance(0.5) { r * rng.range(0.15, 0.85) } else { r + rng.range(0.5, 3.0) };
                 intensity = rng.range(30.0, 900.0);
                 class = STRAY_CLASS;
             }
@@ -327,10 +288,7 @@ impl AngularBins {
             } else {
                 let centre = y.atan2(x).rem_euclid(2.0 * PI);
                 let half = (r / dist).asin();
-                (
-                    ((centre - half) / bin).floor() as i64,
-                    ((centre + half) / bin).floor() as i64,
-                )
+                (((centre - half) / bin).floor() as i64, ((centre + half) / bin).floor() as i64)
             };
             spans.push((i as u32, lo, hi));
         }
@@ -355,10 +313,7 @@ impl AngularBins {
                 fill[b] += 1;
             });
         }
-        AngularBins {
-            starts: counts,
-            items,
-        }
+        AngularBins { starts: counts, items }
     }
 
     fn at(&self, theta: f64) -> &[u32] {

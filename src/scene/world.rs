@@ -43,11 +43,7 @@ impl Fillet {
         let a = q[0] * self.e1[0] + q[1] * self.e1[1];
         let b = q[0] * self.e2[0] + q[1] * self.e2[1];
         let r = self.radius;
-        if (0.0..=r).contains(&a) && (0.0..=r).contains(&b) {
-            Some(r - super::geom::norm2(a - r, b - r))
-        } else {
-            None
-        }
+        if (0.0..=r).contains(&a) && (0.0..=r).contains(&b) { Some(r - super::geom::norm2(a - r, b - r)) } else { None }
     }
 }
 
@@ -117,37 +113,20 @@ pub struct Object {
 impl Object {
     pub fn new(shape: Shape, reflectance: f64, porosity: f64) -> Self {
         let shape = match shape {
-            Shape::Box { centre, half, yaw } => Shape::OrientedBox {
-                centre,
-                half,
-                cos: yaw.cos(),
-                sin: yaw.sin(),
-            },
+            Shape::Box { centre, half, yaw } => Shape::OrientedBox { centre, half, cos: yaw.cos(), sin: yaw.sin() },
             other => other,
         };
         let (bound_centre, bound_radius) = match shape {
-            Shape::Box { centre, half, .. } | Shape::OrientedBox { centre, half, .. } => (
-                centre,
-                (half[0] * half[0] + half[1] * half[1] + half[2] * half[2]).sqrt(),
-            ),
-            Shape::Cylinder {
-                centre,
-                radius,
-                z0,
-                z1,
-            } => {
+            Shape::Box { centre, half, .. } | Shape::OrientedBox { centre, half, .. } => {
+                (centre, (half[0] * half[0] + half[1] * half[1] + half[2] * half[2]).sqrt())
+            }
+            Shape::Cylinder { centre, radius, z0, z1 } => {
                 let h = 0.5 * (z1 - z0);
                 ([centre[0], centre[1], z0 + h], radius.hypot(h))
             }
             Shape::Ellipsoid { centre, radii } => (centre, radii[0].max(radii[1]).max(radii[2])),
         };
-        Object {
-            shape,
-            reflectance,
-            porosity,
-            bound_centre,
-            bound_radius,
-        }
+        Object { shape, reflectance, porosity, bound_centre, bound_radius }
     }
 
     /// Entry distance along the ray and the unit surface normal there.
@@ -156,12 +135,7 @@ impl Object {
             Shape::Box { centre, half, yaw } => {
                 Object::new(Shape::Box { centre, half, yaw }, self.reflectance, 0.0).intersect(o, d)
             }
-            Shape::OrientedBox {
-                centre,
-                half,
-                cos: c,
-                sin: s,
-            } => {
+            Shape::OrientedBox { centre, half, cos: c, sin: s } => {
                 let q = [o[0] - centre[0], o[1] - centre[1], o[2] - centre[2]];
                 let lo = [c * q[0] + s * q[1], -s * q[0] + c * q[1], q[2]];
                 let ld = [c * d[0] + s * d[1], -s * d[0] + c * d[1], d[2]];
@@ -193,12 +167,7 @@ impl Object {
                 ln[axis] = sign;
                 Some((t0, [c * ln[0] - s * ln[1], s * ln[0] + c * ln[1], ln[2]]))
             }
-            Shape::Cylinder {
-                centre,
-                radius,
-                z0,
-                z1,
-            } => {
+            Shape::Cylinder { centre, radius, z0, z1 } => {
                 let q = [o[0] - centre[0], o[1] - centre[1]];
                 let a = d[0] * d[0] + d[1] * d[1];
                 if a < 1e-12 {
@@ -219,11 +188,7 @@ impl Object {
                 Some((t, n))
             }
             Shape::Ellipsoid { centre, radii } => {
-                let q = [
-                    (o[0] - centre[0]) / radii[0],
-                    (o[1] - centre[1]) / radii[1],
-                    (o[2] - centre[2]) / radii[2],
-                ];
+                let q = [(o[0] - centre[0]) / radii[0], (o[1] - centre[1]) / radii[1], (o[2] - centre[2]) / radii[2]];
                 let e = [d[0] / radii[0], d[1] / radii[1], d[2] / radii[2]];
                 let a = e[0] * e[0] + e[1] * e[1] + e[2] * e[2];
                 let b = q[0] * e[0] + q[1] * e[1] + q[2] * e[2];
@@ -249,22 +214,12 @@ impl Object {
 #[derive(Clone, Debug)]
 pub enum PaintShape {
     /// A rectangle from `a` to `b` (centre line) with half width `half_width`.
-    Stripe {
-        a: [f64; 2],
-        b: [f64; 2],
-        half_width: f64,
-    },
+    Stripe { a: [f64; 2], b: [f64; 2], half_width: f64 },
     /// A simple polygon (open ring).
     Polygon { ring: Vec<[f64; 2]> },
     /// A pixel glyph: `origin` is the bottom (near) edge centre; `along`/`across` unit vectors
     /// (across points to the reader's left); cells `cell` = (across, along) metres; `rows[0]` is the far row.
-    Glyph {
-        origin: [f64; 2],
-        along: [f64; 2],
-        across: [f64; 2],
-        cell: (f64, f64),
-        rows: Vec<Vec<bool>>,
-    },
+    Glyph { origin: [f64; 2], along: [f64; 2], across: [f64; 2], cell: (f64, f64), rows: Vec<Vec<bool>> },
 }
 
 impl PaintShape {
@@ -279,13 +234,7 @@ impl PaintShape {
                 (0.0..=len).contains(&along) && across.abs() <= *half_width
             }
             PaintShape::Polygon { ring } => point_in_ring(p, ring),
-            PaintShape::Glyph {
-                origin,
-                along,
-                across,
-                cell,
-                rows,
-            } => {
+            PaintShape::Glyph { origin, along, across, cell, rows } => {
                 let v = [p[0] - origin[0], p[1] - origin[1]];
                 let a = v[0] * along[0] + v[1] * along[1];
                 let c = v[0] * across[0] + v[1] * across[1];
@@ -302,31 +251,15 @@ impl PaintShape {
         let pts: Vec<[f64; 2]> = match self {
             PaintShape::Stripe { a, b, half_width } => {
                 let h = *half_width;
-                vec![
-                    [a[0] - h, a[1] - h],
-                    [a[0] + h, a[1] + h],
-                    [b[0] - h, b[1] - h],
-                    [b[0] + h, b[1] + h],
-                ]
+                vec![[a[0] - h, a[1] - h], [a[0] + h, a[1] + h], [b[0] - h, b[1] - h], [b[0] + h, b[1] + h]]
             }
             PaintShape::Polygon { ring } => ring.clone(),
-            PaintShape::Glyph {
-                origin,
-                along,
-                across,
-                cell,
-                rows,
-            } => {
+            PaintShape::Glyph { origin, along, across, cell, rows } => {
                 let h = rows.len() as f64 * cell.1;
                 let w = rows[0].len() as f64 * cell.0 * 0.5;
                 [(0.0, -w), (0.0, w), (h, -w), (h, w)]
                     .iter()
-                    .map(|(a, c)| {
-                        [
-                            origin[0] + a * along[0] + c * across[0],
-                            origin[1] + a * along[1] + c * across[1],
-                        ]
-                    })
+                    .map(|(a, c)| [origin[0] + a * along[0] + c * across[0], origin[1] + a * along[1] + c * across[1]])
                     .collect()
             }
         };
@@ -348,9 +281,7 @@ pub fn point_in_ring(p: [f64; 2], ring: &[[f64; 2]]) -> bool {
     let mut j = ring.len() - 1;
     for i in 0..ring.len() {
         let (a, b) = (ring[i], ring[j]);
-        if (a[1] > p[1]) != (b[1] > p[1])
-            && p[0] < (b[0] - a[0]) * (p[1] - a[1]) / (b[1] - a[1]) + a[0]
-        {
+        if (a[1] > p[1]) != (b[1] > p[1]) && p[0] < (b[0] - a[0]) * (p[1] - a[1]) / (b[1] - a[1]) + a[0] {
             inside = !inside;
         }
         j = i;
@@ -382,12 +313,7 @@ struct PaintGrid {
 impl PaintGrid {
     fn build(paints: &[Paint]) -> Self {
         if paints.is_empty() {
-            return PaintGrid {
-                cell: 1.0,
-                dims: [1, 1],
-                starts: vec![0, 0],
-                ..Default::default()
-            };
+            return PaintGrid { cell: 1.0, dims: [1, 1], starts: vec![0, 0], ..Default::default() };
         }
         let cell = 2.0;
         let bounds: Vec<_> = paints.iter().map(|p| p.shape.bounds()).collect();
@@ -399,10 +325,7 @@ impl PaintGrid {
                 hi[k] = hi[k].max(b[k]);
             }
         }
-        let dims = [
-            ((hi[0] - lo[0]) / cell) as usize + 1,
-            ((hi[1] - lo[1]) / cell) as usize + 1,
-        ];
+        let dims = [((hi[0] - lo[0]) / cell) as usize + 1, ((hi[1] - lo[1]) / cell) as usize + 1];
         let range = |(a, b): &([f64; 2], [f64; 2])| {
             let x0 = ((a[0] - lo[0]) / cell) as usize;
             let y0 = ((a[1] - lo[1]) / cell) as usize;
@@ -434,13 +357,7 @@ impl PaintGrid {
                 }
             }
         }
-        PaintGrid {
-            min: lo,
-            cell,
-            dims,
-            starts: counts,
-            items,
-        }
+        PaintGrid { min: lo, cell, dims, starts: counts, items }
     }
 
     fn candidates(&self, p: [f64; 2]) -> &[u32] {
@@ -496,16 +413,7 @@ impl World {
     ) -> Self {
         let grid = PaintGrid::build(&paints);
         let lipschitz = ground.lipschitz();
-        World {
-            roads,
-            fillets,
-            ground,
-            objects,
-            paints,
-            seed,
-            grid,
-            lipschitz,
-        }
+        World { roads, fillets, ground, objects, paints, seed, grid, lipschitz }
     }
 
     /// The graded base surface (no camber, no kerbs).
@@ -514,10 +422,7 @@ impl World {
         let along = p[0] * g.undulation_dir[0] + p[1] * g.undulation_dir[1];
         // A C¹ parabolic wave (sine-like, no libm call: this runs for every march step).
         let u = 2.0 * (along / g.undulation.1.max(1.0)).rem_euclid(1.0) - 1.0;
-        g.base_z
-            + g.grade[0] * p[0]
-            + g.grade[1] * p[1]
-            + g.undulation.0 * 4.0 * u * (1.0 - u.abs())
+        g.base_z + g.grade[0] * p[0] + g.grade[1] * p[1] + g.undulation.0 * 4.0 * u * (1.0 - u.abs())
     }
 
     pub fn ground_at(&self, p: [f64; 2]) -> GroundSample {
@@ -565,42 +470,21 @@ impl World {
         let g = &self.ground;
         let base = self.base_z(p);
         if inside {
-            return GroundSample {
-                z: base - g.camber * crown,
-                surface: Surface::Carriageway,
-            };
+            return GroundSample { z: base - g.camber * crown, surface: Surface::Carriageway };
         }
         // Behind the kerb line: the kerb step, then a sidewalk rising gently away from the road.
-        let edge = if edge.is_finite() {
-            edge
-        } else {
-            g.sidewalk_width
-        };
-        let edge_crown = if crown_raw.is_finite() {
-            (crown_raw - edge).max(0.0).min(crown_cap)
-        } else {
-            0.0
-        };
+        let edge = if edge.is_finite() { edge } else { g.sidewalk_width };
+        let edge_crown = if crown_raw.is_finite() { (crown_raw - edge).max(0.0).min(crown_cap) } else { 0.0 };
         let road_edge = base - g.camber * edge_crown;
         let z = road_edge + g.kerb_height + g.sidewalk_slope * edge.min(g.sidewalk_width);
-        let surface = if edge < g.sidewalk_width {
-            Surface::Sidewalk
-        } else {
-            Surface::Verge
-        };
+        let surface = if edge < g.sidewalk_width { Surface::Sidewalk } else { Surface::Verge };
         GroundSample { z, surface }
     }
 
     /// First ground hit along the ray within `t_max`: (distance, sample, hit a kerb face).
     /// `t_start`: a distance up to which the ray is known to stay above the ground (0 when unknown);
     /// if that turns out wrong the march restarts from the origin.
-    pub fn ground_ray(
-        &self,
-        o: [f64; 3],
-        d: [f64; 3],
-        t_max: f64,
-        t_start: f64,
-    ) -> Option<(f64, GroundSample, bool)> {
+    pub fn ground_ray(&self, o: [f64; 3], d: [f64; 3], t_max: f64, t_start: f64) -> Option<(f64, GroundSample, bool)> {
         if d[2] > -1e-4 {
             return None;
         }
@@ -613,13 +497,7 @@ impl World {
         self.march(o, d, t_max, 0.0)
     }
 
-    fn march(
-        &self,
-        o: [f64; 3],
-        d: [f64; 3],
-        t_max: f64,
-        t0: f64,
-    ) -> Option<(f64, GroundSample, bool)> {
+    fn march(&self, o: [f64; 3], d: [f64; 3], t_max: f64, t0: f64) -> Option<(f64, GroundSample, bool)> {
         let dxy = super::geom::norm2(d[0], d[1]);
         let rate = -d[2] + self.lipschitz * dxy;
         let f_at = |t: f64| {
@@ -646,12 +524,7 @@ impl World {
 
     /// Finds the surface crossing in [a, b] (f(a) > 0 > f(b)): secant first (smooth ground), then
     /// bisection; an interval that shrinks without f reaching 0 is a kerb face.
-    fn refine(
-        &self,
-        f_at: &impl Fn(f64) -> (f64, GroundSample),
-        mut a: f64,
-        mut b: f64,
-    ) -> (f64, GroundSample, bool) {
+    fn refine(&self, f_at: &impl Fn(f64) -> (f64, GroundSample), mut a: f64, mut b: f64) -> (f64, GroundSample, bool) {
         let (mut fa, _) = f_at(a);
         let (mut fb, _) = f_at(b);
         for _ in 0..3 {
@@ -684,20 +557,11 @@ impl World {
 
     /// The paint at plan point `p`, if any.
     pub fn paint_at(&self, p: [f64; 2]) -> Option<&Paint> {
-        self.grid
-            .candidates(p)
-            .iter()
-            .map(|&i| &self.paints[i as usize])
-            .find(|pt| pt.shape.contains(p))
+        self.grid.candidates(p).iter().map(|&i| &self.paints[i as usize]).find(|pt| pt.shape.contains(p))
     }
 
     /// Ground-surface reflectance at `p` (asphalt texture, concrete, grass) and paint (with wear).
-    fn ground_material(
-        &self,
-        p: [f64; 2],
-        surface: Surface,
-        rng: &mut SplitMix64,
-    ) -> (u8, f64, bool) {
+    fn ground_material(&self, p: [f64; 2], surface: Surface, rng: &mut SplitMix64) -> (u8, f64, bool) {
         let asphalt = || {
             // Aggregate texture (~0.3 m), patch repairs and tyre polish (~4 m).
             0.115
@@ -723,16 +587,8 @@ impl World {
                 }
                 (2, asphalt() * (1.0 + 0.1 * rng.normal()), false)
             }
-            Surface::Sidewalk => (
-                2,
-                0.25 + 0.04 * (value_noise(p[0], p[1], 0.5, self.seed ^ 13) - 0.5),
-                false,
-            ),
-            Surface::Verge => (
-                2,
-                0.3 + 0.15 * (value_noise(p[0], p[1], 0.8, self.seed ^ 14) - 0.5),
-                false,
-            ),
+            Surface::Sidewalk => (2, 0.25 + 0.04 * (value_noise(p[0], p[1], 0.5, self.seed ^ 13) - 0.5), false),
+            Surface::Verge => (2, 0.3 + 0.15 * (value_noise(p[0], p[1], 0.8, self.seed ^ 14) - 0.5), false),
         }
     }
 
@@ -772,33 +628,15 @@ impl World {
             if face {
                 // Kerb face: vertical, facing the road; concrete.
                 let cos = (1.0 - d[2] * d[2]).sqrt() * 0.8;
-                return Some(Hit {
-                    t,
-                    class: 1,
-                    reflectance: 0.3,
-                    cos_incidence: cos,
-                    retro: false,
-                });
+                return Some(Hit { t, class: 1, reflectance: 0.3, cos_incidence: cos, retro: false });
             }
             let (class, reflectance, retro) = self.ground_material(p, g.surface, rng);
-            return Some(Hit {
-                t,
-                class,
-                reflectance,
-                cos_incidence: -d[2],
-                retro,
-            });
+            return Some(Hit { t, class, reflectance, cos_incidence: -d[2], retro });
         }
         best.map(|(t, n, obj)| {
             let cos = (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]).abs();
             let tex = 1.0 + 0.15 * (hash_noise(o, d, t) - 0.5);
-            Hit {
-                t,
-                class: 1,
-                reflectance: obj.reflectance * tex,
-                cos_incidence: cos.max(0.05),
-                retro: false,
-            }
+            Hit { t, class: 1, reflectance: obj.reflectance * tex, cos_incidence: cos.max(0.05), retro: false }
         })
     }
 }
@@ -806,9 +644,5 @@ impl World {
 /// Cheap position hash in [0,1) for object surface texture.
 fn hash_noise(o: [f64; 3], d: [f64; 3], t: f64) -> f64 {
     let p = [o[0] + t * d[0], o[1] + t * d[1], o[2] + t * d[2]];
-    super::geom::hash01(
-        (p[0] * 10.0) as i64 ^ ((p[2] * 10.0) as i64) << 20,
-        (p[1] * 10.0) as i64,
-        99,
-    )
+    super::geom::hash01((p[0] * 10.0) as i64 ^ ((p[2] * 10.0) as i64) << 20, (p[1] * 10.0) as i64, 99)
 }

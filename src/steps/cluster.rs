@@ -46,6 +46,24 @@ static OPTIONS: &[OptionSpec] = &[
         max: 1.0,
         doc: "Measure distances in plan (x, y) only, as for paint on a surface with z noise.",
     },
+    OptionSpec {
+        name: "along_tolerance",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.0),
+        min: 0.0,
+        max: 100.0,
+        doc: "Tolerance along the trajectory when a trajectory is known; 0 = auto: 1.8 x the measured scan-line spacing, at least `tolerance`, at most `max_along`. Profilers leave gaps between scan lines along the track, not across it.",
+    },
+    OptionSpec {
+        name: "max_along",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.35),
+        min: 0.001,
+        max: 100.0,
+        doc: "Upper bound of the automatic along-track tolerance (below the 0.4 m gaps of ladder crosswalks, Art. 185).",
+    },
 ];
 
 static INFO: StepInfo = StepInfo {
@@ -106,19 +124,88 @@ pub fn euclidean(
     (label, next as usize)
 }
 
+/// Median spacing between scan lines along the track, from the points' stations: within thin
+/// across-track columns (2 cm of offset), consecutive stations differ by about one line step.
+pub fn line_spacing(stations: &[f64], offsets: &[f64]) -> Option<f64> {
+    let mut keyed: Vec<(i64, f64)> =
+        offsets.iter().zip(stations).map(|(d, s)| ((d / 0.02).floor() as i64, *s)).collect();
+    keyed.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let mut gaps: Vec<f64> = keyed
+        .windows(2)
+        .filter(|w| w[0].0 == w[1].0)
+        .map(|w| w[1].1 - w[0].1)
+        .filter(|g| *g > 0.005 && *g < 1.0)
+        .collect();
+    if gaps.len() < 20 {
+        return None;
+    }
+    let mid = gaps.len() / 2;
+    Some(*gaps.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1)
+}
+
+/// Clusters in the track frame: coordinates (station, offset) with the station scaled so one
+/// isotropic tolerance gives `tolerance` across and `along` along the track. Returns the labels,
+/// the cluster count and the along-track tolerance used.
+pub fn track_clusters(
+    xyz: &[[f32; 3]],
+    origin: [f64; 3],
+    track: &crate::model::TrackIndex,
+    tolerance: f32,
+    along: f32,
+    max_along: f32,
+    min_points: usize,
+    max_points: usize,
+) -> (Vec<u32>, usize, f32) {
+    use rayon::prelude::*;
+    let to = track.origin();
+    let coords: Vec<(f64, f64)> = xyz
+        .par_iter()
+        .map(|p| {
+            let c = track.project_local([p[0] as f64 + origin[0] - to[0], p[1] as f64 + origin[1] - to[1]]);
+            (c.station, c.offset)
+        })
+        .collect();
+    let along = if along > 0.0 {
+        along
+    } else {
+        let (s, d): (Vec<f64>, Vec<f64>) = coords.iter().copied().unzip();
+        line_spacing(&s, &d).map(|g| (1.8 * g) as f32).unwrap_or(tolerance).clamp(tolerance, max_along.max(tolerance))
+    };
+    let scale = (tolerance / along) as f64;
+    let pts: Vec<[f32; 3]> = coords.iter().map(|(s, d)| [(s * scale) as f32, *d as f32, 0.0]).collect();
+    let (labels, n) = euclidean(&pts, tolerance, min_points, max_points, true);
+    (labels, n, along)
+}
+
 impl Step for Cluster {
     fn info(&self) -> &'static StepInfo {
         &INFO
     }
     fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
         let mut cloud = input.cloud;
-        let (label, n) = euclidean(
-            &cloud.xyz,
-            options.f64("tolerance") as f32,
-            options.usize("min_points"),
-            options.usize("max_points"),
-            options.bool("planar"),
-        );
+        let tol = options.f64("tolerance") as f32;
+        let (label, n) = match input.track {
+            Some(t) => {
+                let (l, n, _) = track_clusters(
+                    &cloud.xyz,
+                    cloud.origin,
+                    t,
+                    tol,
+                    options.f64("along_tolerance") as f32,
+                    options.f64("max_along") as f32,
+                    options.usize("min_points"),
+                    options.usize("max_points"),
+                );
+                (l, n)
+            }
+            None => euclidean(
+                &cloud.xyz,
+                tol,
+                options.usize("min_points"),
+                options.usize("max_points"),
+                options.bool("planar"),
+            ),
+        };
         let keep: Vec<bool> = label.iter().map(|l| *l != NOISE).collect();
         cloud.label = label;
         let out = cloud.filtered(&keep);
