@@ -60,93 +60,76 @@ pub struct Piece {
     pub decision: Option<(usize, f64)>,
 }
 
+/// What feature computation needs besides the points.
+#[derive(Clone, Copy)]
+pub struct PieceContext<'a> {
+    pub cloud: &'a PointCloud,
+    pub track: Option<&'a TrackIndex>,
+    pub model: Option<&'a IntensityModel>,
+    /// Plan cell for fill ratio (m): at least the scan's point spacing.
+    pub fill_cell: f64,
+}
+
 /// Cuts clusters into pieces and computes their features.
-pub fn make_pieces(
-    cloud: &PointCloud,
-    labels: &[u32],
-    n_clusters: usize,
-    track: Option<&TrackIndex>,
-    model: Option<&IntensityModel>,
-    opts: &AssembleOptions,
-) -> Vec<Piece> {
+pub fn make_pieces(ctx: &PieceContext<'_>, labels: &[u32], n_clusters: usize, opts: &AssembleOptions) -> Vec<Piece> {
     let mut members: Vec<Vec<u32>> = vec![Vec::new(); n_clusters];
     for (i, l) in labels.iter().enumerate() {
         if (*l as usize) < n_clusters {
             members[*l as usize].push(i as u32);
         }
     }
-    let mut pieces: Vec<Piece> = members
-        .into_par_iter()
-        .enumerate()
-        .flat_map_iter(|(c, m)| split_cluster(cloud, c as u32, m, track, model, opts))
-        .collect();
+    let mut pieces: Vec<Piece> =
+        members.into_par_iter().enumerate().flat_map_iter(|(c, m)| split_cluster(ctx, c as u32, m, opts)).collect();
     pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
     pieces
 }
 
-fn piece(
-    cloud: &PointCloud,
-    cluster: u32,
-    members: Vec<u32>,
-    track: Option<&TrackIndex>,
-    model: Option<&IntensityModel>,
-) -> Piece {
-    let (features, shape) = compute(cloud, &members, track, model);
+fn piece(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>) -> Piece {
+    let (features, shape) = compute(ctx.cloud, &members, ctx.track, ctx.model, ctx.fill_cell);
     Piece { cluster, features, shape, members, decision: None }
 }
 
-fn split_cluster(
-    cloud: &PointCloud,
-    cluster: u32,
-    members: Vec<u32>,
-    track: Option<&TrackIndex>,
-    model: Option<&IntensityModel>,
-    opts: &AssembleOptions,
-) -> Vec<Piece> {
+fn split_cluster(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>, opts: &AssembleOptions) -> Vec<Piece> {
     if members.is_empty() {
         return Vec::new();
     }
-    let whole = piece(cloud, cluster, members, track, model);
+    let whole = piece(ctx, cluster, members);
     let f = &whole.features;
     // Long along the track: cut on the global station grid, so the same line cut in two tiles
     // gives the same pieces, and a curved line becomes nearly straight pieces.
-    if let Some(t) = track
+    if let Some(t) = ctx.track
         && f.get(idx::ALONG) > opts.split_length
         && f.get(idx::ANGLE_TO_TRACK) < 30.0
     {
-        let (o, to) = (cloud.origin, t.origin());
+        let (o, to) = (ctx.cloud.origin, t.origin());
         let mut bins: std::collections::BTreeMap<i64, Vec<u32>> = Default::default();
         for &i in &whole.members {
-            let p = cloud.xyz[i as usize];
+            let p = ctx.cloud.xyz[i as usize];
             let s = t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).station;
             bins.entry((s / opts.piece_length).floor() as i64).or_default().push(i);
         }
         return bins
             .into_values()
             .filter(|m| m.len() >= 3)
-            .flat_map(|m| split_stripes(piece(cloud, cluster, m, track, model), cloud, track, model))
+            .flat_map(|m| split_stripes(ctx, piece(ctx, cluster, m)))
             .collect();
     }
-    split_stripes(whole, cloud, track, model)
+    split_stripes(ctx, whole)
 }
 
 /// A narrow piece whose cross profile shows two stripes (a double line merged by clustering)
 /// becomes two pieces, one per stripe.
-fn split_stripes(
-    p: Piece,
-    cloud: &PointCloud,
-    track: Option<&TrackIndex>,
-    model: Option<&IntensityModel>,
-) -> Vec<Piece> {
+fn split_stripes(ctx: &PieceContext<'_>, p: Piece) -> Vec<Piece> {
     let Some(valley) = p.shape.stripe_split else {
         return vec![p];
     };
     if p.features.get(idx::WIDTH) > 0.8 {
         return vec![p];
     }
+    let cloud = ctx.cloud;
     let cross = |i: u32| -> f64 {
         let q = cloud.xyz[i as usize];
-        match (p.shape.split_by_offset, track) {
+        match (p.shape.split_by_offset, ctx.track) {
             (true, Some(t)) => {
                 let (o, to) = (cloud.origin, t.origin());
                 t.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]]).offset - p.shape.offset
@@ -161,7 +144,7 @@ fn split_stripes(
     if a.len() < 3 || b.len() < 3 {
         return vec![p];
     }
-    vec![piece(cloud, p.cluster, a, track, model), piece(cloud, p.cluster, b, track, model)]
+    vec![piece(ctx, p.cluster, a), piece(ctx, p.cluster, b)]
 }
 
 /// Classifies every piece.

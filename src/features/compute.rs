@@ -5,8 +5,9 @@ use super::registry::{FeatureVector, idx};
 use crate::model::{PointCloud, TrackIndex};
 use crate::steps::intensity::IntensityModel;
 
-/// Plan cell used for fill ratio and occupied area (m).
-const FILL_CELL: f64 = 0.05;
+/// Smallest plan cell used for fill ratio and occupied area (m); sparser scans use a cell of
+/// their point spacing, passed by the caller, so a solid bar still fills its box.
+pub const FILL_CELL: f64 = 0.05;
 /// Bin of the cross profile that counts stripes (m).
 const PROFILE_BIN: f64 = 0.025;
 
@@ -37,6 +38,7 @@ pub fn compute(
     members: &[u32],
     track: Option<&TrackIndex>,
     model: Option<&IntensityModel>,
+    fill_cell: f64,
 ) -> (FeatureVector, Shape) {
     let mut f = FeatureVector::default();
     let n = members.len().max(1) as f64;
@@ -90,20 +92,21 @@ pub fn compute(
     f.set(idx::HEIGHT_RANGE, zmax - zmin);
 
     // Occupied plan cells in the box frame: fill ratio and density.
+    let cell = fill_cell.max(FILL_CELL);
     let mut cells: Vec<u64> = pts()
         .map(|p| {
             let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
-            let u = ((dx * axis[0] + dy * axis[1] - umin) / FILL_CELL) as u64;
-            let v = ((dx * perp[0] + dy * perp[1] - vmin) / FILL_CELL) as u64;
+            let u = ((dx * axis[0] + dy * axis[1] - umin) / cell) as u64;
+            let v = ((dx * perp[0] + dy * perp[1] - vmin) / cell) as u64;
             (u << 32) | v
         })
         .collect();
     cells.sort_unstable();
     cells.dedup();
-    let occupied = cells.len() as f64 * FILL_CELL * FILL_CELL;
-    let box_area = ((umax - umin).max(FILL_CELL)) * ((vmax - vmin).max(FILL_CELL));
+    let occupied = cells.len() as f64 * cell * cell;
+    let box_area = ((umax - umin).max(cell)) * ((vmax - vmin).max(cell));
     f.set(idx::FILL, (occupied / box_area).min(1.0));
-    f.set(idx::DENSITY, members.len() as f64 / occupied.max(FILL_CELL * FILL_CELL));
+    f.set(idx::DENSITY, members.len() as f64 / occupied.max(cell * cell));
 
     // Intensity statistics.
     let mean_i = members.iter().map(|&i| cloud.intensity[i as usize] as f64).sum::<f64>() / n;
@@ -243,7 +246,7 @@ mod tests {
             }
         }
         let members: Vec<u32> = (0..c.len() as u32).collect();
-        let (f, s) = compute(&c, &members, None, None);
+        let (f, s) = compute(&c, &members, None, None, FILL_CELL);
         assert!((f.get(idx::LENGTH) - 4.0).abs() < 1e-3, "{}", f.get(idx::LENGTH));
         assert!((f.get(idx::WIDTH) - 0.4).abs() < 1e-3);
         assert!((f.get(idx::ASPECT) - 10.0).abs() < 0.05);

@@ -188,6 +188,8 @@ struct TileWork {
     marking: Vec<u32>,
     labels: Vec<u32>,
     clusters: usize,
+    /// Median scan-line spacing along the track of the paint points (m; 0 when unknown).
+    line_spacing: f64,
     model: IntensityModel,
 }
 
@@ -196,7 +198,7 @@ impl TileWork {
         let mut e = Enc::default();
         e.f64(self.anchor[0] as f64).f64(self.anchor[1] as f64).f64(self.anchor[2] as f64).f64(self.edge as f64);
         e.xyz(&self.work.xyz).u16s(&self.work.intensity).bytes(&self.work.classification);
-        e.u32s(&self.marking).u32s(&self.labels).u64(self.clusters as u64);
+        e.u32s(&self.marking).u32s(&self.labels).u64(self.clusters as u64).f64(self.line_spacing);
         e.bytes(&serde_json::to_vec(&self.model).expect("model serialises"));
         e.0
     }
@@ -212,13 +214,14 @@ impl TileWork {
         let marking = d.u32s()?;
         let labels = d.u32s()?;
         let clusters = d.u64()? as usize;
+        let line_spacing = d.f64()?;
         let model: IntensityModel = serde_json::from_slice(&d.bytes()?).ok()?;
         let n = work.xyz.len();
         (work.intensity.len() == n
             && work.classification.len() == n
             && marking.len() == labels.len()
             && marking.iter().all(|m| (*m as usize) < n))
-        .then_some(TileWork { anchor, edge, work, marking, labels, clusters, model })
+        .then_some(TileWork { anchor, edge, work, marking, labels, clusters, line_spacing, model })
     }
 }
 
@@ -437,8 +440,15 @@ fn run_staged(
         let mut order: Vec<(u32, u32)> = work.marking.iter().copied().zip(work.labels.iter().copied()).collect();
         order.sort_unstable();
         mcloud.label = order.iter().map(|(_, l)| *l).collect();
-        let mut pieces =
-            classify::make_pieces(&mcloud, &mcloud.label, work.clusters, Some(&track), Some(&work.model), &opts);
+        let mut pieces = {
+            let ctx = classify::PieceContext {
+                cloud: &mcloud,
+                track: Some(&track),
+                model: Some(&work.model),
+                fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
+            };
+            classify::make_pieces(&ctx, &mcloud.label, work.clusters, &opts)
+        };
         pieces.retain(|p| {
             let s = p.features.get(crate::features::registry::idx::STATION);
             s >= tile.core.0 && s < tile.core.1
@@ -615,7 +625,7 @@ fn point_stages(
     let t = Instant::now();
     let c = profile.stage("cluster");
     let pts: Vec<[f32; 3]> = marking.iter().map(|i| work.xyz[*i as usize]).collect();
-    let (labels, clusters, _along) = crate::steps::cluster::track_clusters(
+    let (labels, clusters, _along, spacing) = crate::steps::cluster::track_clusters(
         &pts,
         work.origin,
         track,
@@ -629,7 +639,7 @@ fn point_stages(
     let (marking, labels): (Vec<u32>, Vec<u32>) =
         marking.iter().zip(&labels).filter(|(_, l)| **l != crate::steps::cluster::NOISE).map(|(m, l)| (*m, *l)).unzip();
     stats.add("cluster", t.elapsed().as_secs_f64(), pts.len(), marking.len(), Some(false));
-    Ok(TileWork { anchor, edge, work, marking, labels, clusters, model })
+    Ok(TileWork { anchor, edge, work, marking, labels, clusters, line_spacing: spacing as f64, model })
 }
 
 /// Classes of the core points: marking class where the point's voxel belongs to a classified

@@ -145,7 +145,8 @@ pub fn line_spacing(stations: &[f64], offsets: &[f64]) -> Option<f64> {
 
 /// Clusters in the track frame: coordinates (station, offset) with the station scaled so one
 /// isotropic tolerance gives `tolerance` across and `along` along the track. Returns the labels,
-/// the cluster count and the along-track tolerance used.
+/// the cluster count, the along-track tolerance used and the measured scan-line spacing (0 when
+/// too few points to tell).
 pub fn track_clusters(
     xyz: &[[f32; 3]],
     origin: [f64; 3],
@@ -155,7 +156,7 @@ pub fn track_clusters(
     max_along: f32,
     min_points: usize,
     max_points: usize,
-) -> (Vec<u32>, usize, f32) {
+) -> (Vec<u32>, usize, f32, f32) {
     use rayon::prelude::*;
     let to = track.origin();
     let coords: Vec<(f64, f64)> = xyz
@@ -165,16 +166,19 @@ pub fn track_clusters(
             (c.station, c.offset)
         })
         .collect();
+    let (s, d): (Vec<f64>, Vec<f64>) = coords.iter().copied().unzip();
+    let spacing = line_spacing(&s, &d).unwrap_or(0.0) as f32;
     let along = if along > 0.0 {
         along
+    } else if spacing > 0.0 {
+        (1.8 * spacing).clamp(tolerance, max_along.max(tolerance))
     } else {
-        let (s, d): (Vec<f64>, Vec<f64>) = coords.iter().copied().unzip();
-        line_spacing(&s, &d).map(|g| (1.8 * g) as f32).unwrap_or(tolerance).clamp(tolerance, max_along.max(tolerance))
+        tolerance
     };
     let scale = (tolerance / along) as f64;
     let pts: Vec<[f32; 3]> = coords.iter().map(|(s, d)| [(s * scale) as f32, *d as f32, 0.0]).collect();
     let (labels, n) = euclidean(&pts, tolerance, min_points, max_points, true);
-    (labels, n, along)
+    (labels, n, along, spacing)
 }
 
 impl Step for Cluster {
@@ -186,7 +190,7 @@ impl Step for Cluster {
         let tol = options.f64("tolerance") as f32;
         let (label, n) = match input.track {
             Some(t) => {
-                let (l, n, _) = track_clusters(
+                let (l, n, _, _) = track_clusters(
                     &cloud.xyz,
                     cloud.origin,
                     t,
