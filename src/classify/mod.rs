@@ -93,6 +93,17 @@ fn split_cluster(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>, opts: 
     if members.is_empty() {
         return Vec::new();
     }
+    let parts = split_by_orientation(ctx.cloud, members);
+    if parts.len() > 1 {
+        return parts.into_iter().flat_map(|m| split_cluster_part(ctx, cluster, m, opts)).collect();
+    }
+    split_cluster_part(ctx, cluster, parts.into_iter().next().unwrap(), opts)
+}
+
+fn split_cluster_part(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>, opts: &AssembleOptions) -> Vec<Piece> {
+    if members.len() < 3 {
+        return Vec::new();
+    }
     let whole = piece(ctx, cluster, members);
     let f = &whole.features;
     // Long along the track: cut on the global station grid, so the same line cut in two tiles
@@ -145,6 +156,118 @@ fn split_stripes(ctx: &PieceContext<'_>, p: Piece) -> Vec<Piece> {
         return vec![p];
     }
     vec![piece(ctx, p.cluster, a), piece(ctx, p.cluster, b)]
+}
+
+/// Radius of the neighbourhood that gives a point its local stroke direction (m).
+const STROKE_RADIUS: f32 = 0.6;
+/// Linearity (1 − λ2/λ1) above which a point lies on a straight stroke.
+const LINEAR: f64 = 0.8;
+
+/// Paint strokes that touch (a lane line ending on a stop line, a line running into a
+/// crosswalk) form one cluster. When a large cluster's straight strokes fall into two directions
+/// at least 50° apart, each with a real share of the points, the cluster is split by direction:
+/// straight points join the direction they follow, the rest join their nearest straight point,
+/// and each direction's points are re-split into connected parts.
+pub fn split_by_orientation(cloud: &PointCloud, members: Vec<u32>) -> Vec<Vec<u32>> {
+    if members.len() < 60 {
+        return vec![members];
+    }
+    let pts: Vec<[f32; 3]> = members
+        .iter()
+        .map(|&i| {
+            let p = cloud.xyz[i as usize];
+            [p[0], p[1], 0.0]
+        })
+        .collect();
+    let (lo, hi) = pts.iter().fold(([f32::MAX; 2], [f32::MIN; 2]), |(lo, hi), p| {
+        ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])
+    });
+    if (hi[0] - lo[0]).max(hi[1] - lo[1]) < 2.0 || (hi[0] - lo[0]).min(hi[1] - lo[1]) < 1.0 {
+        return vec![members];
+    }
+    let grid = crate::steps::grid::Grid2::new(&pts, STROKE_RADIUS);
+    // Local direction (degrees in [0, 180)) and linearity of every point.
+    let local: Vec<(f64, f64)> = (0..pts.len())
+        .map(|i| {
+            let (mut n, mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
+            grid.for_each_within(&pts, pts[i], STROKE_RADIUS, |j, _| {
+                let q = pts[j as usize];
+                let (x, y) = ((q[0] - pts[i][0]) as f64, (q[1] - pts[i][1]) as f64);
+                n += 1.0;
+                sx += x;
+                sy += y;
+                sxx += x * x;
+                syy += y * y;
+                sxy += x * y;
+            });
+            let (mx, my) = (sx / n, sy / n);
+            let (cxx, cyy, cxy) = (sxx / n - mx * mx, syy / n - my * my, sxy / n - mx * my);
+            let tr = cxx + cyy;
+            let det = cxx * cyy - cxy * cxy;
+            let disc = ((tr * tr / 4.0) - det).max(0.0).sqrt();
+            let (l1, l2) = (tr / 2.0 + disc, tr / 2.0 - disc);
+            let lin = if l1 > 0.0 { 1.0 - l2.max(0.0) / l1 } else { 0.0 };
+            let theta = (0.5 * (2.0 * cxy).atan2(cxx - cyy)).to_degrees().rem_euclid(180.0);
+            (theta, lin)
+        })
+        .collect();
+    let linear: Vec<usize> = (0..pts.len()).filter(|i| local[*i].1 >= LINEAR).collect();
+    if linear.len() < 40 {
+        return vec![members];
+    }
+    // Direction histogram (10 degree bins, circular) and its two strongest separated modes.
+    let mut hist = [0usize; 18];
+    for &i in &linear {
+        hist[((local[i].0 / 10.0) as usize).min(17)] += 1;
+    }
+    let smooth: Vec<usize> = (0..18).map(|b| hist[(b + 17) % 18] + hist[b] + hist[(b + 1) % 18]).collect();
+    let m1 = (0..18).max_by_key(|b| (smooth[*b], 18 - b)).unwrap();
+    let circ = |a: f64, b: f64| {
+        let d = (a - b).rem_euclid(180.0);
+        d.min(180.0 - d)
+    };
+    let m2 = (0..18).filter(|b| circ(*b as f64 * 10.0, m1 as f64 * 10.0) >= 50.0).max_by_key(|b| (smooth[*b], 18 - b));
+    let Some(m2) = m2 else { return vec![members] };
+    // A dominant stroke with a real second direction (≥ 5 % and 20 points: line ends touching
+    // a stop line); shapes without one dominant direction (arrow heads, glyphs) stay whole.
+    let n_lin = linear.len() as f64;
+    if (smooth[m1] as f64) < 0.6 * n_lin || (smooth[m2] as f64) < (0.05 * n_lin).max(20.0) {
+        return vec![members];
+    }
+    let dirs = [m1 as f64 * 10.0 + 5.0, m2 as f64 * 10.0 + 5.0];
+    // Straight points follow their direction; the others take their nearest straight point's.
+    let mut group = vec![usize::MAX; pts.len()];
+    for &i in &linear {
+        group[i] = if circ(local[i].0, dirs[0]) <= circ(local[i].0, dirs[1]) { 0 } else { 1 };
+    }
+    let lin_pts: Vec<[f32; 3]> = linear.iter().map(|&i| pts[i]).collect();
+    let lin_grid = crate::steps::grid::Grid2::new(&lin_pts, STROKE_RADIUS);
+    for i in 0..pts.len() {
+        if group[i] != usize::MAX {
+            continue;
+        }
+        let mut best = (f32::MAX, 0usize);
+        lin_grid.for_each_within(&lin_pts, pts[i], 2.0 * STROKE_RADIUS, |j, d2| {
+            if d2 < best.0 {
+                best = (d2, group[linear[j as usize]]);
+            }
+        });
+        group[i] = best.1;
+    }
+    let mut out = Vec::new();
+    for g in 0..2 {
+        let idx: Vec<usize> = (0..pts.len()).filter(|i| group[*i] == g).collect();
+        let sub: Vec<[f32; 3]> = idx.iter().map(|&i| pts[i]).collect();
+        let (labels, n) = crate::steps::cluster::euclidean(&sub, 0.25, 3, usize::MAX, true);
+        let mut parts = vec![Vec::new(); n];
+        for (k, l) in labels.iter().enumerate() {
+            if (*l as usize) < n {
+                parts[*l as usize].push(members[idx[k]]);
+            }
+        }
+        out.extend(parts);
+    }
+    out
 }
 
 /// Classifies every piece.
