@@ -179,10 +179,14 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<i32> {
     let (req, rules_path) = build_request(&args, quiet)?;
     let (rules, identity) = load_rules(&rules_path)?;
     let outcome = pipeline::run(&req, &rules, &identity)?;
+    // Score what the survey can show: truth markings no ray reached (behind a median barrier,
+    // beyond range) are left out, as a surveyor would not digitise them from this cloud either.
+    let mut eval_opts = roadcode::eval::EvalOptions::default();
+    eval_opts.min_truth_points = DEMO_MIN_TRUTH_POINTS;
     let report = roadcode::eval::evaluate_files(
         &scene_dir.join("truth.geojson"),
         &run_dir.join("features.geojson"),
-        &roadcode::eval::EvalOptions::default(),
+        &eval_opts,
     )?;
     match a.format {
         Format::Json => print_json(&serde_json::json!({ "run": outcome.report, "eval": report })),
@@ -195,12 +199,16 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<i32> {
                 outcome.report.points_per_second / 1e6,
                 outcome.report.features
             );
+            println!("(truth markings with fewer than {DEMO_MIN_TRUTH_POINTS} scanned paint points are not scored)");
             println!("{}", report.to_table());
             println!("outputs in {}", run_dir.display());
         }
     }
     Ok(0)
 }
+
+/// Truth features with fewer scanned paint points are not scored by the demo.
+const DEMO_MIN_TRUTH_POINTS: f64 = 20.0;
 
 fn step(a: StepArgs) -> Result<i32> {
     let stage = steps::find(&a.name)?;

@@ -102,6 +102,14 @@ fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Res
         Some(v) => Some(v.as_f64().filter(|w| w.is_finite()).ok_or("property `width` is not a number")?),
     };
 
+    if role == Role::Truth
+        && opts.min_truth_points > 0.0
+        && let Some(n) = props.get("scanned_points").and_then(Value::as_f64)
+        && n < opts.min_truth_points
+    {
+        return Ok(None); // never scanned: outside what the survey can show
+    }
+
     // Map vocabularies (Argoverse 2 `lane_mark_type`) give style and colour in one word.
     let mark_type = text_prop("lane_mark_type")?.or(text_prop("av2_type")?);
     if let Some(mt) = &mark_type {

@@ -56,6 +56,10 @@ pub struct EvalOptions {
     /// Score only inside `[xmin, ymin, xmax, ymax]` (file coordinates): polygon features by their
     /// centroid, lane lines sample by sample. For maps larger than the surveyed area.
     pub region: Option<[f64; 4]>,
+    /// Truth features whose `scanned_points` property (written by `roadcode scene`) is below
+    /// this are not scored: a marking no ray reached (occluded by a barrier, beyond range) is
+    /// not a miss of the extraction. 0 scores every truth feature.
+    pub min_truth_points: f64,
 }
 
 impl Default for EvalOptions {
@@ -69,13 +73,14 @@ impl Default for EvalOptions {
             area_bar_inside_fraction: 0.5,
             dashed_gap_bridge_m: 0.0,
             region: None,
+            min_truth_points: 0.0,
         }
     }
 }
 
 impl EvalOptions {
     /// The option names, as `set` and the JSON report spell them.
-    pub const KEYS: [&'static str; 8] = [
+    pub const KEYS: [&'static str; 9] = [
         "match_iou",
         "lane_tolerance_m",
         "lane_sample_step_m",
@@ -84,6 +89,7 @@ impl EvalOptions {
         "area_bar_inside_fraction",
         "dashed_gap_bridge_m",
         "region",
+        "min_truth_points",
     ];
 
     /// Sets one option from text (`--set key=value`): numbers, `true`/`false`, and for `region`
@@ -109,6 +115,10 @@ impl EvalOptions {
             "crosswalk_areas" => self.crosswalk_areas = flag()?,
             "area_bar_inside_fraction" => self.area_bar_inside_fraction = num()?,
             "dashed_gap_bridge_m" => self.dashed_gap_bridge_m = num()?,
+            "min_truth_points" => {
+                self.min_truth_points =
+                    v.parse::<f64>().map_err(|_| Error::option("eval", key, format!("`{v}` is not a number")))?
+            }
             "region" if v.eq_ignore_ascii_case("none") => self.region = None,
             "region" => {
                 let parts: Vec<f64> = v

@@ -66,6 +66,10 @@ pub struct TruthFeature {
     pub color: Option<String>,
     pub width: f64,
     pub geometry: Geometry,
+    /// Painted points of this class the scanner returned on the feature (0: never scanned,
+    /// e.g. behind a median barrier). Lets `eval --set min_truth_points=N` score what the
+    /// survey can show.
+    pub scanned_points: usize,
 }
 
 /// A generated survey in memory.
@@ -131,7 +135,8 @@ pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
     // The pipeline must not see truth: every point is written unclassified (0).
     cloud.classification = vec![0; total];
     let trajectory = Trajectory { samples: layout.drive.trajectory(&layout.world, TRAJECTORY_RATE, layout.origin) };
-    let truth = truth_features(&layout);
+    let mut truth = truth_features(&layout);
+    count_scanned(&mut truth, &cloud, &truth_classes);
     Ok(Scene { cloud, trajectory, truth, truth_classes })
 }
 
@@ -157,9 +162,69 @@ fn truth_features(layout: &presets::Layout) -> Vec<TruthFeature> {
                 color: Some(t.color.as_str().to_string()),
                 width: t.width,
                 geometry,
+                scanned_points: 0,
             }
         })
         .collect()
+}
+
+/// Counts, per truth feature, the painted points of its class that lie on it (inside the
+/// footprint, or within half the width plus 3 cm of a centre line).
+fn count_scanned(truth: &mut [TruthFeature], cloud: &PointCloud, classes: &[u8]) {
+    use rayon::prelude::*;
+    let cell = 1.0f64;
+    let mut grid: std::collections::HashMap<(i64, i64), Vec<(f64, f64, u8)>> = Default::default();
+    for (i, c) in classes.iter().enumerate() {
+        if *c >= crate::model::cloud::class::MARKING_BASE {
+            let p = cloud.world(i);
+            grid.entry(((p[0] / cell).floor() as i64, (p[1] / cell).floor() as i64))
+                .or_default()
+                .push((p[0], p[1], *c));
+        }
+    }
+    truth.par_iter_mut().for_each(|t| {
+        let code = t.class.las_class();
+        let pts = t.geometry.points();
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for p in pts {
+            lo = [lo[0].min(p[0]), lo[1].min(p[1])];
+            hi = [hi[0].max(p[0]), hi[1].max(p[1])];
+        }
+        let pad = t.width / 2.0 + 0.05;
+        let mut n = 0;
+        for gx in ((lo[0] - pad) / cell).floor() as i64..=((hi[0] + pad) / cell).floor() as i64 {
+            for gy in ((lo[1] - pad) / cell).floor() as i64..=((hi[1] + pad) / cell).floor() as i64 {
+                for &(x, y, c) in grid.get(&(gx, gy)).map(|v| v.as_slice()).unwrap_or(&[]) {
+                    if c == code && on_feature(&t.geometry, t.width, x, y) {
+                        n += 1;
+                    }
+                }
+            }
+        }
+        t.scanned_points = n;
+    });
+}
+
+fn on_feature(g: &Geometry, width: f64, x: f64, y: f64) -> bool {
+    match g {
+        Geometry::Polygon(ring) => {
+            let mut inside = false;
+            for w in ring.windows(2) {
+                let (a, b) = (w[0], w[1]);
+                if (a[1] > y) != (b[1] > y) && x < a[0] + (y - a[1]) / (b[1] - a[1]) * (b[0] - a[0]) {
+                    inside = !inside;
+                }
+            }
+            inside
+        }
+        Geometry::LineString(line) => line.windows(2).any(|w| {
+            let (a, b) = (w[0], w[1]);
+            let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+            let l2 = dx * dx + dy * dy;
+            let t = if l2 > 0.0 { (((x - a[0]) * dx + (y - a[1]) * dy) / l2).clamp(0.0, 1.0) } else { 0.0 };
+            (x - a[0] - t * dx).hypot(y - a[1] - t * dy) <= width / 2.0 + 0.03
+        }),
+    }
 }
 
 /// The truth as GeoJSON text (RFC 7946 layout plus the legacy named-CRS member for EPSG:3826),
@@ -190,7 +255,11 @@ pub fn truth_geojson(truth: &[TruthFeature]) -> String {
         if let Some(color) = &f.color {
             let _ = write!(s, ",\"color\":{}", json(color));
         }
-        let _ = write!(s, ",\"width\":{:.3}}},\"geometry\":{}}}", f.width, geometry);
+        let _ = write!(
+            s,
+            ",\"width\":{:.3},\"scanned_points\":{}}},\"geometry\":{}}}",
+            f.width, f.scanned_points, geometry
+        );
         s.push_str(if i + 1 < truth.len() { ",\n" } else { "\n" });
     }
     s.push_str("]}\n");
