@@ -27,7 +27,14 @@ fn open(path: &Path) -> Result<las::Reader> {
 }
 
 fn las_error(path: &Path, place: &str, e: las::Error) -> Error {
-    Error::input(path, place, e.to_string())
+    let text = e.to_string();
+    // A LAZ file cut short loses its chunk table first, which surfaces as a short read.
+    let hint = if text.contains("fill whole buffer") || text.contains("UnexpectedEof") {
+        " (the file is truncated)"
+    } else {
+        ""
+    };
+    Error::input(path, place, format!("{text}{hint}"))
 }
 
 /// CRS declared by the header: the WKT record wins, else the GeoTIFF projected-CRS key.

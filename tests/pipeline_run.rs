@@ -1,0 +1,127 @@
+//! The pipeline end to end on a small sample scene: per-class counts and a sample of features
+//! (insta snapshot), byte-identical outputs across runs, cache hits on a re-run, and the
+//! outputs reading back (classified LAS classes, GeoJSON).
+use roadcode::classify::RuleEngine;
+use roadcode::pipeline::{self, Profile, RulesIdentity, RunRequest};
+use roadcode::rules::RuleSet;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+fn request(scene: &Path, out: &Path, cache: Option<PathBuf>) -> RunRequest {
+    RunRequest {
+        cloud: scene.join("cloud.laz"),
+        trajectory: scene.join("trajectory.csv"),
+        out: out.to_path_buf(),
+        profile: Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
+        crs_flag: None,
+        assign_crs: false,
+        cache_dir: cache,
+        show_progress: false,
+    }
+}
+
+fn rules() -> (RuleSet, RulesIdentity) {
+    let path = root().join("rules/tw-motc.rules");
+    let r = RuleSet::load(&path).unwrap();
+    let id = RulesIdentity {
+        path: path.clone(),
+        id: r.standard().id.clone(),
+        version: r.standard().version.clone(),
+        hash: r.source_hash().to_string(),
+    };
+    (r, id)
+}
+
+#[test]
+fn junction_pipeline_counts_determinism_cache_and_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    let opts = roadcode::scene::SceneOptions { density_scale: 0.6, length_m: None };
+    roadcode::scene::generate("junction", 7, &opts, &scene).unwrap();
+    let (rules, identity) = rules();
+    assert!(rules.class_count() >= 6);
+
+    let cache = dir.path().join("cache");
+    let out1 = dir.path().join("run1");
+    let first = pipeline::run(&request(&scene, &out1, Some(cache.clone())), &rules, &identity).unwrap();
+    let out2 = dir.path().join("run2");
+    let second = pipeline::run(&request(&scene, &out2, Some(cache.clone())), &rules, &identity).unwrap();
+
+    // Same input and rules: byte-identical outputs.
+    for f in
+        ["features.geojson", "cloud.laz", "markings.pcd", "clusters.json", "shp/lane_lines.shp", "shp/lane_lines.dbf"]
+    {
+        let (a, b) = (std::fs::read(out1.join(f)).unwrap(), std::fs::read(out2.join(f)).unwrap());
+        assert!(a == b, "{f} differs between runs");
+    }
+    // The second run found the heavy stages in the cache.
+    let stage =
+        |r: &roadcode::pipeline::report::RunReport, n: &str| r.stages.iter().find(|s| s.name == n).cloned().unwrap();
+    assert_eq!(stage(&first.report, "ground").cache_hits, 0);
+    assert!(stage(&second.report, "ground").cache_hits > 0 && stage(&second.report, "ground").cache_misses == 0);
+    assert!(stage(&second.report, "cluster").cache_hits > 0 && stage(&second.report, "cluster").cache_misses == 0);
+    // The report names inputs by content hash and the rules by id and hash.
+    assert_eq!(first.report.cloud.hash, roadcode::util::hash_file(&scene.join("cloud.laz")).unwrap());
+    assert_eq!(first.report.rules.id, "TW-MOTC");
+    assert!(first.report.intensity.iter().all(|m| m.otsu_threshold > 1.0));
+    // No staging folder left.
+    assert!(
+        std::fs::read_dir(&out1).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().starts_with(".staging"))
+    );
+
+    // The classified cloud reads back with every point, ground and marking classes present.
+    let las = roadcode::io::las::read(&out1.join("cloud.laz")).unwrap();
+    assert_eq!(las.len() as u64, first.report.cloud.points);
+    let count = |c: u8| las.classification.iter().filter(|v| **v == c).count();
+    assert!(count(11) > las.len() / 10, "road surface points");
+    assert!(count(roadcode::model::MarkingClass::LaneLine.las_class()) > 1000, "lane-line points");
+    assert!(count(roadcode::model::MarkingClass::CrosswalkLine.las_class()) > 1000, "crosswalk points");
+    assert_eq!(las.crs.as_ref().and_then(|c| c.epsg), Some(3826));
+    let lookup = roadcode::export::las::read_class_lookup(&out1.join("cloud.laz")).unwrap();
+    assert!(lookup.iter().any(|(c, d)| *c == 64 && d == "lane_line"));
+
+    // Features read back; the snapshot shows per-class counts and a sample.
+    let feats = roadcode::export::geojson::read_candidates(&out1.join("features.geojson")).unwrap();
+    assert_eq!(feats.len(), first.candidates.len());
+    let mut counts = std::collections::BTreeMap::new();
+    for f in &feats {
+        *counts.entry(f.class.as_str()).or_insert(0) += 1;
+    }
+    let mut snap = String::from("per-class counts:\n");
+    for (k, v) in &counts {
+        snap.push_str(&format!("  {k:<16} {v}\n"));
+    }
+    snap.push_str("sample (first 12 by id): id | class | rule | style | color | length | width\n");
+    let mut sorted: Vec<_> = feats.iter().collect();
+    sorted.sort_by(|a, b| a.id.cmp(&b.id));
+    for f in sorted.iter().take(12) {
+        snap.push_str(&format!(
+            "  {} | {} | {} | {} | {} | {:.1} | {:.2}\n",
+            f.id,
+            f.class.as_str(),
+            f.rule,
+            f.style.as_deref().unwrap_or("-"),
+            f.color.as_deref().unwrap_or("-"),
+            f.length,
+            f.width
+        ));
+    }
+    insta::with_settings!({snapshot_path => concat!(env!("CARGO_MANIFEST_DIR"), "/snapshots/pipeline"), prepend_module_to_snapshot => false}, {
+        insta::assert_snapshot!("junction_seed7_counts", snap);
+    });
+
+    // Quality floor on this small scene (the full figures are in the closing notes and docs).
+    let report = roadcode::eval::evaluate_files(&scene.join("truth.geojson"), &out1.join("features.geojson"), &{
+        let mut o = roadcode::eval::EvalOptions::default();
+        o.min_truth_points = 20.0;
+        o
+    })
+    .unwrap();
+    let coverage = report.lanes.coverage.unwrap();
+    let rmse = report.lanes.lateral_rmse_m.unwrap();
+    assert!(coverage > 0.7, "lane coverage {coverage}");
+    assert!(rmse < 0.07, "lane lateral RMSE {rmse}");
+}
