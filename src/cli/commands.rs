@@ -183,6 +183,7 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<i32> {
     // beyond range) are left out, as a surveyor would not digitise them from this cloud either.
     let mut eval_opts = roadcode::eval::EvalOptions::default();
     eval_opts.min_truth_points = DEMO_MIN_TRUTH_POINTS;
+    eval_opts.min_scanned_fraction = DEMO_MIN_SCANNED_FRACTION;
     let report = roadcode::eval::evaluate_files(
         &scene_dir.join("truth.geojson"),
         &run_dir.join("features.geojson"),
@@ -199,7 +200,10 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<i32> {
                 outcome.report.points_per_second / 1e6,
                 outcome.report.features
             );
-            println!("(truth markings with fewer than {DEMO_MIN_TRUTH_POINTS} scanned paint points are not scored)");
+            println!(
+                "(scored: truth markings with at least {DEMO_MIN_TRUTH_POINTS} scanned paint points over at least {:.0} % of their extent)",
+                DEMO_MIN_SCANNED_FRACTION * 100.0
+            );
             println!("{}", report.to_table());
             println!("outputs in {}", run_dir.display());
         }
@@ -209,6 +213,8 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<i32> {
 
 /// Truth features with fewer scanned paint points are not scored by the demo.
 const DEMO_MIN_TRUTH_POINTS: f64 = 20.0;
+/// Truth features the scan observed over less than this share of their extent are not scored.
+const DEMO_MIN_SCANNED_FRACTION: f64 = 0.5;
 
 fn step(a: StepArgs) -> Result<i32> {
     let stage = steps::find(&a.name)?;

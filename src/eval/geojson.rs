@@ -109,6 +109,13 @@ fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Res
     {
         return Ok(None); // never scanned: outside what the survey can show
     }
+    if role == Role::Truth
+        && opts.min_scanned_fraction > 0.0
+        && let Some(f) = props.get("scanned_fraction").and_then(Value::as_f64)
+        && f < opts.min_scanned_fraction
+    {
+        return Ok(None); // mostly unobserved (occluded, at the edge of the swath)
+    }
 
     // Map vocabularies (Argoverse 2 `lane_mark_type`) give style and colour in one word.
     let mark_type = text_prop("lane_mark_type")?.or(text_prop("av2_type")?);

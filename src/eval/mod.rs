@@ -60,6 +60,8 @@ pub struct EvalOptions {
     /// this are not scored: a marking no ray reached (occluded by a barrier, beyond range) is
     /// not a miss of the extraction. 0 scores every truth feature.
     pub min_truth_points: f64,
+    /// Likewise for the `scanned_fraction` property (share of the feature the scan observed).
+    pub min_scanned_fraction: f64,
 }
 
 impl Default for EvalOptions {
@@ -74,13 +76,14 @@ impl Default for EvalOptions {
             dashed_gap_bridge_m: 0.0,
             region: None,
             min_truth_points: 0.0,
+            min_scanned_fraction: 0.0,
         }
     }
 }
 
 impl EvalOptions {
     /// The option names, as `set` and the JSON report spell them.
-    pub const KEYS: [&'static str; 9] = [
+    pub const KEYS: [&'static str; 10] = [
         "match_iou",
         "lane_tolerance_m",
         "lane_sample_step_m",
@@ -90,6 +93,7 @@ impl EvalOptions {
         "dashed_gap_bridge_m",
         "region",
         "min_truth_points",
+        "min_scanned_fraction",
     ];
 
     /// Sets one option from text (`--set key=value`): numbers, `true`/`false`, and for `region`
@@ -115,6 +119,10 @@ impl EvalOptions {
             "crosswalk_areas" => self.crosswalk_areas = flag()?,
             "area_bar_inside_fraction" => self.area_bar_inside_fraction = num()?,
             "dashed_gap_bridge_m" => self.dashed_gap_bridge_m = num()?,
+            "min_scanned_fraction" => {
+                self.min_scanned_fraction =
+                    v.parse::<f64>().map_err(|_| Error::option("eval", key, format!("`{v}` is not a number")))?
+            }
             "min_truth_points" => {
                 self.min_truth_points =
                     v.parse::<f64>().map_err(|_| Error::option("eval", key, format!("`{v}` is not a number")))?

@@ -7,6 +7,8 @@ use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"RCCACHE1";
+/// Revision of the cached stages' algorithms (part of every key).
+const CACHE_REVISION: &str = "ground1-cluster3";
 
 pub struct Cache {
     dir: Option<PathBuf>,
@@ -26,6 +28,8 @@ impl Cache {
     pub fn key(parts: &[&str]) -> String {
         let mut h = blake3::Hasher::new();
         h.update(env!("CARGO_PKG_VERSION").as_bytes());
+        // Bumped whenever a cached stage changes what it computes, so stale entries miss.
+        h.update(CACHE_REVISION.as_bytes());
         for p in parts {
             h.update(&(p.len() as u64).to_le_bytes());
             h.update(p.as_bytes());

@@ -70,6 +70,9 @@ pub struct TruthFeature {
     /// e.g. behind a median barrier). Lets `eval --set min_truth_points=N` score what the
     /// survey can show.
     pub scanned_points: usize,
+    /// Share of the feature the scan observed: for lines, the 0.5 m steps along it holding at
+    /// least one painted point; for footprints, min(1, points / 20).
+    pub scanned_fraction: f64,
 }
 
 /// A generated survey in memory.
@@ -163,6 +166,7 @@ fn truth_features(layout: &presets::Layout) -> Vec<TruthFeature> {
                 width: t.width,
                 geometry,
                 scanned_points: 0,
+                scanned_fraction: 0.0,
             }
         })
         .collect()
@@ -192,17 +196,51 @@ fn count_scanned(truth: &mut [TruthFeature], cloud: &PointCloud, classes: &[u8])
         }
         let pad = t.width / 2.0 + 0.05;
         let mut n = 0;
+        let mut along: Vec<f64> = Vec::new();
         for gx in ((lo[0] - pad) / cell).floor() as i64..=((hi[0] + pad) / cell).floor() as i64 {
             for gy in ((lo[1] - pad) / cell).floor() as i64..=((hi[1] + pad) / cell).floor() as i64 {
                 for &(x, y, c) in grid.get(&(gx, gy)).map(|v| v.as_slice()).unwrap_or(&[]) {
                     if c == code && on_feature(&t.geometry, t.width, x, y) {
                         n += 1;
+                        if let Geometry::LineString(line) = &t.geometry {
+                            along.push(distance_along(line, x, y));
+                        }
                     }
                 }
             }
         }
         t.scanned_points = n;
+        t.scanned_fraction = match &t.geometry {
+            Geometry::LineString(line) => {
+                let len: f64 = line.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum();
+                let bins = ((len / 0.5).ceil() as usize).max(1);
+                let mut seen = vec![false; bins];
+                for a in along {
+                    seen[((a / 0.5) as usize).min(bins - 1)] = true;
+                }
+                seen.iter().filter(|s| **s).count() as f64 / bins as f64
+            }
+            Geometry::Polygon(_) => (n as f64 / 20.0).min(1.0),
+        };
     });
+}
+
+/// Distance along `line` of the foot point of (x, y).
+fn distance_along(line: &[[f64; 3]], x: f64, y: f64) -> f64 {
+    let mut best = (f64::MAX, 0.0);
+    let mut start = 0.0;
+    for w in line.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let l2 = dx * dx + dy * dy;
+        let t = if l2 > 0.0 { (((x - a[0]) * dx + (y - a[1]) * dy) / l2).clamp(0.0, 1.0) } else { 0.0 };
+        let d = (x - a[0] - t * dx).hypot(y - a[1] - t * dy);
+        if d < best.0 {
+            best = (d, start + t * l2.sqrt());
+        }
+        start += l2.sqrt();
+    }
+    best.1
 }
 
 fn on_feature(g: &Geometry, width: f64, x: f64, y: f64) -> bool {
@@ -257,8 +295,8 @@ pub fn truth_geojson(truth: &[TruthFeature]) -> String {
         }
         let _ = write!(
             s,
-            ",\"width\":{:.3},\"scanned_points\":{}}},\"geometry\":{}}}",
-            f.width, f.scanned_points, geometry
+            ",\"width\":{:.3},\"scanned_points\":{},\"scanned_fraction\":{:.3}}},\"geometry\":{}}}",
+            f.width, f.scanned_points, f.scanned_fraction, geometry
         );
         s.push_str(if i + 1 < truth.len() { ",\n" } else { "\n" });
     }

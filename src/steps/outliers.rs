@@ -53,8 +53,17 @@ impl Step for Outliers {
     }
     fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
         let cloud = input.cloud;
-        let keep =
-            inliers(&cloud.xyz, options.usize("k"), options.f64("std_mult") as f32, options.f64("max_search") as f32);
+        // With a trajectory, statistics per 2 m band of lateral distance (density falls with range).
+        let bands: Option<Vec<u32>> = input
+            .track
+            .map(|t| crate::steps::intensity::abs_offsets(&cloud, Some(t)).iter().map(|d| (d / 2.0) as u32).collect());
+        let keep = inliers_banded(
+            &cloud.xyz,
+            bands.as_deref(),
+            options.usize("k"),
+            options.f64("std_mult") as f32,
+            options.f64("max_search") as f32,
+        );
         let out = cloud.filtered(&keep);
         let removed = cloud.len() - out.len();
         let report = StepReport {
@@ -68,6 +77,13 @@ impl Step for Outliers {
 
 /// Inlier mask by statistical outlier removal.
 pub fn inliers(xyz: &[[f32; 3]], k: usize, std_mult: f32, max_search: f32) -> Vec<bool> {
+    inliers_banded(xyz, None, k, std_mult, max_search)
+}
+
+/// Statistical outlier removal whose mean and deviation are taken per band (`band[i]`): a
+/// mobile scan's density falls with range, so one survey-wide statistic would strip the far,
+/// sparse but valid part of the swath. `None`: one band.
+pub fn inliers_banded(xyz: &[[f32; 3]], band: Option<&[u32]>, k: usize, std_mult: f32, max_search: f32) -> Vec<bool> {
     if xyz.len() <= k {
         return vec![true; xyz.len()];
     }
@@ -95,14 +111,31 @@ pub fn inliers(xyz: &[[f32; 3]], k: usize, std_mult: f32, max_search: f32) -> Ve
             },
         )
         .collect();
-    let finite: Vec<f64> = mean_dist.iter().filter(|d| d.is_finite()).map(|d| *d as f64).collect();
-    if finite.is_empty() {
-        return vec![false; xyz.len()];
+    let band_of = |i: usize| band.map(|b| b[i] as usize).unwrap_or(0);
+    let n_bands = (0..xyz.len()).map(band_of).max().unwrap_or(0) + 1;
+    // Per band: mean + std_mult x deviation of the statistic, but never below 3 x the band's
+    // median: in a dense, clean band the plain rule would still cut its normal tail.
+    let mut per_band: Vec<Vec<f32>> = vec![Vec::new(); n_bands];
+    for (i, d) in mean_dist.iter().enumerate() {
+        if d.is_finite() {
+            per_band[band_of(i)].push(*d);
+        }
     }
-    let mean = finite.iter().sum::<f64>() / finite.len() as f64;
-    let var = finite.iter().map(|d| (d - mean).powi(2)).sum::<f64>() / (finite.len().max(2) - 1) as f64;
-    let limit = (mean + std_mult as f64 * var.sqrt()) as f32;
-    mean_dist.iter().map(|d| *d <= limit).collect()
+    let limits: Vec<f32> = per_band
+        .iter_mut()
+        .map(|v| {
+            if v.len() < 2 {
+                return f32::INFINITY; // too few points to judge: keep what has neighbours
+            }
+            let n = v.len() as f64;
+            let mean = v.iter().map(|d| *d as f64).sum::<f64>() / n;
+            let var = v.iter().map(|d| (*d as f64 - mean).powi(2)).sum::<f64>() / (n - 1.0);
+            let mid = v.len() / 2;
+            let median = *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1 as f64;
+            (mean + std_mult as f64 * var.sqrt()).max(3.0 * median) as f32
+        })
+        .collect();
+    mean_dist.iter().enumerate().map(|(i, d)| d.is_finite() && *d <= limits[band_of(i)]).collect()
 }
 
 #[cfg(test)]
