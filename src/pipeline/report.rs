@@ -44,6 +44,9 @@ pub struct RunReport {
     pub stages: Vec<StageReport>,
     /// Per tile: the Otsu threshold, between-class variance and range bands.
     pub intensity: Vec<IntensityModel>,
+    /// Per tile: median along-track spacing of scan lines on the paint (m), which sets the
+    /// along-track clustering tolerance and the fill-ratio cell.
+    pub scan_line_spacing: Vec<f64>,
     pub counts: BTreeMap<String, u64>,
     pub features: usize,
     pub seconds: f64,

@@ -357,6 +357,7 @@ fn run_staged(
     let mut ground_pcd = PointCloud::with_origin(spill.origin);
     ground_pcd.crs = crs.clone();
     let mut otsu: Vec<IntensityModel> = Vec::new();
+    let mut spacings: Vec<f64> = Vec::new();
     let opts = profile.assemble_options();
     let bar = progress(req.show_progress, plan.tiles.len() as u64);
 
@@ -428,6 +429,7 @@ fn run_staged(
             }
         };
         otsu.push(work.model.clone());
+        spacings.push(work.line_spacing);
 
         // Pieces of this tile, kept by centroid station in the core range.
         let t = Instant::now();
@@ -563,6 +565,7 @@ fn run_staged(
         far_points: spill.far,
         stages: stats.stats.into_values().collect(),
         intensity: otsu,
+        scan_line_spacing: spacings,
         counts,
         features: candidates.len(),
         seconds: started.elapsed().as_secs_f64(),

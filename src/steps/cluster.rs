@@ -53,7 +53,7 @@ static OPTIONS: &[OptionSpec] = &[
         default: OptValue::Float(0.0),
         min: 0.0,
         max: 100.0,
-        doc: "Tolerance along the trajectory when a trajectory is known; 0 = auto: 1.8 x the measured scan-line spacing, at least `tolerance`, at most `max_along`. Profilers leave gaps between scan lines along the track, not across it.",
+        doc: "Tolerance along the trajectory when a trajectory is known; 0 = auto: 2.5 x the measured scan-line spacing, at least `tolerance`, at most `max_along`. Profilers leave gaps between scan lines along the track, not across it.",
     },
     OptionSpec {
         name: "max_along",
@@ -124,17 +124,19 @@ pub fn euclidean(
     (label, next as usize)
 }
 
-/// Median spacing between scan lines along the track, from the points' stations: within thin
-/// across-track columns (2 cm of offset), consecutive stations differ by about one line step.
+/// Median spacing between scan lines along the track, from the points' stations: within
+/// across-track columns of 6 cm (wide enough that every line leaves a point in them at the
+/// usual angular steps), consecutive stations of different lines differ by one line step;
+/// pairs closer than 1 cm come from the same line.
 pub fn line_spacing(stations: &[f64], offsets: &[f64]) -> Option<f64> {
     let mut keyed: Vec<(i64, f64)> =
-        offsets.iter().zip(stations).map(|(d, s)| ((d / 0.02).floor() as i64, *s)).collect();
+        offsets.iter().zip(stations).map(|(d, s)| ((d / 0.06).floor() as i64, *s)).collect();
     keyed.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
     let mut gaps: Vec<f64> = keyed
         .windows(2)
         .filter(|w| w[0].0 == w[1].0)
         .map(|w| w[1].1 - w[0].1)
-        .filter(|g| *g > 0.005 && *g < 1.0)
+        .filter(|g| *g > 0.01 && *g < 1.0)
         .collect();
     if gaps.len() < 20 {
         return None;
@@ -171,7 +173,7 @@ pub fn track_clusters(
     let along = if along > 0.0 {
         along
     } else if spacing > 0.0 {
-        (1.8 * spacing).clamp(tolerance, max_along.max(tolerance))
+        (2.5 * spacing).clamp(tolerance, max_along.max(tolerance))
     } else {
         tolerance
     };
