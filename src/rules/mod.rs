@@ -4,13 +4,15 @@
 //! `parser` (pest → typed AST) → `compile` (includes/extends, names, units, constants →
 //! `eval`'s program) → `classify`/`derive` (the pipeline's hot path). Around it: `diag`
 //! (codespan-reporting text and JSON diagnostics), `check` (interval analysis over feature
-//! ranges), `explain` (why a feature vector got its class), `doc` (Markdown summary) and
+//! ranges), `explain` (why a feature vector got its class), `diff` (change impact of an edit over a
+//! run's cached clusters), `doc` (Markdown summary) and
 //! `annotate` (seed 004's path annotation). Reference: `docs/rule-language.md`.
 pub mod annotate;
 pub mod ast;
 pub mod check;
 pub mod compile;
 pub mod diag;
+pub mod diff;
 pub mod doc;
 pub mod eval;
 pub mod explain;
@@ -25,6 +27,7 @@ use std::sync::Arc;
 pub use annotate::{Annotation, AnnotationProgram, Evidence, PathNode};
 pub use check::{CheckReport, check};
 pub use diag::{Diag, JsonDiag, Severity, SourceMap};
+pub use diff::{RuleDiff, diff};
 pub use doc::render_doc;
 pub use explain::{ClassExplain, Explanation, TermExplain, explain};
 
