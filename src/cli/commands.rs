@@ -375,16 +375,48 @@ fn rules(cmd: RulesCommand) -> Result<i32> {
             }
             Ok(0)
         }
-        RulesCommand::Explain { file, features, format } => {
+        RulesCommand::Explain { file, features, run, cluster, format } => {
             let rules = RuleSet::load(&file)?;
-            let f = roadcode::features::FeatureVector::parse_assignments(&features)
-                .map_err(|m| Error::option("--features", "features", m))?;
+            let (f, header) = match (features, run, cluster) {
+                (Some(features), _, _) => {
+                    let f = roadcode::features::FeatureVector::parse_assignments(&features)
+                        .map_err(|m| Error::option("--features", "features", m))?;
+                    (f, None)
+                }
+                (None, Some(dir), Some(id)) => {
+                    let records = roadcode::rules::diff::load_clusters(&dir)?;
+                    let path = dir.join("clusters.json");
+                    let record = roadcode::rules::diff::find_cluster(&records, &id, &path)?;
+                    let f = roadcode::rules::diff::feature_vector(record)
+                        .map_err(|m| Error::input(&path, format!("cluster `{id}`"), m))?;
+                    let stored = record.class.as_deref().unwrap_or(roadcode::rules::diff::NONE);
+                    (f, Some(format!("cluster {id} of {} (stored class: {stored})\n", dir.display())))
+                }
+                _ => return Err(Error::usage("rules explain: give --features, or --run DIR with --cluster ID")),
+            };
             let e = roadcode::rules::explain(&rules, &f);
             match format {
                 Format::Json => print_json(&e),
-                Format::Text => print!("{}", e.render(&rules)),
+                Format::Text => print!("{}{}", header.unwrap_or_default(), e.render(&rules)),
             }
             Ok(0)
+        }
+        RulesCommand::Diff { old, new, run, out, max_rows, fail_on_change, format } => {
+            let (old_rules, new_rules) = (RuleSet::load(&old)?, RuleSet::load(&new)?);
+            let records = roadcode::rules::diff::load_clusters(&run)?;
+            let d = roadcode::rules::diff(&old_rules, &new_rules, &records, &run.join("clusters.json"))?;
+            if let Some(path) = &out {
+                let crs = roadcode::rules::diff::run_crs(&run)?;
+                roadcode::util::write_atomic(path, d.changes_geojson(crs.as_ref()).as_bytes())?;
+            }
+            match format {
+                Format::Json => print_json(&d),
+                Format::Text => print!("{}", d.render_text(max_rows)),
+            }
+            if let Some(path) = &out {
+                eprintln!("roadcode: wrote {} ({} changed clusters)", path.display(), d.changed);
+            }
+            Ok(if fail_on_change && d.has_changes() { 1 } else { 0 })
         }
         RulesCommand::Doc { file, out } => {
             let rules = RuleSet::load(&file)?;

@@ -47,7 +47,7 @@ pub enum Command {
     Eval(EvalArgs),
     /// Show a LAS/LAZ header: version, format, points, bounds, CRS.
     Info(InfoArgs),
-    /// Rule files: check, explain, doc.
+    /// Rule files: check, explain, diff, doc.
     #[command(subcommand)]
     Rules(RulesCommand),
 }
@@ -196,11 +196,42 @@ pub enum RulesCommand {
         format: Format,
     },
     /// Explain the classification of one feature vector: every term, value, pass/fail, margin.
+    ///
+    /// The vector is given with --features, or taken from a run: --run DIR --cluster ID reads
+    /// DIR/clusters.json (ids as in `rules diff` and the run's cluster records).
     Explain {
         file: PathBuf,
         /// Feature values, name=value,... (base units: m, m², deg).
+        #[arg(long, required_unless_present = "run", conflicts_with_all = ["run", "cluster"])]
+        features: Option<String>,
+        /// Output folder of `roadcode run` whose clusters.json holds the cluster.
+        #[arg(long, requires = "cluster", value_name = "DIR")]
+        run: Option<PathBuf>,
+        /// Cluster id in DIR/clusters.json (e.g. c-5cfae59b54).
+        #[arg(long, requires = "run", value_name = "ID")]
+        cluster: Option<String>,
+        #[arg(long, value_enum, default_value_t = Format::Text)]
+        format: Format,
+    },
+    /// Change impact of a rule-file edit: re-classify a run's cached clusters under OLD and NEW.
+    ///
+    /// Reports the edit (constants, classes, changed lines), counts by class and by from → to,
+    /// and every changed cluster by id. Exit code 0 whatever changed, unless --fail-on-change.
+    Diff {
+        old: PathBuf,
+        new: PathBuf,
+        /// Output folder of `roadcode run` (reads DIR/clusters.json, and the CRS of DIR/features.geojson).
+        #[arg(long, value_name = "DIR")]
+        run: PathBuf,
+        /// Write the changed clusters' footprints as a GeoJSON FeatureCollection.
+        #[arg(long, value_name = "CHANGES.geojson")]
+        out: Option<PathBuf>,
+        /// Changed clusters listed in the text table (all of them are in --format json and --out).
+        #[arg(long, default_value_t = 50)]
+        max_rows: usize,
+        /// Exit 1 when any cluster changed class or attributes (for CI).
         #[arg(long)]
-        features: String,
+        fail_on_change: bool,
         #[arg(long, value_enum, default_value_t = Format::Text)]
         format: Format,
     },

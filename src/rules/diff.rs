@@ -366,7 +366,9 @@ fn term_sigs(c: &Compiled, p: &CompiledPred) -> Vec<TermSig> {
         .into_iter()
         .map(|t| {
             let (term, meta) = (&c.terms[t as usize], &c.meta[t as usize]);
-            TermSig { text: meta.text.clone(), key: meta.key.clone(), bounds: show_bounds(term, meta.dims) }
+            // A term's recorded text can run on into a trailing comment; the comparison is the part before it.
+            let text = meta.text.split('#').next().unwrap_or_default().trim().to_string();
+            TermSig { text, key: meta.key.clone(), bounds: show_bounds(term, meta.dims) }
         })
         .collect()
 }
@@ -636,11 +638,13 @@ impl RuleDiff {
                 s.push_str(&format!("      {d}\n"));
             }
         }
-        if !self.source.is_empty() {
-            s.push_str("  changed lines:\n");
-            for l in &self.source {
-                s.push_str(&format!("    {}:{} {} {}\n", l.file, l.line, l.op, l.text));
+        let mut file = None;
+        for l in &self.source {
+            if file != Some(&l.file) {
+                s.push_str(&format!("  changed lines of {} (- old line, + new line):\n", l.file));
+                file = Some(&l.file);
             }
+            s.push_str(&format!("    {} {:>4} | {}\n", l.op, l.line, l.text));
         }
         s.push_str(&format!(
             "\n{} clusters re-classified: {} changed, {} only in confidence\n",
