@@ -239,7 +239,9 @@ fn it_cds_curve() {
 fn differential_stop_line_min_width_tw_motc_junction() {
     let r = run("junction", "rules/tw-motc.rules");
     let source = std::fs::read_to_string(root("rules/tw-motc.rules")).unwrap();
-    let (from, to) = ("const stop_w_min = 0.30 m", "const stop_w_min = 0.40 m");
+    // A QA question: stop lines measured narrower than Art. 170's 30 cm (worn paint, sparse scans)
+    // are lost; what would admitting 20 cm change?
+    let (from, to) = ("const stop_w_min = 0.30 m", "const stop_w_min = 0.20 m");
     let edited = source.replacen(from, to, 1);
     assert_ne!(edited, source, "`{from}` is no longer in rules/tw-motc.rules: update the test's edit");
     let dir = tempfile::tempdir().unwrap();
@@ -253,21 +255,18 @@ fn differential_stop_line_min_width_tw_motc_junction() {
     assert_eq!(d.stored_mismatch, 0, "the run's own rules must give back its stored classes");
     assert_eq!(d.constants.len(), 1);
     assert_eq!(d.constants[0].name, "stop_w_min");
-    assert_eq!((d.constants[0].old.as_deref(), d.constants[0].new.as_deref()), (Some("0.3 m"), Some("0.4 m")));
+    assert_eq!((d.constants[0].old.as_deref(), d.constants[0].new.as_deref()), (Some("0.3 m"), Some("0.2 m")));
     assert!(d.classes.iter().all(|c| c.class == "stop_line"), "only stop_line reads stop_w_min: {:?}", d.classes);
-    // Only clusters that were or now are stop lines can change.
+    // A wider stop-line band can only bring clusters into stop_line (old stop lines stay), and
+    // only clusters whose width lies in the newly admitted band [0.20 m - tol, 0.30 m - tol).
+    let (new_lower, old_lower) = (0.20 - 0.05, 0.30 - 0.05);
     for c in &d.changes {
-        assert!(
-            c.from.as_deref() == Some("stop_line") || c.to.as_deref() == Some("stop_line"),
-            "{} changed {:?} → {:?} though the edit only touches stop_line",
-            c.id,
-            c.from,
-            c.to
-        );
+        assert_eq!(c.to.as_deref(), Some("stop_line"), "{} went to {:?}", c.id, c.to);
+        assert_ne!(c.from.as_deref(), Some("stop_line"), "{} was a stop line already", c.id);
+        let rec = records.iter().find(|x| x.id == c.id).unwrap();
+        let w = rec.features["width"].unwrap();
+        assert!((new_lower..old_lower).contains(&w), "{} has width {w}, outside the admitted band", c.id);
     }
-    // A narrower stop-line band can only take clusters away from stop_line.
-    assert!(d.changes.iter().all(|c| c.from.as_deref() == Some("stop_line")), "{:?}", d.changes);
-
     let mut s = String::new();
     s.push_str(&format!("edit of rules/tw-motc.rules: `{from}` → `{to}`\n"));
     s.push_str("scene junction, records of the TW-MOTC run re-classified under both files\n\n");

@@ -684,6 +684,9 @@ impl RuleDiff {
                     String::new()
                 } else {
                     let show = |m: &BTreeMap<String, String>| {
+                        if m.is_empty() {
+                            return "-".to_string();
+                        }
                         m.iter().map(|(k, v)| format!("{k}={v}")).collect::<Vec<_>>().join(",")
                     };
                     format!("{} → {}", show(&c.old_attributes), show(&c.new_attributes))
