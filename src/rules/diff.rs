@@ -560,6 +560,11 @@ pub fn line_diff(a: &str, b: &str, file: &str) -> Vec<SourceLine> {
     out
 }
 
+/// Coordinates to the millimetre: the footprints are no more precise, and the text stays short and stable.
+fn mm(v: f64) -> f64 {
+    (v * 1000.0).round() / 1000.0
+}
+
 impl RuleDiff {
     /// Whether any cluster changed class or attributes.
     pub fn has_changes(&self) -> bool {
@@ -567,8 +572,8 @@ impl RuleDiff {
     }
 
     /// The changed clusters as a GeoJSON FeatureCollection of footprint polygons (properties id,
-    /// kind, from, to, from_output, to_output, old_confidence, new_confidence); `crs` is the
-    /// run's `crs` member, copied as is.
+    /// kind, from, to, from_output, to_output, old_confidence, new_confidence), coordinates to the
+    /// millimetre; `crs` is the run's `crs` member, copied as is.
     pub fn changes_geojson(&self, crs: Option<&serde_json::Value>) -> String {
         use serde_json::{Value, json};
         let features: Vec<Value> = self
@@ -578,7 +583,7 @@ impl RuleDiff {
                 json!({
                     "type": "Feature",
                     "id": c.id,
-                    "geometry": { "type": "Polygon", "coordinates": [c.footprint] },
+                    "geometry": { "type": "Polygon", "coordinates": [c.footprint.iter().map(|p| [mm(p[0]), mm(p[1])]).collect::<Vec<_>>()] },
                     "properties": {
                         "id": c.id,
                         "kind": c.kind.as_str(),
@@ -599,7 +604,7 @@ impl RuleDiff {
             fc.insert("crs".into(), crs.clone());
         }
         fc.insert("features".into(), Value::Array(features));
-        let mut s = serde_json::to_string_pretty(&Value::Object(fc)).expect("GeoJSON serialises");
+        let mut s = serde_json::to_string(&Value::Object(fc)).expect("GeoJSON serialises");
         s.push('\n');
         s
     }
@@ -709,7 +714,8 @@ impl RuleDiff {
                 ));
             }
         }
-        s
+        // Padded columns leave trailing blanks (an empty delta); drop them.
+        s.lines().map(|l| format!("{}\n", l.trim_end())).collect()
     }
 }
 
