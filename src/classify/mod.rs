@@ -68,6 +68,8 @@ pub struct PieceContext<'a> {
     pub model: Option<&'a IntensityModel>,
     /// Plan cell for fill ratio (m): at least the scan's point spacing.
     pub fill_cell: f64,
+    /// Along-track scan-line spacing (m; NaN when unknown), published as `line_spacing`.
+    pub line_spacing: f64,
 }
 
 /// Cuts clusters into pieces and computes their features.
@@ -85,7 +87,8 @@ pub fn make_pieces(ctx: &PieceContext<'_>, labels: &[u32], n_clusters: usize, op
 }
 
 fn piece(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>) -> Piece {
-    let (features, shape) = compute(ctx.cloud, &members, ctx.track, ctx.model, ctx.fill_cell);
+    let (mut features, shape) = compute(ctx.cloud, &members, ctx.track, ctx.model, ctx.fill_cell);
+    features.set(idx::LINE_SPACING, ctx.line_spacing);
     Piece { cluster, features, shape, members, decision: None }
 }
 

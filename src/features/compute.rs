@@ -150,6 +150,7 @@ pub fn compute(
         if let Some(m) = model {
             let bg = m.background_at(c.offset.abs());
             f.set(idx::CONTRAST, mean_i / bg);
+            f.set(idx::PAINT_CONTRAST, mean_i / m.paint_at(c.offset.abs()));
         }
     } else if let Some(m) = model {
         f.set(idx::CONTRAST, mean_i / m.background_at(0.0));

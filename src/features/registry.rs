@@ -84,6 +84,8 @@ features! {
     POINTS = "points", Count, Cluster, 0.0, 1.0e9, "Number of points in the cluster.";
     DENSITY = "density", Density, Cluster, 0.0, 1.0e7, "Points per square metre of occupied plan area.";
     STRIPES = "stripes", Count, Cluster, 0.0, 100.0, "Number of separate parallel stripes across the box (2 for a double line merged into one cluster).";
+    PAINT_CONTRAST = "paint_contrast", Ratio, Cluster, 0.0, 1.0e3, "Mean intensity divided by the median intensity of all paint points in the same range band: ~1 for the band's dominant (white) paint, lower for yellow paint.";
+    LINE_SPACING = "line_spacing", Length, Cluster, 0.0, 100.0, "Along-track spacing of the scan lines in this part of the survey: the resolution of along-track extents.";
     HEIGHT_RANGE = "height_range", Length, Cluster, 0.0, 1.0e3, "Max minus min z of the cluster (flat paint: a few cm).";
     CHAIN_LENGTH = "chain_length", Length, Chain, 0.0, 1.0e6, "Length of the chain of collinear lane-line pieces this cluster belongs to, first to last end.";
     CHAIN_PIECES = "chain_pieces", Count, Chain, 0.0, 1.0e6, "Number of pieces in the chain.";

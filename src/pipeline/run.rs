@@ -448,6 +448,7 @@ fn run_staged(
                 track: Some(&track),
                 model: Some(&work.model),
                 fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
+                line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
             };
             classify::make_pieces(&ctx, &mcloud.label, work.clusters, &opts)
         };

@@ -68,6 +68,10 @@ pub struct Band {
     pub background: f64,
     /// The raw-intensity threshold this band uses.
     pub threshold: f64,
+    /// Median intensity of the band's paint points (above the threshold); bands with little
+    /// paint borrow the nearest band's.
+    #[serde(default)]
+    pub paint: f64,
 }
 
 /// Result of the intensity analysis.
@@ -96,6 +100,10 @@ impl IntensityModel {
     pub fn background_at(&self, abs_offset: f64) -> f64 {
         self.bands.get(self.band_index(abs_offset)).map(|b| b.background).unwrap_or(f64::NAN)
     }
+    /// Median paint intensity at a lateral distance (NaN when the survey shows too little paint).
+    pub fn paint_at(&self, abs_offset: f64) -> f64 {
+        self.bands.get(self.band_index(abs_offset)).map(|b| b.paint).unwrap_or(f64::NAN)
+    }
     /// Raw threshold at a lateral distance.
     pub fn threshold_at(&self, abs_offset: f64) -> f64 {
         self.bands.get(self.band_index(abs_offset)).map(|b| b.threshold).unwrap_or(f64::INFINITY)
@@ -112,7 +120,9 @@ pub fn otsu(hist: &[u64]) -> Option<(usize, f64)> {
     }
     let sum_all: f64 = hist.iter().enumerate().map(|(i, c)| i as f64 * *c as f64).sum();
     let (mut w0, mut sum0) = (0f64, 0f64);
-    let mut best = (0usize, -1f64);
+    // Every threshold inside an empty gap between the modes gives the same variance: take the
+    // middle of that plateau rather than its first bin, so the split sits between the classes.
+    let mut vars = vec![f64::NEG_INFINITY; hist.len()];
     for (t, &c) in hist.iter().enumerate() {
         w0 += c as f64;
         sum0 += t as f64 * c as f64;
@@ -121,12 +131,12 @@ pub fn otsu(hist: &[u64]) -> Option<(usize, f64)> {
             continue;
         }
         let (mu0, mu1) = (sum0 / w0, (sum_all - sum0) / w1);
-        let var = (w0 / total as f64) * (w1 / total as f64) * (mu0 - mu1).powi(2);
-        if var > best.1 {
-            best = (t, var);
-        }
+        vars[t] = (w0 / total as f64) * (w1 / total as f64) * (mu0 - mu1).powi(2);
     }
-    Some(best)
+    let best = vars.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+    let first = vars.iter().position(|v| *v >= best * (1.0 - 1e-12))?;
+    let last = first + vars[first..].iter().take_while(|v| **v >= best * (1.0 - 1e-12)).count() - 1;
+    Some(((first + last) / 2, best))
 }
 
 fn median(values: &mut [u16]) -> f64 {
@@ -189,6 +199,7 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
             points: vals.len(),
             background: median(vals).max(1.0),
             threshold: f64::MAX,
+            paint: f64::NAN,
         })
         .collect();
     // Sparse bands (far range) borrow the background of the nearest well-populated band.
@@ -226,6 +237,24 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
         .into_par_iter()
         .map(|i| is_ground(cloud.classification[i]) && cloud.intensity[i] as f64 > bands[band_of(offsets[i])].threshold)
         .collect();
+    // Paint level per band, for telling paints apart (white vs yellow) whatever the range.
+    let mut paint_vals: Vec<Vec<u16>> = vec![Vec::new(); bands.len()];
+    for (i, m) in mask.iter().enumerate() {
+        if *m {
+            paint_vals[band_of(offsets[i]).min(bands.len() - 1)].push(cloud.intensity[i]);
+        }
+    }
+    let counts: Vec<usize> = paint_vals.iter().map(|v| v.len()).collect();
+    for (b, vals) in paint_vals.iter_mut().enumerate() {
+        bands[b].paint = if vals.len() >= 30 { median(vals) } else { f64::NAN };
+    }
+    for b in 0..bands.len() {
+        if counts[b] < 30
+            && let Some(d) = (0..bands.len()).filter(|d| counts[*d] >= 30).min_by_key(|d| d.abs_diff(b))
+        {
+            bands[b].paint = bands[d].paint;
+        }
+    }
     let model = IntensityModel {
         otsu_threshold,
         between_class_variance: between,
