@@ -258,14 +258,20 @@ fn differential_stop_line_min_width_tw_motc_junction() {
     assert_eq!((d.constants[0].old.as_deref(), d.constants[0].new.as_deref()), (Some("0.3 m"), Some("0.2 m")));
     assert!(d.classes.iter().all(|c| c.class == "stop_line"), "only stop_line reads stop_w_min: {:?}", d.classes);
     // A wider stop-line band can only bring clusters into stop_line (old stop lines stay), and
-    // only clusters whose width lies in the newly admitted band [0.20 m - tol, 0.30 m - tol).
+    // only clusters whose width (plus the scan-line spacing) lies in the newly admitted band
+    // [0.20 m - tol, 0.30 m - tol).
     let (new_lower, old_lower) = (0.20 - 0.05, 0.30 - 0.05);
     for c in &d.changes {
         assert_eq!(c.to.as_deref(), Some("stop_line"), "{} went to {:?}", c.id, c.to);
         assert_ne!(c.from.as_deref(), Some("stop_line"), "{} was a stop line already", c.id);
         let rec = records.iter().find(|x| x.id == c.id).unwrap();
-        let w = rec.features["width"].unwrap();
-        assert!((new_lower..old_lower).contains(&w), "{} has width {w}, outside the admitted band", c.id);
+        // The rule reads `width + line_spacing >= stop_w_min - tol` (along-track resolution).
+        let w = rec.features["width"].unwrap() + rec.features["line_spacing"].unwrap_or(0.0);
+        assert!(
+            (new_lower..old_lower).contains(&w),
+            "{} has width + line spacing {w}, outside the admitted band",
+            c.id
+        );
     }
     let mut s = String::new();
     s.push_str(&format!("edit of rules/tw-motc.rules: `{from}` → `{to}`\n"));

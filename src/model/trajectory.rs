@@ -177,7 +177,8 @@ impl TrackIndex {
             }
         }
         let area = (hi[0] - lo[0] + VERTEX_CELL) * (hi[1] - lo[1] + VERTEX_CELL);
-        let cell = (area / MAX_CELLS).sqrt().max(VERTEX_CELL);
+        // Rings up to the reach stay few (a point 20 m off the path needs ~6 rings, not 20).
+        let cell = (area / MAX_CELLS).sqrt().max(VERTEX_CELL).max(reach / 6.0);
         let dims = [((hi[0] - lo[0]) / cell) as usize + 1, ((hi[1] - lo[1]) / cell) as usize + 1];
         let cell_of = |v: &[f64; 2]| {
             ((((v[1] - lo[1]) / cell) as usize).min(dims[1] - 1)) * dims[0]

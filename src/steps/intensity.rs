@@ -68,8 +68,8 @@ pub struct Band {
     pub background: f64,
     /// The raw-intensity threshold this band uses.
     pub threshold: f64,
-    /// Median intensity of the band's paint points (above the threshold); bands with little
-    /// paint borrow the nearest band's.
+    /// Paint reference of the band: the brightest median intensity of paint points (above the
+    /// threshold) in this band and its neighbours; bands with little paint borrow the nearest.
     #[serde(default)]
     pub paint: f64,
 }
@@ -245,8 +245,14 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
         }
     }
     let counts: Vec<usize> = paint_vals.iter().map(|v| v.len()).collect();
-    for (b, vals) in paint_vals.iter_mut().enumerate() {
-        bands[b].paint = if vals.len() >= 30 { median(vals) } else { f64::NAN };
+    let medians: Vec<f64> = paint_vals.iter_mut().map(|v| if v.len() >= 30 { median(v) } else { f64::NAN }).collect();
+    // The reference is the brightest band median within one band either side: a band may hold
+    // only a yellow centre line, while white lines lie a band away at nearly the same range.
+    for b in 0..bands.len() {
+        let lo = b.saturating_sub(1);
+        let hi = (b + 1).min(bands.len() - 1);
+        let best = (lo..=hi).map(|k| medians[k]).filter(|m| m.is_finite()).fold(f64::NAN, f64::max);
+        bands[b].paint = best;
     }
     for b in 0..bands.len() {
         if counts[b] < 30

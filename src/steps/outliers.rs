@@ -87,15 +87,14 @@ pub fn inliers_banded(xyz: &[[f32; 3]], band: Option<&[u32]>, k: usize, std_mult
     if xyz.len() <= k {
         return vec![true; xyz.len()];
     }
-    // A cell of about the expected k-NN radius keeps rings small; estimate it from density.
-    let (lo, hi) = xyz.iter().fold(([f32::MAX; 2], [f32::MIN; 2]), |(mut lo, mut hi), p| {
-        for d in 0..2 {
-            lo[d] = lo[d].min(p[d]);
-            hi[d] = hi[d].max(p[d]);
-        }
-        (lo, hi)
-    });
-    let area = ((hi[0] - lo[0]).max(0.01) * (hi[1] - lo[1]).max(0.01)) as f64;
+    // A cell of about the expected k-NN radius keeps rings small. Estimate the density from the
+    // occupied area (1 m cells actually holding points), not the bounding box: a diagonal road
+    // fills a small part of its box.
+    let mut occupied: Vec<u64> =
+        xyz.iter().map(|p| ((p[0].floor() as i64 as u64) << 32) ^ (p[1].floor() as i64 as u32 as u64)).collect();
+    occupied.par_sort_unstable();
+    occupied.dedup();
+    let area = occupied.len().max(1) as f64;
     let cell = ((area / xyz.len() as f64 * k as f64).sqrt() as f32).clamp(0.01, max_search);
     let grid = Grid2::new(xyz, cell);
     let mean_dist: Vec<f32> = (0..xyz.len())
