@@ -133,19 +133,19 @@ compute = pin = pout = clusters = ""
 if tool == "roadcode":
     j = json.loads(text[text.index("{"):])
     compute, pin, pout = j["seconds"], j["report"]["points_in"], j["report"]["points_out"]
-    for f in j["report"].get("figures", []):
-        if "cluster" in json.dumps(f).lower():
-            clusters = f.get("value", "")
+    clusters = next((int(v) for name, v in j["report"].get("figures", []) if name == "clusters"), "")
 elif tool == "pcl":
-    m = re.search(r"Loading .*?\[done, ([\d.]+) ms : (\d+) points\]", text, re.S)
-    pin = m.group(2) if m else ""
-    c = re.search(r"Computing.*?\[done, ([\d.]+) ms : (\d+) (points|clusters)\]", text, re.S)
-    if c:
-        compute = float(c.group(1)) / 1000
-        if c.group(3) == "clusters":
-            clusters = c.group(2)
+    # PCL prints "[done, X ms : N points" for loading, computing and saving, in that order
+    # (cluster extraction: "[done, X ms : N clusters]" for the computation).
+    done = re.findall(r"\[done, ([\d.]+) ms : (\d+) (points|clusters)", text)
+    pin = done[0][1] if done else ""
+    comp = next((d for d in done if d[2] == "clusters"), done[1] if len(done) > 1 else None)
+    if comp:
+        compute = float(comp[0]) / 1000
+        if comp[2] == "clusters":
+            clusters = comp[1]
         else:
-            pout = c.group(2)
+            pout = comp[1]
 else:
     j = json.loads(text.strip().splitlines()[-1])
     compute, pin, pout, clusters = j["seconds"], j["points_in"], j["points_out"], j.get("clusters", "")
@@ -159,13 +159,13 @@ run_stages() {
     [ -s "$STAGES_CSV" ] || echo "op,tool,input,rep,points_in,points_out,clusters,compute_s,wall_s,max_rss_kib,load1_before" >"$STAGES_CSV"
     # Common inputs, the same files for every tool: the raw scene cloud as PCD (file order, so
     # the truth classes index it), its 5 cm voxel centroids (input of outliers and cluster), and
-    # the paint points the pipeline clusters (markings.pcd of a run).
+    # a paint-only cloud as the pipeline clusters it (ground -> voxel -> intensity, Otsu per band).
     [ -s "$work/raw.pcd" ] || python3 "$HELP/las_to_pcd.py" "$dir/cloud.laz" "$work/raw.pcd"
     [ -s "$work/vox.pcd" ] || "$BIN" step voxel -i "$work/raw.pcd" -o "$work/vox.pcd" --set edge=0.05 -q
     if [ ! -s "$work/paint.pcd" ]; then
-        [ -s "$DATA/run_$STAGE/markings.pcd" ] || "$BIN" run --cloud "$dir/cloud.laz" \
-            --trajectory "$dir/trajectory.csv" --out "$DATA/run_$STAGE" --profile "$PROFILE" -q
-        cp "$DATA/run_$STAGE/markings.pcd" "$work/paint.pcd"
+        "$BIN" step ground -i "$work/raw.pcd" -o "$work/ground_all.las" -q
+        "$BIN" step voxel -i "$work/ground_all.las" -o "$work/ground_vox.las" --set edge=0.05 -q
+        "$BIN" step intensity -i "$work/ground_vox.las" -o "$work/paint.pcd" --trajectory "$dir/trajectory.csv" -q
     fi
     local acc=$OUT/ground_accuracy.csv
     echo "tool,rep,truth_ground,truth_non_ground,type1_error,type2_error,total_error,kappa" >"$acc"
