@@ -5,7 +5,7 @@
 #
 # Not part of the test command or CI: it needs minutes to hours and a quiet machine.
 #
-# Usage: scripts/bench.sh [e2e] [stages] [summary]      (default: all three)
+# Usage: scripts/bench.sh [e2e] [stages] [orient] [summary]      (default: all four)
 # Environment:
 #   BENCH_DATA     scenes and run folders (default /tmp/roadcode-bench; ~1.5 GB)
 #   BENCH_REPEATS  repetitions of every measurement (default 3)
@@ -21,7 +21,7 @@ OUT=$ROOT/target/bench
 REPEATS=${BENCH_REPEATS:-3}
 SIZES=${BENCH_SIZES:-"5m:850 20m:3400 50m:8500"}
 STAGE=${BENCH_STAGE:-5m}
-PHASES=${*:-e2e stages summary}
+PHASES=${*:-e2e stages orient summary}
 BIN=$ROOT/target/release/roadcode
 HELP=$ROOT/scripts/bench
 PROFILE=$ROOT/profiles/tw-default.toml
@@ -201,11 +201,33 @@ print(','.join(str(v) for v in ['$tool', $rep, j['truth_ground'], j['truth_non_g
     done
 }
 
+# --- orientation: same points, axis-aligned vs diagonal bounding box -----------------------------
+run_orient() {
+    local work=$DATA/stages_$STAGE
+    [ -s "$work/vox.pcd" ] || run_stages
+    mkdir -p "$OUT/stages"
+    for src in vox paint; do
+        python3 "$HELP/peers.py" orient "$work/$src.pcd" "$work/${src}_aligned.pcd" "$work/${src}_diag.pcd"
+    done
+    for rep in $(seq 1 "$REPEATS"); do
+        log "orientation rep $rep (load $(load1))"
+        for o in aligned diag; do
+            timed outliers roadcode "vox_$o" "$rep" "$BIN" step outliers -i "$work/vox_$o.pcd" -o "$work/out_rc.pcd" --set k=8 --set std_mult=2.0 --format json
+            timed outliers pcl "vox_$o" "$rep" pcl_outlier_removal "$work/vox_$o.pcd" "$work/out_pcl.pcd" -method statistical -mean_k 8 -std_dev_mul 2.0
+            timed cluster roadcode "paint_$o" "$rep" "$BIN" step cluster -i "$work/paint_$o.pcd" -o "$work/out_rc.pcd" \
+                --set tolerance=0.1 --set min_points=10 --set max_points=100000000 --format json
+            rm -rf "$work/pclc" && mkdir -p "$work/pclc"
+            timed cluster pcl "paint_$o" "$rep" pcl_cluster_extraction "$work/paint_$o.pcd" "$work/pclc/c.pcd" -tolerance 0.1 -min 10 -max 100000000
+        done
+    done
+}
+
 for phase in $PHASES; do
     case $phase in
         e2e) run_e2e ;;
         stages) run_stages ;;
+        orient) run_orient ;;
         summary) python3 "$HELP/summarize.py" "$OUT" | tee "$OUT/summary.md" ;;
-        *) echo "unknown phase $phase (e2e, stages, summary)" >&2; exit 2 ;;
+        *) echo "unknown phase $phase (e2e, stages, orient, summary)" >&2; exit 2 ;;
     esac
 done

@@ -14,6 +14,10 @@ Subcommands (each prints one JSON object on stdout):
                                   .labels file (bytes, 1 = ground) or a LAS/LAZ whose class 2 (or
                                   11) is ground; with IN.pcd the LAS point order is checked
                                   against the input.
+  orient IN.pcd ALIGNED.pcd DIAG.pcd
+                                  a 500 m x 60 m stretch of IN along its principal axis, written
+                                  once axis-aligned and once turned by 45 degrees (same points,
+                                  a 14x larger bounding box): isolates bounding-box effects.
 Only the library call is timed: file reading and array conversion are outside the clock.
 """
 import json
@@ -136,8 +140,37 @@ def main():
             total_error=(type1 + type2) / len(truth),
             kappa=kappa(is_ground, pred),
         )
+    elif cmd == "orient":
+        xyz = read_pcd(args[0])
+        c = xyz[:, :2] - xyz[:, :2].mean(axis=0)
+        axis = np.linalg.eigh(np.cov(c.T))[1][:, -1]
+        r = c @ np.array([[axis[0], axis[1]], [-axis[1], axis[0]]]).T
+        r -= r.min(axis=0)
+        keep = (r[:, 0] > 300) & (r[:, 0] < 800)
+        s = np.column_stack([r[keep], xyz[keep, 2]])
+        s[:, 0] -= s[:, 0].min()
+        s = s[np.abs(s[:, 1] - np.median(s[:, 1])) < 30]
+        s[:, 1] -= s[:, 1].min()
+        t = s.copy()
+        cs = np.cos(np.pi / 4)
+        t[:, 0], t[:, 1] = cs * (s[:, 0] - s[:, 1]), cs * (s[:, 0] + s[:, 1])
+        t[:, :2] -= t[:, :2].min(axis=0)
+        for path, pts in ((args[1], s), (args[2], t)):
+            write_pcd(path, pts)
+        emit(points=len(s), aligned_bbox=np.ptp(s[:, :2], axis=0).round(1).tolist(), diag_bbox=np.ptp(t[:, :2], axis=0).round(1).tolist())
     else:
         sys.exit(f"unknown subcommand {cmd}")
+
+
+def write_pcd(path, xyz):
+    rec = np.column_stack([xyz, np.zeros(len(xyz))]).astype("<f4")
+    n = len(rec)
+    header = (
+        "# .PCD v0.7 - Point Cloud Data file format\nVERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\n"
+        f"TYPE F F F F\nCOUNT 1 1 1 1\nWIDTH {n}\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {n}\nDATA binary\n"
+    )
+    with open(path, "wb") as f:
+        f.write(header.encode("ascii") + rec.tobytes())
 
 
 def kappa(truth, pred):

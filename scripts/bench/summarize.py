@@ -29,8 +29,8 @@ def main():
     e2e = rows(os.path.join(out, "e2e.csv"))
     if e2e:
         print("### End to end (`roadcode run`, tw-default profile)\n")
-        print("| scene | points | run | wall s | M points/s (wall) | peak RSS MiB | ground cache | cluster cache | runs |")
-        print("|---|---:|---|---:|---:|---:|---|---|---:|")
+        print("| scene | points | run | wall s | M points/s (wall) | CPU s (user+sys) | CPU use % | M points/s bound on 2 idle cores | peak RSS MiB | ground cache | cluster cache | load before | runs |")
+        print("|---|---:|---|---:|---:|---:|---:|---:|---:|---|---|---:|---:|")
         keys = []
         for r in e2e:
             if (r["size"], r["mode"]) not in keys:
@@ -40,10 +40,33 @@ def main():
             wall, sw = med_range([r["wall_s"] for r in g], "{:.1f}")
             pps, sp = med_range([float(r["points_per_s_wall"]) / 1e6 for r in g], "{:.2f}")
             rss, sr = med_range([float(r["max_rss_kib"]) / 1024 for r in g], "{:.0f}")
+            cpu, scpu = med_range([float(r["user_s"]) + float(r["sys_s"]) for r in g], "{:.1f}")
+            pct, _ = med_range([r["cpu_pct"] for r in g], "{:.0f}")
+            # Upper bound: the CPU work spread perfectly over both cores, nobody else running.
+            bound, sb = med_range([int(r["points"]) / ((float(r["user_s"]) + float(r["sys_s"])) / 2) / 1e6 for r in g], "{:.2f}")
+            load, _ = med_range([r["load1_before"] for r in g], "{:.1f}")
             gc = f'{g[-1]["ground_hits"]} hit / {g[-1]["ground_misses"]} miss'
             cc = f'{g[-1]["cluster_hits"]} hit / {g[-1]["cluster_misses"]} miss'
-            print(f"| {size} | {int(g[0]['points']):,} | {mode} | {wall} | {pps} | {rss} | {gc} | {cc} | {len(g)} |")
-            summary[f"e2e/{size}/{mode}"] = {"wall_s": sw, "mpps": sp, "rss_mib": sr}
+            print(f"| {size} | {int(g[0]['points']):,} | {mode} | {wall} | {pps} | {cpu} | {pct} | {bound} | {rss} | {gc} | {cc} | {load} | {len(g)} |")
+            summary[f"e2e/{size}/{mode}"] = {"wall_s": sw, "mpps": sp, "cpu_s": scpu, "mpps_bound": sb, "rss_mib": sr}
+        print()
+        # Where the time goes: per-stage seconds of the cold runs, from the copied report.json files.
+        import glob
+
+        sizes = list(dict.fromkeys(r["size"] for r in e2e))
+        per = {}
+        for size in sizes:
+            for f in glob.glob(os.path.join(out, "e2e", f"report_{size}_*_cold.json")):
+                for stage in json.load(open(f))["stages"]:
+                    per.setdefault(stage["name"], {}).setdefault(size, []).append(stage["seconds"])
+        print("Per-stage seconds of the cold runs (median, summed over tiles; `tiling` is reading and")
+        print("decompressing the LAZ into tiles, `classified_cloud` writing the classified LAZ):\n")
+        print("| stage | " + " | ".join(sizes) + " |")
+        print("|---|" + "---:|" * len(sizes))
+        order = sorted(per, key=lambda n: -statistics.median(per[n].get(sizes[-1], [0])))
+        for name in order:
+            cells = [med_range(per[name].get(size, []), "{:.2f}")[0] for size in sizes]
+            print(f"| {name} | " + " | ".join(cells) + " |")
         print()
     st = rows(os.path.join(out, "stages.csv"))
     if st:
