@@ -11,13 +11,14 @@
 #   BENCH_REPEATS  repetitions of every measurement (default 3)
 #   BENCH_SIZES    "label:length_m ..." highway scenes (default "5m:850 20m:3400 50m:8500")
 #   BENCH_STAGE    label of the scene the stage comparison uses (default 5m)
+#   BENCH_OUT      results folder (default target/bench)
 # Raw results: target/bench/{machine.json,e2e.csv,stages.csv,ground_accuracy.csv,summary.md}
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 cd "$ROOT"
 DATA=${BENCH_DATA:-/tmp/roadcode-bench}
-OUT=$ROOT/target/bench
+OUT=${BENCH_OUT:-$ROOT/target/bench}
 REPEATS=${BENCH_REPEATS:-3}
 SIZES=${BENCH_SIZES:-"5m:850 20m:3400 50m:8500"}
 STAGE=${BENCH_STAGE:-5m}

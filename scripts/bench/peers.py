@@ -15,7 +15,7 @@ Subcommands (each prints one JSON object on stdout):
                                   11) is ground; with IN.pcd the LAS point order is checked
                                   against the input.
   orient IN.pcd ALIGNED.pcd DIAG.pcd
-                                  a 500 m x 60 m stretch of IN along its principal axis, written
+                                  up to 500 m x 60 m of IN around its middle, along its principal axis, written
                                   once axis-aligned and once turned by 45 degrees (same points,
                                   a 14x larger bounding box): isolates bounding-box effects.
 Only the library call is timed: file reading and array conversion are outside the clock.
@@ -146,7 +146,8 @@ def main():
         axis = np.linalg.eigh(np.cov(c.T))[1][:, -1]
         r = c @ np.array([[axis[0], axis[1]], [-axis[1], axis[0]]]).T
         r -= r.min(axis=0)
-        keep = (r[:, 0] > 300) & (r[:, 0] < 800)
+        mid = r[:, 0].max() / 2  # up to 500 m around the middle of the survey
+        keep = np.abs(r[:, 0] - mid) < 250
         s = np.column_stack([r[keep], xyz[keep, 2]])
         s[:, 0] -= s[:, 0].min()
         s = s[np.abs(s[:, 1] - np.median(s[:, 1])) < 30]
