@@ -118,19 +118,19 @@ fn tw_derive_style_and_colour() {
     let mut f = bar(4.0, 0.12, 0.0);
     f.values[idx::CHAIN_LENGTH] = 100.0;
     f.values[idx::PAINTED_FRACTION] = 0.4; // Art. 182 4 m / 6 m
-    f.values[idx::CONTRAST] = 4.0;
+    f.values[idx::PAINT_CONTRAST] = 1.0; // as bright as the band's paint: white
     let attrs = r.derive(lane, &f);
     assert!(attrs.contains(&("style".into(), "dashed".into())), "{attrs:?}");
     assert!(attrs.contains(&("color".into(), "white".into())));
     f.values[idx::PAINTED_FRACTION] = 0.98;
-    f.values[idx::CONTRAST] = 1.5;
+    f.values[idx::PAINT_CONTRAST] = 0.7; // clearly below the band's (white) paint: yellow
     let attrs = r.derive(lane, &f);
     assert!(attrs.contains(&("style".into(), "solid".into())), "{attrs:?}");
     assert!(attrs.contains(&("color".into(), "yellow".into())));
     f.values[idx::PARALLEL_GAP] = 0.10; // Art. 165 double
     assert!(r.derive(lane, &f).contains(&("style".into(), "double".into())));
-    // unknown contrast: colour is left out, not guessed
-    f.values[idx::CONTRAST] = f64::NAN;
+    // unknown paint level: colour is left out, not guessed
+    f.values[idx::PAINT_CONTRAST] = f64::NAN;
     assert!(!r.derive(lane, &f).iter().any(|(k, _)| k == "color"));
 }
 
