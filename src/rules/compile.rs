@@ -784,7 +784,18 @@ impl Cx<'_> {
         ce.features(&mut features);
         self.terms.push(Term { operand, lo, hi, lo_incl, hi_incl, not_equal, scale });
         self.meta.push(TermMeta {
-            text: self.map.text(span).split_whitespace().collect::<Vec<_>>().join(" "),
+            // As written, minus comments inside a term spanning lines (string literals hold no
+            // `#` in comparisons), whitespace collapsed.
+            text: self
+                .map
+                .text(span)
+                .lines()
+                .map(|l| l.split('#').next().unwrap_or(""))
+                .collect::<Vec<_>>()
+                .join(" ")
+                .split_whitespace()
+                .collect::<Vec<_>>()
+                .join(" "),
             key: ce.text(),
             dims,
             span,
