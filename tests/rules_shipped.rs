@@ -118,10 +118,17 @@ fn tw_derive_style_and_colour() {
     let mut f = bar(4.0, 0.12, 0.0);
     f.values[idx::CHAIN_LENGTH] = 100.0;
     f.values[idx::PAINTED_FRACTION] = 0.4; // Art. 182 4 m / 6 m
+    f.values[idx::GAP_CV] = 0.05; // a regular module
+    f.values[idx::DASH_MEAN] = 4.0;
     f.values[idx::PAINT_CONTRAST] = 1.0; // as bright as the band's paint: white
     let attrs = r.derive(lane, &f);
     assert!(attrs.contains(&("style".into(), "dashed".into())), "{attrs:?}");
     assert!(attrs.contains(&("color".into(), "white".into())));
+    // Half painted, but with irregular gaps (parked cars hiding a solid line): stays solid.
+    f.values[idx::PAINTED_FRACTION] = 0.5;
+    f.values[idx::GAP_CV] = 1.2;
+    f.values[idx::DASH_MEAN] = 9.0;
+    assert!(r.derive(lane, &f).contains(&("style".into(), "solid".into())), "occluded solid line");
     f.values[idx::PAINTED_FRACTION] = 0.98;
     f.values[idx::PAINT_CONTRAST] = 0.7; // clearly below the band's (white) paint: yellow
     let attrs = r.derive(lane, &f);

@@ -101,10 +101,11 @@ pub fn runs(pieces: &[Piece], chain: &[usize], merge_gap: f64) -> Vec<Vec<usize>
 }
 
 /// Fills the chain-scope features of every piece in every chain.
-pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>]) {
-    // Dash statistics over the chain's contiguous runs (pieces closer than 0.5 m are one dash).
+pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>], join_gap: f64) {
+    // Dash statistics over the chain's contiguous runs (pieces closer than `join_gap` are one
+    // dash broken by a scan gap).
     for chain in chains {
-        let dashes = runs(pieces, chain, 0.5);
+        let dashes = runs(pieces, chain, join_gap);
         let extent = |run: &Vec<usize>| (pieces[run[0]].shape.station.0, pieces[*run.last().unwrap()].shape.station.1);
         let spans: Vec<(f64, f64)> = dashes.iter().map(extent).collect();
         let chain_length = spans.last().unwrap().1 - spans[0].0;

@@ -290,7 +290,7 @@ pub fn assemble(
     let is_lane = |p: &Piece| p.decision.is_some_and(|(c, _)| metas[c].output == MarkingClass::LaneLine);
     let lane_idx: Vec<usize> = (0..pieces.len()).filter(|i| is_lane(&pieces[*i])).collect();
     let chains = chains::link(pieces, &lane_idx, track, opts);
-    chains::fill_chain_features(pieces, &chains);
+    chains::fill_chain_features(pieces, &chains, opts.join_gap);
     let standard = rules.standard();
     let mut out = Vec::new();
     // Lane lines, chain by chain.
