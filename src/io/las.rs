@@ -223,35 +223,13 @@ pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
 
 /// Writes `cloud` with extra VLRs (e.g. a classification lookup), atomically.
 pub fn write_with_vlrs(path: &Path, cloud: &PointCloud, vlrs: Vec<las::Vlr>) -> Result<()> {
-    let header = header_for(cloud, vlrs, crate::io::ext(path) == "laz")?;
+    let compressed = crate::io::ext(path) == "laz";
     crate::util::with_atomic(path, |tmp| {
-        let file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
-        let header = header.clone();
-        let mut w = las::Writer::new(std::io::BufWriter::new(file), header).map_err(|e| las_error(tmp, "header", e))?;
-        let has_time = cloud.has_time();
-        for start in (0..cloud.len()).step_by(CHUNK as usize) {
-            let end = (start + CHUNK as usize).min(cloud.len());
-            let points = (start..end).map(|i| {
-                let p = cloud.world(i);
-                las::Point {
-                    x: p[0],
-                    y: p[1],
-                    z: p[2],
-                    intensity: cloud.intensity[i],
-                    gps_time: Some(if has_time { cloud.gps_time[i] } else { 0.0 }),
-                    classification: classification(cloud.classification[i]),
-                    return_number: 1,
-                    number_of_returns: 1,
-                    ..Default::default()
-                }
-            });
-            let pd = las::PointDataBuilder::new()
-                .for_header(w.header())
-                .build_from_points(points)
-                .map_err(|e| las_error(tmp, &format!("point {}", start + 1), e))?;
-            w.write_points(&pd).map_err(|e| las_error(tmp, &format!("point {}", start + 1), e))?;
-        }
-        w.close().map_err(|e| las_error(tmp, "closing", e))
+        // The temporary name hides the extension, so compression is decided from `path`.
+        let mut stream = LasStream::create_with(tmp, cloud.origin, cloud.crs.clone(), vlrs, compressed)?;
+        let all: Vec<u32> = (0..cloud.len() as u32).collect();
+        stream.write(cloud, &all, &cloud.classification)?;
+        stream.finish()
     })
 }
 
@@ -265,8 +243,19 @@ pub struct LasStream {
 impl LasStream {
     /// Creates `path` (LAZ when it ends in `.laz`) for points around `origin`.
     pub fn create(path: &Path, origin: [f64; 3], crs: Option<Crs>, vlrs: Vec<las::Vlr>) -> Result<Self> {
+        Self::create_with(path, origin, crs, vlrs, crate::io::ext(path) == "laz")
+    }
+
+    /// Like `create`, with compression chosen by the caller.
+    pub fn create_with(
+        path: &Path,
+        origin: [f64; 3],
+        crs: Option<Crs>,
+        vlrs: Vec<las::Vlr>,
+        compressed: bool,
+    ) -> Result<Self> {
         let template = PointCloud { origin, crs, ..Default::default() };
-        let header = header_for(&template, vlrs, crate::io::ext(path) == "laz")?;
+        let header = header_for(&template, vlrs, compressed)?;
         let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
         let writer =
             las::Writer::new(std::io::BufWriter::new(file), header).map_err(|e| las_error(path, "header", e))?;
