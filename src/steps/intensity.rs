@@ -77,9 +77,9 @@ pub struct Band {
 /// Result of the intensity analysis.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct IntensityModel {
-    /// Otsu threshold in the histogram's units (ratio to background when normalised).
+    /// Otsu threshold (ratio to the band background when normalised, raw intensity otherwise).
     pub otsu_threshold: f64,
-    /// Between-class variance at the threshold (σ_B², same units squared).
+    /// Between-class variance at the threshold (σ_B²; of ln(ratio) when normalised).
     pub between_class_variance: f64,
     /// Threshold actually applied (after the `min_ratio` floor), same units.
     pub applied_threshold: f64,
@@ -212,22 +212,31 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
         }
     }
     // Histogram of the analysed quantity.
-    let max_value = if normalized { 8.0 } else { cloud.intensity.iter().copied().max().unwrap_or(1) as f64 + 1.0 };
+    // Normalised ratios are multiplicative (paint reflects several times the asphalt), so the
+    // histogram is taken over ln(ratio): asphalt, yellow and white paint then form comparably
+    // wide modes and the split falls between asphalt and all paint, not between the two paints.
+    let (lo_v, hi_v) = if normalized {
+        (0.05f64.ln(), 50f64.ln())
+    } else {
+        (0.0, cloud.intensity.iter().copied().max().unwrap_or(1) as f64 + 1.0)
+    };
     let value = |i: usize| -> f64 {
         let v = cloud.intensity[i] as f64;
-        if normalized { v / bands[band_of(offsets[i])].background } else { v }
+        if normalized { (v.max(1.0) / bands[band_of(offsets[i])].background).ln() } else { v }
     };
     let mut hist = vec![0u64; bins];
     for i in 0..cloud.len() {
         if is_ground(cloud.classification[i]) {
-            let b = ((value(i) / max_value) * bins as f64) as usize;
+            let b = (((value(i) - lo_v) / (hi_v - lo_v)).clamp(0.0, 1.0) * bins as f64) as usize;
             hist[b.min(bins - 1)] += 1;
         }
     }
-    let bin_width = max_value / bins as f64;
+    let bin_width = (hi_v - lo_v) / bins as f64;
     let (t_bin, var) = otsu(&hist).unwrap_or((bins - 1, 0.0));
     // Class 0 holds bins ..= t, so the threshold value is the upper edge of bin t.
-    let otsu_threshold = (t_bin + 1) as f64 * bin_width;
+    let edge = lo_v + (t_bin + 1) as f64 * bin_width;
+    let otsu_threshold = if normalized { edge.exp() } else { edge };
+    // σ_B² in the histogram's units (ln-ratio² when normalised).
     let between = var * bin_width * bin_width;
     let applied = if normalized { otsu_threshold.max(min_ratio) } else { otsu_threshold };
     for b in &mut bands {
