@@ -154,6 +154,13 @@ fn is_ground(c: u8) -> bool {
 
 /// Lateral distance of every point from the trajectory (0 without one).
 pub fn abs_offsets(cloud: &PointCloud, track: Option<&TrackIndex>) -> Vec<f64> {
+    let mut v = signed_offsets(cloud, track);
+    v.iter_mut().for_each(|d| *d = d.abs());
+    v
+}
+
+/// Signed lateral offset of every point (left positive; 0 without a trajectory).
+pub fn signed_offsets(cloud: &PointCloud, track: Option<&TrackIndex>) -> Vec<f64> {
     match track {
         None => vec![0.0; cloud.len()],
         Some(t) => {
@@ -161,7 +168,7 @@ pub fn abs_offsets(cloud: &PointCloud, track: Option<&TrackIndex>) -> Vec<f64> {
             cloud
                 .xyz
                 .par_iter()
-                .map(|p| t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).offset.abs())
+                .map(|p| t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).offset)
                 .collect()
         }
     }
@@ -173,7 +180,8 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
     let normalized = options.bool("normalize");
     let min_ratio = options.f64("min_ratio");
     let bins = options.usize("bins");
-    let offsets = abs_offsets(cloud, track);
+    let signed = signed_offsets(cloud, track);
+    let offsets: Vec<f64> = signed.iter().map(|d| d.abs()).collect();
     let band_of = |off: f64| {
         if band_width > 0.0 { (off / band_width) as usize } else { 0 }
     };
@@ -246,26 +254,27 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
         .into_par_iter()
         .map(|i| is_ground(cloud.classification[i]) && cloud.intensity[i] as f64 > bands[band_of(offsets[i])].threshold)
         .collect();
-    // Paint level per band, for telling paints apart (white vs yellow) whatever the range.
-    let mut paint_vals: Vec<Vec<u16>> = vec![Vec::new(); bands.len()];
+    // Paint level per band and side, for telling paints apart (white vs yellow) whatever the
+    // range. The reference of a band is the brightest median among its side's and the other
+    // side's neighbouring bands: one side may hold only a yellow centre line while white lines
+    // lie at the same range on the other side.
+    let nb = bands.len();
+    let mut paint_vals: Vec<Vec<u16>> = vec![Vec::new(); 2 * nb];
     for (i, m) in mask.iter().enumerate() {
         if *m {
-            paint_vals[band_of(offsets[i]).min(bands.len() - 1)].push(cloud.intensity[i]);
+            let side = usize::from(signed[i] < 0.0);
+            paint_vals[2 * band_of(offsets[i]).min(nb - 1) + side].push(cloud.intensity[i]);
         }
     }
-    let counts: Vec<usize> = paint_vals.iter().map(|v| v.len()).collect();
     let medians: Vec<f64> = paint_vals.iter_mut().map(|v| if v.len() >= 30 { median(v) } else { f64::NAN }).collect();
-    // The reference is the brightest band median within one band either side: a band may hold
-    // only a yellow centre line, while white lines lie a band away at nearly the same range.
-    for b in 0..bands.len() {
-        let lo = b.saturating_sub(1);
-        let hi = (b + 1).min(bands.len() - 1);
-        let best = (lo..=hi).map(|k| medians[k]).filter(|m| m.is_finite()).fold(f64::NAN, f64::max);
-        bands[b].paint = best;
+    for b in 0..nb {
+        let (lo, hi) = (b.saturating_sub(1), (b + 1).min(nb - 1));
+        bands[b].paint = (2 * lo..2 * hi + 2).map(|k| medians[k]).filter(|m| m.is_finite()).fold(f64::NAN, f64::max);
     }
-    for b in 0..bands.len() {
-        if counts[b] < 30
-            && let Some(d) = (0..bands.len()).filter(|d| counts[*d] >= 30).min_by_key(|d| d.abs_diff(b))
+    let counts: Vec<bool> = bands.iter().map(|b| b.paint.is_finite()).collect();
+    for b in 0..nb {
+        if !counts[b]
+            && let Some(d) = (0..nb).filter(|d| counts[*d]).min_by_key(|d| d.abs_diff(b))
         {
             bands[b].paint = bands[d].paint;
         }
