@@ -78,6 +78,28 @@ impl PointCloud {
         }
         out
     }
+    /// A new cloud holding the points `indices`, in that order.
+    pub fn select(&self, indices: &[u32]) -> PointCloud {
+        let pick = |i: &u32| *i as usize;
+        PointCloud {
+            origin: self.origin,
+            crs: self.crs.clone(),
+            xyz: indices.iter().map(|i| self.xyz[pick(i)]).collect(),
+            intensity: indices.iter().map(|i| self.intensity[pick(i)]).collect(),
+            gps_time: if self.has_time() {
+                indices.iter().map(|i| self.gps_time[pick(i)]).collect()
+            } else {
+                Vec::new()
+            },
+            classification: indices.iter().map(|i| self.classification[pick(i)]).collect(),
+            label: if self.label.is_empty() {
+                Vec::new()
+            } else {
+                indices.iter().map(|i| self.label[pick(i)]).collect()
+            },
+        }
+    }
+
     /// Moves the local origin (re-expressing every offset) — used when merging tiles.
     pub fn rebase(&mut self, origin: [f64; 3]) {
         let d = [

@@ -389,21 +389,14 @@ fn run_staged(
                 c
             }
             None if profile.has("ground") => {
-                let step = steps::find("ground")?;
-                let (out, _) =
-                    step.run(StepInput { cloud: cloud.clone(), track: Some(&track) }, profile.stage("ground"))?;
-                if out.len() != cloud.len() {
-                    return Err(Error::usage("stage `ground` must keep every point"));
-                }
-                cache.put("ground", &ground_key, &out.classification)?;
-                stats.add(
-                    "ground",
-                    t.elapsed().as_secs_f64(),
-                    cloud.len(),
-                    out.classification.iter().filter(|v| **v == class::GROUND).count(),
-                    Some(false),
-                );
-                out.classification
+                // The filter only reads coordinates: classify in place, no copy of the tile.
+                let params = crate::steps::ground::CsfParams::from_options(profile.stage("ground"));
+                let mut classes = vec![class::UNCLASSIFIED; cloud.len()];
+                crate::steps::ground::classify_ground(&cloud.xyz, &params, &mut classes)?;
+                cache.put("ground", &ground_key, &classes)?;
+                let ground = classes.iter().filter(|v| **v == class::GROUND).count();
+                stats.add("ground", t.elapsed().as_secs_f64(), cloud.len(), ground, Some(false));
+                classes
             }
             None => vec![class::GROUND; cloud.len()],
         };
@@ -433,15 +426,10 @@ fn run_staged(
 
         // Pieces of this tile, kept by centroid station in the core range.
         let t = Instant::now();
-        let mut mcloud = work.work.filtered(&{
-            let mut m = vec![false; work.work.len()];
-            work.marking.iter().for_each(|i| m[*i as usize] = true);
-            m
-        });
-        // `filtered` keeps index order; marking indices are ascending, so labels line up.
-        let mut order: Vec<(u32, u32)> = work.marking.iter().copied().zip(work.labels.iter().copied()).collect();
-        order.sort_unstable();
-        mcloud.label = order.iter().map(|(_, l)| *l).collect();
+        // Marking indices ascend (they are filtered in order), so the labels line up with them.
+        debug_assert!(work.marking.windows(2).all(|w| w[0] < w[1]));
+        let mut mcloud = work.work.select(&work.marking);
+        mcloud.label = work.labels.clone();
         let mut pieces = {
             let ctx = classify::PieceContext {
                 cloud: &mcloud,
@@ -486,16 +474,8 @@ fn run_staged(
         // Move the kept pieces (classified or not: a changed rule may classify them) into the survey-wide marking cloud.
         for mut p in pieces.into_iter() {
             let base = markings.len() as u32;
-            let sub = mcloud.filtered(&{
-                let mut m = vec![false; mcloud.len()];
-                p.members.iter().for_each(|i| m[*i as usize] = true);
-                m
-            });
-            let mut sorted = p.members.clone();
-            sorted.sort_unstable();
-            let remap: BTreeMap<u32, u32> = sorted.iter().enumerate().map(|(k, i)| (*i, base + k as u32)).collect();
-            p.members = p.members.iter().map(|i| remap[i]).collect();
-            markings.extend(&sub);
+            markings.extend(&mcloud.select(&p.members));
+            p.members = (base..base + p.members.len() as u32).collect();
             all_pieces.push(p);
         }
         bar.inc(1);
