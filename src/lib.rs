@@ -19,6 +19,7 @@ pub mod review;
 pub mod rules;
 pub mod scene;
 pub mod steps;
+pub mod tui;
 pub mod util;
 
 pub use error::{Error, Result};

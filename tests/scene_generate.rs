@@ -153,7 +153,7 @@ fn truth_follows_the_motc_dimensions() {
             assert!(line.windows(2).all(|w| dist2(w[0], w[1]) <= 2.0 + 1e-9));
         }
         let doubles = lane_lines(&s.truth, "double");
-        assert!(!doubles.is_empty() && doubles.len() % 2 == 0, "{preset}: {} double lines", doubles.len());
+        assert!(!doubles.is_empty() && doubles.len().is_multiple_of(2), "{preset}: {} double lines", doubles.len());
         for pair in doubles.chunks(2) {
             let (a, b) = (&pair[0].0, &pair[1].0);
             assert!((dist2(a[0], b[0]) - 0.2).abs() < 0.01 && pair[0].1 == "yellow");

@@ -172,6 +172,12 @@ pub struct Loader {
     stack: Vec<PathBuf>,
 }
 
+impl Default for Loader {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
 impl Loader {
     pub fn new() -> Loader {
         Loader { map: SourceMap::default(), diags: vec![], stack: vec![] }
@@ -249,12 +255,12 @@ impl Loader {
             }
         }
         for item in &ast.items {
-            if let Item::Include(s) = item {
-                if let Some(mut inc) = self.load_path(&resolve(&s.value), Some(s.span)) {
-                    inc.mark_base(false);
-                    inc.standard = None; // an included file's header does not replace ours
-                    absorb(&mut m, inc, &mut self.diags);
-                }
+            if let Item::Include(s) = item
+                && let Some(mut inc) = self.load_path(&resolve(&s.value), Some(s.span))
+            {
+                inc.mark_base(false);
+                inc.standard = None; // an included file's header does not replace ours
+                absorb(&mut m, inc, &mut self.diags);
             }
         }
         let mut own = Merged::default();

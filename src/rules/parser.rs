@@ -80,10 +80,10 @@ pub fn parse_file(file: usize, src: &str) -> (FileAst, Vec<Diag>) {
                 let consumed = top.as_span().end();
                 let mut cx = Cx { file, base: pos, diags: &mut diags };
                 for p in top.into_inner() {
-                    if p.as_rule() != Rule::EOI {
-                        if let Some(item) = cx.item(p) {
-                            items.push(item);
-                        }
+                    if p.as_rule() != Rule::EOI
+                        && let Some(item) = cx.item(p)
+                    {
+                        items.push(item);
                     }
                 }
                 if consumed == 0 {
@@ -280,10 +280,11 @@ fn syntax_diag(file: usize, src: &str, base: usize, e: pest::error::Error<Rule>)
     let word: String = src[start..].chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_').collect();
     let mut d =
         Diag::error("syntax", Span { file, start, end }, format!("syntax error: {message}")).label("unexpected here");
-    if !word.is_empty() && !KEYWORDS.contains(&word.as_str()) {
-        if let Some(k) = crate::util::did_you_mean(&word, KEYWORDS) {
-            d = d.hint(format!("did you mean the keyword `{k}`?"));
-        }
+    if !word.is_empty()
+        && !KEYWORDS.contains(&word.as_str())
+        && let Some(k) = crate::util::did_you_mean(&word, KEYWORDS)
+    {
+        d = d.hint(format!("did you mean the keyword `{k}`?"));
     }
     // A block whose closing brace is missing runs into the next top-level item.
     let item_word: String = src[base..].chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_').collect();
