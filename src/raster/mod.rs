@@ -11,6 +11,7 @@
 //!
 //! The pyramid in memory is the file's bytes (see `format`), so `save` writes exactly what was
 //! rendered and `open` only validates and indexes.
+mod bench;
 mod build;
 mod format;
 mod shade;
@@ -21,6 +22,7 @@ use format::{Header, IndexEntry, TILE};
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 
+pub use bench::{BenchReport, RenderTiming, bench};
 pub use shade::Shading;
 
 /// File name of the cache beside a run folder.
