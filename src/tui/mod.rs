@@ -6,6 +6,7 @@
 pub mod app;
 pub mod keymap;
 pub mod map;
+pub mod raster_backdrop;
 pub mod ui;
 
 pub use app::App;
