@@ -15,6 +15,7 @@ pub mod features;
 pub mod io;
 pub mod model;
 pub mod pipeline;
+pub mod project;
 pub mod review;
 pub mod rules;
 pub mod scene;

@@ -83,7 +83,7 @@ fn resolve_crs(req: &RunRequest, file_crs: Option<Crs>, warnings: &mut Vec<Strin
 }
 
 fn output_names(p: &Profile) -> Vec<String> {
-    let mut v = vec!["features.geojson".to_string(), "report.json".to_string()];
+    let mut v = vec!["features.geojson".to_string(), "project.gpkg".to_string(), "report.json".to_string()];
     if p.outputs.classified_cloud != "none" {
         v.push(format!("cloud.{}", p.outputs.classified_cloud));
     }
@@ -505,6 +505,30 @@ fn run_staged(
         &staging.join("clusters.json"),
         &serde_json::to_vec(&clusters).expect("clusters serialise"),
     )?;
+    // The review project: candidates with their cluster evidence, trajectory, classes, run identity.
+    let classes: Vec<crate::project::ProjectClass> = metas.iter().map(Into::into).collect();
+    let project = crate::project::ProjectInput {
+        candidates: &candidates,
+        clusters: &clusters,
+        trajectory: Some(traj),
+        crs: crs.as_ref(),
+        classes: &classes,
+        run: crate::project::RunInfo {
+            id: 1,
+            time: String::new(),
+            cloud: req.cloud.display().to_string(),
+            cloud_hash: Some(cloud_hash.to_string()),
+            trajectory: req.trajectory.display().to_string(),
+            trajectory_hash: Some(traj_hash.to_string()),
+            rules: identity.path.display().to_string(),
+            rules_standard: identity.id.clone(),
+            rules_version: identity.version.clone(),
+            rules_hash: identity.hash.clone(),
+            profile: serde_json::to_string(profile).expect("profile serialises"),
+            roadcode_version: env!("CARGO_PKG_VERSION").to_string(),
+        },
+    };
+    crate::project::create(&staging.join("project.gpkg"), &project)?;
     if profile.outputs.shapefile {
         let dir = staging.join("shp");
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;

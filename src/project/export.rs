@@ -1,0 +1,1 @@
+//! `roadcode export`: the reviewed map out of a project.
