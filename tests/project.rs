@@ -390,3 +390,127 @@ fn a_read_only_project_cannot_be_opened_for_review() {
     let e = store.commit(&change("confirm", vec![(Some(f.clone()), f)])).unwrap_err().to_string();
     assert_has(&e, "read-only");
 }
+
+#[test]
+fn export_writes_the_selected_statuses_and_the_log() {
+    let (dir, path) = project_copy();
+    let mut store = GpkgStore::open(&path, "alice").unwrap();
+    let features = store.features().unwrap();
+    // Confirm two lane lines, correct one more, reject a fourth.
+    let lanes: Vec<&ReviewFeature> = features.iter().filter(|f| f.layer == "lane_lines").take(4).collect();
+    let with = |f: &ReviewFeature, s: Status| {
+        let mut a = f.clone();
+        a.status = s;
+        (Some(f.clone()), a)
+    };
+    store
+        .commit(&change(
+            "confirm",
+            vec![
+                with(lanes[0], Status::Confirmed),
+                with(lanes[1], Status::Confirmed),
+                with(lanes[2], Status::Corrected),
+            ],
+        ))
+        .unwrap();
+    store.commit(&change("reject", vec![with(lanes[3], Status::Rejected)])).unwrap();
+    drop(store);
+    let p = path.to_str().unwrap();
+
+    // Shapefiles of the confirmed and corrected features, with the log as CSV beside them.
+    let shp = dir.path().join("shp");
+    let out = roadcode_bin(&[
+        "export",
+        dir.path().to_str().unwrap(),
+        "--format",
+        "shp",
+        "--status",
+        "confirmed,corrected",
+        "--out",
+        shp.to_str().unwrap(),
+        "--log",
+        "csv",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_has(&String::from_utf8_lossy(&out.stdout), "3 features (");
+    let (info, err) = ogrinfo(&["-so", "-al"], &shp.join("lane_lines.shp"));
+    assert!(!err.contains("Warning") && !err.contains("ERROR"), "{err}");
+    assert_has(&info, "Geometry: 3D Line String\nFeature Count: 3\n");
+    assert_has(&info, "fid: Integer64 (12.0)");
+    assert_has(&info, "status: String (10.0)");
+    assert_has(&info, "TWD97");
+    let (rows, _) = ogrinfo(&["-q", "-al"], &shp.join("lane_lines.shp"));
+    assert_has(&rows, &format!("fid (Integer64) = {}", lanes[2].id));
+    assert_has(&rows, "status (String) = corrected");
+    assert!(!rows.contains(&format!("id (String) = {}\n", lanes[3].key)), "rejected feature exported");
+    for layer in ["stop_lines", "arrows", "texts"] {
+        assert!(shp.join(format!("{layer}.shp")).exists(), "empty layer {layer} written too");
+        assert!(shp.join(format!("{layer}.prj")).exists() && shp.join(format!("{layer}.cpg")).exists());
+    }
+    let csv = std::fs::read_to_string(shp.join("edit_log.csv")).unwrap();
+    let lines: Vec<&str> = csv.lines().collect();
+    assert_eq!(lines[0], "seq,action_id,time,operator,feature_id,action,reverts,before,after,comment");
+    assert_eq!(lines.len(), 5);
+    assert!(
+        lines[4].starts_with(&format!("4,2,2024-05-01T10:00:00Z,alice,{},reject,,\"{{", lanes[3].id)),
+        "{}",
+        lines[4]
+    );
+    assert!(lines[4].ends_with(",checked against imagery"), "{}", lines[4]);
+
+    // GeoJSON with the default statuses (all but rejected and deleted), log as JSON.
+    let geojson = dir.path().join("map/features.geojson");
+    let out = roadcode_bin(&["export", p, "--format", "geojson", "--out", geojson.to_str().unwrap(), "--log", "json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let file = roadcode::export::geojson::read(&geojson).unwrap();
+    assert_eq!(file.candidates.len(), features.len() - 1);
+    assert_eq!(file.crs.and_then(|c| c.epsg), Some(3826));
+    let text = std::fs::read_to_string(&geojson).unwrap();
+    assert_has(&text, &format!(r#"{{"fid":{},"status":"corrected","id":"{}""#, lanes[2].id, lanes[2].key));
+    let log: Vec<roadcode::review::LogEntry> =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("map/edit_log.json")).unwrap()).unwrap();
+    assert_eq!(log.len(), 4);
+    assert_eq!(log[3].after.status, Status::Rejected);
+
+    // A clean GeoPackage of the confirmed features only: GDAL reads it, and it is a project.
+    let gpkg = dir.path().join("confirmed.gpkg");
+    let out =
+        roadcode_bin(&["export", p, "--format", "gpkg", "--status", "confirmed", "--out", gpkg.to_str().unwrap()]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (info, err) = ogrinfo(&["-so", "-al"], &gpkg);
+    assert!(!err.contains("Warning") && !err.contains("ERROR"), "{err}");
+    assert_layer(&info, "lane_lines", "3D Line String", Some(2));
+    assert_layer(&info, "stop_lines", "3D Polygon", Some(0));
+    assert_layer(&info, "edit_log", "None", Some(0));
+    let copy = GpkgStore::open_read_only(&gpkg).unwrap();
+    assert_eq!(copy.features().unwrap().iter().map(|f| f.id).collect::<Vec<_>>(), vec![lanes[0].id, lanes[1].id]);
+    assert!(copy.trajectory().unwrap().is_some());
+    // Refusing to overwrite the project itself.
+    let out = roadcode_bin(&["export", p, "--format", "gpkg", "--out", p]);
+    assert_eq!(out.status.code(), Some(2));
+    assert_has(&String::from_utf8_lossy(&out.stderr), "is the project itself");
+}
+
+#[test]
+fn export_errors_are_one_line_with_exit_code_2() {
+    let (dir, path) = project_copy();
+    let p = path.to_str().unwrap();
+    let out = roadcode_bin(&["export", p, "--format", "shp", "--status", "confirmd,rejected"]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_has(&err, "unknown status `confirmd` (did you mean `confirmed`?)");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    let text = dir.path().join("notes.txt");
+    std::fs::write(&text, "hello").unwrap();
+    let out = roadcode_bin(&["export", text.to_str().unwrap(), "--format", "geojson"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert_has(&String::from_utf8_lossy(&out.stderr), "not a roadcode project");
+    // A folder without a project.
+    let out = roadcode_bin(&["export", dir.path().join("shp").to_str().unwrap(), "--log", "csv"]);
+    assert_eq!(out.status.code(), Some(2));
+    // Export works while a review holds the lock.
+    let _review = GpkgStore::open(&path, "alice").unwrap();
+    let out = roadcode_bin(&["export", p, "--log", "csv"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(dir.path().join("export/edit_log.csv").exists());
+}

@@ -1,5 +1,8 @@
 //! One function per subcommand; each returns the exit code (0 ok, 1 findings) or an error (2).
-use super::{Cli, Command, DemoArgs, EvalArgs, Format, InfoArgs, RulesCommand, RunArgs, SceneArgs, StepArgs};
+use super::{
+    Cli, Command, DemoArgs, EvalArgs, ExportArgs, Format, InfoArgs, LogFormatArg, MapFormat, RulesCommand, RunArgs,
+    SceneArgs, StepArgs,
+};
 use roadcode::error::{Error, Result};
 use roadcode::model::{Crs, TrackIndex, Trajectory};
 use roadcode::pipeline::{self, Profile, RulesIdentity, RunRequest};
@@ -19,6 +22,7 @@ pub fn dispatch(cli: Cli) -> Result<i32> {
         Command::Scene(a) => scene(a),
         Command::Eval(a) => eval(a),
         Command::Info(a) => info(a),
+        Command::Export(a) => export(a, quiet),
         Command::Rules(r) => rules(r),
     }
 }
@@ -349,6 +353,43 @@ fn info(a: InfoArgs) -> Result<i32> {
             println!("max    {:.3} {:.3} {:.3}", i.max[0], i.max[1], i.max[2]);
             println!("crs    {}", i.crs.as_ref().map(|c| c.name()).unwrap_or_else(|| "none".into()));
             println!("time   {}", if i.has_time { "GPS time" } else { "none" });
+        }
+    }
+    Ok(0)
+}
+
+fn export(a: ExportArgs, quiet: bool) -> Result<i32> {
+    use roadcode::project::{ExportFormat, ExportOptions, LogFormat};
+    let opts = ExportOptions {
+        format: a.format.map(|f| match f {
+            MapFormat::Shp => ExportFormat::Shp,
+            MapFormat::Geojson => ExportFormat::Geojson,
+            MapFormat::Gpkg => ExportFormat::Gpkg,
+        }),
+        statuses: a.status.as_deref().map(roadcode::project::parse_statuses).transpose()?,
+        out: a.out,
+        log: a.log.map(|l| match l {
+            LogFormatArg::Csv => LogFormat::Csv,
+            LogFormatArg::Json => LogFormat::Json,
+        }),
+    };
+    let s = roadcode::project::export(&a.project, &opts)?;
+    if a.format.is_some() {
+        let layers: Vec<String> = s.layers.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        println!(
+            "{} features ({}) of {} [{}]",
+            s.features,
+            layers.join(", "),
+            s.project.display(),
+            s.statuses.join(", ")
+        );
+    }
+    if opts.log.is_some() {
+        println!("{} edit-log rows", s.log_rows);
+    }
+    if !quiet {
+        for w in &s.written {
+            eprintln!("roadcode: wrote {}", w.display());
         }
     }
     Ok(0)

@@ -47,6 +47,16 @@ pub enum Command {
     Eval(EvalArgs),
     /// Show a LAS/LAZ header: version, format, points, bounds, CRS.
     Info(InfoArgs),
+    /// Write the reviewed map of a project (shapefiles, GeoJSON, GeoPackage) and its edit log.
+    #[command(
+        long_about = "Write the reviewed map of a project. The project is opened read-only and not locked, so an export \
+    can run while a review is in progress; it sees every committed edit.\n\nFeatures carry their project id (`fid`) and \
+    review `status` besides the run's attributes. Every layer of the rule file is written, empty ones included. Outputs \
+    are written to a temporary name and renamed into place.",
+        after_help = "Examples:\n  roadcode export out/run --format shp\n  roadcode export out/run/project.gpkg --format geojson \
+    --status confirmed,corrected --out map.geojson\n  roadcode export out/run --log csv"
+    )]
+    Export(ExportArgs),
     /// Rule files: check, explain, diff, doc.
     #[command(subcommand)]
     Rules(RulesCommand),
@@ -178,6 +188,45 @@ pub struct EvalArgs {
     pub set: Vec<String>,
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum MapFormat {
+    /// One ESRI shapefile per layer (.shp/.shx/.dbf/.prj/.cpg) in the --out folder.
+    Shp,
+    /// One GeoJSON FeatureCollection with the `crs` member.
+    Geojson,
+    /// A clean GeoPackage holding only the selected features (itself a roadcode project, empty edit log).
+    Gpkg,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LogFormatArg {
+    /// edit_log.csv: RFC 4180, before/after as JSON text.
+    Csv,
+    /// edit_log.json: an array of log entries.
+    Json,
+}
+
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    /// The project: a `roadcode run` output folder (its project.gpkg) or a .gpkg file.
+    #[arg(value_name = "DIR|PROJECT.gpkg")]
+    pub project: PathBuf,
+    /// Map format. Optional when only --log is wanted.
+    #[arg(long, value_enum, required_unless_present = "log")]
+    pub format: Option<MapFormat>,
+    /// Statuses to export, comma-separated: candidate, confirmed, corrected, rejected, added, deleted.
+    /// Default: all but rejected and deleted.
+    #[arg(long, value_name = "STATUS,...")]
+    pub status: Option<String>,
+    /// Output folder (shp) or file (geojson, gpkg). Default: PROJECT_DIR/export/shp, export/features.geojson, export/map.gpkg.
+    #[arg(long, value_name = "PATH")]
+    pub out: Option<PathBuf>,
+    /// Also write the edit log (all columns) as edit_log.csv or edit_log.json beside the map
+    /// (in the shapefile folder, or the folder of the --out file; PROJECT_DIR/export without --format).
+    #[arg(long, value_enum)]
+    pub log: Option<LogFormatArg>,
 }
 
 #[derive(Args, Debug)]

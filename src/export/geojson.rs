@@ -6,7 +6,7 @@
 //!
 //! `read_candidates` is the inverse, used by `rules diff`, review and `eval`; it is strict (every
 //! property the writer writes is required) and names the file, the feature index and the field.
-use super::{candidate_place, round_fixed, validate};
+use super::{ReviewFields, candidate_place, round_fixed, validate};
 use crate::error::{Error, Result};
 use crate::model::{Candidate, Crs, Geometry, MarkingClass};
 use serde::Serialize;
@@ -39,6 +39,11 @@ struct FeatureOut<'a> {
 /// Property order here is the order in the file.
 #[derive(Serialize)]
 struct PropertiesOut<'a> {
+    /// Exports of a reviewed project only: the project feature id and review status.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    fid: Option<i64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    status: Option<&'a str>,
     id: &'a str,
     class: &'static str,
     layer: &'a str,
@@ -71,7 +76,7 @@ fn rounded_points(points: &[[f64; 3]]) -> Vec<[f64; 3]> {
     points.iter().map(|p| p.map(round_fixed)).collect()
 }
 
-fn feature_out(candidate: &Candidate) -> FeatureOut<'_> {
+fn feature_out<'a>(candidate: &'a Candidate, review: Option<&'a ReviewFields>) -> FeatureOut<'a> {
     let linear = candidate.class.is_linear() || candidate.style.is_some() || candidate.color.is_some();
     let geometry = match &candidate.geometry {
         Geometry::LineString(p) => GeometryOut::LineString(rounded_points(p)),
@@ -80,6 +85,8 @@ fn feature_out(candidate: &Candidate) -> FeatureOut<'_> {
     FeatureOut {
         kind: "Feature",
         properties: PropertiesOut {
+            fid: review.map(|r| r.fid),
+            status: review.map(|r| r.status.as_str()),
             id: &candidate.id,
             class: candidate.class.as_str(),
             layer: &candidate.layer,
@@ -107,12 +114,32 @@ pub fn write(path: &Path, candidates: &[Candidate], crs: Option<&Crs>) -> Result
     for (i, c) in candidates.iter().enumerate() {
         validate(c).map_err(|m| Error::input(path, candidate_place(i, c), m))?;
     }
-    let bytes = to_bytes(candidates, crs).map_err(|e| Error::input(path, "serialising", e.to_string()))?;
+    let items: Vec<(&Candidate, Option<&ReviewFields>)> = candidates.iter().map(|c| (c, None)).collect();
+    let bytes = items_to_bytes(&items, crs).map_err(|e| Error::input(path, "serialising", e.to_string()))?;
+    crate::util::write_atomic(path, &bytes)
+}
+
+/// `write` for a reviewed map: each feature's properties start with its `fid` and `status`.
+pub fn write_reviewed(path: &Path, features: &[(Candidate, ReviewFields)], crs: Option<&Crs>) -> Result<()> {
+    for (i, (c, _)) in features.iter().enumerate() {
+        validate(c).map_err(|m| Error::input(path, candidate_place(i, c), m))?;
+    }
+    let items: Vec<(&Candidate, Option<&ReviewFields>)> = features.iter().map(|(c, r)| (c, Some(r))).collect();
+    let bytes = items_to_bytes(&items, crs).map_err(|e| Error::input(path, "serialising", e.to_string()))?;
     crate::util::write_atomic(path, &bytes)
 }
 
 /// The exact bytes `write` puts in the file (candidates must already be valid).
+#[cfg(test)]
 fn to_bytes(candidates: &[Candidate], crs: Option<&Crs>) -> serde_json::Result<Vec<u8>> {
+    let items: Vec<(&Candidate, Option<&ReviewFields>)> = candidates.iter().map(|c| (c, None)).collect();
+    items_to_bytes(&items, crs)
+}
+
+fn items_to_bytes(
+    candidates: &[(&Candidate, Option<&ReviewFields>)],
+    crs: Option<&Crs>,
+) -> serde_json::Result<Vec<u8>> {
     let mut out = Vec::with_capacity(512 + candidates.len() * 700);
     out.extend_from_slice(br#"{"type":"FeatureCollection","#);
     if let Some(code) = crs.and_then(|c| c.epsg) {
@@ -122,9 +149,9 @@ fn to_bytes(candidates: &[Candidate], crs: Option<&Crs>) -> serde_json::Result<V
         out.push(b',');
     }
     out.extend_from_slice(br#""features":["#);
-    for (i, c) in candidates.iter().enumerate() {
+    for (i, (c, r)) in candidates.iter().enumerate() {
         out.extend_from_slice(if i == 0 { b"\n" } else { b",\n" });
-        serde_json::to_writer(&mut out, &feature_out(c))?;
+        serde_json::to_writer(&mut out, &feature_out(c, *r))?;
     }
     out.extend_from_slice(b"\n]}\n");
     Ok(out)

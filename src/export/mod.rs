@@ -8,6 +8,14 @@ pub mod shapefile;
 
 use crate::model::{Candidate, Geometry};
 
+/// What a reviewed map adds to each candidate it exports: the project's feature id and the
+/// review status (`confirmed`, `corrected`, ...).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReviewFields {
+    pub fid: i64,
+    pub status: String,
+}
+
 /// Decimal places of every written coordinate and measure: millimetres for metres, and as many
 /// for confidence and degrees. One constant so GeoJSON and the `.dbf` agree.
 pub const DECIMALS: usize = 3;

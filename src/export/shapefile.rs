@@ -7,7 +7,7 @@
 //! finalised with their errors checked (the crate's combined `Writer` swallows them in `Drop`),
 //! then all parts go to a temporary directory beside the target and are renamed into place, the
 //! `.shp` of each layer last: a reader never sees a half-written layer.
-use super::{DECIMALS, candidate_place, validate};
+use super::{DECIMALS, ReviewFields, candidate_place, validate};
 use crate::error::{Error, Result};
 use crate::model::{Candidate, Crs, Geometry};
 use ::shapefile::dbase::{self, FieldName, FieldWriter, TableWriterBuilder, WritableRecord};
@@ -23,15 +23,22 @@ const DBF_FIXED_DATE: [u8; 3] = [100, 1, 1];
 /// The `.dbf` columns in file order: name, kind. Character widths grow to the longest value
 /// (up to dBase's 254); numeric widths are fixed so the schema is the same run to run, and a
 /// value that does not fit is an error rather than the silent truncation dBase writers do.
-#[derive(Clone, Copy)]
-enum Column {
-    Text { name: &'static str, min_width: u8, value: fn(&Candidate) -> &str },
-    Number { name: &'static str, width: u8, decimals: u8, value: fn(&Candidate) -> f64 },
+/// `T` is what the value is read from: the candidate, or the review fields of an export.
+enum Column<T> {
+    Text { name: &'static str, min_width: u8, value: fn(&T) -> &str },
+    Number { name: &'static str, width: u8, decimals: u8, value: fn(&T) -> f64 },
 }
+
+impl<T> Clone for Column<T> {
+    fn clone(&self) -> Self {
+        *self
+    }
+}
+impl<T> Copy for Column<T> {}
 
 const D: u8 = DECIMALS as u8;
 
-const COLUMNS: [Column; 16] = [
+const COLUMNS: [Column<Candidate>; 16] = [
     Column::Text { name: "id", min_width: 32, value: |c| &c.id },
     Column::Text { name: "class", min_width: 16, value: |c| c.class.as_str() },
     Column::Text { name: "layer", min_width: 32, value: |c| &c.layer },
@@ -50,11 +57,25 @@ const COLUMNS: [Column; 16] = [
     Column::Number { name: "offset", width: 12, decimals: D, value: |c| c.offset },
 ];
 
-/// One `.dbf` record: the columns of one candidate, in `COLUMNS` order.
-struct Row<'a>(&'a Candidate);
+/// Written before `COLUMNS` by `write_reviewed_layers`: the project's feature id and review status.
+const REVIEW_COLUMNS: [Column<ReviewFields>; 2] = [
+    Column::Number { name: "fid", width: 12, decimals: 0, value: |r| r.fid as f64 },
+    Column::Text { name: "status", min_width: 10, value: |r| &r.status },
+];
+
+/// One `.dbf` record: the review columns (exports of a project) then `COLUMNS`.
+struct Row<'a>(&'a Candidate, Option<&'a ReviewFields>);
 
 impl WritableRecord for Row<'_> {
     fn write_using<W: std::io::Write>(&self, w: &mut FieldWriter<'_, W>) -> std::result::Result<(), dbase::FieldError> {
+        if let Some(r) = self.1 {
+            for column in REVIEW_COLUMNS {
+                match column {
+                    Column::Text { value, .. } => w.write_next_field_value(&value(r))?,
+                    Column::Number { value, .. } => w.write_next_field_value(&value(r))?,
+                }
+            }
+        }
         for column in COLUMNS {
             match column {
                 Column::Text { value, .. } => w.write_next_field_value(&value(self.0))?,
@@ -76,16 +97,48 @@ struct LayerFiles {
 /// `.shp` paths in layer-name order. A layer must hold one geometry kind. Without a CRS (or with
 /// one that has no WKT) no `.prj` is written, and a stale one from an earlier run is removed.
 pub fn write_layers(dir: &Path, candidates: &[Candidate], crs: Option<&Crs>) -> Result<Vec<PathBuf>> {
-    let mut layers: BTreeMap<&str, Vec<(usize, &Candidate)>> = BTreeMap::new();
-    for (i, c) in candidates.iter().enumerate() {
+    let members: Vec<Member> = candidates.iter().enumerate().map(|(i, c)| (i, c, None)).collect();
+    write_members(dir, &members, &[], crs)
+}
+
+/// `write_layers` for a reviewed map: each feature's `fid` and `status` lead its record, and
+/// every layer of `empty_layers` (name, linear) without features is written empty too.
+pub fn write_reviewed_layers(
+    dir: &Path,
+    features: &[(Candidate, ReviewFields)],
+    empty_layers: &[(String, bool)],
+    crs: Option<&Crs>,
+) -> Result<Vec<PathBuf>> {
+    let members: Vec<Member> = features.iter().enumerate().map(|(i, (c, r))| (i, c, Some(r))).collect();
+    write_members(dir, &members, empty_layers, crs)
+}
+
+/// A candidate to write: its index (for errors), itself, and its review fields if any.
+type Member<'a> = (usize, &'a Candidate, Option<&'a ReviewFields>);
+
+fn write_members(
+    dir: &Path,
+    members: &[Member],
+    empty_layers: &[(String, bool)],
+    crs: Option<&Crs>,
+) -> Result<Vec<PathBuf>> {
+    let review = members.iter().any(|m| m.2.is_some());
+    let mut layers: BTreeMap<&str, Vec<Member>> = BTreeMap::new();
+    for &(i, c, r) in members {
         let place = || candidate_place(i, c);
         validate(c).map_err(|m| Error::input(dir, place(), m))?;
         check_layer_name(&c.layer).map_err(|m| Error::input(dir, place(), m))?;
-        layers.entry(c.layer.as_str()).or_default().push((i, c));
+        layers.entry(c.layer.as_str()).or_default().push((i, c, r));
+    }
+    let mut kinds: BTreeMap<&str, bool> = BTreeMap::new();
+    for (name, linear) in empty_layers {
+        check_layer_name(name).map_err(|m| Error::input(dir, format!("layer `{name}`"), m))?;
+        layers.entry(name.as_str()).or_default();
+        kinds.insert(name.as_str(), *linear);
     }
     let built = layers
         .iter()
-        .map(|(name, members)| Ok((*name, build_layer(dir, name, members)?)))
+        .map(|(name, members)| Ok((*name, build_layer(dir, name, members, kinds.get(name).copied(), review)?)))
         .collect::<Result<Vec<_>>>()?;
     let prj = crs.and_then(Crs::wkt_text);
 
@@ -160,12 +213,16 @@ fn point_z(p: &[f64; 3]) -> PointZ {
     PointZ::new(p[0], p[1], p[2], NO_DATA)
 }
 
-fn build_layer(dir: &Path, layer: &str, members: &[(usize, &Candidate)]) -> Result<LayerFiles> {
+/// Builds one layer's files; `linear` gives the shape type of a layer that may be empty, and
+/// `review` adds the review columns.
+fn build_layer(dir: &Path, layer: &str, members: &[Member], linear: Option<bool>, review: bool) -> Result<LayerFiles> {
     let shp_path = dir.join(format!("{layer}.shp"));
     let dbf_path = dir.join(format!("{layer}.dbf"));
-    let (first_index, first) = members[0];
-    let linear = matches!(first.geometry, Geometry::LineString(_));
-    for &(i, c) in members {
+    let (first_index, linear) = match members.first() {
+        Some(&(i, c, _)) => (i, matches!(c.geometry, Geometry::LineString(_))),
+        None => (0, linear.unwrap_or(false)),
+    };
+    for &(i, c, _) in members {
         if matches!(c.geometry, Geometry::LineString(_)) != linear {
             return Err(Error::input(
                 &shp_path,
@@ -181,7 +238,7 @@ fn build_layer(dir: &Path, layer: &str, members: &[(usize, &Candidate)]) -> Resu
     let (mut shp, mut shx) = (Cursor::new(Vec::new()), Cursor::new(Vec::new()));
     {
         let mut writer = ShapeWriter::with_shx(&mut shp, &mut shx);
-        for &(i, c) in members {
+        for &(i, c, _) in members {
             let points: Vec<PointZ> = c.geometry.points().iter().map(point_z).collect();
             let written = if linear {
                 writer.write_shape(&PolylineZ::new(points))
@@ -192,48 +249,78 @@ fn build_layer(dir: &Path, layer: &str, members: &[(usize, &Candidate)]) -> Resu
         }
         writer.finalize().map_err(|e| Error::input(&shp_path, "finalising", e.to_string()))?;
     }
+    let (mut shp, mut shx) = (shp.into_inner(), shx.into_inner());
+    if members.is_empty() {
+        // The crate takes the header's shape type from the first shape, so an empty layer would
+        // say "null shape": set PolylineZ (13) / PolygonZ (15) at header offset 32 of both files.
+        let kind: i32 = if linear { 13 } else { 15 };
+        for bytes in [&mut shp, &mut shx] {
+            if bytes.len() >= 36 {
+                bytes[32..36].copy_from_slice(&kind.to_le_bytes());
+            }
+        }
+    }
 
     let mut builder = TableWriterBuilder::new();
+    if review {
+        let rows: Vec<(usize, &Candidate, &ReviewFields)> =
+            members.iter().filter_map(|&(i, c, r)| r.map(|r| (i, c, r))).collect();
+        for column in REVIEW_COLUMNS {
+            builder = add_column(builder, column, &rows, &dbf_path)?;
+        }
+    }
+    let rows: Vec<(usize, &Candidate, &Candidate)> = members.iter().map(|&(i, c, _)| (i, c, c)).collect();
     for column in COLUMNS {
-        builder = match column {
-            Column::Text { name, min_width, value } => {
-                let longest = members.iter().map(|(_, c)| value(c).len()).max().unwrap_or(0);
-                if longest > 254 {
-                    let (i, c) = members.iter().find(|(_, c)| value(c).len() > 254).unwrap();
-                    return Err(Error::input(
-                        &dbf_path,
-                        candidate_place(*i, c),
-                        format!("field `{name}` is {longest} bytes; dBase text fields hold at most 254"),
-                    ));
-                }
-                builder.add_character_field(field_name(name), (longest as u8).max(min_width))
-            }
-            Column::Number { name, width, decimals, value } => {
-                for &(i, c) in members {
-                    let text = format!("{:.*}", decimals as usize, value(c));
-                    if text.len() > width as usize {
-                        return Err(Error::input(
-                            &dbf_path,
-                            candidate_place(i, c),
-                            format!("field `{name}` value {text} does not fit the column width {width}"),
-                        ));
-                    }
-                }
-                builder.add_numeric_field(field_name(name), width, decimals)
-            }
-        };
+        builder = add_column(builder, column, &rows, &dbf_path)?;
     }
     let mut dbf = Cursor::new(Vec::new());
     {
         let mut table = builder.build_with_dest(&mut dbf);
-        for &(i, c) in members {
-            table.write_record(&Row(c)).map_err(|e| Error::input(&dbf_path, candidate_place(i, c), e.to_string()))?;
+        for &(i, c, r) in members {
+            table
+                .write_record(&Row(c, r))
+                .map_err(|e| Error::input(&dbf_path, candidate_place(i, c), e.to_string()))?;
         }
         table.finalize().map_err(|e| Error::input(&dbf_path, "finalising", e.to_string()))?;
     }
     let mut dbf = dbf.into_inner();
     dbf[1..4].copy_from_slice(&DBF_FIXED_DATE);
-    Ok(LayerFiles { shp: shp.into_inner(), shx: shx.into_inner(), dbf })
+    Ok(LayerFiles { shp, shx, dbf })
+}
+
+/// Adds one `.dbf` column sized for `rows` (index and candidate for errors, the value source).
+fn add_column<T>(
+    builder: TableWriterBuilder,
+    column: Column<T>,
+    rows: &[(usize, &Candidate, &T)],
+    dbf_path: &Path,
+) -> Result<TableWriterBuilder> {
+    Ok(match column {
+        Column::Text { name, min_width, value } => {
+            if let Some(&(i, c, v)) = rows.iter().find(|(_, _, v)| value(v).len() > 254) {
+                return Err(Error::input(
+                    dbf_path,
+                    candidate_place(i, c),
+                    format!("field `{name}` is {} bytes; dBase text fields hold at most 254", value(v).len()),
+                ));
+            }
+            let longest = rows.iter().map(|(_, _, v)| value(v).len()).max().unwrap_or(0);
+            builder.add_character_field(field_name(name), (longest as u8).max(min_width))
+        }
+        Column::Number { name, width, decimals, value } => {
+            for &(i, c, v) in rows {
+                let text = format!("{:.*}", decimals as usize, value(v));
+                if text.len() > width as usize {
+                    return Err(Error::input(
+                        dbf_path,
+                        candidate_place(i, c),
+                        format!("field `{name}` value {text} does not fit the column width {width}"),
+                    ));
+                }
+            }
+            builder.add_numeric_field(field_name(name), width, decimals)
+        }
+    })
 }
 
 fn field_name(name: &'static str) -> FieldName {
@@ -247,10 +334,13 @@ mod tests {
 
     #[test]
     fn column_names_fit_dbase() {
-        for column in COLUMNS {
-            let name = match column {
-                Column::Text { name, .. } | Column::Number { name, .. } => name,
-            };
+        let names = COLUMNS.iter().map(|c| match c {
+            Column::Text { name, .. } | Column::Number { name, .. } => *name,
+        });
+        let review = REVIEW_COLUMNS.iter().map(|c| match c {
+            Column::Text { name, .. } | Column::Number { name, .. } => *name,
+        });
+        for name in names.chain(review) {
             assert!(name.len() <= 10, "{name}");
             let _ = field_name(name);
         }

@@ -10,7 +10,7 @@ mod lock;
 pub mod schema;
 mod store;
 
-
+pub use export::{ExportFormat, ExportOptions, ExportSummary, LogFormat, default_statuses, export, parse_statuses};
 pub use lock::{LockInfo, ReviewLock};
 pub use schema::RunInfo;
 pub use store::GpkgStore;

@@ -207,6 +207,36 @@ impl GpkgStore {
         Ok(all)
     }
 
+    /// The trajectory as stored: (time, x, y, z, heading) per sample, empty without one.
+    pub(crate) fn trajectory_samples(&self) -> Result<Vec<[f64; 5]>> {
+        let sql = self.sql("trajectory");
+        let exists = self
+            .conn
+            .query_row("SELECT 1 FROM gpkg_contents WHERE table_name = ?1", [schema::TRAJECTORY], |_| Ok(()))
+            .optional()
+            .map_err(&sql)?
+            .is_some();
+        if !exists {
+            return Ok(Vec::new());
+        }
+        let mut q = self
+            .conn
+            .prepare(&format!("SELECT fid, geom, time, heading FROM \"{}\" ORDER BY fid", schema::TRAJECTORY))
+            .map_err(&sql)?;
+        let mut rows = q.query([]).map_err(&sql)?;
+        let mut out = Vec::new();
+        while let Some(r) = rows.next().map_err(&sql)? {
+            let (fid, blob, time, heading): (i64, Vec<u8>, f64, f64) =
+                (r.get(0).map_err(&sql)?, r.get(1).map_err(&sql)?, r.get(2).map_err(&sql)?, r.get(3).map_err(&sql)?);
+            match super::geom::decode(&blob) {
+                Ok(super::geom::Decoded::Point(p)) => out.push([time, p[0], p[1], p[2], heading]),
+                Ok(_) => return Err(Error::input(&self.path, format!("trajectory fid {fid}"), "expected a point")),
+                Err(m) => return Err(Error::input(&self.path, format!("trajectory fid {fid}"), m)),
+            }
+        }
+        Ok(out)
+    }
+
     /// `PRAGMA integrity_check`: `ok`, or SQLite's list of problems.
     pub fn integrity_check(&self) -> Result<String> {
         let mut q = self.conn.prepare("PRAGMA integrity_check").map_err(self.sql("integrity_check"))?;
@@ -429,31 +459,7 @@ impl Store for GpkgStore {
     }
 
     fn trajectory(&self) -> Result<Option<StoredTrajectory>> {
-        let sql = self.sql("trajectory");
-        let exists = self
-            .conn
-            .query_row("SELECT 1 FROM gpkg_contents WHERE table_name = ?1", [schema::TRAJECTORY], |_| Ok(()))
-            .optional()
-            .map_err(&sql)?
-            .is_some();
-        if !exists {
-            return Ok(None);
-        }
-        let mut q = self
-            .conn
-            .prepare(&format!("SELECT fid, geom, heading FROM \"{}\" ORDER BY fid", schema::TRAJECTORY))
-            .map_err(&sql)?;
-        let mut rows = q.query([]).map_err(&sql)?;
-        let mut samples = Vec::new();
-        while let Some(r) = rows.next().map_err(&sql)? {
-            let (fid, blob, heading): (i64, Vec<u8>, f64) =
-                (r.get(0).map_err(&sql)?, r.get(1).map_err(&sql)?, r.get(2).map_err(&sql)?);
-            match super::geom::decode(&blob) {
-                Ok(super::geom::Decoded::Point(p)) => samples.push([p[0], p[1], heading]),
-                Ok(_) => return Err(Error::input(&self.path, format!("trajectory fid {fid}"), "expected a point")),
-                Err(m) => return Err(Error::input(&self.path, format!("trajectory fid {fid}"), m)),
-            }
-        }
+        let samples: Vec<[f64; 3]> = self.trajectory_samples()?.into_iter().map(|s| [s[1], s[2], s[4]]).collect();
         Ok((!samples.is_empty()).then_some(StoredTrajectory { samples }))
     }
 
