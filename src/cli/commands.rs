@@ -23,6 +23,7 @@ pub fn dispatch(cli: Cli) -> Result<i32> {
         Command::Eval(a) => eval(a),
         Command::Info(a) => info(a),
         Command::Export(a) => export(a, quiet),
+        Command::Review(a) => super::review::review(a),
         Command::Rules(r) => rules(r),
     }
 }

@@ -1,5 +1,6 @@
 //! Argument parsing and dispatch for the `roadcode` binary.
 mod commands;
+mod review;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use std::path::PathBuf;
@@ -57,6 +58,17 @@ pub enum Command {
     --status confirmed,corrected --out map.geojson\n  roadcode export out/run --log csv"
     )]
     Export(ExportArgs),
+    /// Review a run's candidates in the terminal: confirm, reject, re-label, move with snapping,
+    /// merge, extend, split, add; every edit saved at once and logged.
+    #[command(
+        long_about = "Open a project (a run folder holding project.gpkg, or the file) in a terminal UI over a plan-view \
+raster of the cloud. The queue is ordered least confident first. Every action is committed to the database at once \
+(one transaction, WAL), logged with operator, time, before and after, and can be undone. A second reviewer of the same \
+project gets a message (lock). Keys: n/p next/previous, c confirm, x reject, r re-label, m move, u undo, Ctrl-r redo, \
+? help, q quit; override them with --keymap. See docs/review.md.",
+        after_help = "Examples:\n  roadcode review out/demo/run\n  roadcode review out/run/project.gpkg --operator alice --colors 256\n  roadcode review out/run --bench 200 --format json"
+    )]
+    Review(review::ReviewArgs),
     /// Rule files: check, explain, diff, doc.
     #[command(subcommand)]
     Rules(RulesCommand),
