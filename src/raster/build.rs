@@ -189,9 +189,13 @@ pub fn build(sources: &[&PointCloud], opts: &BuildOptions) -> Result<Pyramid> {
     // scanner do not dominate the colour ramp.
     let height_range = height_percentiles(&levels[0], z_ref);
 
-    // Coarser levels until one tile holds the whole extent.
+    // Coarser levels until one tile holds the whole extent, and at least as many as the render's
+    // hole fill may look up (they are tiny once the extent fits in a tile).
     let mut level = 0u32;
-    while (size[0] - 1) >> level >= TILE as u64 || (size[1] - 1) >> level >= TILE as u64 {
+    while (level as usize) < super::MAX_FILL_LEVELS
+        || (size[0] - 1) >> level >= TILE as u64
+        || (size[1] - 1) >> level >= TILE as u64
+    {
         level += 1;
         let finer = levels.last().map(|l| l.as_slice()).unwrap_or_default();
         let mut parents: BTreeMap<(u32, u32), Vec<&Tile>> = BTreeMap::new();

@@ -29,6 +29,10 @@ pub use shade::Shading;
 pub const CACHE_NAME: &str = "project.raster";
 /// Default level-0 pixel size: 5 cm, the width scale of a thin painted line.
 pub const DEFAULT_PIXEL_SIZE: f64 = 0.05;
+/// Coarser levels `render` looks up for an empty pixel: 2 fills gaps up to 4 pixels wide.
+pub const DEFAULT_FILL_LEVELS: usize = 2;
+/// Upper bound of the fill depth (the per-depth tile cache is an array of this size + 1).
+pub const MAX_FILL_LEVELS: usize = 4;
 
 /// How `Pyramid::build` rasterises.
 #[derive(Debug, Clone, PartialEq)]
@@ -293,12 +297,31 @@ impl Pyramid {
 
     /// Renders a `width_px` × `height_px` view, row-major with row 0 the north edge, into `out`
     /// (resized; no allocation when it already has the capacity). Pixels without points are `None`.
+    /// Holes between scan lines take the value of the enclosing coarser pixel, up to
+    /// `DEFAULT_FILL_LEVELS` levels up (see `render_with`).
     pub fn render(
         &self,
         view: &Viewport,
         width_px: usize,
         height_px: usize,
         shading: Shading,
+        out: &mut Vec<Option<[u8; 3]>>,
+    ) {
+        self.render_with(view, width_px, height_px, shading, DEFAULT_FILL_LEVELS, out)
+    }
+
+    /// `render` with an explicit hole fill: an empty pixel of the sampled level takes the value of
+    /// its parent, then grandparent, … up to `fill_levels` levels coarser (0 = exact no data).
+    /// Survey points are often sparser than 5 cm pixels (≈ 80 points/m² after voxelling fill one
+    /// pixel in five), so without the fill a close zoom shows speckle instead of asphalt; areas with
+    /// no points within 2^fill_levels pixels stay no data.
+    pub fn render_with(
+        &self,
+        view: &Viewport,
+        width_px: usize,
+        height_px: usize,
+        shading: Shading,
+        fill_levels: usize,
         out: &mut Vec<Option<[u8; 3]>>,
     ) {
         out.clear();
@@ -308,6 +331,7 @@ impl Pyramid {
             return;
         }
         let level = self.level_for(mpp);
+        let depth = fill_levels.min(MAX_FILL_LEVELS).min(self.levels() - 1 - level);
         let ps = self.pixel_size(level);
         let nx = ((self.header.size[0] as u64 - 1) >> level) + 1;
         let ny = ((self.header.size[1] as u64 - 1) >> level) + 1;
@@ -318,36 +342,37 @@ impl Pyramid {
         // Output columns inside the grid: fx0 + c·step in [0, nx).
         let first_col = if fx0 >= 0.0 { 0 } else { ((-fx0) / step).ceil() as usize };
         let last_col = (((nx as f64 - fx0) / step).ceil().max(0.0) as usize).min(width_px);
+        // The last tile looked up per fill depth: consecutive pixels almost always share it.
+        let mut cache: [(u64, u64, Option<TileRef<'_>>); MAX_FILL_LEVELS + 1] =
+            [(u64::MAX, u64::MAX, None); MAX_FILL_LEVELS + 1];
         for (r, row_out) in out.chunks_exact_mut(width_px.max(1)).enumerate().take(height_px) {
             let fy = fy0 - r as f64 * step;
             if !(fy >= 0.0 && fy < ny as f64) {
                 continue;
             }
-            let iy = fy as u64;
-            let (ty, row) = (iy / TILE as u64, (iy % TILE as u64) as usize);
-            let mut current: Option<(u64, Option<TileRef<'_>>)> = None;
+            let iy0 = fy as u64;
             for (c, px) in row_out.iter_mut().enumerate().take(last_col).skip(first_col) {
                 let fx = fx0 + c as f64 * step;
                 if !(fx >= 0.0 && fx < nx as f64) {
                     continue;
                 }
-                let ix = fx as u64;
-                let tx = ix / TILE as u64;
-                let tile = match current {
-                    Some((t, tile)) if t == tx => tile,
-                    _ => {
-                        let tile = self.tile(level, tx, ty);
-                        current = Some((tx, tile));
-                        tile
+                let ix0 = fx as u64;
+                for (d, slot) in cache.iter_mut().enumerate().take(depth + 1) {
+                    let (ix, iy) = (ix0 >> d, iy0 >> d);
+                    let (tx, ty) = (ix / TILE as u64, iy / TILE as u64);
+                    if slot.0 != tx || slot.1 != ty {
+                        *slot = (tx, ty, self.tile(level + d, tx, ty));
                     }
-                };
-                let Some(t) = tile else { continue };
-                let Some(k) = t.slot(row * TILE + (ix % TILE as u64) as usize) else { continue };
-                *px = Some(match shading {
-                    Shading::Intensity => self.colours.grey(t.intensity(k)),
-                    Shading::Height => self.colours.height(t.z_mean_mm(k)),
-                    Shading::IntensityMarkings => self.colours.marked(t.intensity(k), t.marking(k)),
-                });
+                    let Some(t) = slot.2 else { continue };
+                    let local = (iy % TILE as u64) as usize * TILE + (ix % TILE as u64) as usize;
+                    let Some(k) = t.slot(local) else { continue };
+                    *px = Some(match shading {
+                        Shading::Intensity => self.colours.grey(t.intensity(k)),
+                        Shading::Height => self.colours.height(t.z_mean_mm(k)),
+                        Shading::IntensityMarkings => self.colours.marked(t.intensity(k), t.marking(k)),
+                    });
+                    break;
+                }
             }
         }
     }

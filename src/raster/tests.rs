@@ -44,8 +44,9 @@ fn pyramid() -> Pyramid {
 #[test]
 fn levels_and_extent() {
     let py = pyramid();
-    // 600 × 200 px at 10 cm: three tiles across, then 300 × 100, then 150 × 50 in one tile.
-    assert_eq!(py.levels(), 3);
+    // 600 × 200 px at 10 cm: three tiles across, then 300 × 100, then 150 × 50 in one tile,
+    // then more single tiles for the render's hole fill.
+    assert_eq!(py.levels(), MAX_FILL_LEVELS + 1);
     assert_eq!(py.tile_count_at(0), 3);
     assert_eq!(py.tile_count_at(2), 1);
     let e = py.extent();
@@ -55,7 +56,7 @@ fn levels_and_extent() {
     assert_eq!(py.level_for(0.1), 0);
     assert_eq!(py.level_for(0.3), 1);
     assert_eq!(py.level_for(0.4), 2);
-    assert_eq!(py.level_for(100.0), 2);
+    assert_eq!(py.level_for(100.0), MAX_FILL_LEVELS);
     // The stripe is 0.8 % of the points, so both percentiles fall on the asphalt.
     assert_eq!(py.intensity_range(), [DARK as f64, DARK as f64]);
     let [zlo, zhi] = py.height_range();
@@ -301,7 +302,7 @@ fn bad_inputs_are_errors() {
     nan.classification = vec![2, 2];
     let py = Pyramid::build(&[&nan], &BuildOptions::default()).expect("builds");
     assert_eq!(py.pixel_at(0, 1.0, 1.0).map(|p| p.intensity), Some(9));
-    assert_eq!(py.tile_count(), 1);
+    assert_eq!((py.tile_count_at(0), py.tile_count()), (1, py.levels()));
 }
 
 #[test]
@@ -343,4 +344,40 @@ fn open_or_build_caches_and_detects_stale_sources() {
     let loc = Location::of(&project);
     assert_eq!(loc.cache, run.join("survey.raster"));
     assert_eq!(loc.run_dir.as_deref(), Some(run));
+}
+
+#[test]
+fn holes_between_scan_lines_are_filled_from_coarser_levels() {
+    // Scan lines every 30 cm across a 20 × 20 m patch: two level-0 rows in three are empty.
+    let mut c = PointCloud::with_origin([OX, OY, 0.0]);
+    for j in 0..67 {
+        for i in 0..400 {
+            c.xyz.push([i as f32 * 0.05 + 0.01, j as f32 * 0.3 + 0.01, 0.0]);
+            c.intensity.push(1000 + (i % 10) as u16 * 100);
+            c.classification.push(2);
+        }
+    }
+    let py = Pyramid::build(&[&c], &BuildOptions { pixel_size: 0.1, ..Default::default() }).expect("builds");
+    let view = Viewport { centre: [OX + 10.0, OY + 10.0], metres_per_pixel: 0.1 };
+    let (w, h) = (240, 240);
+    let mut exact = Vec::new();
+    py.render_with(&view, w, h, Shading::Intensity, 0, &mut exact);
+    let mut filled = Vec::new();
+    py.render(&view, w, h, Shading::Intensity, &mut filled);
+    // Output pixel (r, c) centre: x = 10 + (c + 0.5 - 120) · 0.1, y = 10 - (r + 0.5 - 120) · 0.1.
+    let inside = |r: usize, c: usize| {
+        let (x, y) = ((c as f64 - 119.5) * 0.1 + 10.0, 10.0 - (r as f64 - 119.5) * 0.1);
+        (0.4..19.6).contains(&x) && (0.4..19.6).contains(&y)
+    };
+    let outside = |r: usize, c: usize| {
+        let (x, y) = ((c as f64 - 119.5) * 0.1 + 10.0, 10.0 - (r as f64 - 119.5) * 0.1);
+        !(-1.0..21.0).contains(&x) || !(-1.0..21.0).contains(&y)
+    };
+    let cells = || (0..h).flat_map(|r| (0..w).map(move |c| (r, c)));
+    let holes = cells().filter(|&(r, c)| inside(r, c) && exact[r * w + c].is_none()).count();
+    assert!(holes > 190 * 190 / 2, "exact render keeps the holes: {holes}");
+    assert!(cells().filter(|&(r, c)| inside(r, c)).all(|(r, c)| filled[r * w + c].is_some()), "filled inside");
+    assert!(cells().filter(|&(r, c)| outside(r, c)).all(|(r, c)| filled[r * w + c].is_none()), "no data outside");
+    // Occupied pixels keep their own value.
+    assert!(cells().all(|(r, c)| exact[r * w + c].is_none() || exact[r * w + c] == filled[r * w + c]));
 }
