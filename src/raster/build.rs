@@ -346,8 +346,11 @@ fn reduce_into(child: &Tile, acc: &mut [Stats]) {
     let n = child.occupied as usize;
     let b = &child.bytes;
     let planes = format::BITMAP_LEN + format::ROW_STARTS_LEN;
-    let u16_at =
-        |plane: usize, k: usize| u16::from_le_bytes([b[planes + plane * n + 2 * k], b[planes + plane * n + 2 * k + 1]]);
+    // Each u16 plane is 2n bytes long.
+    let u16_at = |plane: usize, k: usize| {
+        let o = planes + plane * 2 * n + 2 * k;
+        u16::from_le_bytes([b[o], b[o + 1]])
+    };
     let count_at = |k: usize| {
         let o = planes + 6 * n + 4 * k;
         u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])

@@ -117,6 +117,19 @@ fn north_is_up_in_height_shading() {
     assert!(north[0] > south[0] && north[2] < south[2], "north {north:?} south {south:?}");
     let p = py.pixel_at(0, OX + 10.0, OY + 15.02).expect("pixel");
     assert!((p.z_mean - 101.5).abs() < 0.01 && p.z_max >= p.z_mean, "{p:?}");
+    // Every level's heights follow the slope: mean of its pixel's span, max at its north edge.
+    for level in 0..py.levels() {
+        let ps = py.pixel_size(level);
+        for (x, y) in [(3.0, 2.03), (30.2, 7.73), (55.0, 18.33)] {
+            let p = py.pixel_at(level, OX + x, OY + y).expect("pixel");
+            let (y0, y1) = ((y / ps).floor() * ps, ((y / ps).floor() + 1.0) * ps);
+            let (y0, y1) = (y0.max(0.01), y1.min(19.96));
+            let mid = 100.0 + 0.1 * (y0 + y1) / 2.0;
+            assert!((p.z_mean - mid).abs() < 0.01, "level {level} at {x},{y}: {p:?}, expected ≈ {mid}");
+            assert!((p.z_max - (100.0 + 0.1 * y1)).abs() < 0.01, "level {level} at {x},{y}: {p:?}");
+            assert!(p.intensity == DARK || p.intensity == BRIGHT || x == 30.2, "{p:?}");
+        }
+    }
 }
 
 #[test]
