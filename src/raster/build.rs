@@ -262,7 +262,8 @@ pub fn build(sources: &[&PointCloud], opts: &BuildOptions) -> Result<Pyramid> {
     let head_len = format::HEADER_LEN + tiles.len() * format::INDEX_ENTRY_LEN + format::CHECK_LEN;
     let mut bytes = Vec::with_capacity(head_len + offset as usize);
     format::write_head(&header, &index, &mut bytes);
-    for t in &tiles {
+    // Each tile is freed as it is copied, so the peak holds the payload about once, not twice.
+    for t in tiles {
         bytes.extend_from_slice(&t.bytes);
     }
     Pyramid::from_parts(bytes, header, index, head_len)
