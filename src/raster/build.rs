@@ -189,9 +189,13 @@ pub fn build(sources: &[&PointCloud], opts: &BuildOptions) -> Result<Pyramid> {
     // scanner do not dominate the colour ramp.
     let height_range = height_percentiles(&levels[0], z_ref);
 
-    // Coarser levels until one tile holds the whole extent.
+    // Coarser levels until one tile holds the whole extent, and at least as many as the render's
+    // hole fill may look up (they are tiny once the extent fits in a tile).
     let mut level = 0u32;
-    while (size[0] - 1) >> level >= TILE as u64 || (size[1] - 1) >> level >= TILE as u64 {
+    while (level as usize) < super::MAX_FILL_LEVELS
+        || (size[0] - 1) >> level >= TILE as u64
+        || (size[1] - 1) >> level >= TILE as u64
+    {
         level += 1;
         let finer = levels.last().map(|l| l.as_slice()).unwrap_or_default();
         let mut parents: BTreeMap<(u32, u32), Vec<&Tile>> = BTreeMap::new();
@@ -258,7 +262,8 @@ pub fn build(sources: &[&PointCloud], opts: &BuildOptions) -> Result<Pyramid> {
     let head_len = format::HEADER_LEN + tiles.len() * format::INDEX_ENTRY_LEN + format::CHECK_LEN;
     let mut bytes = Vec::with_capacity(head_len + offset as usize);
     format::write_head(&header, &index, &mut bytes);
-    for t in &tiles {
+    // Each tile is freed as it is copied, so the peak holds the payload about once, not twice.
+    for t in tiles {
         bytes.extend_from_slice(&t.bytes);
     }
     Pyramid::from_parts(bytes, header, index, head_len)
@@ -342,8 +347,11 @@ fn reduce_into(child: &Tile, acc: &mut [Stats]) {
     let n = child.occupied as usize;
     let b = &child.bytes;
     let planes = format::BITMAP_LEN + format::ROW_STARTS_LEN;
-    let u16_at =
-        |plane: usize, k: usize| u16::from_le_bytes([b[planes + plane * n + 2 * k], b[planes + plane * n + 2 * k + 1]]);
+    // Each u16 plane is 2n bytes long.
+    let u16_at = |plane: usize, k: usize| {
+        let o = planes + plane * 2 * n + 2 * k;
+        u16::from_le_bytes([b[o], b[o + 1]])
+    };
     let count_at = |k: usize| {
         let o = planes + 6 * n + 4 * k;
         u32::from_le_bytes([b[o], b[o + 1], b[o + 2], b[o + 3]])
