@@ -9,6 +9,8 @@ use std::collections::BTreeMap;
 /// A cluster counts as part of a candidate when its centroid is this close to the candidate's
 /// line or inside/this close to its polygon (m): about half a marking width plus noise.
 const ON_FEATURE_M: f64 = 0.35;
+/// Clusters whose centroid is outside the candidate's box grown by this (m) are not measured.
+const NEAR_BOX_M: f64 = 5.0;
 
 /// The cluster ids on `candidate` (nearest first) and the evidence map: the nearest cluster's
 /// finite features, overridden by the candidate's own measurements.
@@ -18,11 +20,25 @@ pub fn link(
     output_of: &BTreeMap<&str, &str>,
 ) -> (Vec<String>, BTreeMap<String, f64>) {
     let class = candidate.class.as_str();
-    let mut near: Vec<(f64, &ClusterRecord)> = clusters
-        .iter()
-        .filter(|(c, _)| c.class.as_deref().map(|n| output_of.get(n).copied().unwrap_or(n)) == Some(class))
-        .map(|(c, centroid)| (distance(&candidate.geometry, *centroid), *c))
-        .collect();
+    let same_class =
+        |c: &ClusterRecord| c.class.as_deref().map(|n| output_of.get(n).copied().unwrap_or(n)) == Some(class);
+    // Exact distances only for clusters near the candidate's box (surveys hold thousands of
+    // clusters); the whole survey only when none is near.
+    let e = super::geom::envelope(candidate.geometry.points());
+    let near_box = |p: &[f64; 2]| {
+        p[0] >= e[0] - NEAR_BOX_M && p[0] <= e[1] + NEAR_BOX_M && p[1] >= e[2] - NEAR_BOX_M && p[1] <= e[3] + NEAR_BOX_M
+    };
+    let measure = |boxed: bool| -> Vec<(f64, &ClusterRecord)> {
+        clusters
+            .iter()
+            .filter(|(c, centroid)| same_class(c) && (!boxed || near_box(centroid)))
+            .map(|(c, centroid)| (distance(&candidate.geometry, *centroid), *c))
+            .collect()
+    };
+    let mut near = measure(true);
+    if near.is_empty() {
+        near = measure(false);
+    }
     near.sort_by(|a, b| a.0.total_cmp(&b.0).then_with(|| a.1.id.cmp(&b.1.id)));
     let tolerance = ON_FEATURE_M.max(0.5 * candidate.width);
     let mut ids: Vec<String> = near.iter().filter(|(d, _)| *d <= tolerance).map(|(_, c)| c.id.clone()).collect();

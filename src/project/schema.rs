@@ -428,11 +428,11 @@ pub fn upsert_feature(
 /// A row that does not decode (edited by another tool): the layer, fid and what is wrong.
 pub type RowError = (String, i64, String);
 
+/// A feature row: the feature and the cluster ids it was extracted from.
+pub type FeatureRow = (ReviewFeature, Vec<String>);
+
 /// Reads every feature of `layer` (ordered by fid) with its cluster ids.
-pub fn read_layer(
-    conn: &Connection,
-    layer: &str,
-) -> rusqlite::Result<Result<Vec<(ReviewFeature, Vec<String>)>, RowError>> {
+pub fn read_layer(conn: &Connection, layer: &str) -> rusqlite::Result<Result<Vec<FeatureRow>, RowError>> {
     let mut q = conn.prepare(&format!(
         "SELECT \"fid\", \"geom\", \"key\", \"class\", \"status\", \"confidence\", \"rule\", \"run_id\", \"station\", \"offset\", \"attributes\", \"evidence\", \"cluster_ids\" FROM \"{layer}\" ORDER BY \"fid\""
     ))?;
