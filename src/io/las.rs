@@ -1,6 +1,10 @@
 //! LAS/LAZ reading and writing over the `las` crate's batch API (so LAZ decoding runs in
 //! parallel). Reading streams the file in chunks into the structure-of-arrays model; an
 //! optional plan-view filter keeps only a tile's points, so memory follows the tile, not the file.
+//!
+//! Colour: point formats 2, 3, 5, 7, 8 and 10 carry 16-bit RGB; it is read into
+//! `PointCloud::rgb` when the file's format has it (and not allocated otherwise). Writing uses
+//! format 6 (time, 256 classes) or, for a coloured cloud, format 7 (the same plus RGB).
 use crate::error::{Error, Result};
 use crate::model::{Crs, PointCloud};
 use std::path::Path;
@@ -19,6 +23,8 @@ pub struct LasInfo {
     pub crs: Option<Crs>,
     pub compressed: bool,
     pub has_time: bool,
+    /// The point format carries RGB (formats 2, 3, 5, 7, 8, 10).
+    pub has_rgb: bool,
 }
 
 fn open(path: &Path) -> Result<las::Reader> {
@@ -67,6 +73,7 @@ pub fn info(path: &Path) -> Result<LasInfo> {
         crs: header_crs(h),
         compressed: h.point_format().is_compressed,
         has_time: h.point_format().has_gps_time,
+        has_rgb: h.point_format().has_color,
     })
 }
 
@@ -91,6 +98,9 @@ pub fn read_filtered(path: &Path, keep: Option<impl Fn(f64, f64) -> bool + Sync>
     let mut cloud = PointCloud::with_origin(origin);
     cloud.crs = header_crs(&header);
     let has_time = header.point_format().has_gps_time;
+    if header.point_format().has_color {
+        cloud.rgb = Some(Vec::with_capacity(if keep.is_none() { total as usize } else { 0 }));
+    }
     if keep.is_none() {
         cloud.xyz.reserve_exact(total as usize);
         cloud.intensity.reserve_exact(total as usize);
@@ -146,12 +156,19 @@ pub fn read_filtered(path: &Path, keep: Option<impl Fn(f64, f64) -> bool + Sync>
                 }
             }
         }
+        if let (Some(colours), Some(out)) = (pd.rgb(), cloud.rgb.as_mut()) {
+            for (i, (r, g, b)) in colours.enumerate() {
+                if kept(i) {
+                    out.push([r, g, b]);
+                }
+            }
+        }
         read_so_far += n;
     }
     Ok(cloud)
 }
 
-/// One decoded batch of points (columns); `time` is empty when the format has none.
+/// One decoded batch of points (columns); `time` and `rgb` are empty when the format has none.
 pub struct Batch<'a> {
     pub start: u64,
     pub x: &'a [f64],
@@ -159,6 +176,7 @@ pub struct Batch<'a> {
     pub z: &'a [f64],
     pub intensity: &'a [u16],
     pub time: &'a [f64],
+    pub rgb: &'a [[u16; 3]],
 }
 
 /// Streams the file's points in batches to `visit`, without keeping them; used by passes that
@@ -185,22 +203,25 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
         let zs: Vec<f64> = pd.z().collect();
         let is: Vec<u16> = pd.intensity().collect();
         let ts: Vec<f64> = pd.gps_time().map(|t| t.collect()).unwrap_or_default();
+        let cs: Vec<[u16; 3]> = pd.rgb().map(|c| c.map(|(r, g, b)| [r, g, b]).collect()).unwrap_or_default();
         for (i, ((x, y), z)) in xs.iter().zip(&ys).zip(&zs).enumerate() {
             if !(x.is_finite() && y.is_finite() && z.is_finite()) {
                 return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
             }
         }
-        visit(&Batch { start: done, x: &xs, y: &ys, z: &zs, intensity: &is, time: &ts })?;
+        visit(&Batch { start: done, x: &xs, y: &ys, z: &zs, intensity: &is, time: &ts, rgb: &cs })?;
         done += n;
     }
     Ok(())
 }
 
-/// Header for writing `cloud`: LAS 1.4, point format 6 (GPS time, classes up to 255), 1 mm
-/// scale with the cloud's origin as offset, WKT CRS when known.
+/// Header for writing `cloud`: LAS 1.4, point format 6 (GPS time, classes up to 255), or 7
+/// (format 6 plus RGB) when the cloud has colour; 1 mm scale with the cloud's origin as offset,
+/// WKT CRS when known.
 pub fn header_for(cloud: &PointCloud, extra_vlrs: Vec<las::Vlr>, compressed: bool) -> Result<las::Header> {
     let mut b = las::Builder::from((1, 4));
-    b.point_format = las::point::Format::new(6).expect("format 6 exists");
+    let format = if cloud.has_rgb() { 7 } else { 6 };
+    b.point_format = las::point::Format::new(format).expect("formats 6 and 7 exist");
     b.point_format.is_compressed = compressed;
     b.generating_software = format!("roadcode {}", env!("CARGO_PKG_VERSION"));
     b.system_identifier = "roadcode".to_string();
@@ -226,7 +247,8 @@ pub fn write_with_vlrs(path: &Path, cloud: &PointCloud, vlrs: Vec<las::Vlr>) -> 
     let compressed = crate::io::ext(path) == "laz";
     crate::util::with_atomic(path, |tmp| {
         // The temporary name hides the extension, so compression is decided from `path`.
-        let mut stream = LasStream::create_with(tmp, cloud.origin, cloud.crs.clone(), vlrs, compressed)?;
+        let mut stream =
+            LasStream::create_with(tmp, cloud.origin, cloud.crs.clone(), vlrs, compressed, cloud.has_rgb())?;
         let all: Vec<u32> = (0..cloud.len() as u32).collect();
         stream.write(cloud, &all, &cloud.classification)?;
         stream.finish()
@@ -241,9 +263,10 @@ pub struct LasStream {
 }
 
 impl LasStream {
-    /// Creates `path` (LAZ when it ends in `.laz`) for points around `origin`.
-    pub fn create(path: &Path, origin: [f64; 3], crs: Option<Crs>, vlrs: Vec<las::Vlr>) -> Result<Self> {
-        Self::create_with(path, origin, crs, vlrs, crate::io::ext(path) == "laz")
+    /// Creates `path` (LAZ when it ends in `.laz`) for points around `origin`, with an RGB point
+    /// format when `rgb` (the points written must then be coloured clouds).
+    pub fn create(path: &Path, origin: [f64; 3], crs: Option<Crs>, vlrs: Vec<las::Vlr>, rgb: bool) -> Result<Self> {
+        Self::create_with(path, origin, crs, vlrs, crate::io::ext(path) == "laz", rgb)
     }
 
     /// Like `create`, with compression chosen by the caller.
@@ -253,8 +276,10 @@ impl LasStream {
         crs: Option<Crs>,
         vlrs: Vec<las::Vlr>,
         compressed: bool,
+        rgb: bool,
     ) -> Result<Self> {
-        let template = PointCloud { origin, crs, ..Default::default() };
+        // An empty colour column is enough for `header_for` to choose the RGB format.
+        let template = PointCloud { origin, crs, rgb: rgb.then(Vec::new), ..Default::default() };
         let header = header_for(&template, vlrs, compressed)?;
         let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
         let writer =
@@ -263,8 +288,11 @@ impl LasStream {
     }
 
     /// Appends the points `select` of `cloud` with the classes `classes` (one per selected point).
+    /// In an RGB format, points of a colourless cloud are written black (LAS has no "no colour").
     pub fn write(&mut self, cloud: &PointCloud, select: &[u32], classes: &[u8]) -> Result<()> {
         let has_time = cloud.has_time();
+        let with_colour = self.writer.header().point_format().has_color;
+        let rgb = cloud.rgb.as_deref().filter(|_| cloud.has_rgb());
         for (chunk, cls) in select.chunks(CHUNK as usize).zip(classes.chunks(CHUNK as usize)) {
             let points = chunk.iter().zip(cls).map(|(&i, &c)| {
                 let i = i as usize;
@@ -278,6 +306,10 @@ impl LasStream {
                     classification: classification(c),
                     return_number: 1,
                     number_of_returns: 1,
+                    color: with_colour.then(|| {
+                        let c = rgb.map_or([0; 3], |c| c[i]);
+                        las::Color::new(c[0], c[1], c[2])
+                    }),
                     ..Default::default()
                 }
             });
@@ -341,6 +373,35 @@ mod tests {
             assert_eq!(inf.points, 1000);
             assert_eq!(inf.point_format, 6);
         }
+    }
+
+    #[test]
+    fn rgb_round_trips_in_format_7_and_is_absent_without_colour() {
+        let dir = tempfile::tempdir().unwrap();
+        let mut c = sample();
+        c.rgb = Some((0..c.len()).map(|i| [(i * 61) as u16, 65_535 - i as u16, (i * 7) as u16]).collect());
+        for name in ["c.las", "c.laz"] {
+            let p = dir.path().join(name);
+            write(&p, &c).unwrap();
+            assert_eq!(info(&p).unwrap().point_format, 7);
+            assert!(info(&p).unwrap().has_rgb);
+            let back = read(&p).unwrap();
+            assert_eq!(back.rgb, c.rgb, "{name}");
+            let part = read_filtered(&p, Some(|x: f64, _y: f64| x < 300_005.0)).unwrap();
+            assert_eq!(part.rgb.as_deref(), c.rgb.as_deref().map(|v| &v[..500]));
+            let mut seen = Vec::new();
+            for_each_batch(&p, |b| {
+                seen.extend_from_slice(b.rgb);
+                Ok(())
+            })
+            .unwrap();
+            assert_eq!(Some(seen), c.rgb);
+        }
+        // A colourless cloud stays format 6 and reads back without a colour column.
+        let p = dir.path().join("plain.las");
+        write(&p, &sample()).unwrap();
+        assert!(read(&p).unwrap().rgb.is_none());
+        assert!(!info(&p).unwrap().has_rgb);
     }
 
     #[test]

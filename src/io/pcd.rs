@@ -1,6 +1,6 @@
 //! PCD v0.7 (Point Cloud Library) reading and writing.
 //!
-//! Writing: `FIELDS x y z intensity`, all `F 4`, `DATA binary`. `f32` cannot hold projected
+//! Writing: `FIELDS x y z intensity` (plus `rgb` for a coloured cloud), all `F 4`, `DATA binary`. `f32` cannot hold projected
 //! coordinates (UTM northings ~10⁶–10⁷ m) at millimetres, so x y z are written relative to the
 //! cloud's origin, and the origin (with the EPSG code when known) goes into a header comment
 //! `# roadcode origin X Y Z EPSG:NNNN`, which PCL ignores and `read` applies: our own files keep
@@ -11,6 +11,12 @@
 //! or z is NaN/inf are PCL's "invalid point" marker in organised clouds and are dropped. Float
 //! intensities all within [0, 1] (and not all integral) are normalised values and are scaled to
 //! the 16-bit range LAS uses. Every error names the file and the header line or the point.
+//!
+//! Colour follows PCL's convention: one `rgb` (or `rgba`) field of 4 bytes holding
+//! `0x00RRGGBB` (alpha in the top byte for `rgba`), declared `F 4` (the bits of a float, as
+//! `pcl::PointXYZRGB` writes it) or `U 4`. The 8-bit channels are scaled by 257 to the 16-bit
+//! range LAS uses on reading, and rounded back to 8 bits on writing. A binary record is read by
+//! its bits, never through a float conversion, since an `rgba` word can be a NaN pattern.
 use crate::error::{Error, Result};
 use crate::model::cloud::class;
 use crate::model::{Crs, PointCloud};
@@ -25,8 +31,20 @@ const CHUNK: usize = 1 << 20;
 const ORIGIN_TAG: &str = "roadcode origin";
 /// Longest header line accepted.
 const MAX_HEADER_LINE: usize = 64 * 1024;
-/// Bytes per written point: four `f32`.
+/// Bytes per written point: four `f32`, plus the packed colour word for a coloured cloud.
 const WRITTEN_POINT_BYTES: usize = 16;
+const WRITTEN_RGB_BYTES: usize = 4;
+
+/// PCL's packed colour word of a 16-bit colour (8 bits per channel, rounded).
+fn pack_rgb(c: [u16; 3]) -> u32 {
+    let eight = |v: u16| (v as u32 * 255 + 32_767) / 65_535;
+    (eight(c[0]) << 16) | (eight(c[1]) << 8) | eight(c[2])
+}
+
+/// The 16-bit colour of a packed PCL word (alpha ignored).
+fn unpack_rgb(w: u32) -> [u16; 3] {
+    [((w >> 16) & 0xFF) as u16 * 257, ((w >> 8) & 0xFF) as u16 * 257, (w & 0xFF) as u16 * 257]
+}
 
 /// Writes `cloud` as binary PCD v0.7, atomically.
 pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
@@ -39,6 +57,8 @@ pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
         )));
     }
     let header = header_text(cloud);
+    let rgb = cloud.rgb.as_deref().filter(|_| cloud.has_rgb());
+    let bytes = WRITTEN_POINT_BYTES + if rgb.is_some() { WRITTEN_RGB_BYTES } else { 0 };
     crate::util::with_atomic(path, |tmp| {
         let file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
         let mut out = std::io::BufWriter::with_capacity(1 << 20, file);
@@ -46,15 +66,19 @@ pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
         let mut buffer = Vec::new();
         for start in (0..cloud.len()).step_by(CHUNK) {
             let end = (start + CHUNK).min(cloud.len());
-            buffer.resize((end - start) * WRITTEN_POINT_BYTES, 0);
+            buffer.resize((end - start) * bytes, 0);
             buffer
-                .par_chunks_exact_mut(WRITTEN_POINT_BYTES)
+                .par_chunks_exact_mut(bytes)
                 .zip(&cloud.xyz[start..end])
                 .zip(&cloud.intensity[start..end])
-                .for_each(|((record, p), intensity)| {
+                .enumerate()
+                .for_each(|(k, ((record, p), intensity))| {
                     let values = [p[0], p[1], p[2], *intensity as f32];
                     for (slot, v) in record.chunks_exact_mut(4).zip(values) {
                         slot.copy_from_slice(&v.to_le_bytes());
+                    }
+                    if let Some(c) = rgb {
+                        record[16..20].copy_from_slice(&pack_rgb(c[start + k]).to_le_bytes());
                     }
                 });
             out.write_all(&buffer).map_err(|e| Error::io(tmp, e))?;
@@ -68,14 +92,16 @@ fn header_text(cloud: &PointCloud) -> String {
     let n = cloud.len();
     let [x, y, z] = cloud.origin;
     let epsg = cloud.crs.as_ref().and_then(|c| c.epsg).map(|c| format!(" EPSG:{c}")).unwrap_or_default();
+    let (field, one) = if cloud.has_rgb() { (" rgb", " 4") } else { ("", "") };
+    let (ty, count) = if cloud.has_rgb() { (" F", " 1") } else { ("", "") };
     format!(
         "# .PCD v0.7 - Point Cloud Data file format\n\
          # {ORIGIN_TAG} {x} {y} {z}{epsg}\n\
          VERSION 0.7\n\
-         FIELDS x y z intensity\n\
-         SIZE 4 4 4 4\n\
-         TYPE F F F F\n\
-         COUNT 1 1 1 1\n\
+         FIELDS x y z intensity{field}\n\
+         SIZE 4 4 4 4{one}\n\
+         TYPE F F F F{ty}\n\
+         COUNT 1 1 1 1{count}\n\
          WIDTH {n}\n\
          HEIGHT 1\n\
          VIEWPOINT 0 0 0 1 0 0 0\n\
@@ -161,6 +187,8 @@ enum Encoding {
 struct Header {
     xyz: [Slot; 3],
     intensity: Option<Slot>,
+    /// The packed colour word (`rgb` or `rgba`, 4 bytes).
+    rgb: Option<Slot>,
     record_bytes: usize,
     tokens: usize,
     points: usize,
@@ -368,9 +396,19 @@ fn layout(
         (None, Some(d)) => d,
         (None, None) => return Err(missing("POINTS (or WIDTH and HEIGHT)")),
     };
+    let rgb = match find("rgb")? {
+        Some(slot) => Some(slot),
+        None => find("rgba")?,
+    };
+    if let Some(slot) = rgb
+        && !matches!(slot.scalar, Scalar::F32 | Scalar::U32 | Scalar::I32)
+    {
+        return Err(header_err(path, types_line, "field `rgb` must be 4 bytes (TYPE F, U or I with SIZE 4)"));
+    }
     Ok(Header {
         xyz: [xyz[0], xyz[1], xyz[2]],
         intensity: find("intensity")?,
+        rgb,
         record_bytes: offset,
         tokens: token,
         points,
@@ -381,9 +419,9 @@ fn layout(
     })
 }
 
-/// One decoded point: coordinates as stored (relative to the header's origin when it has one)
-/// and the raw intensity.
-type RawPoint = ([f64; 3], f64);
+/// One decoded point: coordinates as stored (relative to the header's origin when it has one),
+/// the raw intensity and the packed colour word (0 without colour).
+type RawPoint = ([f64; 3], f64, u32);
 
 /// Assembles decoded points into the cloud, choosing the local origin and dropping invalid points.
 struct Assembler {
@@ -393,6 +431,8 @@ struct Assembler {
     origin_set: bool,
     /// Raw intensities (f32 halves the temporary memory; they end as u16 anyway).
     intensity: Vec<f32>,
+    /// Colours, when the file has an `rgb` field.
+    rgb: Option<Vec<[u16; 3]>>,
 }
 
 impl Assembler {
@@ -406,10 +446,11 @@ impl Assembler {
             file_origin: header.origin,
             origin_set: header.origin.is_some(),
             intensity: Vec::with_capacity(reserve),
+            rgb: header.rgb.map(|_| Vec::with_capacity(reserve)),
         }
     }
 
-    fn push(&mut self, (p, intensity): RawPoint) {
+    fn push(&mut self, (p, intensity, colour): RawPoint) {
         if !p.iter().all(|v| v.is_finite()) {
             return;
         }
@@ -426,6 +467,9 @@ impl Assembler {
             self.cloud.xyz.push([(p[0] - o[0]) as f32, (p[1] - o[1]) as f32, (p[2] - o[2]) as f32]);
         }
         self.intensity.push(intensity as f32);
+        if let Some(c) = self.rgb.as_mut() {
+            c.push(unpack_rgb(colour));
+        }
     }
 
     fn finish(mut self, intensity_is_float: bool) -> PointCloud {
@@ -439,6 +483,7 @@ impl Assembler {
             .map(|v| if v.is_finite() { (v * scale).round().clamp(0.0, u16::MAX as f32) as u16 } else { 0 })
             .collect();
         self.cloud.classification = vec![class::UNCLASSIFIED; self.cloud.xyz.len()];
+        self.cloud.rgb = self.rgb;
         self.cloud
     }
 }
@@ -460,7 +505,9 @@ pub fn read(path: &Path) -> Result<PointCloud> {
 
 fn decode_record(header: &Header, record: &[u8]) -> RawPoint {
     let v = |s: Slot| s.scalar.decode(&record[s.offset..]);
-    ([v(header.xyz[0]), v(header.xyz[1]), v(header.xyz[2])], header.intensity.map_or(0.0, v))
+    // The colour word by its bits (see the module doc); the layout checked it is 4 bytes.
+    let colour = header.rgb.map_or(0, |s| u32::from_le_bytes(record[s.offset..s.offset + 4].try_into().unwrap()));
+    ([v(header.xyz[0]), v(header.xyz[1]), v(header.xyz[2])], header.intensity.map_or(0.0, v), colour)
 }
 
 fn truncated(path: &Path, complete: usize, total: usize) -> Error {
@@ -549,7 +596,15 @@ fn read_ascii(path: &Path, reader: &mut impl BufRead, header: &Header, out: &mut
         };
         let p = [value(header.xyz[0])?, value(header.xyz[1])?, value(header.xyz[2])?];
         let intensity = header.intensity.map(value).transpose()?.unwrap_or(0.0);
-        out.push((p, intensity));
+        // Ascii PCL prints the packed word as a float (TYPE F) or an integer (U/I).
+        let colour = match header.rgb {
+            None => 0,
+            Some(s) => {
+                let v = value(s)?;
+                if s.scalar.is_float() { (v as f32).to_bits() } else { v as i64 as u32 }
+            }
+        };
+        out.push((p, intensity, colour));
         done += 1;
     }
     if done < header.points {
@@ -584,6 +639,35 @@ mod tests {
         assert_eq!(back.intensity, c.intensity);
         assert_eq!(back.crs.and_then(|c| c.epsg), Some(3826));
         assert_eq!(back.classification.len(), c.len());
+    }
+
+    #[test]
+    fn rgb_round_trips_as_pcl_packed_float() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("c.pcd");
+        let mut c = sample();
+        // 8-bit colours scaled to 16 bits (what a PCD can hold exactly).
+        c.rgb = Some((0..c.len()).map(|i| [(i % 256) as u16 * 257, 255 * 257, ((i * 7) % 256) as u16 * 257]).collect());
+        write(&p, &c).unwrap();
+        assert!(header_text(&c).contains("FIELDS x y z intensity rgb\nSIZE 4 4 4 4 4\nTYPE F F F F F\n"));
+        let back = read(&p).unwrap();
+        assert_eq!(back.rgb, c.rgb);
+        assert_eq!(back.xyz, c.xyz);
+        // Ascii, as PCL writes a PointXYZRGB: the packed word printed as a float, and rgba as U 4.
+        let yellow = f32::from_bits(0x00F0_C010);
+        let text = format!(
+            "VERSION 0.7\nFIELDS x y z rgb\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH 1\nHEIGHT 1\n\
+             VIEWPOINT 0 0 0 1 0 0 0\nPOINTS 1\nDATA ascii\n1 2 3 {yellow:e}\n"
+        );
+        std::fs::write(&p, text).unwrap();
+        assert_eq!(read(&p).unwrap().rgb, Some(vec![[0xF0 * 257, 0xC0 * 257, 0x10 * 257]]));
+        let text = "VERSION 0.7\nFIELDS x y z rgba\nSIZE 4 4 4 4\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 1\nHEIGHT 1\n\
+             POINTS 1\nDATA ascii\n1 2 3 4294967295\n";
+        std::fs::write(&p, text).unwrap();
+        assert_eq!(read(&p).unwrap().rgb, Some(vec![[65_535; 3]]));
+        // No colour field, no colour column.
+        write(&p, &sample()).unwrap();
+        assert!(read(&p).unwrap().rgb.is_none());
     }
 
     #[test]

@@ -1,6 +1,10 @@
 //! A point cloud in structure-of-arrays form. Coordinates are `f32` relative to a projected
 //! `origin` (`f64`): that keeps millimetre precision over tens of kilometres while halving memory,
 //! and kd-trees and SIMD-friendly loops work on plain `[f32; 3]`.
+//!
+//! Optional columns (time, label, colour) are empty or `None` when the source has none, so a
+//! cloud without colour costs no memory for it; every operation that selects, filters, extends
+//! or reorders points keeps them in step with `xyz`.
 use super::Crs;
 
 /// ASPRS classification codes used by roadcode (LAS 1.4 R15, Table 17) and its user classes.
@@ -24,6 +28,10 @@ pub struct PointCloud {
     pub classification: Vec<u8>,
     /// Optional per-point label (cluster id after the `cluster` stage); empty when unset.
     pub label: Vec<u32>,
+    /// Per-point colour (LAS convention: 16 bits per channel, red, green, blue), or `None` when
+    /// the source had no colour. `Option` rather than an empty `Vec` so "no colour" is explicit
+    /// and no allocation is made for colourless surveys.
+    pub rgb: Option<Vec<[u16; 3]>>,
     pub crs: Option<Crs>,
 }
 
@@ -40,7 +48,12 @@ impl PointCloud {
     pub fn has_time(&self) -> bool {
         !self.gps_time.is_empty()
     }
-    /// Appends one point given in projected (absolute) coordinates.
+    /// Whether every point carries a colour.
+    pub fn has_rgb(&self) -> bool {
+        self.rgb.as_ref().is_some_and(|c| c.len() == self.xyz.len())
+    }
+    /// Appends one point given in projected (absolute) coordinates. A coloured cloud must get
+    /// the point's colour pushed onto `rgb` by the caller (see [`PointCloud::push_world_rgb`]).
     pub fn push_world(&mut self, p: [f64; 3], intensity: u16, time: Option<f64>, class: u8) {
         self.xyz.push([(p[0] - self.origin[0]) as f32, (p[1] - self.origin[1]) as f32, (p[2] - self.origin[2]) as f32]);
         self.intensity.push(intensity);
@@ -48,6 +61,16 @@ impl PointCloud {
             self.gps_time.push(t);
         }
         self.classification.push(class);
+    }
+    /// Appends one coloured point; starts the colour column when the cloud was empty.
+    pub fn push_world_rgb(&mut self, p: [f64; 3], intensity: u16, time: Option<f64>, class: u8, rgb: [u16; 3]) {
+        if self.is_empty() && self.rgb.is_none() {
+            self.rgb = Some(Vec::new());
+        }
+        self.push_world(p, intensity, time, class);
+        if let Some(c) = self.rgb.as_mut() {
+            c.push(rgb);
+        }
     }
     /// Absolute projected coordinates of point `i`.
     pub fn world(&self, i: usize) -> [f64; 3] {
@@ -65,6 +88,8 @@ impl PointCloud {
         if self.has_time() {
             out.gps_time.reserve_exact(n);
         }
+        let rgb = self.rgb.as_deref().filter(|_| self.has_rgb());
+        let mut out_rgb = rgb.map(|_| Vec::with_capacity(n));
         for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
             out.xyz.push(self.xyz[i]);
             out.intensity.push(self.intensity[i]);
@@ -75,7 +100,11 @@ impl PointCloud {
             if !self.label.is_empty() {
                 out.label.push(self.label[i]);
             }
+            if let (Some(src), Some(dst)) = (rgb, out_rgb.as_mut()) {
+                dst.push(src[i]);
+            }
         }
+        out.rgb = out_rgb;
         out
     }
     /// A new cloud holding the points `indices`, in that order.
@@ -97,6 +126,7 @@ impl PointCloud {
             } else {
                 indices.iter().map(|i| self.label[pick(i)]).collect()
             },
+            rgb: self.rgb.as_deref().filter(|_| self.has_rgb()).map(|c| indices.iter().map(|i| c[pick(i)]).collect()),
         }
     }
 
@@ -114,8 +144,8 @@ impl PointCloud {
         }
         self.origin = origin;
     }
-    /// Appends `other` (rebased into this cloud's origin). Optional columns (time, label)
-    /// survive only when both clouds have them (or this one was empty).
+    /// Appends `other` (rebased into this cloud's origin). Optional columns (time, label,
+    /// colour) survive only when both clouds have them (or this one was empty).
     pub fn extend(&mut self, other: &PointCloud) {
         let d = [
             (other.origin[0] - self.origin[0]) as f32,
@@ -125,6 +155,7 @@ impl PointCloud {
         let was_empty = self.is_empty();
         let keep_time = (was_empty || self.has_time()) && other.has_time();
         let keep_label = (was_empty || !self.label.is_empty()) && !other.label.is_empty();
+        let keep_rgb = (was_empty || self.has_rgb()) && other.has_rgb();
         self.xyz.extend(other.xyz.iter().map(|p| [p[0] + d[0], p[1] + d[1], p[2] + d[2]]));
         self.intensity.extend_from_slice(&other.intensity);
         self.classification.extend_from_slice(&other.classification);
@@ -138,6 +169,10 @@ impl PointCloud {
         } else {
             self.label.clear();
         }
+        match (keep_rgb, other.rgb.as_deref()) {
+            (true, Some(c)) => self.rgb.get_or_insert_with(Vec::new).extend_from_slice(c),
+            _ => self.rgb = None,
+        }
     }
     /// Axis-aligned bounds of the local coordinates `(min, max)`, or `None` when empty.
     pub fn bounds(&self) -> Option<([f32; 3], [f32; 3])> {
@@ -149,5 +184,40 @@ impl PointCloud {
             }
             (lo, hi)
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn coloured(n: usize) -> PointCloud {
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        for i in 0..n {
+            c.push_world_rgb([i as f64, 0.0, 0.0], i as u16, None, 2, [i as u16, 2 * i as u16, 3 * i as u16]);
+        }
+        c
+    }
+
+    #[test]
+    fn colour_follows_select_filter_and_extend() {
+        let c = coloured(5);
+        assert!(c.has_rgb());
+        let s = c.select(&[4, 1]);
+        assert_eq!(s.rgb, Some(vec![[4, 8, 12], [1, 2, 3]]));
+        let f = c.filtered(&[true, false, true, false, false]);
+        assert_eq!(f.rgb, Some(vec![[0, 0, 0], [2, 4, 6]]));
+        let mut e = PointCloud::with_origin([0.0; 3]);
+        e.extend(&c);
+        e.extend(&s);
+        assert!(e.has_rgb() && e.len() == 7);
+        assert_eq!(e.rgb.as_ref().unwrap()[6], [1, 2, 3]);
+        // Appending a colourless cloud drops the column rather than leaving it out of step.
+        let mut plain = PointCloud::with_origin([0.0; 3]);
+        plain.push_world([0.0; 3], 1, None, 2);
+        e.extend(&plain);
+        assert!(e.rgb.is_none() && e.len() == 8);
+        // Colourless inputs allocate nothing.
+        assert!(plain.select(&[0]).rgb.is_none() && plain.filtered(&[true]).rgb.is_none());
     }
 }

@@ -198,6 +198,9 @@ impl TileWork {
         let mut e = Enc::default();
         e.f64(self.anchor[0] as f64).f64(self.anchor[1] as f64).f64(self.anchor[2] as f64).f64(self.edge as f64);
         e.xyz(&self.work.xyz).u16s(&self.work.intensity).bytes(&self.work.classification);
+        // Colour: a presence flag, then the channels flattened (empty for colourless surveys).
+        let rgb: Vec<u16> = self.work.rgb.iter().flatten().flatten().copied().collect();
+        e.u64(u64::from(self.work.rgb.is_some())).u16s(&rgb);
         e.u32s(&self.marking).u32s(&self.labels).u64(self.clusters as u64).f64(self.line_spacing);
         e.bytes(&serde_json::to_vec(&self.model).expect("model serialises"));
         e.0
@@ -211,6 +214,11 @@ impl TileWork {
         work.xyz = d.xyz()?;
         work.intensity = d.u16s()?;
         work.classification = d.bytes()?;
+        let has_rgb = d.u64()? == 1;
+        let rgb = d.u16s()?;
+        if has_rgb {
+            work.rgb = Some(rgb.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect());
+        }
         let marking = d.u32s()?;
         let labels = d.u32s()?;
         let clusters = d.u64()? as usize;
@@ -219,6 +227,7 @@ impl TileWork {
         let n = work.xyz.len();
         (work.intensity.len() == n
             && work.classification.len() == n
+            && (!has_rgb || work.has_rgb())
             && marking.len() == labels.len()
             && marking.iter().all(|m| (*m as usize) < n))
         .then_some(TileWork { anchor, edge, work, marking, labels, clusters, line_spacing, model })
@@ -347,6 +356,7 @@ fn run_staged(
                 spill.origin,
                 crs.clone(),
                 vec![vlr],
+                spill.has_rgb,
             )?)
         }
     };

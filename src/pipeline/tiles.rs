@@ -13,6 +13,9 @@ const IN_MEMORY_POINTS: u64 = 4_000_000;
 /// Bytes per spilled point: x, y, z as i32 in 0.1 mm from the origin, intensity u16, time f64,
 /// and a core flag.
 const RECORD: usize = 4 * 3 + 2 + 8 + 1;
+/// Extra bytes per point when the survey has colour (three u16 after the core flag); colourless
+/// surveys spill the short record, so colour support costs them nothing.
+const RGB_BYTES: usize = 6;
 const SPILL_SCALE: f64 = 1.0e4;
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -58,6 +61,8 @@ impl Sink {
 pub struct Spill {
     pub origin: [f64; 3],
     pub has_time: bool,
+    /// The survey's point format carries colour (spilled with every point).
+    pub has_rgb: bool,
     pub crs: Option<crate::model::Crs>,
     pub tiles: Vec<Tile>,
     sinks: Vec<Sink>,
@@ -104,6 +109,8 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
         .collect::<Result<_>>()?;
     let mut counts = vec![0u64; n_sinks];
     let mut has_time = true;
+    let has_rgb = info.has_rgb;
+    let record = RECORD + if has_rgb { RGB_BYTES } else { 0 };
     let mut total = 0u64;
     crate::io::las::for_each_batch(path, |b| {
         has_time &= !b.time.is_empty();
@@ -113,7 +120,15 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
             .into_par_iter()
             .map(|i| track.project_within([b.x[i] - to[0], b.y[i] - to[1]]).map(|c| c.station))
             .collect();
-        let mut rec = [0u8; RECORD];
+        if has_rgb && b.rgb.len() != b.x.len() {
+            return Err(Error::input(
+                path,
+                format!("point {}", b.start + 1),
+                "the point format has colour but a batch has none",
+            ));
+        }
+        let mut buf = [0u8; RECORD + RGB_BYTES];
+        let rec = &mut buf[..record];
         for i in 0..b.x.len() {
             let enc = |v: f64, o: f64| {
                 (((v - o) * SPILL_SCALE).round() as i64).clamp(i32::MIN as i64, i32::MAX as i64) as i32
@@ -123,17 +138,22 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
             rec[8..12].copy_from_slice(&enc(b.z[i], origin[2]).to_le_bytes());
             rec[12..14].copy_from_slice(&b.intensity[i].to_le_bytes());
             rec[14..22].copy_from_slice(&b.time.get(i).copied().unwrap_or(0.0).to_le_bytes());
+            if has_rgb {
+                for (k, v) in b.rgb[i].iter().enumerate() {
+                    rec[RECORD + 2 * k..RECORD + 2 * k + 2].copy_from_slice(&v.to_le_bytes());
+                }
+            }
             match stations[i] {
                 None => {
                     rec[22] = 1;
-                    sinks[tiles.len()].write(&rec).map_err(|e| Error::io(spill_dir, e))?;
+                    sinks[tiles.len()].write(rec).map_err(|e| Error::io(spill_dir, e))?;
                     counts[tiles.len()] += 1;
                 }
                 Some(s) => {
                     for t in &tiles {
                         if s >= t.ext.0 && s < t.ext.1 {
                             rec[22] = u8::from(s >= t.core.0 && s < t.core.1);
-                            sinks[t.index].write(&rec).map_err(|e| Error::io(spill_dir, e))?;
+                            sinks[t.index].write(rec).map_err(|e| Error::io(spill_dir, e))?;
                             counts[t.index] += 1;
                         }
                     }
@@ -148,7 +168,7 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
         }
     }
     let far = counts[n_sinks - 1];
-    Ok(Spill { origin, has_time, crs: info.crs, tiles, sinks, counts, far, total, dir })
+    Ok(Spill { origin, has_time, has_rgb, crs: info.crs, tiles, sinks, counts, far, total, dir })
 }
 
 impl Spill {
@@ -163,21 +183,27 @@ impl Spill {
                 std::borrow::Cow::Owned(v)
             }
         };
-        let n = bytes.len() / RECORD;
+        let record = RECORD + if self.has_rgb { RGB_BYTES } else { 0 };
+        let n = bytes.len() / record;
         let mut cloud = PointCloud::with_origin(self.origin);
         cloud.crs = self.crs.clone();
         let dec = |b: &[u8]| i32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64 / SPILL_SCALE;
         cloud.xyz = bytes
-            .par_chunks_exact(RECORD)
+            .par_chunks_exact(record)
             .map(|r| [dec(&r[0..4]) as f32, dec(&r[4..8]) as f32, dec(&r[8..12]) as f32])
             .collect();
-        cloud.intensity = bytes.par_chunks_exact(RECORD).map(|r| u16::from_le_bytes([r[12], r[13]])).collect();
+        cloud.intensity = bytes.par_chunks_exact(record).map(|r| u16::from_le_bytes([r[12], r[13]])).collect();
         if self.has_time {
             cloud.gps_time =
-                bytes.par_chunks_exact(RECORD).map(|r| f64::from_le_bytes(r[14..22].try_into().unwrap())).collect();
+                bytes.par_chunks_exact(record).map(|r| f64::from_le_bytes(r[14..22].try_into().unwrap())).collect();
+        }
+        if self.has_rgb {
+            let channel = |r: &[u8], k: usize| u16::from_le_bytes([r[RECORD + 2 * k], r[RECORD + 2 * k + 1]]);
+            cloud.rgb =
+                Some(bytes.par_chunks_exact(record).map(|r| [channel(r, 0), channel(r, 1), channel(r, 2)]).collect());
         }
         cloud.classification = vec![crate::model::cloud::class::UNCLASSIFIED; n];
-        let core = bytes.par_chunks_exact(RECORD).map(|r| r[22] == 1).collect();
+        let core = bytes.par_chunks_exact(record).map(|r| r[22] == 1).collect();
         Ok((cloud, core))
     }
 }

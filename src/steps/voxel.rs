@@ -1,5 +1,5 @@
 //! `voxel`: replaces the points of each cubic voxel by their centroid (seed 000 eq. 2), keeping
-//! the mean intensity and time and the first point's class. Voxels are found by sorting packed
+//! the mean intensity, time and colour (when the cloud has colour) and the first point's class. Voxels are found by sorting packed
 //! integer keys in parallel, so the output order (by voxel key) is deterministic.
 use super::{OptKind, OptValue, OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
 use crate::error::{Error, Result};
@@ -94,11 +94,14 @@ pub fn downsample_from(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> R
     }
     let has_time = cloud.has_time();
     let has_label = !cloud.label.is_empty();
-    let reduced: Vec<([f32; 3], u16, f64, u8, u32)> = runs
+    // Colour is averaged per channel like intensity; `None` keeps colourless clouds colourless.
+    let rgb = cloud.rgb.as_deref().filter(|_| cloud.has_rgb());
+    let reduced: Vec<([f32; 3], u16, f64, u8, u32, [u16; 3])> = runs
         .par_iter()
         .map(|&(a, b)| {
             let members = &order[a as usize..b as usize];
             let (mut sx, mut sy, mut sz, mut si, mut st) = (0f64, 0f64, 0f64, 0f64, 0f64);
+            let mut sc = [0f64; 3];
             for &(_, i) in members {
                 let p = cloud.xyz[i as usize];
                 sx += p[0] as f64;
@@ -107,6 +110,11 @@ pub fn downsample_from(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> R
                 si += cloud.intensity[i as usize] as f64;
                 if has_time {
                     st += cloud.gps_time[i as usize];
+                }
+                if let Some(c) = rgb {
+                    for (acc, v) in sc.iter_mut().zip(c[i as usize]) {
+                        *acc += v as f64;
+                    }
                 }
             }
             let m = members.len() as f64;
@@ -117,6 +125,7 @@ pub fn downsample_from(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> R
                 st / m,
                 cloud.classification[first],
                 if has_label { cloud.label[first] } else { 0 },
+                sc.map(|v| (v / m).round() as u16),
             )
         })
         .collect();
@@ -129,6 +138,9 @@ pub fn downsample_from(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> R
     out.classification = reduced.iter().map(|r| r.3).collect();
     if has_label {
         out.label = reduced.iter().map(|r| r.4).collect();
+    }
+    if rgb.is_some() {
+        out.rgb = Some(reduced.iter().map(|r| r.5).collect());
     }
     Ok(out)
 }
@@ -147,6 +159,11 @@ mod tests {
         assert_eq!(out.len(), 2);
         assert!((out.xyz[0][0] - 0.02).abs() < 1e-6 && (out.xyz[0][1] - 0.015).abs() < 1e-6);
         assert_eq!(out.intensity, vec![150, 50]);
+        assert!(out.rgb.is_none(), "no colour in, no colour out");
         assert!(downsample(&PointCloud::default(), 0.05).unwrap().is_empty());
+        // Colour is averaged per voxel like intensity.
+        c.rgb = Some(vec![[100, 200, 0], [300, 0, 1], [7, 8, 9]]);
+        let out = downsample(&c, 0.05).unwrap();
+        assert_eq!(out.rgb, Some(vec![[200, 100, 1], [7, 8, 9]]));
     }
 }
