@@ -268,3 +268,63 @@ fn doc_lists_classes_thresholds_and_sources() {
     let it = render_doc(&load("it-cds.rules"));
     assert!(it.contains("| `stop_at_traffic_light` | stop_line | -6 m | -7 .. 5 m | stop |"), "{it}");
 }
+
+/// The colour a shipped file derives for a lane line with these colour and intensity features.
+fn lane_colour(r: &RuleSet, class: &str, colour: &[(usize, f64)]) -> Option<String> {
+    let mut f = bar(4.0, 0.12, 0.0);
+    for (i, v) in colour {
+        f.values[*i] = *v;
+    }
+    let k = r.class_index(class).unwrap();
+    r.derive(k, &f).into_iter().find(|(a, _)| a == "color").map(|(_, v)| v)
+}
+
+#[test]
+fn colour_from_rgb_when_present_else_intensity() {
+    use idx::{CONTRAST, HUE, PAINT_CONTRAST, RGB_PRESENT, SATURATION};
+    for (file, class, bright, dim) in [
+        ("tw-motc.rules", "lane_line", (PAINT_CONTRAST, 1.0), (PAINT_CONTRAST, 0.7)),
+        ("tw-motc.rules", "double_line", (PAINT_CONTRAST, 1.0), (PAINT_CONTRAST, 0.7)),
+        ("it-cds.rules", "double_line", (CONTRAST, 4.0), (CONTRAST, 1.5)),
+    ] {
+        let r = load(file);
+        let c = |v: &[(usize, f64)]| lane_colour(&r, class, v);
+        // RGB wins over intensity: yellow paint as bright as white, white paint as dim as yellow.
+        let yellow = [(RGB_PRESENT, 1.0), (HUE, 48.0), (SATURATION, 0.55)];
+        let white = [(RGB_PRESENT, 1.0), (HUE, 40.0), (SATURATION, 0.06)];
+        assert_eq!(c(&[&yellow[..], &[bright]].concat()).as_deref(), Some("yellow"), "{file} {class}");
+        assert_eq!(c(&[&white[..], &[dim]].concat()).as_deref(), Some("white"), "{file} {class}");
+        // A saturated colour outside the yellow band (red) gets no colour, not the intensity guess.
+        assert_eq!(c(&[(RGB_PRESENT, 1.0), (HUE, 5.0), (SATURATION, 0.6), dim]), None, "{file} {class}");
+        // No colour in the cloud (rgb_present 0, colour unknown) or an old run without the feature:
+        // the intensity fallback decides.
+        for present in [0.0, f64::NAN] {
+            assert_eq!(c(&[(RGB_PRESENT, present), dim]).as_deref(), Some("yellow"), "{file} {class}");
+            assert_eq!(c(&[(RGB_PRESENT, present), bright]).as_deref(), Some("white"), "{file} {class}");
+        }
+        // Too few coloured points: fallback too.
+        assert_eq!(c(&[(RGB_PRESENT, 0.2), (HUE, 48.0), (SATURATION, 0.55), bright]).as_deref(), Some("white"));
+    }
+}
+
+#[test]
+fn explain_shows_the_colour_derivation() {
+    let r = load("tw-motc.rules");
+    let f = FeatureVector::parse_assignments(
+        "width=0.11,angle_to_track=2,aspect=40,fill_ratio=0.9,stripes=1,length=4,rgb_present=1,hue=50,saturation=0.4,paint_contrast=1",
+    )
+    .unwrap();
+    let e = explain(&r, &f);
+    assert_eq!(e.winner.as_deref(), Some("lane_line"));
+    let lane = e.classes.iter().find(|c| c.class == "lane_line").unwrap();
+    let colour = lane.derives.iter().find(|d| d.attr == "color").unwrap();
+    assert_eq!(colour.value.as_deref(), Some("yellow"));
+    assert!(colour.rules[0].holds && colour.rules[0].terms.iter().any(|t| t.quantity == "hue" && t.pass));
+    let text = e.render(&r);
+    assert!(
+        text.contains("derive color = \"yellow\"") && text.contains("hue in yellow_hue_min .. yellow_hue_max"),
+        "{text}"
+    );
+    // Classes that do not match carry no derive explanation.
+    assert!(e.classes.iter().filter(|c| !c.matched).all(|c| c.derives.is_empty()));
+}

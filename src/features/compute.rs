@@ -1,6 +1,7 @@
 //! Computes the registry's cluster-scope features from a cluster's points: the PCA oriented box
 //! of the plan-view projection (seed 000 eqs. 4–5), the trajectory-relative extents, intensity
-//! statistics, density, fill ratio and the stripe count of the cross profile.
+//! statistics, density, fill ratio, the stripe count of the cross profile and, when the cloud
+//! has colour, the colour of the cluster's mean RGB.
 use super::registry::{FeatureVector, idx};
 use crate::model::{PointCloud, TrackIndex};
 use crate::steps::intensity::IntensityModel;
@@ -114,6 +115,8 @@ pub fn compute(
     f.set(idx::MEAN_INTENSITY, mean_i);
     f.set(idx::INTENSITY_STD, var_i.sqrt());
 
+    colour(cloud, members, &mut f);
+
     // Trajectory-relative extents.
     let mut shape_station = (f64::NAN, f64::NAN);
     let mut offset_c = f64::NAN;
@@ -177,6 +180,57 @@ pub fn compute(
         split_by_offset,
     };
     (f, shape)
+}
+
+/// Colour features from the mean colour of the cluster's coloured points: `rgb_present` always
+/// (0 without a colour channel), hue, saturation and yellowness only when some point has colour,
+/// so colourless surveys leave them unknown and rules fall back to intensity.
+fn colour(cloud: &PointCloud, members: &[u32], f: &mut FeatureVector) {
+    let Some(rgb) = cloud.rgb.as_deref().filter(|_| cloud.has_rgb()) else {
+        f.set(idx::RGB_PRESENT, 0.0);
+        return;
+    };
+    let mut sum = [0f64; 3];
+    let mut coloured = 0usize;
+    for &i in members {
+        let c = rgb[i as usize];
+        // 0,0,0 is what scanners write for points no camera image covered, not black paint.
+        if c != [0; 3] {
+            coloured += 1;
+            for k in 0..3 {
+                sum[k] += c[k] as f64;
+            }
+        }
+    }
+    f.set(idx::RGB_PRESENT, coloured as f64 / members.len().max(1) as f64);
+    if coloured == 0 {
+        return;
+    }
+    let mean = sum.map(|v| v / coloured as f64);
+    let (hue, saturation, yellowness) = hsv_features(mean);
+    f.set(idx::HUE, hue);
+    f.set(idx::SATURATION, saturation);
+    f.set(idx::YELLOWNESS, yellowness);
+}
+
+/// HSV hue (degrees, NaN for grey), HSV saturation and yellowness of one colour (any scale).
+pub fn hsv_features([r, g, b]: [f64; 3]) -> (f64, f64, f64) {
+    let max = r.max(g).max(b);
+    let min = r.min(g).min(b);
+    if max <= 0.0 {
+        return (f64::NAN, 0.0, 0.0);
+    }
+    let c = max - min;
+    let hue = if c <= 0.0 {
+        f64::NAN
+    } else if max == r {
+        60.0 * ((g - b) / c).rem_euclid(6.0)
+    } else if max == g {
+        60.0 * ((b - r) / c + 2.0)
+    } else {
+        60.0 * ((r - g) / c + 4.0)
+    };
+    (hue, c / max, (0.5 * (r + g) - b) / max)
 }
 
 /// Counts separate stripes in a cross profile (coordinates across the line): bins of
@@ -256,6 +310,50 @@ mod tests {
         assert!(f.get(idx::FILL) > 0.9);
         assert_eq!(f.get(idx::STRIPES), 1.0);
         assert!((s.centroid[0] - (10.0 + 2.0 * a.cos() - 0.2 * a.sin())).abs() < 1e-3);
+    }
+
+    #[test]
+    fn colour_of_a_yellow_and_a_white_cluster() {
+        // Noisy yellow paint (~ 230, 180, 40 in 8 bits) and white paint (~ 235, 235, 230), same intensity.
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        let mut rng = crate::scene::geom::SplitMix64::stream(3, 4);
+        let mut noisy = |v: f64| ((v + 12.0 * rng.normal()).clamp(0.0, 255.0) * 257.0) as u16;
+        let mut rgb = Vec::new();
+        for i in 0..400 {
+            let (base, x) = if i < 200 { ([230.0, 180.0, 40.0], 0.0) } else { ([235.0, 235.0, 230.0], 1.0) };
+            c.push_world([x, (i % 200) as f64 * 0.02, 0.0], 3000, None, 2);
+            rgb.push([noisy(base[0]), noisy(base[1]), noisy(base[2])]);
+        }
+        // One uncoloured point (0,0,0) in the yellow cluster lowers the fraction, not the colour.
+        rgb[0] = [0; 3];
+        c.rgb = Some(rgb);
+        let yellow: Vec<u32> = (0..200).collect();
+        let white: Vec<u32> = (200..400).collect();
+        let (fy, _) = compute(&c, &yellow, None, None, FILL_CELL);
+        let (fw, _) = compute(&c, &white, None, None, FILL_CELL);
+        assert!((fy.get(idx::RGB_PRESENT) - 199.0 / 200.0).abs() < 1e-9);
+        assert!((fy.get(idx::HUE) - 44.2).abs() < 2.0, "{}", fy.get(idx::HUE));
+        assert!(fy.get(idx::SATURATION) > 0.7 && fy.get(idx::YELLOWNESS) > 0.5);
+        assert_eq!(fw.get(idx::RGB_PRESENT), 1.0);
+        assert!(fw.get(idx::SATURATION) < 0.1 && fw.get(idx::YELLOWNESS).abs() < 0.1);
+        // Same intensity: only colour separates them.
+        assert_eq!(fy.get(idx::MEAN_INTENSITY), fw.get(idx::MEAN_INTENSITY));
+        // Without a colour channel: present 0, colour unknown.
+        c.rgb = None;
+        let (fn_, _) = compute(&c, &yellow, None, None, FILL_CELL);
+        assert_eq!(fn_.get(idx::RGB_PRESENT), 0.0);
+        assert!(fn_.get(idx::HUE).is_nan() && fn_.get(idx::SATURATION).is_nan() && fn_.get(idx::YELLOWNESS).is_nan());
+    }
+
+    #[test]
+    fn hsv_of_primaries() {
+        let (h, s, y) = hsv_features([1.0, 1.0, 0.0]);
+        assert_eq!((h, s, y), (60.0, 1.0, 1.0));
+        assert_eq!(hsv_features([1.0, 0.0, 0.0]).0, 0.0);
+        assert_eq!(hsv_features([0.0, 0.0, 1.0]).0, 240.0);
+        assert!((hsv_features([1.0, 0.0, 0.1]).0 - 354.0).abs() < 1e-9);
+        let (h, s, y) = hsv_features([0.5, 0.5, 0.5]);
+        assert!(h.is_nan() && s == 0.0 && y == 0.0);
     }
 
     #[test]

@@ -4,6 +4,8 @@
 //!
 //! Values are stored in SI base units: metres, square metres, degrees for angles (the one
 //! exception, because every standard states angles in degrees), points per square metre.
+//! Colour features (hue in degrees, saturation and yellowness as plain ratios) are computed from
+//! the cloud's RGB when it has one and are unknown (NaN) otherwise; `rgb_present` says which.
 use serde::Serialize;
 
 /// Physical dimension of a feature; rule literals must carry a compatible unit.
@@ -87,6 +89,10 @@ features! {
     PAINT_CONTRAST = "paint_contrast", Ratio, Cluster, 0.0, 1.0e3, "Mean intensity divided by the median intensity of all paint points in the same range band: ~1 for the band's dominant (white) paint, lower for yellow paint.";
     LINE_SPACING = "line_spacing", Length, Cluster, 0.0, 100.0, "Along-track spacing of the scan lines in this part of the survey: the resolution of along-track extents.";
     HEIGHT_RANGE = "height_range", Length, Cluster, 0.0, 1.0e3, "Max minus min z of the cluster (flat paint: a few cm).";
+    RGB_PRESENT = "rgb_present", Ratio, Cluster, 0.0, 1.0, "Fraction of the cluster's points that carry a colour (RGB not 0,0,0, which scanners write for points no camera saw); 0 when the cloud has no colour. The colour features below are unknown when it is 0.";
+    HUE = "hue", Angle, Cluster, 0.0, 360.0, "HSV hue of the cluster's mean colour, degrees in [0, 360): red 0, yellow 60, green 120, blue 240. The hue of the mean colour is the chroma-weighted circular mean of the points' hues, so grey points barely move it and reds near 0/360 do not average to cyan. Unknown without colour or for a perfectly grey mean.";
+    SATURATION = "saturation", Ratio, Cluster, 0.0, 1.0, "HSV saturation (max - min) / max of the cluster's mean colour: ~0-0.15 for white paint and asphalt, ~0.4-0.8 for yellow paint (write thresholds in %). Unknown without colour.";
+    YELLOWNESS = "yellowness", Ratio, Cluster, -1.0, 1.0, "((R + G) / 2 - B) / max(R, G, B) of the mean colour: 1 for pure yellow, ~0 for white and grey, negative for bluish. Brightness-normalised, so exposure and range do not move it. Unknown without colour.";
     CHAIN_LENGTH = "chain_length", Length, Chain, 0.0, 1.0e6, "Length of the chain of collinear lane-line pieces this cluster belongs to, first to last end.";
     CHAIN_PIECES = "chain_pieces", Count, Chain, 0.0, 1.0e6, "Number of pieces in the chain.";
     DASH_MEAN = "dash_mean", Length, Chain, 0.0, 1.0e6, "Mean length of the chain's pieces.";

@@ -1,5 +1,8 @@
 //! `rules explain`: for one feature vector, every class's predicate term by term — the value,
 //! pass or fail, the margin — the winner and why, and the class that came closest to winning.
+//! For each matching class it also walks the `derive` rules (e.g. `color`), term by term, up to
+//! the rule that gives each attribute its value, so the colour decision (RGB or its intensity
+//! fallback) is as traceable as the class.
 use super::RuleSet;
 use super::compile::tree_terms;
 use super::eval::confidence_from_margin;
@@ -31,6 +34,29 @@ pub struct ClassExplain {
     pub margin: Option<f64>,
     pub confidence: f64,
     pub terms: Vec<TermExplain>,
+    /// Derived attributes (for matching classes only; empty otherwise).
+    pub derives: Vec<DeriveExplain>,
+}
+
+/// One `derive NAME = "VALUE" when …` rule as evaluated.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DeriveRuleExplain {
+    pub value: String,
+    /// `otherwise` (no condition).
+    pub otherwise: bool,
+    pub holds: bool,
+    pub terms: Vec<TermExplain>,
+}
+
+/// One derived attribute: the rules tried in order, up to and including the first that holds.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DeriveExplain {
+    pub attr: String,
+    /// The value given (None: no rule held, the attribute is left out).
+    pub value: Option<String>,
+    pub rules: Vec<DeriveRuleExplain>,
+    /// Rules after the one that held, not evaluated.
+    pub not_tried: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize)]
@@ -53,26 +79,58 @@ fn finite(v: f64) -> Option<f64> {
     }
 }
 
-/// Explains how `rules` classifies `f`.
-pub fn explain(rules: &RuleSet, f: &FeatureVector) -> Explanation {
+/// Every term of a compiled predicate, evaluated on `f`.
+fn explain_terms(rules: &RuleSet, tree: &super::compile::PredTree, f: &FeatureVector) -> Vec<TermExplain> {
     let c = rules.compiled();
     let map = rules.sources();
-    let mut classes = Vec::new();
-    for (k, info) in c.classes.iter().zip(rules.classes()) {
-        let mut terms = Vec::new();
-        for t in tree_terms(&k.pred.tree) {
+    tree_terms(tree)
+        .into_iter()
+        .map(|t| {
             let (term, m) = (&c.terms[t as usize], &c.meta[t as usize]);
             let v = term.value(&c.code, &f.values);
             let (line, col) = map.line_col(m.span.file, m.span.start);
-            terms.push(TermExplain {
+            TermExplain {
                 text: m.text.clone(),
                 quantity: m.key.clone(),
                 value: if v.is_nan() { None } else { Some(v) },
                 pass: term.holds(v),
                 margin: finite(term.margin(v)),
                 at: format!("{}:{line}:{col}", map.name(m.span.file)),
-            });
-        }
+            }
+        })
+        .collect()
+}
+
+/// The derive rules of class `k` on `f`, as `RuleSet::derive` applies them.
+fn explain_derives(rules: &RuleSet, k: &super::compile::CClass, f: &FeatureVector) -> Vec<DeriveExplain> {
+    let c = rules.compiled();
+    k.derives
+        .iter()
+        .map(|d| {
+            let mut out = DeriveExplain { attr: d.attr.clone(), value: None, rules: Vec::new(), not_tried: 0 };
+            for (i, (cond, value)) in d.rules.iter().enumerate() {
+                let (holds, terms) = match cond {
+                    None => (true, Vec::new()),
+                    Some(p) => (p.pred.holds(&c.terms, &c.code, &f.values), explain_terms(rules, &p.tree, f)),
+                };
+                out.rules.push(DeriveRuleExplain { value: value.clone(), otherwise: cond.is_none(), holds, terms });
+                if holds {
+                    out.value = Some(value.clone());
+                    out.not_tried = d.rules.len() - i - 1;
+                    break;
+                }
+            }
+            out
+        })
+        .collect()
+}
+
+/// Explains how `rules` classifies `f`.
+pub fn explain(rules: &RuleSet, f: &FeatureVector) -> Explanation {
+    let c = rules.compiled();
+    let mut classes = Vec::new();
+    for (k, info) in c.classes.iter().zip(rules.classes()) {
+        let terms = explain_terms(rules, &k.pred.tree, f);
         let matched = k.pred.pred.holds(&c.terms, &c.code, &f.values);
         let margin = k.pred.pred.margin(&c.terms, &c.code, &f.values);
         classes.push(ClassExplain {
@@ -82,6 +140,7 @@ pub fn explain(rules: &RuleSet, f: &FeatureVector) -> Explanation {
             margin: finite(margin),
             confidence: if matched { confidence_from_margin(margin, k.steepness) } else { 0.0 },
             terms,
+            derives: if matched { explain_derives(rules, k, f) } else { Vec::new() },
         });
     }
     let winner = classes.iter().position(|x| x.matched);
@@ -126,6 +185,17 @@ impl Explanation {
     pub fn render(&self, rules: &RuleSet) -> String {
         let c = rules.compiled();
         let mut s = String::new();
+        let term_line = |s: &mut String, indent: &str, t: &TermExplain, dims| {
+            s.push_str(&format!(
+                "{indent}{} {:<48} {} = {}{}  [{}]\n",
+                if t.pass { "pass" } else { "FAIL" },
+                t.text,
+                t.quantity,
+                t.value.map(|v| fmt_quantity(v, dims)).unwrap_or_else(|| "unknown".into()),
+                t.margin.map(|m| format!(", margin {}", fmt_num(m))).unwrap_or_default(),
+                t.at
+            ));
+        };
         for (x, k) in self.classes.iter().zip(&c.classes) {
             s.push_str(&format!(
                 "{} {} ({}): {}{}\n",
@@ -136,16 +206,32 @@ impl Explanation {
                 x.margin.map(|m| format!(", margin {}", fmt_num(m))).unwrap_or_default()
             ));
             for (t, ti) in x.terms.iter().zip(tree_terms(&k.pred.tree)) {
-                let dims = c.meta[ti as usize].dims;
+                term_line(&mut s, "    ", t, c.meta[ti as usize].dims);
+            }
+            for (d, cd) in x.derives.iter().zip(&k.derives) {
                 s.push_str(&format!(
-                    "    {} {:<48} {} = {}{}  [{}]\n",
-                    if t.pass { "pass" } else { "FAIL" },
-                    t.text,
-                    t.quantity,
-                    t.value.map(|v| fmt_quantity(v, dims)).unwrap_or_else(|| "unknown".into()),
-                    t.margin.map(|m| format!(", margin {}", fmt_num(m))).unwrap_or_default(),
-                    t.at
+                    "    derive {} = {}\n",
+                    d.attr,
+                    d.value.as_ref().map(|v| format!("\"{v}\"")).unwrap_or_else(|| "(none: no rule holds)".into())
                 ));
+                for (r, (cond, _)) in d.rules.iter().zip(&cd.rules) {
+                    let when = if r.otherwise {
+                        "otherwise"
+                    } else if r.holds {
+                        "holds"
+                    } else {
+                        "fails"
+                    };
+                    s.push_str(&format!("      {} \"{}\" {when}\n", if r.holds { "✔" } else { "✘" }, r.value));
+                    if let Some(p) = cond {
+                        for (t, ti) in r.terms.iter().zip(tree_terms(&p.tree)) {
+                            term_line(&mut s, "          ", t, c.meta[ti as usize].dims);
+                        }
+                    }
+                }
+                if d.not_tried > 0 {
+                    s.push_str(&format!("      ({} later rule(s) not tried)\n", d.not_tried));
+                }
             }
         }
         s.push_str(&format!("winner: {}\n", self.winner.as_deref().unwrap_or("none")));
