@@ -288,6 +288,9 @@ fn scene(a: SceneArgs) -> Result<i32> {
         for p in roadcode::scene::presets() {
             println!("{:<10} {}", p.name, p.summary);
         }
+        for m in roadcode::scene::modifiers() {
+            println!("+{:<9} {} (append to a preset, e.g. curve+{})", m.name, m.summary, m.name);
+        }
         return Ok(0);
     }
     let (preset, out) = (a.preset.unwrap(), a.out.unwrap());

@@ -13,6 +13,15 @@ pub enum Color {
 }
 
 impl Color {
+    /// Visible-light albedo per channel (R, G, B) of fresh paint, what a survey camera records:
+    /// white road paint is a slightly warm white, yellow paint an amber yellow (hue ~45°). Fixed
+    /// per colour (not drawn), so scenes without colour keep their random streams.
+    pub fn albedo(self) -> [f64; 3] {
+        match self {
+            Color::White => [0.86, 0.86, 0.82],
+            Color::Yellow => [0.88, 0.66, 0.12],
+        }
+    }
     pub fn as_str(self) -> &'static str {
         match self {
             Color::White => "white",
@@ -74,7 +83,7 @@ impl MarkingPlan {
         let feature = self.truth.len() as u32;
         let reflectance = self.reflectance(draft.color);
         for shape in shapes {
-            self.paints.push(Paint { shape, class: draft.class, feature, reflectance });
+            self.paints.push(Paint { shape, class: draft.class, feature, reflectance, rgb: draft.color.albedo() });
         }
         self.truth.push(draft);
     }
@@ -593,7 +602,13 @@ mod tests {
     }
 
     fn shape_contains(s: &PaintShape, p: [f64; 2]) -> bool {
-        let paint = Paint { shape: s.clone(), class: MarkingClass::Text, feature: 0, reflectance: 0.7 };
+        let paint = Paint {
+            shape: s.clone(),
+            class: MarkingClass::Text,
+            feature: 0,
+            reflectance: 0.7,
+            rgb: Color::White.albedo(),
+        };
         crate::scene::world::World::new(vec![], vec![], test_ground(), vec![], vec![paint], 1).paint_at(p).is_some()
     }
 

@@ -5,6 +5,11 @@
 //! only `eval` and benchmarks read (`truth.geojson`, `truth_classes.bin`).
 //!
 //! Same preset + seed + options → byte-identical files, whatever the number of threads.
+//!
+//! A preset name may carry modifiers, `NAME+MOD+MOD` (so the CLI needs no extra flags):
+//! `rgb` colours every point as a camera-coloured survey does (RGB written in LAS point format
+//! 7), and `equal-paint` gives yellow paint the laser reflectance of white paint, so intensity
+//! cannot tell them apart and only colour can (the test of colour from RGB).
 pub mod geom;
 pub mod markings;
 pub mod presets;
@@ -41,6 +46,51 @@ static PRESETS: [PresetInfo; 3] = [
 /// The available presets.
 pub fn presets() -> &'static [PresetInfo] {
     &PRESETS
+}
+
+static MODIFIERS: [PresetInfo; 2] = [
+    PresetInfo {
+        name: "rgb",
+        summary: "colour every point (camera RGB with exposure and sensor noise; LAS point format 7)",
+    },
+    PresetInfo {
+        name: "equal-paint",
+        summary: "yellow paint with the laser reflectance of white paint: intensity cannot tell them apart",
+    },
+];
+
+/// Modifiers a preset name may carry after `+` (e.g. `curve+rgb+equal-paint`).
+pub fn modifiers() -> &'static [PresetInfo] {
+    &MODIFIERS
+}
+
+/// A preset name split into the design and its modifiers.
+struct PresetName<'a> {
+    name: &'a str,
+    rgb: bool,
+    equal_paint: bool,
+}
+
+fn parse_preset(preset: &str) -> Result<PresetName<'_>> {
+    let mut parts = preset.split('+');
+    let mut out = PresetName { name: parts.next().unwrap_or_default(), rgb: false, equal_paint: false };
+    for m in parts {
+        match m {
+            "rgb" => out.rgb = true,
+            "equal-paint" => out.equal_paint = true,
+            other => {
+                let names: Vec<&str> = MODIFIERS.iter().map(|p| p.name).collect();
+                let hint = crate::util::did_you_mean(other, &names)
+                    .map(|n| format!(" (did you mean `{n}`?)"))
+                    .unwrap_or_default();
+                return Err(Error::usage(format!(
+                    "unknown scene modifier `+{other}`{hint}; modifiers: {}",
+                    names.iter().map(|n| format!("+{n}")).collect::<Vec<_>>().join(", ")
+                )));
+            }
+        }
+    }
+    Ok(out)
 }
 
 #[derive(Clone, Debug)]
@@ -109,7 +159,8 @@ fn check_options(opts: &SceneOptions) -> Result<()> {
 /// Builds a scene in memory.
 pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
     check_options(opts)?;
-    let mut layout = match preset {
+    let parsed = parse_preset(preset)?;
+    let mut layout = match parsed.name {
         "junction" => presets::junction(seed),
         "curve" => presets::curve(seed),
         "highway" => presets::highway(seed, opts.length_m.unwrap_or(1000.0)),
@@ -121,6 +172,16 @@ pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
         }
     };
     layout.scan.line_rate *= opts.density_scale;
+    layout.scan.rgb = parsed.rgb;
+    if parsed.equal_paint {
+        // Map the yellow reflectance range (0.35-0.5) onto the white one (0.6-0.8) in order, so
+        // the draws (and every other part of the scene) stay as they were.
+        for p in &mut layout.world.paints {
+            if layout.plan.truth.get(p.feature as usize).is_some_and(|t| t.color == markings::Color::Yellow) {
+                p.reflectance = 0.6 + (p.reflectance - 0.35) / 0.15 * 0.2;
+            }
+        }
+    }
     let lines = scanner::scan(&layout.world, &layout.drive, &layout.scan, seed);
     let total: usize = lines.iter().map(|l| l.xyz.len()).sum();
     let mut cloud = PointCloud::with_origin(layout.origin);
@@ -128,12 +189,18 @@ pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
     cloud.xyz.reserve_exact(total);
     cloud.intensity.reserve_exact(total);
     cloud.gps_time.reserve_exact(total);
+    if parsed.rgb {
+        cloud.rgb = Some(Vec::with_capacity(total));
+    }
     let mut truth_classes = Vec::with_capacity(total);
     for l in lines {
         cloud.xyz.extend_from_slice(&l.xyz);
         cloud.intensity.extend_from_slice(&l.intensity);
         cloud.gps_time.extend_from_slice(&l.time);
         truth_classes.extend_from_slice(&l.class);
+        if let Some(c) = cloud.rgb.as_mut() {
+            c.extend_from_slice(&l.rgb);
+        }
     }
     // The pipeline must not see truth: every point is written unclassified (0).
     cloud.classification = vec![0; total];

@@ -26,6 +26,8 @@ pub struct ScanConfig {
     pub range_sigma: (f64, f64, f64),
     /// Probability that an echo is a stray (multipath / dust).
     pub stray_rate: f64,
+    /// Colour every echo as a camera-coloured survey does (RGB per point, 16 bits per channel).
+    pub rgb: bool,
 }
 
 impl Default for ScanConfig {
@@ -37,6 +39,7 @@ impl Default for ScanConfig {
             lever_arm: [-0.6, 0.0, 0.35],
             range_sigma: (0.01, 0.027, 0.03),
             stray_rate: 0.0005,
+            rgb: false,
         }
     }
 }
@@ -154,15 +157,28 @@ struct Echo {
     intensity: u16,
     time: f64,
     class: u8,
+    rgb: [u16; 3],
 }
 
-/// The echoes of one scan line (local coordinates).
+/// The echoes of one scan line (local coordinates); `rgb` is empty unless the scan is coloured.
 #[derive(Default)]
 pub struct LineEchoes {
     pub xyz: Vec<[f32; 3]>,
     pub intensity: Vec<u16>,
     pub time: Vec<f64>,
     pub class: Vec<u8>,
+    pub rgb: Vec<[u16; 3]>,
+}
+
+/// Camera colour of a surface of albedo `albedo` under this line's exposure: multiplicative
+/// shading and exposure noise (shared by the channels) plus per-channel sensor noise, drawn from
+/// the colour stream so an uncoloured scan of the same scene is point for point the same.
+fn camera_colour(albedo: [f64; 3], exposure: f64, rng: &mut SplitMix64) -> [u16; 3] {
+    let shade = exposure * (1.0 + 0.06 * rng.normal());
+    std::array::from_fn(|k| {
+        let v = albedo[k] * shade * (1.0 + 0.03 * rng.normal()) + 0.015 * rng.normal();
+        (v.clamp(0.0, 1.0) * 65535.0).round() as u16
+    })
 }
 
 /// Scans the whole drive; lines in parallel, each with its own RNG stream, so the output is
@@ -189,6 +205,9 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
     let phase = rng.uniform() * step;
     let (sigma, sigma_wide, wide_share) = cfg.range_sigma;
     let line_seed = rng.next_u64();
+    // Auto-exposure drifts a little from line to line (own stream: see `camera_colour`).
+    let exposure =
+        if cfg.rgb { 0.95 + 0.05 * SplitMix64::stream(line_seed ^ 0xC0_10E5, u64::MAX).normal() } else { 1.0 };
     let mut echoes: Vec<Option<Echo>> = vec![None; pulses];
     // Two sweeps outward from the nadir (left side then up, right side then up). In a vertical
     // plane a ray above its neighbour first meets a height field farther out, so each pulse's
@@ -234,11 +253,19 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
                 class = STRAY_CLASS;
             }
             let p: [f64; 3] = std::array::from_fn(|i| o[i] + d[i] * range);
+            let rgb = if cfg.rgb {
+                let mut crng = SplitMix64::stream(line_seed ^ 0xC0_10E5, k as u64);
+                // Stray echoes are coloured from the surface the camera saw along the ray.
+                camera_colour(hit.rgb, exposure, &mut crng)
+            } else {
+                [0; 3]
+            };
             echoes[k] = Some(Echo {
                 xyz: [p[0] as f32, p[1] as f32, p[2] as f32],
                 intensity: intensity.clamp(0.0, 65535.0) as u16,
                 time: drive.t0 + tau + dt,
                 class,
+                rgb,
             });
         }
     }
@@ -248,12 +275,18 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
     out.intensity.reserve_exact(n);
     out.time.reserve_exact(n);
     out.class.reserve_exact(n);
+    if cfg.rgb {
+        out.rgb.reserve_exact(n);
+    }
     // Firing order.
     for e in echoes.into_iter().flatten() {
         out.xyz.push(e.xyz);
         out.intensity.push(e.intensity);
         out.time.push(e.time);
         out.class.push(e.class);
+        if cfg.rgb {
+            out.rgb.push(e.rgb);
+        }
     }
     out
 }

@@ -298,6 +298,8 @@ pub struct Paint {
     pub feature: u32,
     /// Fresh paint reflectance (white ≈ 0.6–0.8, yellow ≈ 0.35–0.5).
     pub reflectance: f64,
+    /// Visible-light albedo (R, G, B) for the simulated camera colour.
+    pub rgb: [f64; 3],
 }
 
 /// Uniform grid over the paint bounding boxes (compressed rows), so a ground hit tests a handful of shapes.
@@ -382,6 +384,15 @@ pub struct Hit {
     pub cos_incidence: f64,
     /// Retro-reflective surface (road paint with glass beads): weak angle dependence.
     pub retro: bool,
+    /// Visible-light albedo (R, G, B) of the surface, for the simulated camera colour.
+    pub rgb: [f64; 3],
+}
+
+/// Camera albedo of a grey surface of laser reflectance `r`: asphalt and concrete look lighter in
+/// daylight than their near-infrared return suggests, and slightly blue-grey.
+fn grey(r: f64) -> [f64; 3] {
+    let v = (2.4 * r).clamp(0.0, 0.9);
+    [v, v, (1.04 * v).min(0.92)]
 }
 
 pub struct World {
@@ -561,7 +572,7 @@ impl World {
     }
 
     /// Ground-surface reflectance at `p` (asphalt texture, concrete, grass) and paint (with wear).
-    fn ground_material(&self, p: [f64; 2], surface: Surface, rng: &mut SplitMix64) -> (u8, f64, bool) {
+    fn ground_material(&self, p: [f64; 2], surface: Surface, rng: &mut SplitMix64) -> (u8, f64, bool, [f64; 3]) {
         let asphalt = || {
             // Aggregate texture (~0.3 m), patch repairs and tyre polish (~4 m).
             0.115
@@ -576,19 +587,32 @@ impl World {
                     let wear = value_noise(p[0], p[1], 0.5, fseed);
                     let flake = value_noise(p[0], p[1], 0.04, fseed ^ 7);
                     if flake < 0.06 {
-                        return (2, asphalt(), false);
+                        let a = asphalt();
+                        return (2, a, false, grey(a));
                     }
                     let factor = if wear < 0.15 { 0.45 + 2.0 * wear } else { 1.0 };
+                    // Worn paint shows the asphalt through it, in colour as in reflectance.
+                    let under = grey(asphalt());
+                    let rgb = std::array::from_fn(|k| factor * paint.rgb[k] + (1.0 - factor) * under[k]);
                     return (
                         crate::model::cloud::class::MARKING_BASE + paint.class.index(),
                         paint.reflectance * factor,
                         true,
+                        rgb,
                     );
                 }
-                (2, asphalt() * (1.0 + 0.1 * rng.normal()), false)
+                let a = asphalt() * (1.0 + 0.1 * rng.normal());
+                (2, a, false, grey(a))
             }
-            Surface::Sidewalk => (2, 0.25 + 0.04 * (value_noise(p[0], p[1], 0.5, self.seed ^ 13) - 0.5), false),
-            Surface::Verge => (2, 0.3 + 0.15 * (value_noise(p[0], p[1], 0.8, self.seed ^ 14) - 0.5), false),
+            Surface::Sidewalk => {
+                let r = 0.25 + 0.04 * (value_noise(p[0], p[1], 0.5, self.seed ^ 13) - 0.5);
+                (2, r, false, grey(r))
+            }
+            Surface::Verge => {
+                let r = 0.3 + 0.15 * (value_noise(p[0], p[1], 0.8, self.seed ^ 14) - 0.5);
+                // Grass: green in the camera, whatever its near-infrared return.
+                (2, r, false, [0.6 * r, r, 0.4 * r])
+            }
         }
     }
 
@@ -628,15 +652,16 @@ impl World {
             if face {
                 // Kerb face: vertical, facing the road; concrete.
                 let cos = (1.0 - d[2] * d[2]).sqrt() * 0.8;
-                return Some(Hit { t, class: 1, reflectance: 0.3, cos_incidence: cos, retro: false });
+                return Some(Hit { t, class: 1, reflectance: 0.3, cos_incidence: cos, retro: false, rgb: grey(0.3) });
             }
-            let (class, reflectance, retro) = self.ground_material(p, g.surface, rng);
-            return Some(Hit { t, class, reflectance, cos_incidence: -d[2], retro });
+            let (class, reflectance, retro, rgb) = self.ground_material(p, g.surface, rng);
+            return Some(Hit { t, class, reflectance, cos_incidence: -d[2], retro, rgb });
         }
         best.map(|(t, n, obj)| {
             let cos = (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]).abs();
             let tex = 1.0 + 0.15 * (hash_noise(o, d, t) - 0.5);
-            Hit { t, class: 1, reflectance: obj.reflectance * tex, cos_incidence: cos.max(0.05), retro: false }
+            let reflectance = obj.reflectance * tex;
+            Hit { t, class: 1, reflectance, cos_incidence: cos.max(0.05), retro: false, rgb: grey(reflectance) }
         })
     }
 }
