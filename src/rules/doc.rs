@@ -6,6 +6,17 @@ use super::compile::tree_terms;
 use super::units::fmt_quantity;
 
 /// The `#` comment lines inside a span, without the `#`.
+/// A clause's source on one line, without the comments a span can take in when a comment line
+/// sits between two clauses (`#` never occurs in rule code outside comments and strings, and
+/// predicates hold no strings).
+fn code_text(text: &str) -> String {
+    text.lines()
+        .map(|l| l.find('#').map_or(l, |i| &l[..i]))
+        .flat_map(str::split_whitespace)
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 fn comments(text: &str) -> Vec<String> {
     text.lines().filter_map(|l| l.find('#').map(|i| l[i + 1..].trim().to_string())).filter(|l| !l.is_empty()).collect()
 }
@@ -43,10 +54,7 @@ pub fn render_doc(rules: &RuleSet) -> String {
             info.layer,
             k.priority
         ));
-        s.push_str(&format!(
-            "- Predicate: `{}`\n",
-            map.text(k.pred.span).split_whitespace().collect::<Vec<_>>().join(" ")
-        ));
+        s.push_str(&format!("- Predicate: `{}`\n", code_text(map.text(k.pred.span))));
         s.push_str("- Thresholds (base units, constants resolved):\n");
         for t in tree_terms(&k.pred.tree) {
             let (term, m) = (&c.terms[t as usize], &c.meta[t as usize]);
@@ -75,7 +83,7 @@ pub fn render_doc(rules: &RuleSet) -> String {
                 .iter()
                 .map(|(cond, v)| match cond {
                     Some(p) => {
-                        format!("`{v}` when `{}`", map.text(p.span).split_whitespace().collect::<Vec<_>>().join(" "))
+                        format!("`{v}` when `{}`", code_text(map.text(p.span)))
                     }
                     None => format!("`{v}` otherwise"),
                 })
