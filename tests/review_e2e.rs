@@ -82,6 +82,19 @@ impl Tmux {
             std::thread::sleep(Duration::from_millis(30));
         }
     }
+    /// Presses `n` and waits until the selection moved off `from`; returns the new id.
+    fn next_from(&self, from: i64) -> i64 {
+        self.keys(&["n"]);
+        let start = Instant::now();
+        loop {
+            let s = self.capture();
+            if s.contains('#') && selected_id(&s) != from {
+                return selected_id(&s);
+            }
+            assert!(start.elapsed() < Duration::from_secs(60), "n did not move off {from}:\n{s}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
     fn pane_pid(&self) -> Option<u32> {
         let o =
             Command::new("tmux").args(["-L", &self.socket, "display", "-p", "-t", "t", "#{pane_pid}"]).output().ok()?;
@@ -94,7 +107,8 @@ impl Tmux {
 
 impl Drop for Tmux {
     fn drop(&mut self) {
-        let _ = Command::new("tmux").args(["-L", &self.socket, "kill-server"]).status();
+        let _ =
+            Command::new("tmux").args(["-L", &self.socket, "kill-server"]).stderr(std::process::Stdio::null()).status();
     }
 }
 
@@ -153,14 +167,11 @@ fn tmux_confirm_relabel_move_undo_quit_then_database_shapefile_and_log_agree() {
     t.keys(&[&digit.to_string()]);
     t.wait_for(&format!("{relabelled} is now a {new_class}"));
     // Move the next feature one step (0.05 m) across the track with snapping.
-    t.keys(&["n"]);
-    std::thread::sleep(Duration::from_millis(200));
-    let moved = selected_id(&t.capture());
+    let moved = t.next_from(relabelled);
     t.keys(&["m", "Left", "Enter"]);
     t.wait_for(&format!("moved {moved}"));
-    // A fourth confirm, then undo it.
-    let s = t.capture();
-    let undone = selected_id(&s);
+    // A fourth confirm (on the next, untouched feature), then undo it.
+    let undone = t.next_from(moved);
     t.keys(&["c"]);
     t.wait_for(&format!("confirmed {undone}"));
     t.keys(&["u"]);
@@ -185,7 +196,13 @@ fn tmux_confirm_relabel_move_undo_quit_then_database_shapefile_and_log_agree() {
         } else {
             Status::Candidate
         };
-        assert_eq!(f.status, expect, "feature {}", f.id);
+        assert_eq!(
+            f.status,
+            expect,
+            "feature {} (confirmed {confirmed:?}, relabelled {relabelled}, moved {moved}, undone {undone}); log {:?}",
+            f.id,
+            store.log().unwrap().iter().map(|e| (e.action.clone(), e.feature_id)).collect::<Vec<_>>()
+        );
         if f.id == relabelled {
             assert_eq!(f.class, new_class);
         } else {

@@ -5,7 +5,7 @@ use super::Format;
 use clap::{Args, ValueEnum};
 use roadcode::error::{Error, Result};
 use roadcode::project::GpkgStore;
-use roadcode::review::{SnapIndex, Session};
+use roadcode::review::{Session, SnapIndex};
 use roadcode::rules::RuleSet;
 use roadcode::tui::{self, App, Keymap, Palette};
 use std::path::{Path, PathBuf};
@@ -71,12 +71,6 @@ pub fn operator_name(flag: Option<&str>) -> String {
 
 pub fn review(a: ReviewArgs) -> Result<i32> {
     let path = resolve_project(&a.project)?;
-    {
-        use std::io::IsTerminal;
-        if a.bench.is_none() && (!std::io::stdout().is_terminal() || !std::io::stdin().is_terminal()) {
-            return Err(Error::Usage("roadcode review needs a terminal (stdin and stdout must be a TTY); over SSH use `ssh -t`".into()));
-        }
-    }
     let operator = operator_name(a.operator.as_deref());
     let keymap = match &a.keymap {
         Some(k) => Keymap::load(k)?,
@@ -87,7 +81,20 @@ pub fn review(a: ReviewArgs) -> Result<i32> {
     };
     // A bench must not take the review lock from an operator, nor write: open without the lock
     // on a copy-free read path.
-    let store = if a.bench.is_some() { GpkgStore::open_unlocked(&path, &operator)? } else { GpkgStore::open(&path, &operator)? };
+    let store = if a.bench.is_some() {
+        GpkgStore::open_unlocked(&path, &operator)?
+    } else {
+        GpkgStore::open(&path, &operator)?
+    };
+    // After the lock, so a second reviewer learns who holds the project whatever their terminal.
+    {
+        use std::io::IsTerminal;
+        if a.bench.is_none() && (!std::io::stdout().is_terminal() || !std::io::stdin().is_terminal()) {
+            return Err(Error::Usage(
+                "roadcode review needs a terminal (stdin and stdout must be a TTY); over SSH use `ssh -t`".into(),
+            ));
+        }
+    }
     let runs = store.runs()?;
     let mut session = Session::open(store, &operator)?;
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
@@ -96,10 +103,13 @@ pub fn review(a: ReviewArgs) -> Result<i32> {
     let markings = dir.join("markings.pcd");
     if markings.is_file() {
         let cloud = roadcode::io::pcd::read(&markings)?;
-        session.set_snap_index(SnapIndex::new((0..cloud.len()).map(|i| {
-            let p = cloud.world(i);
-            [p[0], p[1]]
-        }), 0.25));
+        session.set_snap_index(SnapIndex::new(
+            (0..cloud.len()).map(|i| {
+                let p = cloud.world(i);
+                [p[0], p[1]]
+            }),
+            0.25,
+        ));
     } else {
         notes.push("no markings.pcd: snapping off".into());
     }
@@ -145,7 +155,15 @@ pub fn review(a: ReviewArgs) -> Result<i32> {
             Format::Json => println!("{}", serde_json::to_string_pretty(&r).unwrap_or_default()),
             Format::Text => println!(
                 "{} frames at {}×{}: mean {:.2} ms, p95 {:.2} ms, max {:.2} ms; bytes: first frame {}, per queue step {:.0}, idle redraw {:.0}",
-                r.frames, r.width, r.height, r.mean_ms, r.p95_ms, r.max_ms, r.first_frame_bytes, r.mean_step_bytes, r.idle_redraw_bytes
+                r.frames,
+                r.width,
+                r.height,
+                r.mean_ms,
+                r.p95_ms,
+                r.max_ms,
+                r.first_frame_bytes,
+                r.mean_step_bytes,
+                r.idle_redraw_bytes
             ),
         }
         return Ok(0);
