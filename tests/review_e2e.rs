@@ -329,6 +329,37 @@ fn a_second_reviewer_gets_a_lock_message_and_bad_inputs_exit_2() {
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("other.gpkg") && err.lines().count() == 1, "{err}");
+    // A missing raster cache is rebuilt (the bench path opens the project as review does).
+    let _ = std::fs::remove_file(run.join("project.raster"));
+    let o = Command::new(env!("CARGO_BIN_EXE_roadcode"))
+        .args(["review", run.to_str().unwrap(), "--bench", "3"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(run.join("project.raster").is_file(), "the raster cache was rebuilt");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("frames at 200×60"));
+    // A corrupt raster cache is rebuilt too, not a crash.
+    std::fs::write(run.join("project.raster"), b"garbage").unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_roadcode"))
+        .args(["review", run.to_str().unwrap(), "--bench", "1"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // A read-only project: one line, exit 2, before any terminal set-up.
+    let gpkg = run.join("project.gpkg");
+    let mut perm = std::fs::metadata(&gpkg).unwrap().permissions();
+    perm.set_readonly(true);
+    std::fs::set_permissions(&gpkg, perm).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_roadcode")).args(["review", run.to_str().unwrap()]).output().unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("read-only") && err.lines().count() == 1, "{err}");
+    #[allow(clippy::permissions_set_readonly_false)]
+    {
+        let mut perm = std::fs::metadata(&gpkg).unwrap().permissions();
+        perm.set_readonly(false);
+        std::fs::set_permissions(&gpkg, perm).unwrap();
+    }
     // Not a terminal: a clear message, not a garbled screen.
     let o = Command::new(env!("CARGO_BIN_EXE_roadcode")).args(["review", run.to_str().unwrap()]).output().unwrap();
     assert_eq!(o.status.code(), Some(2));
