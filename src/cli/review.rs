@@ -20,7 +20,7 @@ pub struct ReviewArgs {
     /// Key overrides (TOML: `[keys] confirm = "y"`); default ~/.config/roadcode/keys.toml if present.
     #[arg(long)]
     pub keymap: Option<PathBuf>,
-    /// Colours: auto (truecolor when $COLORTERM says so), truecolor, or 256.
+    /// Colours: auto (truecolor, except on terminals known to lack it), truecolor, or 256.
     #[arg(long, value_enum, default_value_t = Colours::Auto)]
     pub colors: Colours,
     /// Rule file for the "why" panel; default the one recorded by the run, if unchanged.

@@ -526,11 +526,11 @@ fn run_staged(
         run: crate::project::RunInfo {
             id: 1,
             time: String::new(),
-            cloud: req.cloud.display().to_string(),
+            cloud: absolute(&req.cloud),
             cloud_hash: Some(cloud_hash.to_string()),
-            trajectory: req.trajectory.display().to_string(),
+            trajectory: absolute(&req.trajectory),
             trajectory_hash: Some(traj_hash.to_string()),
-            rules: identity.path.display().to_string(),
+            rules: absolute(&identity.path),
             rules_standard: identity.id.clone(),
             rules_version: identity.version.clone(),
             rules_hash: identity.hash.clone(),
@@ -591,6 +591,12 @@ fn run_staged(
     let json = serde_json::to_vec_pretty(&report).expect("report serialises");
     crate::util::write_atomic(&staging.join("report.json"), &json)?;
     Ok(RunOutcome { report, candidates })
+}
+
+/// The path as recorded in the project: absolute, so `review` finds the rule file from any
+/// working directory (falls back to the path as given when it can't be resolved).
+fn absolute(p: &Path) -> String {
+    std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf()).display().to_string()
 }
 
 fn stage_key(profile: &Profile, stage: &str) -> String {

@@ -72,12 +72,20 @@ pub enum Palette {
 }
 
 impl Palette {
-    /// From `COLORTERM` (truecolor/24bit) unless forced.
+    /// Truecolor by default (tmux down-samples RGB itself when its outer terminal lacks it);
+    /// the 256-colour palette for terminals known not to take RGB, unless `COLORTERM` says
+    /// truecolor/24bit.
     pub fn detect() -> Palette {
-        match std::env::var("COLORTERM") {
-            Ok(v) if v.contains("truecolor") || v.contains("24bit") => Palette::TrueColor,
-            _ if std::env::var("TERM").is_ok_and(|t| t.contains("direct")) => Palette::TrueColor,
-            _ => Palette::Indexed256,
+        let colorterm = std::env::var("COLORTERM").unwrap_or_default();
+        if colorterm.contains("truecolor") || colorterm.contains("24bit") {
+            return Palette::TrueColor;
+        }
+        let term = std::env::var("TERM").unwrap_or_default();
+        let limited = ["linux", "vt100", "vt220", "xterm-color", "ansi", "screen", "rxvt"];
+        if limited.contains(&term.as_str()) || term.ends_with("-16color") || term.ends_with("-88color") {
+            Palette::Indexed256
+        } else {
+            Palette::TrueColor
         }
     }
 
