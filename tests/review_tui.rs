@@ -261,3 +261,42 @@ fn frame_bench_counts_only_changed_cells_on_idle_redraws() {
     assert!(r.idle_redraw_bytes < 200.0, "an unchanged frame writes (almost) nothing: {r:?}");
     assert!(r.mean_step_bytes < r.first_frame_bytes as f64, "{r:?}");
 }
+
+#[test]
+fn the_side_panel_explains_the_rule_with_the_clusters_values() {
+    let mut a = app();
+    a.rules = Some(
+        roadcode::rules::RuleSet::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("rules/tw-motc.rules"))
+            .unwrap(),
+    );
+    // Feature 3: a stop line whose recorded cluster values pass the TW-MOTC stop-line rule.
+    let mut st = store();
+    let f = st.features.get_mut(&3).unwrap();
+    f.evidence = BTreeMap::from([
+        ("width".to_string(), 0.40),
+        ("length".to_string(), 6.0),
+        ("along".to_string(), 0.40),
+        ("across".to_string(), 6.0),
+        ("aspect".to_string(), 15.0),
+        ("angle_to_track".to_string(), 90.0),
+        ("fill_ratio".to_string(), 0.95),
+        ("line_spacing".to_string(), 0.10),
+        ("points".to_string(), 400.0),
+    ]);
+    f.rule = "TW-MOTC/stop_line".into();
+    let session = Session::open(st, "tester").unwrap();
+    a.session = session;
+    a.session.jump(3).unwrap();
+    let text = tui::screen_text(&tui::render_to_test_backend(&mut a, 120, 40));
+    assert!(text.contains("why: TW-MOTC/stop_line matched"), "{text}");
+    assert!(text.contains("✓ across > stop_across_min = 6.000"), "{text}");
+    // A value moved off the rule shows as failing.
+    let mut st = a.session.into_store();
+    st.features.get_mut(&3).unwrap().evidence.insert("across".into(), 1.0);
+    let mut b = app();
+    b.rules = a.rules.take();
+    b.session = Session::open(st, "tester").unwrap();
+    b.session.jump(3).unwrap();
+    let text = tui::screen_text(&tui::render_to_test_backend(&mut b, 120, 40));
+    assert!(text.contains("no longer matches") && text.contains("✗ across"), "{text}");
+}

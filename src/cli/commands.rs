@@ -211,6 +211,7 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<i32> {
             );
             println!("{}", report.to_table());
             println!("outputs in {}", run_dir.display());
+            println!("review them: roadcode review {}", run_dir.display());
         }
     }
     Ok(0)
