@@ -406,11 +406,13 @@ fn export_writes_the_selected_statuses_and_the_log() {
     store
         .commit(&change(
             "confirm",
-            vec![
-                with(lanes[0], Status::Confirmed),
-                with(lanes[1], Status::Confirmed),
-                with(lanes[2], Status::Corrected),
-            ],
+            vec![with(lanes[0], Status::Confirmed), with(lanes[1], Status::Confirmed), {
+                // The corrected one also gets a subtype and a lane assignment from the operator.
+                let (b, mut a) = with(lanes[2], Status::Corrected);
+                a.attributes.insert("subtype".into(), "edge".into());
+                a.attributes.insert("lane".into(), "L2".into());
+                (b, a)
+            }],
         ))
         .unwrap();
     store.commit(&change("reject", vec![with(lanes[3], Status::Rejected)])).unwrap();
@@ -442,6 +444,8 @@ fn export_writes_the_selected_statuses_and_the_log() {
     let (rows, _) = ogrinfo(&["-q", "-al"], &shp.join("lane_lines.shp"));
     assert_has(&rows, &format!("fid (Integer64) = {}", lanes[2].id));
     assert_has(&rows, "status (String) = corrected");
+    assert_has(&rows, "subtype (String) = edge");
+    assert_has(&rows, "lane (String) = L2");
     assert!(!rows.contains(&format!("id (String) = {}\n", lanes[3].key)), "rejected feature exported");
     for layer in ["stop_lines", "arrows", "texts"] {
         assert!(shp.join(format!("{layer}.shp")).exists(), "empty layer {layer} written too");
@@ -466,7 +470,13 @@ fn export_writes_the_selected_statuses_and_the_log() {
     assert_eq!(file.candidates.len(), features.len() - 1);
     assert_eq!(file.crs.and_then(|c| c.epsg), Some(3826));
     let text = std::fs::read_to_string(&geojson).unwrap();
-    assert_has(&text, &format!(r#"{{"fid":{},"status":"corrected","id":"{}""#, lanes[2].id, lanes[2].key));
+    assert_has(
+        &text,
+        &format!(
+            r#"{{"fid":{},"status":"corrected","subtype":"edge","lane":"L2","id":"{}""#,
+            lanes[2].id, lanes[2].key
+        ),
+    );
     let log: Vec<roadcode::review::LogEntry> =
         serde_json::from_str(&std::fs::read_to_string(dir.path().join("map/edit_log.json")).unwrap()).unwrap();
     assert_eq!(log.len(), 4);

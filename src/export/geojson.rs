@@ -44,6 +44,10 @@ struct PropertiesOut<'a> {
     fid: Option<i64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     status: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    subtype: Option<&'a str>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    lane: Option<&'a str>,
     id: &'a str,
     class: &'static str,
     layer: &'a str,
@@ -87,6 +91,8 @@ fn feature_out<'a>(candidate: &'a Candidate, review: Option<&'a ReviewFields>) -
         properties: PropertiesOut {
             fid: review.map(|r| r.fid),
             status: review.map(|r| r.status.as_str()),
+            subtype: review.map(|r| r.subtype.as_str()).filter(|v| !v.is_empty()),
+            lane: review.map(|r| r.lane.as_str()).filter(|v| !v.is_empty()),
             id: &candidate.id,
             class: candidate.class.as_str(),
             layer: &candidate.layer,

@@ -14,6 +14,9 @@ use crate::model::{Candidate, Geometry};
 pub struct ReviewFields {
     pub fid: i64,
     pub status: String,
+    /// Operator-set attributes (empty when unset): marking subtype and lane assignment.
+    pub subtype: String,
+    pub lane: String,
 }
 
 /// Decimal places of every written coordinate and measure: millimetres for metres, and as many

@@ -58,9 +58,11 @@ const COLUMNS: [Column<Candidate>; 16] = [
 ];
 
 /// Written before `COLUMNS` by `write_reviewed_layers`: the project's feature id and review status.
-const REVIEW_COLUMNS: [Column<ReviewFields>; 2] = [
+const REVIEW_COLUMNS: [Column<ReviewFields>; 4] = [
     Column::Number { name: "fid", width: 12, decimals: 0, value: |r| r.fid as f64 },
     Column::Text { name: "status", min_width: 10, value: |r| &r.status },
+    Column::Text { name: "subtype", min_width: 8, value: |r| &r.subtype },
+    Column::Text { name: "lane", min_width: 4, value: |r| &r.lane },
 ];
 
 /// One `.dbf` record: the review columns (exports of a project) then `COLUMNS`.

@@ -235,7 +235,15 @@ fn to_candidates(
                 station: f.station,
                 offset: f.offset,
             };
-            Ok((candidate, ReviewFields { fid: f.id, status: f.status.as_str().to_string() }))
+            Ok((
+                candidate,
+                ReviewFields {
+                    fid: f.id,
+                    status: f.status.as_str().to_string(),
+                    subtype: f.attributes.get("subtype").cloned().unwrap_or_default(),
+                    lane: f.attributes.get("lane").cloned().unwrap_or_default(),
+                },
+            ))
         })
         .collect()
 }
