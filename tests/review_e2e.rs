@@ -44,6 +44,13 @@ fn demo_run(dir: &Path) -> PathBuf {
     out
 }
 
+/// `tmux` with a known TERM: CI may run without one, and tmux needs it to start its server.
+fn tmux() -> Command {
+    let mut c = Command::new("tmux");
+    c.env("TERM", "xterm-256color");
+    c
+}
+
 /// A tmux server of the test's own (`-L`), so tests don't share sessions.
 struct Tmux {
     socket: String,
@@ -52,7 +59,7 @@ struct Tmux {
 impl Tmux {
     fn start(name: &str, command: &str) -> Tmux {
         let t = Tmux { socket: format!("roadcode-{name}-{}", std::process::id()) };
-        let ok = Command::new("tmux")
+        let ok = tmux()
             .args(["-L", &t.socket, "new-session", "-d", "-s", "t", "-x", "120", "-y", "40", command])
             .status()
             .expect("tmux is installed (scripts/test.sh installs it)");
@@ -60,7 +67,7 @@ impl Tmux {
         t
     }
     fn capture(&self) -> String {
-        let o = Command::new("tmux").args(["-L", &self.socket, "capture-pane", "-p", "-t", "t"]).output().unwrap();
+        let o = tmux().args(["-L", &self.socket, "capture-pane", "-p", "-t", "t"]).output().unwrap();
         String::from_utf8_lossy(&o.stdout).into_owned()
     }
     fn wait_for(&self, text: &str) -> String {
@@ -76,9 +83,7 @@ impl Tmux {
     }
     fn keys(&self, keys: &[&str]) {
         for k in keys {
-            assert!(
-                Command::new("tmux").args(["-L", &self.socket, "send-keys", "-t", "t", k]).status().unwrap().success()
-            );
+            assert!(tmux().args(["-L", &self.socket, "send-keys", "-t", "t", k]).status().unwrap().success());
             std::thread::sleep(Duration::from_millis(30));
         }
     }
@@ -96,19 +101,17 @@ impl Tmux {
         }
     }
     fn pane_pid(&self) -> Option<u32> {
-        let o =
-            Command::new("tmux").args(["-L", &self.socket, "display", "-p", "-t", "t", "#{pane_pid}"]).output().ok()?;
+        let o = tmux().args(["-L", &self.socket, "display", "-p", "-t", "t", "#{pane_pid}"]).output().ok()?;
         String::from_utf8_lossy(&o.stdout).trim().parse().ok()
     }
     fn alive(&self) -> bool {
-        Command::new("tmux").args(["-L", &self.socket, "has-session", "-t", "t"]).status().is_ok_and(|s| s.success())
+        tmux().args(["-L", &self.socket, "has-session", "-t", "t"]).status().is_ok_and(|s| s.success())
     }
 }
 
 impl Drop for Tmux {
     fn drop(&mut self) {
-        let _ =
-            Command::new("tmux").args(["-L", &self.socket, "kill-server"]).stderr(std::process::Stdio::null()).status();
+        let _ = tmux().args(["-L", &self.socket, "kill-server"]).stderr(std::process::Stdio::null()).status();
     }
 }
 
