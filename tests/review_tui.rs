@@ -21,7 +21,7 @@ impl Backdrop for Asphalt {
                 out.push(match (road, paint, height) {
                     (false, ..) => None,
                     (true, true, false) => Some([230, 230, 230]),
-                    (true, false, false) => Some([70, 70, 70]),
+                    (true, false, false) => Some([72, 72, 72]),
                     (true, _, true) => Some([40, (120.0 + y * 10.0) as u8, 90]),
                 });
             }
@@ -158,7 +158,7 @@ fn the_map_is_half_blocks_in_class_colours() {
                 if c.fg == ratatui::style::Color::Rgb(255, 0, 200) || c.bg == ratatui::style::Color::Rgb(255, 0, 200) {
                     selected += 1;
                 }
-                if c.bg == ratatui::style::Color::Rgb(70, 70, 70) {
+                if c.bg == ratatui::style::Color::Rgb(72, 72, 72) {
                     asphalt += 1;
                 }
             }

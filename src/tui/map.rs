@@ -250,6 +250,12 @@ pub fn paint(canvas: &mut Canvas, view: &View, backdrop: Option<&dyn Backdrop>, 
     if let Some(b) = backdrop {
         b.render(view.centre, view.mpp, w, h, height, &mut canvas.px);
         canvas.px.resize(w * h, None);
+        // Quantise the raster's tones: neighbouring cells then often share a colour, and the
+        // terminal backend sends a colour code only when it changes, so a redraw over SSH costs
+        // far fewer bytes; 16 levels per channel still show paint, asphalt texture and kerbs.
+        for p in canvas.px.iter_mut().flatten() {
+            *p = p.map(|c| (c & 0xF0) | 0x08);
+        }
     }
     if let Some(t) = overlay.trajectory {
         // Thin the trajectory to about one vertex per pixel.
