@@ -51,9 +51,15 @@ fn junction_pipeline_counts_determinism_cache_and_outputs() {
     let second = pipeline::run(&request(&scene, &out2, Some(cache.clone())), &rules, &identity).unwrap();
 
     // Same input and rules: byte-identical outputs.
-    for f in
-        ["features.geojson", "cloud.laz", "markings.pcd", "clusters.json", "shp/lane_lines.shp", "shp/lane_lines.dbf"]
-    {
+    for f in [
+        "features.geojson",
+        "cloud.laz",
+        "ground.pcd",
+        "markings.pcd",
+        "clusters.json",
+        "shp/lane_lines.shp",
+        "shp/lane_lines.dbf",
+    ] {
         let (a, b) = (std::fs::read(out1.join(f)).unwrap(), std::fs::read(out2.join(f)).unwrap());
         assert!(a == b, "{f} differs between runs");
     }
@@ -72,6 +78,22 @@ fn junction_pipeline_counts_determinism_cache_and_outputs() {
         std::fs::read_dir(&out1).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().starts_with(".staging"))
     );
 
+    // ground.pcd (streamed tile by tile) reads back whole: the header's count is every record,
+    // the frame is the classified cloud's, and its points are the ground voxels of the cores
+    // (fewer than the ground and road points at full resolution, and not a handful).
+    let ground_path = out1.join("ground.pcd");
+    let ground = roadcode::io::pcd::read(&ground_path).unwrap();
+    let ground_bytes = std::fs::read(&ground_path).unwrap();
+    let header_len = ground_bytes.windows(12).position(|w| w == b"DATA binary\n").unwrap() + 12;
+    assert_eq!(ground_bytes.len() - header_len, ground.len() * 16, "ground.pcd records");
+    let header = String::from_utf8_lossy(&ground_bytes[..header_len]).into_owned();
+    assert!(header.contains(&format!("\nPOINTS {}\n", ground.len())), "{header}");
+    assert!(header.contains("FIELDS x y z intensity\n"), "{header}");
+    assert!(
+        std::fs::read_dir(&out1).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().contains(".body")),
+        "no PCD body file published"
+    );
+
     // The classified cloud reads back with every point, ground and marking classes present.
     let las = roadcode::io::las::read(&out1.join("cloud.laz")).unwrap();
     assert_eq!(las.len() as u64, first.report.cloud.points);
@@ -80,6 +102,16 @@ fn junction_pipeline_counts_determinism_cache_and_outputs() {
     assert!(count(roadcode::model::MarkingClass::LaneLine.las_class()) > 1000, "lane-line points");
     assert!(count(roadcode::model::MarkingClass::CrosswalkLine.las_class()) > 1000, "crosswalk points");
     assert_eq!(las.crs.as_ref().and_then(|c| c.epsg), Some(3826));
+    let surface = count(2) + count(11);
+    assert!(ground.len() > surface / 50 && ground.len() < las.len(), "{} ground voxels", ground.len());
+    assert_eq!(ground.crs.as_ref().and_then(|c| c.epsg), Some(3826));
+    let (lo, hi) = las.bounds().unwrap();
+    let (glo, ghi) = ground.bounds().unwrap();
+    let world = |c: &roadcode::model::PointCloud, p: [f32; 3], k: usize| c.origin[k] + p[k] as f64;
+    for k in 0..3 {
+        assert!(world(&ground, glo, k) >= world(&las, lo, k) - 0.1, "axis {k} min");
+        assert!(world(&ground, ghi, k) <= world(&las, hi, k) + 0.1, "axis {k} max");
+    }
     let lookup = roadcode::export::las::read_class_lookup(&out1.join("cloud.laz")).unwrap();
     assert!(lookup.iter().any(|(c, d)| *c == 64 && d == "lane_line"));
 

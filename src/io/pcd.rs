@@ -22,7 +22,7 @@ use crate::model::cloud::class;
 use crate::model::{Crs, PointCloud};
 use rayon::prelude::*;
 use std::io::{BufRead, BufReader, Read, Seek, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// Points encoded or decoded per parallel batch: large enough to amortise the rayon fork,
 /// small enough that the batch buffer stays a few tens of MB.
@@ -48,6 +48,20 @@ fn unpack_rgb(w: u32) -> [u16; 3] {
 
 /// Writes `cloud` as binary PCD v0.7, atomically.
 pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
+    check_columns(path, cloud)?;
+    let header = header_text(cloud);
+    let rgb = cloud.rgb.as_deref().filter(|_| cloud.has_rgb());
+    crate::util::with_atomic(path, |tmp| {
+        let file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
+        let mut out = std::io::BufWriter::with_capacity(1 << 20, file);
+        out.write_all(header.as_bytes()).map_err(|e| Error::io(tmp, e))?;
+        encode_records(tmp, &mut out, cloud, rgb, None, &mut Vec::new())?;
+        let file = out.into_inner().map_err(|e| Error::io(tmp, e.into_error()))?;
+        file.sync_all().map_err(|e| Error::io(tmp, e))
+    })
+}
+
+fn check_columns(path: &Path, cloud: &PointCloud) -> Result<()> {
     if cloud.intensity.len() != cloud.len() {
         return Err(Error::usage(format!(
             "{}: the cloud has {} points but {} intensities",
@@ -56,44 +70,158 @@ pub fn write(path: &Path, cloud: &PointCloud) -> Result<()> {
             cloud.intensity.len()
         )));
     }
-    let header = header_text(cloud);
-    let rgb = cloud.rgb.as_deref().filter(|_| cloud.has_rgb());
+    Ok(())
+}
+
+/// Appends the binary records of `cloud` to `out`, batch by batch (`buffer` is reused across
+/// calls). With `shift`, each coordinate gets the offset added in `f32` first — exactly what
+/// [`PointCloud::extend`] does, so a streamed file matches one written from the merged cloud bit
+/// for bit (even `-0.0 + 0.0`).
+fn encode_records(
+    path: &Path,
+    out: &mut impl Write,
+    cloud: &PointCloud,
+    rgb: Option<&[[u16; 3]]>,
+    shift: Option<[f32; 3]>,
+    buffer: &mut Vec<u8>,
+) -> Result<()> {
     let bytes = WRITTEN_POINT_BYTES + if rgb.is_some() { WRITTEN_RGB_BYTES } else { 0 };
-    crate::util::with_atomic(path, |tmp| {
-        let file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
-        let mut out = std::io::BufWriter::with_capacity(1 << 20, file);
-        out.write_all(header.as_bytes()).map_err(|e| Error::io(tmp, e))?;
-        let mut buffer = Vec::new();
-        for start in (0..cloud.len()).step_by(CHUNK) {
-            let end = (start + CHUNK).min(cloud.len());
-            buffer.resize((end - start) * bytes, 0);
-            buffer
-                .par_chunks_exact_mut(bytes)
-                .zip(&cloud.xyz[start..end])
-                .zip(&cloud.intensity[start..end])
-                .enumerate()
-                .for_each(|(k, ((record, p), intensity))| {
-                    let values = [p[0], p[1], p[2], *intensity as f32];
-                    for (slot, v) in record.chunks_exact_mut(4).zip(values) {
-                        slot.copy_from_slice(&v.to_le_bytes());
-                    }
-                    if let Some(c) = rgb {
-                        record[16..20].copy_from_slice(&pack_rgb(c[start + k]).to_le_bytes());
-                    }
-                });
-            out.write_all(&buffer).map_err(|e| Error::io(tmp, e))?;
+    for start in (0..cloud.len()).step_by(CHUNK) {
+        let end = (start + CHUNK).min(cloud.len());
+        buffer.resize((end - start) * bytes, 0);
+        buffer
+            .par_chunks_exact_mut(bytes)
+            .zip(&cloud.xyz[start..end])
+            .zip(&cloud.intensity[start..end])
+            .enumerate()
+            .for_each(|(k, ((record, p), intensity))| {
+                let p = match shift {
+                    Some(d) => [p[0] + d[0], p[1] + d[1], p[2] + d[2]],
+                    None => *p,
+                };
+                let values = [p[0], p[1], p[2], *intensity as f32];
+                for (slot, v) in record.chunks_exact_mut(4).zip(values) {
+                    slot.copy_from_slice(&v.to_le_bytes());
+                }
+                if let Some(c) = rgb {
+                    record[16..20].copy_from_slice(&pack_rgb(c[start + k]).to_le_bytes());
+                }
+            });
+        out.write_all(buffer).map_err(|e| Error::io(path, e))?;
+    }
+    Ok(())
+}
+
+/// A binary PCD v0.7 written piece by piece (tile by tile), so a survey-wide cloud never has to
+/// sit in memory. The header states the point count, whose digits are only known at the end, so
+/// the records go to a body file beside the target first; [`PcdStream::finish`] writes header
+/// and body into the target atomically. The result is byte-identical to [`write`] of the cloud
+/// that [`PointCloud::extend`] would have built from the same pieces.
+pub struct PcdStream {
+    path: PathBuf,
+    body_path: PathBuf,
+    body: std::io::BufWriter<std::fs::File>,
+    origin: [f64; 3],
+    crs: Option<Crs>,
+    rgb: bool,
+    points: usize,
+    buffer: Vec<u8>,
+    finished: bool,
+}
+
+impl PcdStream {
+    /// Starts `path` for points relative to `origin`; with `rgb`, every piece written must be a
+    /// coloured cloud.
+    pub fn create(path: &Path, origin: [f64; 3], crs: Option<Crs>, rgb: bool) -> Result<Self> {
+        let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let body_path = path.with_file_name(format!(".{name}.body{}", std::process::id()));
+        let file = std::fs::File::create(&body_path).map_err(|e| Error::io(&body_path, e))?;
+        Ok(PcdStream {
+            path: path.to_path_buf(),
+            body_path,
+            body: std::io::BufWriter::with_capacity(1 << 20, file),
+            origin,
+            crs,
+            rgb,
+            points: 0,
+            buffer: Vec::new(),
+            finished: false,
+        })
+    }
+
+    /// Appends the points of `cloud`, re-expressed in the stream's origin.
+    pub fn write(&mut self, cloud: &PointCloud) -> Result<()> {
+        check_columns(&self.path, cloud)?;
+        if self.rgb && !cloud.has_rgb() {
+            // `extend` would silently drop the colour of every earlier piece; a streamed file
+            // cannot, so the mismatch is refused rather than written inconsistently.
+            return Err(Error::usage(format!(
+                "{}: a colourless cloud cannot be appended to a coloured PCD",
+                self.path.display()
+            )));
         }
-        let file = out.into_inner().map_err(|e| Error::io(tmp, e.into_error()))?;
-        file.sync_all().map_err(|e| Error::io(tmp, e))
-    })
+        let shift = [
+            (cloud.origin[0] - self.origin[0]) as f32,
+            (cloud.origin[1] - self.origin[1]) as f32,
+            (cloud.origin[2] - self.origin[2]) as f32,
+        ];
+        let rgb = cloud.rgb.as_deref().filter(|_| self.rgb);
+        encode_records(&self.body_path, &mut self.body, cloud, rgb, Some(shift), &mut self.buffer)?;
+        self.points += cloud.len();
+        Ok(())
+    }
+
+    /// Points written so far.
+    pub fn len(&self) -> usize {
+        self.points
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.points == 0
+    }
+
+    /// Writes header and body into the target (atomically) and removes the body file.
+    pub fn finish(mut self) -> Result<()> {
+        self.finished = true;
+        let result = self.assemble();
+        let _ = std::fs::remove_file(&self.body_path);
+        result
+    }
+
+    fn assemble(&mut self) -> Result<()> {
+        self.body.flush().map_err(|e| Error::io(&self.body_path, e))?;
+        let header = header_for(self.points, self.origin, self.crs.as_ref(), self.rgb);
+        let body_path = &self.body_path;
+        crate::util::with_atomic(&self.path, |tmp| {
+            let mut file = std::fs::File::create(tmp).map_err(|e| Error::io(tmp, e))?;
+            file.write_all(header.as_bytes()).map_err(|e| Error::io(tmp, e))?;
+            let mut body = std::fs::File::open(body_path).map_err(|e| Error::io(body_path, e))?;
+            // A kernel-side copy on Linux (copy_file_range): the body is not read into memory.
+            std::io::copy(&mut body, &mut file).map_err(|e| Error::io(tmp, e))?;
+            file.sync_all().map_err(|e| Error::io(tmp, e))
+        })
+    }
+}
+
+impl Drop for PcdStream {
+    fn drop(&mut self) {
+        // An abandoned stream (an error elsewhere in the run) leaves no body file behind.
+        if !self.finished {
+            let _ = std::fs::remove_file(&self.body_path);
+        }
+    }
 }
 
 fn header_text(cloud: &PointCloud) -> String {
-    let n = cloud.len();
-    let [x, y, z] = cloud.origin;
-    let epsg = cloud.crs.as_ref().and_then(|c| c.epsg).map(|c| format!(" EPSG:{c}")).unwrap_or_default();
-    let (field, one) = if cloud.has_rgb() { (" rgb", " 4") } else { ("", "") };
-    let (ty, count) = if cloud.has_rgb() { (" F", " 1") } else { ("", "") };
+    header_for(cloud.len(), cloud.origin, cloud.crs.as_ref(), cloud.has_rgb())
+}
+
+/// The header of `n` points relative to `origin`, with an `rgb` field when `coloured`.
+fn header_for(n: usize, origin: [f64; 3], crs: Option<&Crs>, coloured: bool) -> String {
+    let [x, y, z] = origin;
+    let epsg = crs.and_then(|c| c.epsg).map(|c| format!(" EPSG:{c}")).unwrap_or_default();
+    let (field, one) = if coloured { (" rgb", " 4") } else { ("", "") };
+    let (ty, count) = if coloured { (" F", " 1") } else { ("", "") };
     format!(
         "# .PCD v0.7 - Point Cloud Data file format\n\
          # {ORIGIN_TAG} {x} {y} {z}{epsg}\n\
@@ -668,6 +796,71 @@ mod tests {
         // No colour field, no colour column.
         write(&p, &sample()).unwrap();
         assert!(read(&p).unwrap().rgb.is_none());
+    }
+
+    /// `sample` cut into pieces (one with a shifted origin, one empty), as run writes tiles.
+    fn pieces(rgb: bool) -> Vec<PointCloud> {
+        let mut whole = sample();
+        if rgb {
+            whole.rgb = Some(
+                (0..whole.len()).map(|i| [(i % 256) as u16 * 257, 3 * 257, ((i * 5) % 256) as u16 * 257]).collect(),
+            );
+        }
+        // A negative zero: `extend` adds 0.0 and writes +0.0; the stream must do the same.
+        whole.xyz[3] = [-0.0, 1.5, -0.0];
+        let cut = |a: usize, b: usize| whole.select(&(a as u32..b as u32).collect::<Vec<_>>());
+        let mut shifted = cut(1000, 2100);
+        shifted.rebase([302_010.0, 2_769_990.0, 11.0]);
+        vec![cut(0, 1000), cut(1000, 1000), shifted, cut(2100, 2500)]
+    }
+
+    #[test]
+    fn stream_matches_the_in_memory_writer_byte_for_byte() {
+        let dir = tempfile::tempdir().unwrap();
+        for rgb in [false, true] {
+            let parts = pieces(rgb);
+            let mut merged = PointCloud::with_origin(parts[0].origin);
+            merged.crs = parts[0].crs.clone();
+            let mut stream =
+                PcdStream::create(&dir.path().join("s.pcd"), merged.origin, merged.crs.clone(), rgb).unwrap();
+            for p in &parts {
+                merged.extend(p);
+                stream.write(p).unwrap();
+            }
+            assert_eq!(stream.len(), 2500);
+            stream.finish().unwrap();
+            write(&dir.path().join("m.pcd"), &merged).unwrap();
+            let (s, m) =
+                (std::fs::read(dir.path().join("s.pcd")).unwrap(), std::fs::read(dir.path().join("m.pcd")).unwrap());
+            assert!(s == m, "streamed and in-memory PCD differ (rgb {rgb})");
+            assert_eq!(s.len(), header_text(&merged).len() + 2500 * if rgb { 20 } else { 16 });
+            let back = read(&dir.path().join("s.pcd")).unwrap();
+            assert_eq!(back.xyz, merged.xyz);
+            assert_eq!(back.intensity, merged.intensity);
+            assert_eq!(back.origin, merged.origin);
+            assert_eq!(back.rgb.is_some(), rgb);
+            assert_eq!(back.rgb, merged.rgb);
+            // Only the two outputs remain: no body or temporary file.
+            let names: Vec<String> = std::fs::read_dir(dir.path())
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect();
+            assert_eq!(names.len(), 2, "{names:?}");
+        }
+    }
+
+    #[test]
+    fn stream_empty_refuses_colourless_pieces_and_cleans_up() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("e.pcd");
+        PcdStream::create(&p, [1.0, 2.0, 3.0], None, false).unwrap().finish().unwrap();
+        let empty = read(&p).unwrap();
+        assert!(empty.is_empty() && empty.origin == [1.0, 2.0, 3.0]);
+        std::fs::remove_file(&p).unwrap();
+        let mut s = PcdStream::create(&p, [0.0; 3], None, true).unwrap();
+        assert!(s.write(&sample()).is_err(), "a colourless piece in a coloured stream");
+        drop(s);
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "an abandoned stream leaves nothing");
     }
 
     #[test]

@@ -364,8 +364,15 @@ fn run_staged(
     let mut all_pieces: Vec<Piece> = Vec::new();
     let mut markings = PointCloud::with_origin(spill.origin);
     markings.crs = crs.clone();
-    let mut ground_pcd = PointCloud::with_origin(spill.origin);
-    ground_pcd.crs = crs.clone();
+    // Ground voxels go to disk tile by tile: kept in memory they grew with the survey
+    // (~10 bytes per input point), the largest survey-wide allocation of the run.
+    let mut ground_pcd = profile
+        .outputs
+        .pcd
+        .then(|| {
+            crate::io::pcd::PcdStream::create(&staging.join("ground.pcd"), spill.origin, crs.clone(), spill.has_rgb)
+        })
+        .transpose()?;
     let mut otsu: Vec<IntensityModel> = Vec::new();
     let mut spacings: Vec<f64> = Vec::new();
     let opts = profile.assemble_options();
@@ -467,7 +474,7 @@ fn run_staged(
         stats.add("classified_cloud", t.elapsed().as_secs_f64(), core_idx.len(), core_idx.len(), None);
 
         // Ground voxels of the core for the PCD.
-        if profile.outputs.pcd {
+        if let Some(ground_pcd) = ground_pcd.as_mut() {
             let to = track.origin();
             let o = work.work.origin;
             let keep: Vec<bool> = work
@@ -479,7 +486,7 @@ fn run_staged(
                     s >= tile.core.0 && s < tile.core.1
                 })
                 .collect();
-            ground_pcd.extend(&work.work.filtered(&keep));
+            ground_pcd.write(&work.work.filtered(&keep))?;
         }
         // Move the kept pieces (classified or not: a changed rule may classify them) into the survey-wide marking cloud.
         for mut p in pieces.into_iter() {
@@ -544,8 +551,10 @@ fn run_staged(
         std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
         crate::export::shapefile::write_layers(&dir, &candidates, crs.as_ref())?;
     }
+    if let Some(ground_pcd) = ground_pcd.take() {
+        ground_pcd.finish()?;
+    }
     if profile.outputs.pcd {
-        crate::io::pcd::write(&staging.join("ground.pcd"), &ground_pcd)?;
         crate::io::pcd::write(&staging.join("markings.pcd"), &markings)?;
     }
     stats.add("write_outputs", t.elapsed().as_secs_f64(), candidates.len(), candidates.len(), None);
