@@ -111,31 +111,7 @@ pub const FEATURE_COLUMNS: &str = r#""key" TEXT NOT NULL, "class" TEXT NOT NULL,
   "attributes" TEXT NOT NULL, "evidence" TEXT NOT NULL, "cluster_ids" TEXT NOT NULL,
   "length" REAL, "width" REAL, "points" INTEGER, "mean_intensity" REAL"#;
 
-/// `2024-05-01T10:00:00.000Z` for the time `ROADCODE_TIME` names (reproducible tests), else now.
-pub fn now() -> String {
-    if let Ok(t) = std::env::var("ROADCODE_TIME")
-        && !t.trim().is_empty()
-    {
-        return t.trim().to_string();
-    }
-    let d = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap_or_default();
-    format_time(d.as_secs() as i64, d.subsec_millis())
-}
-
-/// RFC 3339 UTC with milliseconds, from Unix seconds (Howard Hinnant's civil-from-days).
-pub fn format_time(secs: i64, millis: u32) -> String {
-    let (days, rem) = (secs.div_euclid(86_400), secs.rem_euclid(86_400));
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z - era * 146_097;
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let day = doy - (153 * mp + 2) / 5 + 1;
-    let month = if mp < 10 { mp + 3 } else { mp - 9 };
-    let year = yoe + era * 400 + i64::from(month <= 2);
-    format!("{year:04}-{month:02}-{day:02}T{:02}:{:02}:{:02}.{millis:03}Z", rem / 3600, rem / 60 % 60, rem % 60)
-}
+pub use crate::util::{format_time, now};
 
 /// gpkg_contents.last_change must look like `%Y-%m-%dT%H:%M:%fZ`; anything else (a custom
 /// `ROADCODE_TIME`) falls back to the SQLite clock so readers do not warn.
