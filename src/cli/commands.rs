@@ -28,6 +28,19 @@ pub fn dispatch(cli: Cli) -> Result<i32> {
     }
 }
 
+/// A relative path that does not exist from the working directory is looked up in the source
+/// tree the binary was built from, so `--profile profiles/tw-default.toml` (the default) works
+/// from any folder on the build machine.
+fn shipped(path: &Path) -> PathBuf {
+    if path.is_relative() && !path.exists() {
+        let candidate = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
+        if candidate.exists() {
+            return candidate;
+        }
+    }
+    path.to_path_buf()
+}
+
 fn print_json<T: serde::Serialize>(v: &T) {
     println!("{}", serde_json::to_string_pretty(v).expect("serialisable"));
 }
@@ -45,7 +58,7 @@ fn load_rules(path: &Path) -> Result<(RuleSet, RulesIdentity)> {
 }
 
 fn build_request(a: &RunArgs, quiet: bool) -> Result<(RunRequest, PathBuf)> {
-    let mut profile = Profile::load(&a.profile)?;
+    let mut profile = Profile::load(&shipped(&a.profile))?;
     for s in &a.set {
         let (k, v) = parse_set(s)?;
         profile.set(&k, v)?;
