@@ -341,6 +341,9 @@ fn eval(a: EvalArgs) -> Result<i32> {
 }
 
 fn info(a: InfoArgs) -> Result<i32> {
+    if roadcode::io::ext(&a.file) == "ply" {
+        return info_ply(a);
+    }
     let i = roadcode::io::las::info(&a.file)?;
     match a.format {
         Format::Json => print_json(&i),
@@ -357,6 +360,27 @@ fn info(a: InfoArgs) -> Result<i32> {
             println!("max    {:.3} {:.3} {:.3}", i.max[0], i.max[1], i.max[2]);
             println!("crs    {}", i.crs.as_ref().map(|c| c.name()).unwrap_or_else(|| "none".into()));
             println!("time   {}", if i.has_time { "GPS time" } else { "none" });
+        }
+    }
+    Ok(0)
+}
+
+/// PLY has no header bounds or CRS: the points are read for the bounds, and the vertex
+/// properties are listed as the file's fields.
+fn info_ply(a: InfoArgs) -> Result<i32> {
+    let i = roadcode::io::ply::info(&a.file)?;
+    match a.format {
+        Format::Json => print_json(&i),
+        Format::Text => {
+            println!("{}: PLY {}", a.file.display(), i.format);
+            println!("points {}", i.points);
+            println!("min    {:.3} {:.3} {:.3}", i.min[0], i.min[1], i.min[2]);
+            println!("max    {:.3} {:.3} {:.3}", i.max[0], i.max[1], i.max[2]);
+            println!("fields {}", i.fields.join(", "));
+            for (name, count) in &i.other_elements {
+                println!("skip   {count} {name} (not read)");
+            }
+            println!("crs    none (PLY carries no CRS)");
         }
     }
     Ok(0)

@@ -28,8 +28,24 @@ pub struct LasInfo {
 }
 
 fn open(path: &Path) -> Result<las::Reader> {
+    use std::io::BufRead;
     let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    las::Reader::new(std::io::BufReader::new(file)).map_err(|e| las_error(path, "header", e))
+    let mut reader = std::io::BufReader::new(file);
+    // `run` and the raster stream LAS/LAZ only; a PLY (by name or by magic) gets the conversion
+    // to use instead of the las crate's "invalid file signature".
+    let magic = reader.fill_buf().map_err(|e| Error::io(path, e))?;
+    if crate::io::ext(path) == "ply" || magic.starts_with(b"ply\n") || magic.starts_with(b"ply\r\n") {
+        return Err(Error::input(
+            path,
+            "file format",
+            format!(
+                "this is a PLY file; `roadcode run` streams LAS/LAZ only: convert it first with \
+                 `roadcode step voxel --set edge=0.005 -i {} -o cloud.laz`",
+                path.display()
+            ),
+        ));
+    }
+    las::Reader::new(reader).map_err(|e| las_error(path, "header", e))
 }
 
 fn las_error(path: &Path, place: &str, e: las::Error) -> Error {

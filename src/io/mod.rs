@@ -1,21 +1,23 @@
-//! File formats in and out: LAS/LAZ, PCD. Each reader returns the typed model and each error
+//! File formats in and out: LAS/LAZ, PCD, PLY. Each reader returns the typed model and each error
 //! names the file and the place in it.
 pub mod las;
 pub mod pcd;
+pub mod ply;
 
 use crate::error::{Error, Result};
 use crate::model::PointCloud;
 use std::path::Path;
 
-/// Reads a cloud by extension: `.las`, `.laz` or `.pcd`.
+/// Reads a cloud by extension: `.las`, `.laz`, `.pcd` or `.ply`.
 pub fn read_cloud(path: &Path) -> Result<PointCloud> {
     match ext(path).as_str() {
         "las" | "laz" => las::read(path),
         "pcd" => pcd::read(path),
+        "ply" => ply::read(path),
         other => Err(Error::input(
             path,
             "file name",
-            format!("unsupported cloud format `.{other}` (expected .las, .laz or .pcd)"),
+            format!("unsupported cloud format `.{other}` (expected .las, .laz, .pcd or .ply)"),
         )),
     }
 }
@@ -25,10 +27,11 @@ pub fn write_cloud(path: &Path, cloud: &PointCloud) -> Result<()> {
     match ext(path).as_str() {
         "las" | "laz" => las::write(path, cloud),
         "pcd" => pcd::write(path, cloud),
+        "ply" => ply::write(path, cloud),
         other => Err(Error::input(
             path,
             "file name",
-            format!("unsupported cloud format `.{other}` (expected .las, .laz or .pcd)"),
+            format!("unsupported cloud format `.{other}` (expected .las, .laz, .pcd or .ply)"),
         )),
     }
 }
