@@ -39,8 +39,8 @@ fn open(path: &Path) -> Result<las::Reader> {
             path,
             "file format",
             format!(
-                "this is a PLY file; `roadcode run` streams LAS/LAZ only: convert it first with \
-                 `roadcode step voxel --set edge=0.005 -i {} -o cloud.laz`",
+                "this is a PLY file; `roadcode run` streams LAS/LAZ only: convert it first (every point \
+                 is kept) with `roadcode step ground -i {} -o cloud.laz`",
                 path.display()
             ),
         ));
