@@ -316,18 +316,16 @@ fn layout(path: &Path, vertex: &Element) -> Result<Layout> {
         }
     }
     let find = |name: &str| slots.iter().find(|(n, _)| n.eq_ignore_ascii_case(name)).and_then(|(_, s)| *s);
-    let mut xyz = [None; 3];
-    for (slot, axis) in xyz.iter_mut().zip(["x", "y", "z"]) {
-        *slot = find(axis);
-        if slot.is_none() {
-            return Err(header_err(
+    let axis = |axis: &str| {
+        find(axis).ok_or_else(|| {
+            header_err(
                 path,
                 vertex.line,
                 format!("element `vertex` has no scalar property `{axis}` (x, y and z are required)"),
-            ));
-        }
-    }
-    let [Some(x), Some(y), Some(z)] = xyz else { unreachable!("checked above") };
+            )
+        })
+    };
+    let (x, y, z) = (axis("x")?, axis("y")?, axis("z")?);
     let rgb = match (find("red"), find("green"), find("blue")) {
         (Some(r), Some(g), Some(b)) => Some([r, g, b]),
         _ => None,
@@ -553,13 +551,18 @@ fn truncated(path: &Path, done: u64, total: u64) -> Error {
     )
 }
 
-/// Fills `buf` completely; `Ok(false)` at a clean or partial end of file.
-fn fill(path: &Path, reader: &mut impl Read, buf: &mut [u8]) -> Result<bool> {
-    match reader.read_exact(buf) {
-        Ok(()) => Ok(true),
-        Err(e) if e.kind() == std::io::ErrorKind::UnexpectedEof => Ok(false),
-        Err(e) => Err(Error::io(path, e)),
+/// Fills `buf` as far as the file allows; returns the bytes read (short only at the end of file).
+fn fill(path: &Path, reader: &mut impl Read, buf: &mut [u8]) -> Result<usize> {
+    let mut filled = 0;
+    while filled < buf.len() {
+        match reader.read(&mut buf[filled..]) {
+            Ok(0) => break,
+            Ok(k) => filled += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(Error::io(path, e)),
+        }
     }
+    Ok(filled)
 }
 
 fn read_fixed(
@@ -579,10 +582,10 @@ fn read_fixed(
     while done < vertex.count {
         let n = (CHUNK as u64).min(vertex.count - done) as usize;
         buffer.resize(n * record, 0);
-        if !fill(path, reader, &mut buffer)? {
-            // Whole records before the cut were not decoded; the error names the first missing one
-            // as closely as `read_exact` lets us know (the chunk start).
-            return Err(truncated(path, done, vertex.count));
+        let got = fill(path, reader, &mut buffer)?;
+        if got < buffer.len() {
+            // Only a file that shrank since `check_count` gets here; name the first missing vertex.
+            return Err(truncated(path, done + (got / record) as u64, vertex.count));
         }
         for (i, r) in buffer.chunks_exact(record).enumerate() {
             out.push(path, done + i as u64, layout, |s| s.scalar.decode(&r[s.offset..], big))?;
@@ -606,13 +609,13 @@ fn read_instance(
     for p in &element.properties {
         match p.kind {
             Kind::Scalar(s) => {
-                if !fill(path, reader, &mut b[..s.size()])? {
+                if fill(path, reader, &mut b[..s.size()])? < s.size() {
                     return Ok(false);
                 }
                 values.push(s.decode(&b, big));
             }
             Kind::List(c, item) => {
-                if !fill(path, reader, &mut b[..c.size()])? {
+                if fill(path, reader, &mut b[..c.size()])? < c.size() {
                     return Ok(false);
                 }
                 let n = c.decode(&b, big);
