@@ -1,7 +1,7 @@
 //! roadcode: mobile-mapping survey data in, HD-map road-marking features out.
 //!
 //! Data flows one way, and the modules follow it:
-//! `io` (LAS/LAZ/PCD, trajectory) → `steps` (ground, corridor, voxel, outliers, kerb, intensity,
+//! `io` (LAS/LAZ/PCD/PLY, trajectory) → `steps` (ground, corridor, voxel, outliers, kerb, intensity,
 //! cluster) → `features` (per-cluster measurements, the feature registry) → `rules` (the rule
 //! language: national standards as compiled programs) → `classify` (candidates, lane-line
 //! chains) → `export` (GeoJSON, shapefile, LAS, PCD, report) and `eval` (scores against truth).

@@ -36,7 +36,7 @@ pub enum Command {
     Demo(DemoArgs),
     /// Run the whole pipeline on a survey.
     Run(RunArgs),
-    /// Run one stage alone: LAS/LAZ/PCD in, LAS/LAZ/PCD out.
+    /// Run one stage alone: LAS/LAZ/PCD/PLY in, LAS/LAZ/PCD/PLY out.
     Step(StepArgs),
     /// List the stages with their options, units and defaults.
     Steps(FormatArgs),
@@ -46,7 +46,7 @@ pub enum Command {
     Scene(SceneArgs),
     /// Score predicted features against truth (precision, recall, F1, lane coverage, RMSE).
     Eval(EvalArgs),
-    /// Show a LAS/LAZ header: version, format, points, bounds, CRS.
+    /// Show a LAS/LAZ header (version, format, points, bounds, CRS) or a PLY's points, bounds and fields.
     Info(InfoArgs),
     /// Write the reviewed map of a project (shapefiles, GeoJSON, GeoPackage) and its edit log.
     #[command(
@@ -142,10 +142,10 @@ pub struct RunArgs {
 pub struct StepArgs {
     /// Stage name (see `roadcode steps`).
     pub name: String,
-    /// Input cloud (.las, .laz, .pcd).
+    /// Input cloud (.las, .laz, .pcd, .ply).
     #[arg(short, long)]
     pub input: PathBuf,
-    /// Output cloud (.las, .laz, .pcd).
+    /// Output cloud (.las, .laz, .pcd, .ply).
     #[arg(short, long)]
     pub output: PathBuf,
     /// Stage option key=value (repeatable).
