@@ -88,7 +88,7 @@ impl Term {
     #[inline(always)]
     pub fn holds(&self, v: f64) -> bool {
         if self.not_equal {
-            return v == v && v != self.lo;
+            return !v.is_nan() && v != self.lo;
         }
         let above = if self.lo_incl { v >= self.lo } else { v > self.lo };
         let below = if self.hi_incl { v <= self.hi } else { v < self.hi };
