@@ -233,6 +233,18 @@ pub fn rectangle(a: [f64; 2], b: [f64; 2], z: f64) -> Geometry {
     Geometry::Polygon(vec![[x0, y0, z], [x1, y0, z], [x1, y1, z], [x0, y1, z], [x0, y0, z]])
 }
 
+/// Closed ring from two opposite corners with sides along and across the unit direction `u`
+/// (the trajectory there): a drawn stop line or crosswalk bar comes out square to the road.
+pub fn oriented_rectangle(a: [f64; 2], b: [f64; 2], u: [f64; 2], z: f64) -> Geometry {
+    let n = [-u[1], u[0]];
+    let d = [b[0] - a[0], b[1] - a[1]];
+    let (along, across) = (d[0] * u[0] + d[1] * u[1], d[0] * n[0] + d[1] * n[1]);
+    let p1 = [a[0] + along * u[0], a[1] + along * u[1]];
+    let p3 = [a[0] + across * n[0], a[1] + across * n[1]];
+    let p2 = [p1[0] + across * n[0], p1[1] + across * n[1]];
+    Geometry::Polygon(vec![[a[0], a[1], z], [p1[0], p1[1], z], [p2[0], p2[1], z], [p3[0], p3[1], z], [a[0], a[1], z]])
+}
+
 /// Even-odd point-in-polygon test on a ring.
 pub fn contains(ring: &[[f64; 3]], x: f64, y: f64) -> bool {
     let mut inside = false;
@@ -312,6 +324,17 @@ mod tests {
         assert!(c.points().iter().all(|p| (p[1] - 0.25).abs() < 1e-9));
         let back = buffer_line(c.points(), 0.5);
         assert!((bbox(&back)[3] - 0.5).abs() < 1e-9);
+    }
+
+    #[test]
+    fn an_oriented_rectangle_is_square_to_the_direction() {
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        let g = oriented_rectangle([0.0, 0.0], [2.0, 0.0], [h, h], 0.0);
+        let p = g.points();
+        // Along the diagonal by √2, across it by -√2: corner 1 at (1, 1), corner 3 at (1, -1).
+        assert!((p[1][0] - 1.0).abs() < 1e-9 && (p[1][1] - 1.0).abs() < 1e-9, "{p:?}");
+        assert!((p[2][0] - 2.0).abs() < 1e-9 && p[2][1].abs() < 1e-9, "{p:?}");
+        assert!((p[3][0] - 1.0).abs() < 1e-9 && (p[3][1] + 1.0).abs() < 1e-9, "{p:?}");
     }
 
     #[test]

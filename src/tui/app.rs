@@ -553,8 +553,17 @@ impl<S: Store> App<S> {
                 })
             }
             Mode::Extend { at_end, distance } => geom::extend(&f.geometry, *at_end, *distance),
-            Mode::Draw { cursor, first: Some(a) } => Some(geom::rectangle(*a, *cursor, 0.0)),
+            Mode::Draw { cursor, first: Some(a) } => Some(self.drawn_box(*a, *cursor, 0.0)),
             _ => None,
+        }
+    }
+
+    /// The box drawn from corner `a` to `b`: square to the trajectory at `a` in the lane-aligned
+    /// frame (markings are laid out along and across the road), else north-up.
+    fn drawn_box(&self, a: [f64; 2], b: [f64; 2], z: f64) -> Geometry {
+        match self.session.track_direction(a[0], a[1]).filter(|_| self.track_frame) {
+            Some(u) => geom::oriented_rectangle(a, b, u, z),
+            None => geom::rectangle(a, b, z),
         }
     }
 
@@ -678,7 +687,7 @@ impl<S: Store> App<S> {
                         return;
                     }
                     let z = self.current().and_then(|f| f.geometry.points().first().map(|p| p[2])).unwrap_or(0.0);
-                    self.mode = Mode::AddClass { geometry: geom::rectangle(a, cursor, z), selected: 0 };
+                    self.mode = Mode::AddClass { geometry: self.drawn_box(a, cursor, z), selected: 0 };
                     return;
                 }
             },
