@@ -348,6 +348,18 @@ fn a_second_reviewer_gets_a_lock_message_and_bad_inputs_exit_2() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Without markings.pcd, snapping takes the marking classes of the classified cloud.
+    std::fs::remove_file(run.join("markings.pcd")).unwrap();
+    let o = Command::new(env!("CARGO_BIN_EXE_roadcode"))
+        .args(["review", run.to_str().unwrap(), "--bench", "1"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("taking the snap points from"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     // A read-only project: one line, exit 2, before any terminal set-up.
     let gpkg = run.join("project.gpkg");
     let mut perm = std::fs::metadata(&gpkg).unwrap().permissions();

@@ -100,18 +100,28 @@ pub fn review(a: ReviewArgs) -> Result<i32> {
     let dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let mut notes: Vec<String> = Vec::new();
 
+    // Snap targets: the run's marking points; without markings.pcd (a profile may switch the PCD
+    // outputs off), the marking classes (≥ 64) of the classified cloud.
     let markings = dir.join("markings.pcd");
-    if markings.is_file() {
-        let cloud = roadcode::io::pcd::read(&markings)?;
-        session.set_snap_index(SnapIndex::new(
-            (0..cloud.len()).map(|i| {
+    let classified = ["cloud.laz", "cloud.las"].iter().map(|n| dir.join(n)).find(|p| p.is_file());
+    let snap_points = |cloud: &roadcode::model::PointCloud, only_markings: bool| {
+        let base = roadcode::model::cloud::class::MARKING_BASE;
+        let pts: Vec<[f64; 2]> = (0..cloud.len())
+            .filter(|&i| !only_markings || cloud.classification[i] >= base)
+            .map(|i| {
                 let p = cloud.world(i);
                 [p[0], p[1]]
-            }),
-            0.25,
-        ));
+            })
+            .collect();
+        SnapIndex::new(pts, 0.25)
+    };
+    if markings.is_file() {
+        session.set_snap_index(snap_points(&roadcode::io::pcd::read(&markings)?, false));
+    } else if let Some(c) = classified {
+        eprintln!("roadcode review: no markings.pcd; taking the snap points from {}", c.display());
+        session.set_snap_index(snap_points(&roadcode::io::read_cloud(&c)?, true));
     } else {
-        notes.push("no markings.pcd: snapping off".into());
+        notes.push("no markings.pcd or cloud.laz: snapping off".into());
     }
 
     let rules_path = a.rules.clone().or_else(|| runs.last().map(|r| PathBuf::from(&r.rules)));
