@@ -26,12 +26,7 @@ fn request(scene: &Path, out: &Path, cache: Option<PathBuf>) -> RunRequest {
 fn rules() -> (RuleSet, RulesIdentity) {
     let path = root().join("rules/tw-motc.rules");
     let r = RuleSet::load(&path).unwrap();
-    let id = RulesIdentity {
-        path: path.clone(),
-        id: r.standard().id.clone(),
-        version: r.standard().version.clone(),
-        hash: r.source_hash().to_string(),
-    };
+    let id = RulesIdentity::of(&path, &r);
     (r, id)
 }
 

@@ -25,12 +25,7 @@ fn run_dir() -> &'static Path {
         roadcode::scene::generate("junction", 7, &opts, &scene).unwrap();
         let path = root().join("rules/tw-motc.rules");
         let rules = RuleSet::load(&path).unwrap();
-        let identity = RulesIdentity {
-            path: path.clone(),
-            id: rules.standard().id.clone(),
-            version: rules.standard().version.clone(),
-            hash: rules.source_hash().to_string(),
-        };
+        let identity = RulesIdentity::of(&path, &rules);
         let req = RunRequest {
             cloud: scene.join("cloud.laz"),
             trajectory: scene.join("trajectory.csv"),

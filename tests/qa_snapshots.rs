@@ -102,12 +102,7 @@ fn run(preset: &'static str, rules_file: &'static str) -> &'static Run {
             cache_dir: None,
             show_progress: false,
         };
-        let identity = RulesIdentity {
-            path: rules_path,
-            id: rules.standard().id.clone(),
-            version: rules.standard().version.clone(),
-            hash: rules.source_hash().to_string(),
-        };
+        let identity = RulesIdentity::of(&rules_path, &rules);
         let outcome = pipeline::run(&req, &rules, &identity).unwrap();
         Run { _dir: dir, out, rules, candidates: outcome.candidates, points: files.points }
     })

@@ -22,12 +22,7 @@ fn demo_run(dir: &Path) -> PathBuf {
     roadcode::scene::generate("junction", 3, &opts, &scene).unwrap();
     let path = root().join("rules/tw-motc.rules");
     let rules = RuleSet::load(&path).unwrap();
-    let identity = RulesIdentity {
-        path: path.clone(),
-        id: rules.standard().id.clone(),
-        version: rules.standard().version.clone(),
-        hash: rules.source_hash().to_string(),
-    };
+    let identity = RulesIdentity::of(&path, &rules);
     let out = dir.join("run");
     let req = RunRequest {
         cloud: scene.join("cloud.laz"),

@@ -80,7 +80,7 @@ fn mutate(rng: &mut Rng, src: &str) -> String {
             1 => {
                 let t = TOKENS[rng.below(TOKENS.len())];
                 for (k, c) in t.chars().enumerate() {
-                    bytes.insert(at.min(bytes.len()) + 0, c);
+                    bytes.insert((at + k).min(bytes.len()), c);
                 }
             }
             2 if bytes.len() > 2 => {

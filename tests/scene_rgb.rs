@@ -13,12 +13,7 @@ fn root() -> PathBuf {
 fn run(cloud: &Path, trajectory: &Path, out: &Path) -> roadcode::eval::EvalReport {
     let path = root().join("rules/tw-motc.rules");
     let rules = RuleSet::load(&path).unwrap();
-    let identity = RulesIdentity {
-        path: path.clone(),
-        id: rules.standard().id.clone(),
-        version: rules.standard().version.clone(),
-        hash: rules.source_hash().to_string(),
-    };
+    let identity = RulesIdentity::of(&path, &rules);
     let req = RunRequest {
         cloud: cloud.to_path_buf(),
         trajectory: trajectory.to_path_buf(),

@@ -47,13 +47,7 @@ fn print_json<T: serde::Serialize>(v: &T) {
 
 fn load_rules(path: &Path) -> Result<(RuleSet, RulesIdentity)> {
     let rules = RuleSet::load(path)?;
-    let st = rules.standard();
-    let identity = RulesIdentity {
-        path: path.to_path_buf(),
-        id: st.id.clone(),
-        version: st.version.clone(),
-        hash: rules.source_hash().to_string(),
-    };
+    let identity = RulesIdentity::of(path, &rules);
     Ok((rules, identity))
 }
 

@@ -36,6 +36,11 @@ pub fn write_cloud(path: &Path, cloud: &PointCloud) -> Result<()> {
     }
 }
 
+/// A header error of a text-headed format (PCD, PLY): `file: header line N: message`.
+pub(crate) fn header_err(path: &Path, line: usize, message: impl Into<String>) -> crate::error::Error {
+    crate::error::Error::input(path, format!("header line {line}"), message)
+}
+
 pub fn ext(path: &Path) -> String {
     path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
 }

@@ -17,6 +17,7 @@
 //! `pcl::PointXYZRGB` writes it) or `U 4`. The 8-bit channels are scaled by 257 to the 16-bit
 //! range LAS uses on reading, and rounded back to 8 bits on writing. A binary record is read by
 //! its bits, never through a float conversion, since an `rgba` word can be a NaN pattern.
+use super::header_err;
 use crate::error::{Error, Result};
 use crate::model::cloud::class;
 use crate::model::{Crs, PointCloud};
@@ -325,10 +326,6 @@ struct Header {
     crs: Option<Crs>,
     /// Line number of the DATA line (the first data line is the next).
     data_line: usize,
-}
-
-fn header_err(path: &Path, line: usize, message: impl Into<String>) -> Error {
-    Error::input(path, format!("header line {line}"), message)
 }
 
 /// Reads header lines up to and including `DATA`.

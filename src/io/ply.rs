@@ -21,6 +21,7 @@
 //! Writing: binary little endian, `x y z` double (absolute coordinates, so any viewer shows
 //! the survey where it is), `intensity` ushort, `classification` uchar (so `step ground -o
 //! x.ply` keeps its result) and `red green blue` uchar for a coloured cloud.
+use super::header_err;
 use crate::error::{Error, Result};
 use crate::model::PointCloud;
 use crate::model::cloud::class;
@@ -152,10 +153,6 @@ struct Header {
     comments: Vec<String>,
     /// Line number of `end_header`.
     end_line: usize,
-}
-
-fn header_err(path: &Path, line: usize, message: impl Into<String>) -> Error {
-    Error::input(path, format!("header line {line}"), message)
 }
 
 /// Reads the header through `end_header`, leaving `reader` at the first body byte.

@@ -42,6 +42,19 @@ pub struct RulesIdentity {
     pub hash: String,
 }
 
+impl RulesIdentity {
+    /// The identity of a loaded rule file (standard id, version, source hash).
+    pub fn of(path: &Path, rules: &crate::rules::RuleSet) -> Self {
+        let st = rules.standard();
+        RulesIdentity {
+            path: path.to_path_buf(),
+            id: st.id.clone(),
+            version: st.version.clone(),
+            hash: rules.source_hash().to_string(),
+        }
+    }
+}
+
 pub struct RunOutcome {
     pub report: RunReport,
     pub candidates: Vec<Candidate>,
