@@ -41,6 +41,19 @@ pub(crate) fn header_err(path: &Path, line: usize, message: impl Into<String>) -
     crate::error::Error::input(path, format!("header line {line}"), message)
 }
 
+/// The first three words as a finite X Y Z (the origin comment PCD and PLY files carry).
+pub(crate) fn parse_origin_xyz(words: &[&str]) -> std::result::Result<[f64; 3], String> {
+    let mut origin = [0.0; 3];
+    for (slot, w) in origin.iter_mut().zip(words) {
+        *slot = w
+            .parse::<f64>()
+            .ok()
+            .filter(|v| v.is_finite())
+            .ok_or_else(|| format!("origin value `{w}` is not a finite number"))?;
+    }
+    Ok(origin)
+}
+
 pub fn ext(path: &Path) -> String {
     path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default()
 }

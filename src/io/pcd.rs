@@ -444,14 +444,7 @@ fn parse_origin(rest: &str) -> std::result::Result<([f64; 3], Option<Crs>), Stri
     if !(3..=4).contains(&words.len()) {
         return Err(format!("`# {ORIGIN_TAG}` takes X Y Z and optionally EPSG:NNNN"));
     }
-    let mut origin = [0.0; 3];
-    for (slot, w) in origin.iter_mut().zip(&words) {
-        *slot = w
-            .parse::<f64>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .ok_or_else(|| format!("origin value `{w}` is not a finite number"))?;
-    }
+    let origin = super::parse_origin_xyz(&words)?;
     let crs = words.get(3).map(|w| Crs::parse_flag(w)).transpose()?;
     Ok((origin, crs))
 }

@@ -269,14 +269,7 @@ fn parse_origin(rest: &str) -> std::result::Result<[f64; 3], String> {
     if words.len() != 3 {
         return Err(format!("`comment {ORIGIN_TAG}` takes X Y Z"));
     }
-    let mut origin = [0.0; 3];
-    for (slot, w) in origin.iter_mut().zip(&words) {
-        *slot = w
-            .parse::<f64>()
-            .ok()
-            .filter(|v| v.is_finite())
-            .ok_or_else(|| format!("origin value `{w}` is not a finite number"))?;
-    }
+    let origin = super::parse_origin_xyz(&words)?;
     Ok(origin)
 }
 
