@@ -12,14 +12,13 @@ fn root() -> PathBuf {
 
 fn request(scene: &Path, out: &Path, cache: Option<PathBuf>) -> RunRequest {
     RunRequest {
-        cloud: scene.join("cloud.laz"),
-        trajectory: scene.join("trajectory.csv"),
-        out: out.to_path_buf(),
-        profile: Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
-        crs_flag: None,
-        assign_crs: false,
         cache_dir: cache,
-        show_progress: false,
+        ..RunRequest::new(
+            &scene.join("cloud.laz"),
+            &scene.join("trajectory.csv"),
+            &out,
+            Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
+        )
     }
 }
 

@@ -26,16 +26,12 @@ fn run_dir() -> &'static Path {
         let path = root().join("rules/tw-motc.rules");
         let rules = RuleSet::load(&path).unwrap();
         let identity = RulesIdentity::of(&path, &rules);
-        let req = RunRequest {
-            cloud: scene.join("cloud.laz"),
-            trajectory: scene.join("trajectory.csv"),
-            out: dir.join("run"),
-            profile: Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
-            crs_flag: None,
-            assign_crs: false,
-            cache_dir: None,
-            show_progress: false,
-        };
+        let req = RunRequest::new(
+            &scene.join("cloud.laz"),
+            &scene.join("trajectory.csv"),
+            &dir.join("run"),
+            Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
+        );
         pipeline::run(&req, &rules, &identity).unwrap();
         dir.join("run")
     })

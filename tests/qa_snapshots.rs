@@ -92,16 +92,12 @@ fn run(preset: &'static str, rules_file: &'static str) -> &'static Run {
         let out = dir.path().join("run");
         let rules_path = root(rules_file);
         let rules = RuleSet::load(&rules_path).unwrap();
-        let req = RunRequest {
-            cloud: files.cloud.clone(),
-            trajectory: files.trajectory.clone(),
-            out: out.clone(),
-            profile: Profile::load(&root("profiles/tw-default.toml")).unwrap(),
-            crs_flag: None,
-            assign_crs: false,
-            cache_dir: None,
-            show_progress: false,
-        };
+        let req = RunRequest::new(
+            &files.cloud,
+            &files.trajectory,
+            &out,
+            Profile::load(&root("profiles/tw-default.toml")).unwrap(),
+        );
         let identity = RulesIdentity::of(&rules_path, &rules);
         let outcome = pipeline::run(&req, &rules, &identity).unwrap();
         Run { _dir: dir, out, rules, candidates: outcome.candidates, points: files.points }

@@ -24,16 +24,12 @@ fn demo_run(dir: &Path) -> PathBuf {
     let rules = RuleSet::load(&path).unwrap();
     let identity = RulesIdentity::of(&path, &rules);
     let out = dir.join("run");
-    let req = RunRequest {
-        cloud: scene.join("cloud.laz"),
-        trajectory: scene.join("trajectory.csv"),
-        out: out.clone(),
-        profile: Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
-        crs_flag: None,
-        assign_crs: false,
-        cache_dir: None,
-        show_progress: false,
-    };
+    let req = RunRequest::new(
+        &scene.join("cloud.laz"),
+        &scene.join("trajectory.csv"),
+        &out,
+        Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
+    );
     pipeline::run(&req, &rules, &identity).unwrap();
     assert!(out.join("project.gpkg").is_file());
     out

@@ -14,16 +14,8 @@ fn run(cloud: &Path, trajectory: &Path, out: &Path) -> roadcode::eval::EvalRepor
     let path = root().join("rules/tw-motc.rules");
     let rules = RuleSet::load(&path).unwrap();
     let identity = RulesIdentity::of(&path, &rules);
-    let req = RunRequest {
-        cloud: cloud.to_path_buf(),
-        trajectory: trajectory.to_path_buf(),
-        out: out.to_path_buf(),
-        profile: Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
-        crs_flag: None,
-        assign_crs: false,
-        cache_dir: None,
-        show_progress: false,
-    };
+    let req =
+        RunRequest::new(&cloud, &trajectory, &out, Profile::load(&root().join("profiles/tw-default.toml")).unwrap());
     pipeline::run(&req, &rules, &identity).unwrap();
     let mut o = roadcode::eval::EvalOptions::default();
     o.min_truth_points = 20.0;

@@ -33,6 +33,22 @@ pub struct RunRequest {
     pub show_progress: bool,
 }
 
+impl RunRequest {
+    /// The plain request: CRS from the file, no stage cache, no progress bars.
+    pub fn new(cloud: &Path, trajectory: &Path, out: &Path, profile: Profile) -> Self {
+        RunRequest {
+            cloud: cloud.to_path_buf(),
+            trajectory: trajectory.to_path_buf(),
+            out: out.to_path_buf(),
+            profile,
+            crs_flag: None,
+            assign_crs: false,
+            cache_dir: None,
+            show_progress: false,
+        }
+    }
+}
+
 /// Rule-file identity for the report.
 #[derive(Debug, Clone)]
 pub struct RulesIdentity {
