@@ -36,6 +36,27 @@ pub fn write_cloud(path: &Path, cloud: &PointCloud) -> Result<()> {
     }
 }
 
+/// Longest header line the PCD and PLY readers accept.
+pub(crate) const MAX_HEADER_LINE: usize = 64 * 1024;
+
+/// Reads one header line of a text-headed format into `raw` (cleared first), bounded by
+/// `MAX_HEADER_LINE` so a binary file is not slurped whole looking for a newline. Returns the
+/// bytes read (0 at the end of the file) and whether the line was cut at the bound.
+pub(crate) fn read_header_line(
+    path: &Path,
+    reader: &mut impl std::io::BufRead,
+    raw: &mut Vec<u8>,
+) -> crate::error::Result<(usize, bool)> {
+    use std::io::{BufRead, Read};
+    raw.clear();
+    let n = reader
+        .by_ref()
+        .take(MAX_HEADER_LINE as u64)
+        .read_until(b'\n', raw)
+        .map_err(|e| crate::error::Error::io(path, e))?;
+    Ok((n, n == MAX_HEADER_LINE && raw.last() != Some(&b'\n')))
+}
+
 /// A header error of a text-headed format (PCD, PLY): `file: header line N: message`.
 pub(crate) fn header_err(path: &Path, line: usize, message: impl Into<String>) -> crate::error::Error {
     crate::error::Error::input(path, format!("header line {line}"), message)

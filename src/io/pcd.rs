@@ -31,7 +31,6 @@ const CHUNK: usize = 1 << 20;
 /// Marker of the origin comment line.
 const ORIGIN_TAG: &str = "roadcode origin";
 /// Longest header line accepted.
-const MAX_HEADER_LINE: usize = 64 * 1024;
 /// Bytes per written point: four `f32`, plus the packed colour word for a coloured cloud.
 const WRITTEN_POINT_BYTES: usize = 16;
 const WRITTEN_RGB_BYTES: usize = 4;
@@ -340,19 +339,16 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
     let mut line_no = 0;
     let mut raw = Vec::new();
     loop {
-        raw.clear();
-        // Bounded, so a binary non-PCD file is not slurped whole looking for a newline.
-        let n =
-            reader.by_ref().take(MAX_HEADER_LINE as u64).read_until(b'\n', &mut raw).map_err(|e| Error::io(path, e))?;
+        let (n, overlong) = super::read_header_line(path, reader, &mut raw)?;
         line_no += 1;
         if n == 0 {
             return Err(header_err(path, line_no, "file ends before the `DATA` line (not a PCD file, or truncated)"));
         }
-        if n == MAX_HEADER_LINE && raw.last() != Some(&b'\n') {
+        if overlong {
             return Err(header_err(
                 path,
                 line_no,
-                format!("header line longer than {MAX_HEADER_LINE} bytes (not a PCD file?)"),
+                format!("header line longer than {} bytes (not a PCD file?)", super::MAX_HEADER_LINE),
             ));
         }
         let line = std::str::from_utf8(&raw)

@@ -32,7 +32,6 @@ use std::path::Path;
 const CHUNK: usize = 1 << 16;
 /// Longest header line, and the largest header, accepted: a binary file that is not a PLY must
 /// not be slurped looking for `end_header`.
-const MAX_HEADER_LINE: usize = 64 * 1024;
 const MAX_HEADER: usize = 1 << 20;
 /// Marker of our origin comment.
 const ORIGIN_TAG: &str = "roadcode origin";
@@ -163,9 +162,7 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
     let (mut line_no, mut total) = (0usize, 0usize);
     let mut raw = Vec::new();
     loop {
-        raw.clear();
-        let n =
-            reader.by_ref().take(MAX_HEADER_LINE as u64).read_until(b'\n', &mut raw).map_err(|e| Error::io(path, e))?;
+        let (n, overlong) = super::read_header_line(path, reader, &mut raw)?;
         line_no += 1;
         total += n;
         if n == 0 {
@@ -173,7 +170,7 @@ fn read_header(path: &Path, reader: &mut impl BufRead) -> Result<Header> {
                 if line_no == 1 { "the file is empty (not a PLY file)" } else { "file ends before `end_header`" };
             return Err(header_err(path, line_no, what));
         }
-        if (n == MAX_HEADER_LINE && raw.last() != Some(&b'\n')) || total > MAX_HEADER {
+        if overlong || total > MAX_HEADER {
             return Err(header_err(path, line_no, "no `end_header` within the first 1 MiB (not a PLY file?)"));
         }
         let Ok(text) = std::str::from_utf8(&raw) else {
