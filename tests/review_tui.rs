@@ -280,6 +280,8 @@ fn the_side_panel_explains_the_rule_with_the_clusters_values() {
         ("aspect".to_string(), 15.0),
         ("angle_to_track".to_string(), 90.0),
         ("fill_ratio".to_string(), 0.95),
+        ("narrow_fraction".to_string(), 0.0),
+        ("ladder_bars".to_string(), 1.0),
         ("line_spacing".to_string(), 0.10),
         ("points".to_string(), 400.0),
     ]);

@@ -39,7 +39,17 @@ fn bar(length: f64, width: f64, angle_deg: f64) -> FeatureVector {
         (idx::ANGLE_TO_TRACK, angle_deg),
         (idx::STRIPES, 1.0),
         (idx::CONTRAST, 4.0),
+        // a solid bar standing alone: as wide all along, full centre, no neighbours in a row
+        (idx::NARROW_FRACTION, 0.0),
+        (idx::CORE_FILL, 1.0),
+        (idx::LADDER_BARS, 1.0),
     ])
+}
+
+/// The same bar as one of `n` side by side (a ladder crossing's bars).
+fn in_row(mut f: FeatureVector, n: f64) -> FeatureVector {
+    f.values[idx::LADDER_BARS] = n;
+    f
 }
 
 fn class_of(r: &RuleSet, f: &FeatureVector) -> Option<String> {
@@ -98,17 +108,54 @@ fn tw_crosswalk_follows_the_regulation_not_table1() {
     // Art. 185: junction crosswalk bar 0.40 m wide, 2-8 m long → L/W 5-20, outside Table 1's 1-5.
     let r = load("tw-motc.rules");
     for len in [2.0, 4.0, 6.0, 8.0] {
-        let f = bar(len, 0.40, 3.0);
+        let f = in_row(bar(len, 0.40, 3.0), 8.0);
         let aspect = len / 0.40;
         assert!((5.0..=20.0).contains(&aspect));
         assert_eq!(class_of(&r, &f).as_deref(), Some("crosswalk_line"), "{len} m bar (L/W {aspect})");
     }
     // and explain shows the aspect term passing with the regulation's bound
-    let e = explain(&r, &bar(8.0, 0.40, 3.0));
+    let e = explain(&r, &in_row(bar(8.0, 0.40, 3.0), 8.0));
     assert_eq!(e.winner.as_deref(), Some("crosswalk_line"));
     let cw = e.classes.iter().find(|c| c.class == "crosswalk_line").unwrap();
     let aspect = cw.terms.iter().find(|t| t.quantity == "aspect").unwrap();
     assert!(aspect.pass && (aspect.value.unwrap() - 20.0).abs() < 1e-9);
+}
+
+#[test]
+fn tw_crosswalk_is_a_row_of_bars_at_any_angle() {
+    let r = load("tw-motc.rules");
+    // A side road's ladder seen from the main road: bars across our track, in a row.
+    assert_eq!(class_of(&r, &in_row(bar(3.0, 0.40, 89.0), 10.0)).as_deref(), Some("crosswalk_line"));
+    // Two bars are no ladder; a lone 3 m x 0.4 m bar along the track is nothing the standard draws.
+    assert_eq!(class_of(&r, &in_row(bar(3.0, 0.40, 1.0), 2.0)), None);
+    // A lone bar across the track is a stop line (Art. 170), one of a row is not.
+    assert_eq!(class_of(&r, &bar(3.0, 0.40, 89.0)).as_deref(), Some("stop_line"));
+    assert_ne!(class_of(&r, &in_row(bar(3.0, 0.40, 89.0), 3.0)).as_deref(), Some("stop_line"));
+}
+
+#[test]
+fn tw_shape_tells_arrows_glyphs_and_dashes_apart() {
+    let r = load("tw-motc.rules");
+    // A turn arrow: 4.8 m x 2.0 m box (its head reaches sideways, L/W 2.4) with a thin shaft.
+    let mut turn = bar(4.8, 2.0, 1.0);
+    turn.values[idx::FILL] = 0.3;
+    turn.values[idx::NARROW_FRACTION] = 0.8;
+    turn.values[idx::CORE_FILL] = 0.4;
+    assert_eq!(class_of(&r, &turn).as_deref(), Some("arrow"));
+    // The same box with strokes everywhere across it (a glyph) is text.
+    turn.values[idx::NARROW_FRACTION] = 0.2;
+    assert_eq!(class_of(&r, &turn).as_deref(), Some("text"));
+    // A digit 0 sampled coarsely: fills its box like a dash, but its centre is empty.
+    let mut zero = bar(2.1, 0.93, 1.0);
+    zero.values[idx::FILL] = 0.72;
+    zero.values[idx::CORE_FILL] = 0.1;
+    assert_eq!(class_of(&r, &zero).as_deref(), Some("text"));
+    zero.values[idx::CORE_FILL] = 1.0; // a solid 2 m x 0.93 m block: a guiding mark (Table 1)
+    assert_eq!(class_of(&r, &zero).as_deref(), Some("guiding_line"));
+    // A digit 1: a stroke with a foot, 2.1 m x 0.5 m, not a bar.
+    let mut one = bar(2.1, 0.5, 1.0);
+    one.values[idx::NARROW_FRACTION] = 0.7;
+    assert_eq!(class_of(&r, &one).as_deref(), Some("text"));
 }
 
 #[test]

@@ -4,6 +4,7 @@
 //! gap statistics give the line style), merges the fragments of solid lines, and builds the
 //! published geometry (centre lines for lane lines, oriented-box footprints otherwise).
 pub mod chains;
+pub mod context;
 pub mod engine;
 
 pub use engine::{ClassMeta, RuleEngine};
@@ -83,6 +84,7 @@ pub fn make_pieces(ctx: &PieceContext<'_>, labels: &[u32], n_clusters: usize, op
     let mut pieces: Vec<Piece> =
         members.into_par_iter().enumerate().flat_map_iter(|(c, m)| split_cluster(ctx, c as u32, m, opts)).collect();
     pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
+    context::fill_ladder_features(&mut pieces);
     pieces
 }
 
@@ -231,12 +233,15 @@ pub fn split_by_orientation(cloud: &PointCloud, members: Vec<u32>) -> Vec<Vec<u3
     };
     let m2 = (0..18).filter(|b| circ(*b as f64 * 10.0, m1 as f64 * 10.0) >= 50.0).max_by_key(|b| (smooth[*b], 18 - b));
     let Some(m2) = m2 else { return vec![members] };
-    // A dominant stroke with a real second direction (≥ 5 % and 20 points: line ends touching
-    // a stop line); shapes without one dominant direction (arrow heads, glyphs) stay whole.
+    // A real second direction (≥ 5 % and 20 points) is needed for any split. With one dominant
+    // direction (line ends touching a stop line) the split is taken as it comes; without one
+    // (arrow heads and bends, glyphs, or a stop line with many line ends on it) only when the
+    // parts look like one long bar with thin line ends on it.
     let n_lin = linear.len() as f64;
-    if (smooth[m1] as f64) < 0.6 * n_lin || (smooth[m2] as f64) < (0.05 * n_lin).max(20.0) {
+    if (smooth[m2] as f64) < (0.05 * n_lin).max(20.0) {
         return vec![members];
     }
+    let dominant = smooth[m1] as f64 >= 0.6 * n_lin;
     let dirs = [m1 as f64 * 10.0 + 5.0, m2 as f64 * 10.0 + 5.0];
     // Straight points follow their direction; the others take their nearest straight point's.
     let mut group = vec![usize::MAX; pts.len()];
@@ -257,20 +262,74 @@ pub fn split_by_orientation(cloud: &PointCloud, members: Vec<u32>) -> Vec<Vec<u3
         });
         group[i] = best.1;
     }
-    let mut out = Vec::new();
+    // Connected parts of each direction, as positions into `pts`.
+    let mut parts: Vec<(usize, Vec<usize>)> = Vec::new();
     for g in 0..2 {
         let idx: Vec<usize> = (0..pts.len()).filter(|i| group[*i] == g).collect();
         let sub: Vec<[f32; 3]> = idx.iter().map(|&i| pts[i]).collect();
         let (labels, n) = crate::steps::cluster::euclidean(&sub, 0.25, 3, usize::MAX, true);
-        let mut parts = vec![Vec::new(); n];
+        let mut by_label = vec![Vec::new(); n];
         for (k, l) in labels.iter().enumerate() {
             if (*l as usize) < n {
-                parts[*l as usize].push(members[idx[k]]);
+                by_label[*l as usize].push(idx[k]);
             }
         }
-        out.extend(parts);
+        parts.extend(by_label.into_iter().map(|m| (g, m)));
     }
-    out
+    // Only strokes are split apart: every sizeable part elongated along its direction (an
+    // arrow's head or a glyph's corner cut off its shaft is compact, and stays on).
+    let sizeable = (0.05 * pts.len() as f64).max(20.0) as usize;
+    let all_strokes = parts.iter().filter(|(_, m)| m.len() >= sizeable).all(|(g, m)| {
+        let (along, across) = extents_in(&pts, m, dirs[*g]);
+        along >= ELONGATED * across
+    });
+    if !all_strokes || (!dominant && !bar_with_line_ends(&pts, &parts, dirs)) {
+        return vec![members];
+    }
+    parts.into_iter().map(|(_, m)| m.into_iter().map(|i| members[i]).collect()).collect()
+}
+
+/// Extents (along, across) of the points `part` of `pts` in the frame of `dir_deg` (degrees
+/// from the x axis).
+fn extents_in(pts: &[[f32; 3]], part: &[usize], dir_deg: f64) -> (f64, f64) {
+    let (sin, cos) = dir_deg.to_radians().sin_cos();
+    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &i in part {
+        let (x, y) = (pts[i][0] as f64, pts[i][1] as f64);
+        let (u, v) = (x * cos + y * sin, -x * sin + y * cos);
+        (u0, u1, v0, v1) = (u0.min(u), u1.max(u), v0.min(v), v1.max(v));
+    }
+    (u1 - u0, v1 - v0)
+}
+
+/// Shortest bar that reads as a transverse line (m): stop lines span at least one lane.
+const LONG_BAR: f64 = 2.5;
+/// Widest bar across its own direction (m; with the stubs of the lines that end on it).
+const BAR_WIDTH: f64 = 1.0;
+/// Bars and line ends are elongated: along at least this many times across.
+const ELONGATED: f64 = 3.0;
+
+/// One part of one direction is a long straight bar (≥ `LONG_BAR`, ≤ `BAR_WIDTH` wide) and
+/// every sizeable part of the other direction is elongated along that direction (lane lines,
+/// single or double, that end on it): a stop line with its lane lines. An arrow's shaft is
+/// long too, but its bend and head are compact; a glyph has no bar that long.
+fn bar_with_line_ends(pts: &[[f32; 3]], parts: &[(usize, Vec<usize>)], dirs: [f64; 2]) -> bool {
+    (0..2).any(|bar_dir| {
+        let has_bar = parts.iter().filter(|(g, _)| *g == bar_dir).any(|(_, m)| {
+            let (along, across) = extents_in(pts, m, dirs[bar_dir]);
+            along >= LONG_BAR && across <= BAR_WIDTH && along >= ELONGATED * across
+        });
+        // Sizeable parts only: specks left where strokes cross are neither bar nor line.
+        let sizeable = (0.05 * pts.len() as f64).max(20.0) as usize;
+        let ends: Vec<&Vec<usize>> =
+            parts.iter().filter(|(g, m)| *g != bar_dir && m.len() >= sizeable).map(|(_, m)| m).collect();
+        has_bar
+            && !ends.is_empty()
+            && ends.iter().all(|m| {
+                let (along, across) = extents_in(pts, m, dirs[1 - bar_dir]);
+                along >= ELONGATED * across
+            })
+    })
 }
 
 /// Classifies every piece.

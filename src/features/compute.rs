@@ -105,6 +105,7 @@ pub fn compute(
     cells.sort_unstable();
     cells.dedup();
     let occupied = cells.len() as f64 * cell * cell;
+    shape_profile(&pts().collect::<Vec<_>>(), [cx, cy], axis, [umin, umax, vmin, vmax], cell, &cells, &mut f);
     let box_area = ((umax - umin).max(cell)) * ((vmax - vmin).max(cell));
     f.set(idx::FILL, (occupied / box_area).min(1.0));
     f.set(idx::DENSITY, members.len() as f64 / occupied.max(cell * cell));
@@ -180,6 +181,62 @@ pub fn compute(
         split_by_offset,
     };
     (f, shape)
+}
+
+/// Slices along the long axis: at most this many, each at least two fill cells long.
+const PROFILE_SLICES: f64 = 10.0;
+/// A slice is narrow when its points span less than this share of the box width.
+const NARROW_SHARE: f64 = 0.5;
+
+/// Shape within the box, beyond its fill: `narrow_fraction` (how much of the length is a thin
+/// stroke: an arrow's shaft, a digit 1) and `core_fill` (how full the box's centre is: ~1 for a
+/// bar, ~0 for a ring like the digit 0). `cells` are the occupied fill cells `(u << 32) | v`.
+fn shape_profile(
+    pts: &[[f32; 3]],
+    centre: [f64; 2],
+    axis: [f64; 2],
+    [umin, umax, vmin, vmax]: [f64; 4],
+    cell: f64,
+    cells: &[u64],
+    f: &mut FeatureVector,
+) {
+    let perp = [-axis[1], axis[0]];
+    // Work in (long, cross) coordinates whichever box axis is the long one.
+    let along_u = umax - umin >= vmax - vmin;
+    let (l0, l1, c0, c1) = if along_u { (umin, umax, vmin, vmax) } else { (vmin, vmax, umin, umax) };
+    let (length, width) = (l1 - l0, c1 - c0);
+    if width <= 0.0 || length <= 0.0 {
+        return;
+    }
+    let slice = (length / PROFILE_SLICES).max(2.0 * cell);
+    let n_slices = ((length / slice).ceil() as usize).max(1);
+    let mut span = vec![(f64::MAX, f64::MIN, 0usize); n_slices];
+    for p in pts {
+        let (dx, dy) = (p[0] as f64 - centre[0], p[1] as f64 - centre[1]);
+        let (u, v) = (dx * axis[0] + dy * axis[1], dx * perp[0] + dy * perp[1]);
+        let (l, c) = if along_u { (u, v) } else { (v, u) };
+        let k = (((l - l0) / slice) as usize).min(n_slices - 1);
+        let s = &mut span[k];
+        *s = (s.0.min(c), s.1.max(c), s.2 + 1);
+    }
+    let measured: Vec<&(f64, f64, usize)> = span.iter().filter(|s| s.2 >= 2).collect();
+    if !measured.is_empty() {
+        let narrow = measured.iter().filter(|s| s.1 - s.0 < NARROW_SHARE * width).count();
+        f.set(idx::NARROW_FRACTION, narrow as f64 / measured.len() as f64);
+    }
+    // Central third of the box, in fill cells (u and v as the fill grid counts them).
+    let (nu, nv) = (((umax - umin) / cell) as u64 + 1, ((vmax - vmin) / cell) as u64 + 1);
+    let (u_lo, u_hi) = (nu / 3, (2 * nu).div_ceil(3).max(nu / 3 + 1));
+    let (v_lo, v_hi) = (nv / 3, (2 * nv).div_ceil(3).max(nv / 3 + 1));
+    let total = (u_hi - u_lo) * (v_hi - v_lo);
+    let inside = cells
+        .iter()
+        .filter(|c| {
+            let (u, v) = (*c >> 32, *c & 0xffff_ffff);
+            (u_lo..u_hi).contains(&u) && (v_lo..v_hi).contains(&v)
+        })
+        .count();
+    f.set(idx::CORE_FILL, (inside as f64 / total as f64).min(1.0));
 }
 
 /// Colour features from the mean colour of the cluster's coloured points: `rgb_present` always

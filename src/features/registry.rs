@@ -36,6 +36,9 @@ pub enum Scope {
     Cluster,
     /// computed per linked chain of collinear lane-line pieces (NaN for clusters in no chain)
     Chain,
+    /// computed from the neighbouring pieces, after every piece's own features and before
+    /// classification (usable in class predicates)
+    Neighbours,
 }
 
 #[derive(Debug, Clone, Copy, Serialize)]
@@ -88,6 +91,8 @@ features! {
     STRIPES = "stripes", Count, Cluster, 0.0, 100.0, "Number of separate parallel stripes across the box (2 for a double line merged into one cluster).";
     PAINT_CONTRAST = "paint_contrast", Ratio, Cluster, 0.0, 1.0e3, "Mean intensity divided by the median intensity of all paint points in the same range band: ~1 for the band's dominant (white) paint, lower for yellow paint.";
     LINE_SPACING = "line_spacing", Length, Cluster, 0.0, 100.0, "Along-track spacing of the scan lines in this part of the survey: the resolution of along-track extents.";
+    NARROW_FRACTION = "narrow_fraction", Ratio, Cluster, 0.0, 1.0, "Share of the box's length (slices along the long axis, at least two fill cells each) where the points span less than half the box width: ~0 for bars and rings, high for a thin stroke with a wide end (an arrow's shaft and head, a digit 1). Unknown when no slice has two points.";
+    CORE_FILL = "core_fill", Ratio, Cluster, 0.0, 1.0, "Occupied share of the fill cells in the central third of the box (both directions): ~1 for a solid bar, 0 for a ring (the digit 0, an outlined glyph), in between for strokes through the centre.";
     HEIGHT_RANGE = "height_range", Length, Cluster, 0.0, 1.0e3, "Max minus min z of the cluster (flat paint: a few cm).";
     RGB_PRESENT = "rgb_present", Ratio, Cluster, 0.0, 1.0, "Fraction of the cluster's points that carry a colour (RGB not 0,0,0, which scanners write for points no camera saw); 0 when the cloud has no colour. The colour features below are unknown when it is 0.";
     HUE = "hue", Angle, Cluster, 0.0, 360.0, "HSV hue of the cluster's mean colour, degrees in [0, 360): red 0, yellow 60, green 120, blue 240. The hue of the mean colour is the chroma-weighted circular mean of the points' hues, so grey points barely move it and reds near 0/360 do not average to cyan. Unknown without colour or for a perfectly grey mean.";
@@ -99,6 +104,7 @@ features! {
     GAP_MEAN = "gap_mean", Length, Chain, 0.0, 1.0e6, "Mean gap between consecutive pieces of the chain (0 when it is one piece).";
     GAP_CV = "gap_cv", Ratio, Chain, 0.0, 1.0e3, "Coefficient of variation of the gaps: low for painted dash patterns, high for occlusion gaps.";
     PAINTED_FRACTION = "painted_fraction", Ratio, Chain, 0.0, 1.0, "Painted length / chain length: ~0.4 for 4 m / 6 m dashes, ~1 for solid lines.";
+    LADDER_BARS = "ladder_bars", Count, Neighbours, 1.0, 1.0e4, "Number of bars in the row of side-by-side parallel bars (within 12°, lengths within a factor 2, overlapping by half the shorter, clear gaps 0.1-2 m) this piece belongs to; 1 for a bar alone (a stop line) or a piece that is no bar (width > 1 m or L/W < 2.5). A ladder crosswalk's bars form a row whatever their angle to the track.";
     PARALLEL_GAP = "parallel_gap", Length, Chain, 0.0, 1.0e3, "Clear gap to the nearest parallel lane-line chain (NaN when none within 1 m): 0.10 m for double lines.";
 }
 

@@ -687,16 +687,8 @@ fn point_stages(
     let t = Instant::now();
     let c = profile.stage("cluster");
     let pts: Vec<[f32; 3]> = marking.iter().map(|i| work.xyz[*i as usize]).collect();
-    let (labels, clusters, _along, spacing) = crate::steps::cluster::track_clusters(
-        &pts,
-        work.origin,
-        track,
-        c.f64("tolerance") as f32,
-        c.f64("along_tolerance") as f32,
-        c.f64("max_along") as f32,
-        c.usize("min_points"),
-        c.usize("max_points"),
-    );
+    let params = crate::steps::cluster::TrackClusterParams::from_options(c);
+    let (labels, clusters, _along, spacing) = crate::steps::cluster::track_clusters(&pts, work.origin, track, &params);
     // Only clustered paint points are kept.
     let (marking, labels): (Vec<u32>, Vec<u32>) =
         marking.iter().zip(&labels).filter(|(_, l)| **l != crate::steps::cluster::NOISE).map(|(m, l)| (*m, *l)).unzip();

@@ -64,6 +64,15 @@ static OPTIONS: &[OptionSpec] = &[
         max: 100.0,
         doc: "Upper bound of the automatic along-track tolerance (below the 0.4 m gaps of ladder crosswalks, Art. 185).",
     },
+    OptionSpec {
+        name: "max_across",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.35),
+        min: 0.0,
+        max: 100.0,
+        doc: "Upper bound of the automatic across-track tolerance when a trajectory is known: per 1 m band of lateral offset, 1.5 x the measured point spacing within scan lines (which grows with range and grazing incidence), at least `tolerance`. 0 = off (`tolerance` everywhere). Below the 0.4 m gaps between crosswalk bars (Art. 185).",
+    },
 ];
 
 static INFO: StepInfo = StepInfo {
@@ -145,21 +154,141 @@ pub fn line_spacing(stations: &[f64], offsets: &[f64]) -> Option<f64> {
     Some(*gaps.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1)
 }
 
+/// Width of the lateral-offset bands over which the in-line point spacing is measured (m).
+const ACROSS_BAND: f64 = 1.0;
+/// A gap up to this many times the typical in-line spacing still joins two points of one
+/// marking (a missed return, worn paint).
+const ACROSS_FACTOR: f64 = 1.5;
+/// Fewest in-line gaps that make a band's spacing measured; other bands take their nearest
+/// measured neighbour's.
+const MIN_BAND_GAPS: usize = 10;
+
+/// Median point spacing across the track within scan lines, per band of `ACROSS_BAND` m of
+/// lateral offset (index 0 = the band starting at `first_band * ACROSS_BAND`). A rotating
+/// profiler's points along one scan line spread with range and, on the road, with grazing
+/// incidence: a few centimetres under the vehicle, decimetres at 10-15 m. Points of one line
+/// share a station to within a small fraction of the line step, so within one band they fall
+/// in one station bucket of half a line step; consecutive offsets in a bucket are the gaps.
+/// `None` without a line spacing or without any measured band.
+pub fn across_spacing(stations: &[f64], offsets: &[f64], line_spacing: f64) -> Option<(i64, Vec<f64>)> {
+    if !(line_spacing > 0.0) || stations.is_empty() {
+        return None;
+    }
+    let bucket = 0.5 * line_spacing;
+    let mut keyed: Vec<(i64, i64, f64)> = offsets
+        .iter()
+        .zip(stations)
+        .map(|(d, s)| ((d / ACROSS_BAND).floor() as i64, (s / bucket).floor() as i64, *d))
+        .collect();
+    keyed.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.total_cmp(&b.2)));
+    let (first, last) = (keyed[0].0, keyed[keyed.len() - 1].0);
+    let n_bands = (last - first + 1) as usize;
+    let mut gaps: Vec<Vec<f64>> = vec![Vec::new(); n_bands];
+    for w in keyed.windows(2) {
+        let g = w[1].2 - w[0].2;
+        // Same band, same line; coincident points (voxel centroids never are) and gaps wider
+        // than any in-line spacing (the next marking) say nothing about the spacing.
+        if w[0].0 == w[1].0 && w[0].1 == w[1].1 && g > 0.005 && g < 1.5 {
+            gaps[(w[0].0 - first) as usize].push(g);
+        }
+    }
+    let mut spacing: Vec<f64> = gaps
+        .iter_mut()
+        .map(|g| {
+            if g.len() < MIN_BAND_GAPS {
+                return f64::NAN;
+            }
+            let mid = g.len() / 2;
+            *g.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1
+        })
+        .collect();
+    let measured: Vec<usize> = (0..n_bands).filter(|b| spacing[*b].is_finite()).collect();
+    if measured.is_empty() {
+        return None;
+    }
+    for b in 0..n_bands {
+        if !spacing[b].is_finite() {
+            let near = *measured.iter().min_by_key(|m| ((**m as i64 - b as i64).abs(), **m)).unwrap();
+            spacing[b] = spacing[near];
+        }
+    }
+    Some((first, spacing))
+}
+
+/// A monotone map of lateral offset in which one isotropic tolerance stands for a tolerance
+/// that varies across the track: the offset axis is stretched by `tolerance / local tolerance`
+/// band by band (piecewise linear, continuous), so where points are sparse the same warped
+/// distance spans more metres.
+struct OffsetWarp {
+    first_band: i64,
+    /// Warped offset at the start of each band, and one past the last.
+    starts: Vec<f64>,
+    /// `tolerance / local tolerance` per band.
+    scale: Vec<f64>,
+}
+
+impl OffsetWarp {
+    fn new(first_band: i64, local_tolerance: &[f64], tolerance: f64) -> Self {
+        let scale: Vec<f64> = local_tolerance.iter().map(|t| tolerance / t).collect();
+        let mut starts = Vec::with_capacity(scale.len() + 1);
+        let mut w = first_band as f64 * ACROSS_BAND;
+        starts.push(w);
+        for k in &scale {
+            w += k * ACROSS_BAND;
+            starts.push(w);
+        }
+        OffsetWarp { first_band, starts, scale }
+    }
+
+    fn apply(&self, offset: f64) -> f64 {
+        let band =
+            ((offset / ACROSS_BAND).floor() as i64 - self.first_band).clamp(0, self.scale.len() as i64 - 1) as usize;
+        let band_start = (band as i64 + self.first_band) as f64 * ACROSS_BAND;
+        self.starts[band] + (offset - band_start) * self.scale[band]
+    }
+}
+
+/// Parameters of clustering in the track frame (the `cluster` stage's options).
+#[derive(Debug, Clone, Copy)]
+pub struct TrackClusterParams {
+    /// Smallest tolerance in any direction (m).
+    pub tolerance: f32,
+    /// Along-track tolerance (m); 0 = from the measured scan-line spacing.
+    pub along: f32,
+    /// Upper bound of the automatic along-track tolerance (m).
+    pub max_along: f32,
+    /// Upper bound of the automatic across-track tolerance (m); 0 = `tolerance` everywhere.
+    pub max_across: f32,
+    pub min_points: usize,
+    pub max_points: usize,
+}
+
+impl TrackClusterParams {
+    pub fn from_options(o: &Options) -> Self {
+        TrackClusterParams {
+            tolerance: o.f64("tolerance") as f32,
+            along: o.f64("along_tolerance") as f32,
+            max_along: o.f64("max_along") as f32,
+            max_across: o.f64("max_across") as f32,
+            min_points: o.usize("min_points"),
+            max_points: o.usize("max_points"),
+        }
+    }
+}
+
 /// Clusters in the track frame: coordinates (station, offset) with the station scaled so one
-/// isotropic tolerance gives `tolerance` across and `along` along the track. Returns the labels,
-/// the cluster count, the along-track tolerance used and the measured scan-line spacing (0 when
-/// too few points to tell).
+/// isotropic tolerance gives `tolerance` across and `along` along the track, and the offset
+/// warped so the across-track tolerance follows the in-line point spacing band by band.
+/// Returns the labels, the cluster count, the along-track tolerance used and the measured
+/// scan-line spacing (0 when too few points to tell).
 pub fn track_clusters(
     xyz: &[[f32; 3]],
     origin: [f64; 3],
     track: &crate::model::TrackIndex,
-    tolerance: f32,
-    along: f32,
-    max_along: f32,
-    min_points: usize,
-    max_points: usize,
+    params: &TrackClusterParams,
 ) -> (Vec<u32>, usize, f32, f32) {
     use rayon::prelude::*;
+    let tolerance = params.tolerance;
     let to = track.origin();
     let coords: Vec<(f64, f64)> = xyz
         .par_iter()
@@ -170,16 +299,31 @@ pub fn track_clusters(
         .collect();
     let (s, d): (Vec<f64>, Vec<f64>) = coords.iter().copied().unzip();
     let spacing = line_spacing(&s, &d).unwrap_or(0.0) as f32;
-    let along = if along > 0.0 {
-        along
+    let along = if params.along > 0.0 {
+        params.along
     } else if spacing > 0.0 {
-        (2.5 * spacing).clamp(tolerance, max_along.max(tolerance))
+        (2.5 * spacing).clamp(tolerance, params.max_along.max(tolerance))
     } else {
         tolerance
     };
+    let warp = (params.max_across > tolerance).then(|| across_spacing(&s, &d, spacing as f64)).flatten().map(
+        |(first, per_band)| {
+            let local: Vec<f64> = per_band
+                .iter()
+                .map(|g| (ACROSS_FACTOR * g).clamp(tolerance as f64, params.max_across as f64))
+                .collect();
+            OffsetWarp::new(first, &local, tolerance as f64)
+        },
+    );
     let scale = (tolerance / along) as f64;
-    let pts: Vec<[f32; 3]> = coords.iter().map(|(s, d)| [(s * scale) as f32, *d as f32, 0.0]).collect();
-    let (labels, n) = euclidean(&pts, tolerance, min_points, max_points, true);
+    let pts: Vec<[f32; 3]> = coords
+        .iter()
+        .map(|(s, d)| {
+            let d = warp.as_ref().map_or(*d, |w| w.apply(*d));
+            [(s * scale) as f32, d as f32, 0.0]
+        })
+        .collect();
+    let (labels, n) = euclidean(&pts, tolerance, params.min_points, params.max_points, true);
     (labels, n, along, spacing)
 }
 
@@ -192,16 +336,8 @@ impl Step for Cluster {
         let tol = options.f64("tolerance") as f32;
         let (label, n) = match input.track {
             Some(t) => {
-                let (l, n, _, _) = track_clusters(
-                    &cloud.xyz,
-                    cloud.origin,
-                    t,
-                    tol,
-                    options.f64("along_tolerance") as f32,
-                    options.f64("max_along") as f32,
-                    options.usize("min_points"),
-                    options.usize("max_points"),
-                );
+                let (l, n, _, _) =
+                    track_clusters(&cloud.xyz, cloud.origin, t, &TrackClusterParams::from_options(options));
                 (l, n)
             }
             None => euclidean(

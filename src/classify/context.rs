@@ -1,0 +1,105 @@
+//! Neighbourhood features: what a piece's neighbours say about it, computed after every piece's
+//! own features and before classification, so rules may use them in class predicates. A ladder
+//! crosswalk's bar and a stop line have the same size and fill; what tells them apart is that
+//! the bar stands in a row of parallel bars and the stop line stands alone.
+use super::Piece;
+use crate::features::registry::idx;
+
+/// Pieces wider than this are not bars (arrows, glyphs, merged areas).
+const BAR_WIDTH_MAX: f64 = 1.0;
+/// Bars are elongated: L/W at least this.
+const BAR_ASPECT_MIN: f64 = 2.5;
+/// Two bars of one row are parallel within this angle (degrees).
+const PARALLEL_DEG: f64 = 12.0;
+/// Clear gap between two side-by-side bars (normal separation minus half their widths), m:
+/// above touching (one bar cut in two) and below a missed bar or two.
+const GAP_MIN: f64 = 0.1;
+const GAP_MAX: f64 = 2.0;
+/// Side by side: their extents along the common axis overlap by at least this share of the
+/// shorter bar, and their lengths differ by at most a factor of two.
+const OVERLAP_MIN: f64 = 0.5;
+const LENGTH_RATIO_MAX: f64 = 2.0;
+
+/// Plan-view description of a bar-like piece.
+#[derive(Clone, Copy)]
+struct Bar {
+    centre: [f64; 2],
+    axis: [f64; 2],
+    length: f64,
+    width: f64,
+    heading: f64,
+}
+
+fn bar(p: &Piece) -> Option<Bar> {
+    let f = &p.features;
+    let (length, width) = (f.get(idx::LENGTH), f.get(idx::WIDTH));
+    (width <= BAR_WIDTH_MAX && f.get(idx::ASPECT) >= BAR_ASPECT_MIN).then_some(Bar {
+        centre: [p.shape.centroid[0], p.shape.centroid[1]],
+        axis: p.shape.axis,
+        length,
+        width,
+        heading: f.get(idx::HEADING),
+    })
+}
+
+fn side_by_side(a: &Bar, b: &Bar) -> bool {
+    let dh = (a.heading - b.heading).rem_euclid(180.0);
+    if dh.min(180.0 - dh) > PARALLEL_DEG {
+        return false;
+    }
+    let (long, short) = if a.length >= b.length { (a.length, b.length) } else { (b.length, a.length) };
+    if long > LENGTH_RATIO_MAX * short {
+        return false;
+    }
+    let d = [b.centre[0] - a.centre[0], b.centre[1] - a.centre[1]];
+    let along = d[0] * a.axis[0] + d[1] * a.axis[1];
+    let across = (d[1] * a.axis[0] - d[0] * a.axis[1]).abs();
+    let overlap = (a.length + b.length) / 2.0 - along.abs();
+    let gap = across - (a.width + b.width) / 2.0;
+    overlap >= OVERLAP_MIN * short && (GAP_MIN..=GAP_MAX).contains(&gap)
+}
+
+fn find(parent: &mut [usize], mut i: usize) -> usize {
+    while parent[i] != i {
+        parent[i] = parent[parent[i]];
+        i = parent[i];
+    }
+    i
+}
+
+/// Sets `ladder_bars` on every piece: the number of bars in the row of side-by-side parallel
+/// bars it belongs to (rows are joined transitively), 1 for a bar alone or a piece that is no
+/// bar. Deterministic: depends only on the pieces' geometry, not on their order.
+pub fn fill_ladder_features(pieces: &mut [Piece]) {
+    let bars: Vec<(usize, Bar)> = pieces.iter().enumerate().filter_map(|(i, p)| bar(p).map(|b| (i, b))).collect();
+    let mut parent: Vec<usize> = (0..bars.len()).collect();
+    // Sorted by x, a pair farther apart in x than any possible neighbour is never compared.
+    let mut by_x: Vec<usize> = (0..bars.len()).collect();
+    by_x.sort_by(|a, b| bars[*a].1.centre[0].total_cmp(&bars[*b].1.centre[0]).then(a.cmp(b)));
+    let reach = |b: &Bar| b.length + b.width + GAP_MAX;
+    for (k, &i) in by_x.iter().enumerate() {
+        let a = bars[i].1;
+        for &j in &by_x[k + 1..] {
+            let b = bars[j].1;
+            if b.centre[0] - a.centre[0] > reach(&a).max(reach(&b)) {
+                break;
+            }
+            if side_by_side(&a, &b) || side_by_side(&b, &a) {
+                let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+                parent[ri.max(rj)] = ri.min(rj);
+            }
+        }
+    }
+    let mut size = vec![0usize; bars.len()];
+    for i in 0..bars.len() {
+        let r = find(&mut parent, i);
+        size[r] += 1;
+    }
+    for p in pieces.iter_mut() {
+        p.features.set(idx::LADDER_BARS, 1.0);
+    }
+    for (k, (i, _)) in bars.iter().enumerate() {
+        let r = find(&mut parent, k);
+        pieces[*i].features.set(idx::LADDER_BARS, size[r] as f64);
+    }
+}
