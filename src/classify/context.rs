@@ -103,3 +103,70 @@ pub fn fill_ladder_features(pieces: &mut [Piece]) {
         pieces[*i].features.set(idx::LADDER_BARS, size[r] as f64);
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::FeatureVector;
+    use crate::features::compute::Shape;
+
+    /// A bar piece centred at (x, y) whose long axis points along `heading` (deg from north).
+    fn bar_piece(x: f64, y: f64, length: f64, width: f64, heading: f64) -> Piece {
+        let mut features = FeatureVector::default();
+        features.set(idx::LENGTH, length);
+        features.set(idx::WIDTH, width);
+        features.set(idx::ASPECT, length / width);
+        features.set(idx::HEADING, heading);
+        let a = (90.0 - heading).to_radians();
+        let shape = Shape {
+            centroid: [x, y, 0.0],
+            axis: [a.cos(), a.sin()],
+            extent: [-length / 2.0, length / 2.0, -width / 2.0, width / 2.0],
+            corners: [[0.0; 2]; 4],
+            station: (f64::NAN, f64::NAN),
+            offset: f64::NAN,
+            stripe_split: None,
+            split_by_offset: false,
+        };
+        Piece { cluster: 0, features, shape, members: vec![0], decision: None }
+    }
+
+    fn ladder(pieces: &mut [Piece]) -> Vec<f64> {
+        fill_ladder_features(pieces);
+        pieces.iter().map(|p| p.features.get(idx::LADDER_BARS)).collect()
+    }
+
+    #[test]
+    fn a_row_of_bars_is_one_ladder_whatever_its_heading() {
+        // Five 3 m x 0.4 m bars running north, 1.0 m apart east-west (Art. 185 gaps 0.6 m),
+        // then the same row turned by 37°.
+        for heading in [0.0, 37.0] {
+            let a = (90.0 - heading as f64).to_radians();
+            let normal = [a.sin(), -a.cos()];
+            let mut row: Vec<Piece> =
+                (0..5).map(|k| bar_piece(normal[0] * k as f64, normal[1] * k as f64, 3.0, 0.4, heading)).collect();
+            assert_eq!(ladder(&mut row), vec![5.0; 5], "heading {heading}");
+        }
+    }
+
+    #[test]
+    fn lone_collinear_and_unlike_pieces_stay_alone() {
+        let mut pieces = vec![
+            bar_piece(0.0, 0.0, 7.0, 0.4, 90.0),  // a stop line
+            bar_piece(0.0, 5.0, 3.0, 0.4, 0.0),   // a bar at right angles, 5 m away
+            bar_piece(0.0, 20.0, 4.0, 0.12, 0.0), // two dashes of one lane line, end to end
+            bar_piece(0.0, 30.0, 4.0, 0.12, 0.0),
+            bar_piece(10.0, 0.0, 2.0, 1.5, 0.0), // no bar (L/W < 2.5)
+            bar_piece(11.0, 0.0, 2.0, 1.5, 0.0),
+            bar_piece(20.0, 0.0, 6.0, 0.4, 0.0), // side by side, but 6 m vs 2 m long
+            bar_piece(21.0, 0.0, 2.0, 0.4, 0.0),
+        ];
+        assert_eq!(ladder(&mut pieces), vec![1.0; 8]);
+        // Touching halves of one bar (no clear gap) are no row either.
+        let mut halves = vec![bar_piece(0.0, 0.0, 3.0, 0.4, 0.0), bar_piece(0.45, 0.0, 3.0, 0.4, 0.0)];
+        assert_eq!(ladder(&mut halves), vec![1.0, 1.0]);
+        // ... but with a 0.6 m gap they are a row of two.
+        let mut pair = vec![bar_piece(0.0, 0.0, 3.0, 0.4, 0.0), bar_piece(1.0, 0.0, 3.0, 0.4, 0.0)];
+        assert_eq!(ladder(&mut pair), vec![2.0, 2.0]);
+    }
+}

@@ -142,6 +142,12 @@ fn split_stripes(ctx: &PieceContext<'_>, p: Piece) -> Vec<Piece> {
     if p.features.get(idx::WIDTH) > 0.8 {
         return vec![p];
     }
+    // Across the track the cross profile runs along it, where the scan samples one line per
+    // `line_spacing`: two or three scan lines over a stop line look like two stripes.
+    let f = &p.features;
+    if f.get(idx::ANGLE_TO_TRACK) >= 45.0 && f.get(idx::WIDTH) < 3.0 * f.get(idx::LINE_SPACING) {
+        return vec![p];
+    }
     let cloud = ctx.cloud;
     let cross = |i: u32| -> f64 {
         let q = cloud.xyz[i as usize];

@@ -369,6 +369,44 @@ mod tests {
         assert!((s.centroid[0] - (10.0 + 2.0 * a.cos() - 0.2 * a.sin())).abs() < 1e-3);
     }
 
+    /// Features of the cells of a pixel mask (rows along +y, '#' painted), sampled on a 2 cm grid.
+    fn mask_features(rows: &[&str], cell: (f64, f64)) -> FeatureVector {
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        for (r, row) in rows.iter().enumerate() {
+            for (k, ch) in row.chars().enumerate() {
+                if ch != '#' {
+                    continue;
+                }
+                let (nx, ny) = ((cell.0 / 0.02) as usize, (cell.1 / 0.02) as usize);
+                for i in 0..nx {
+                    for j in 0..ny {
+                        let (x, y) = (k as f64 * cell.0 + i as f64 * 0.02, r as f64 * cell.1 + j as f64 * 0.02);
+                        c.push_world([x, y, 0.0], 100, None, 2);
+                    }
+                }
+            }
+        }
+        let members: Vec<u32> = (0..c.len() as u32).collect();
+        compute(&c, &members, None, None, FILL_CELL).0
+    }
+
+    #[test]
+    fn stroke_shape_of_a_bar_a_ring_and_an_arrow() {
+        let cell = (0.18, 0.32);
+        let bar = mask_features(&["#####"; 7], cell);
+        assert_eq!(bar.get(idx::NARROW_FRACTION), 0.0);
+        assert!(bar.get(idx::CORE_FILL) > 0.95);
+        let zero = mask_features(&["#####", "#...#", "#...#", "#...#", "#...#", "#...#", "#####"], cell);
+        assert_eq!(zero.get(idx::NARROW_FRACTION), 0.0);
+        assert!(zero.get(idx::CORE_FILL) < 0.05, "{}", zero.get(idx::CORE_FILL));
+        // A straight arrow: shaft one pixel wide, head five wide (rows from the tail).
+        let arrow = mask_features(
+            &["..#..", "..#..", "..#..", "..#..", "..#..", "..#..", "..#..", "#####", ".###.", "..#.."],
+            (0.2, 0.5),
+        );
+        assert!(arrow.get(idx::NARROW_FRACTION) >= 0.6, "{}", arrow.get(idx::NARROW_FRACTION));
+    }
+
     #[test]
     fn colour_of_a_yellow_and_a_white_cluster() {
         // Noisy yellow paint (~ 230, 180, 40 in 8 bits) and white paint (~ 235, 235, 230), same intensity.

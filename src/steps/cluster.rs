@@ -360,6 +360,71 @@ impl Step for Cluster {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn straight_track() -> crate::model::TrackIndex {
+        let traj = crate::model::Trajectory {
+            samples: (0..30)
+                .map(|k| crate::model::TrajectorySample {
+                    time: k as f64,
+                    x: k as f64 * 10.0,
+                    y: 0.0,
+                    z: 0.0,
+                    heading: 90.0,
+                    roll: 0.0,
+                    pitch: 0.0,
+                })
+                .collect(),
+        };
+        crate::model::TrackIndex::new(&traj, [0.0; 3], 30.0)
+    }
+
+    fn params() -> TrackClusterParams {
+        TrackClusterParams {
+            tolerance: 0.10,
+            along: 0.0,
+            max_along: 0.35,
+            max_across: 0.35,
+            min_points: 5,
+            max_points: 1_000_000,
+        }
+    }
+
+    #[test]
+    fn scan_lines_of_one_bar_join_and_far_sparse_points_join_across() {
+        // A profiler with 0.23 m between scan lines: a 0.4 m stop line across the track gets two
+        // lines (points 5 cm apart near the vehicle), and dashes along the track give the
+        // spacing measurement its gaps.
+        let mut pts = Vec::new();
+        for line in 0..2 {
+            for k in 0..120 {
+                pts.push([100.0 + line as f32 * 0.23, -3.0 + k as f32 * 0.05, 0.0]);
+            }
+        }
+        // Far (10-13 m), sparse along the line (0.25 m): two bars of a side road's crossing,
+        // 3 lines each, 1.2 m apart.
+        for bar in 0..2 {
+            for line in 0..3 {
+                for k in 0..12 {
+                    pts.push([150.0 + bar as f32 * 1.2 + line as f32 * 0.23, 10.0 + k as f32 * 0.25, 0.0]);
+                }
+            }
+        }
+        for line in 0..200 {
+            pts.push([line as f32 * 0.23, 1.5, 0.0]); // a lane line: one point per scan line
+        }
+        let (labels, _, along, spacing) = track_clusters(&pts, [0.0; 3], &straight_track(), &params());
+        assert!((spacing - 0.23).abs() < 0.01, "{spacing}");
+        assert!((along - 0.35).abs() < 1e-6, "{along}");
+        assert!(labels[..240].iter().all(|l| *l == labels[0] && *l != NOISE), "stop line split");
+        assert!(labels[240..276].iter().all(|l| *l == labels[240] && *l != NOISE), "far bar split");
+        assert!(labels[276..312].iter().all(|l| *l == labels[276] && *l != NOISE), "far bar split");
+        assert_ne!(labels[240], labels[276], "bars 1.2 m apart joined");
+        assert_ne!(labels[0], labels[240]);
+        // Without the across adaptation the far bars fall apart into single scan lines' specks.
+        let fixed = TrackClusterParams { max_across: 0.0, ..params() };
+        let (labels, ..) = track_clusters(&pts, [0.0; 3], &straight_track(), &fixed);
+        assert!(!labels[240..276].iter().all(|l| *l == labels[240] && *l != NOISE));
+    }
     #[test]
     fn separates_known_blobs() {
         let mut pts = Vec::new();
