@@ -142,10 +142,10 @@ fn split_stripes(ctx: &PieceContext<'_>, p: Piece) -> Vec<Piece> {
     if p.features.get(idx::WIDTH) > 0.8 {
         return vec![p];
     }
-    // Across the track the cross profile runs along it, where the scan samples one line per
-    // `line_spacing`: two or three scan lines over a stop line look like two stripes.
-    let f = &p.features;
-    if f.get(idx::ANGLE_TO_TRACK) >= 45.0 && f.get(idx::WIDTH) < 3.0 * f.get(idx::LINE_SPACING) {
+    // Double lines run along the track. Across it the cross profile runs along the track,
+    // where the scan samples one line per `line_spacing`: a missed scan line in a stop line or
+    // a crossing bar looks like a valley between two stripes.
+    if p.features.get(idx::ANGLE_TO_TRACK) >= 45.0 {
         return vec![p];
     }
     let cloud = ctx.cloud;

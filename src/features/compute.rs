@@ -93,7 +93,10 @@ pub fn compute(
     f.set(idx::HEIGHT_RANGE, zmax - zmin);
 
     // Occupied plan cells in the box frame: fill ratio and density.
-    let cell = fill_cell.max(FILL_CELL);
+    // The cell must not be finer than the points are apart, or a sparsely sampled bar (far
+    // from the scanner, where one scan line's points spread at grazing incidence) looks
+    // half empty: the cluster's own typical spacing sets a floor.
+    let cell = fill_cell.max(FILL_CELL).max(SPACING_CELL_FACTOR * typical_spacing(cloud, members));
     let mut cells: Vec<u64> = pts()
         .map(|p| {
             let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
@@ -181,6 +184,46 @@ pub fn compute(
         split_by_offset,
     };
     (f, shape)
+}
+
+/// Fill cells are at least this many times the cluster's typical nearest-neighbour spacing.
+const SPACING_CELL_FACTOR: f64 = 1.25;
+/// Points sampled for the typical spacing (evenly through the cluster).
+const SPACING_SAMPLES: usize = 256;
+
+/// Median plan distance from a point of the cluster to its nearest neighbour in the cluster
+/// (over an even sample of its points); 0 for fewer than 3 points.
+fn typical_spacing(cloud: &PointCloud, members: &[u32]) -> f64 {
+    if members.len() < 3 {
+        return 0.0;
+    }
+    let pts: Vec<[f32; 3]> = members
+        .iter()
+        .map(|&i| {
+            let p = cloud.xyz[i as usize];
+            [p[0], p[1], 0.0]
+        })
+        .collect();
+    const REACH: f32 = 1.0;
+    let grid = crate::steps::grid::Grid2::new(&pts, REACH / 4.0);
+    let step = (pts.len() / SPACING_SAMPLES).max(1);
+    let mut nearest: Vec<f32> = (0..pts.len())
+        .step_by(step)
+        .filter_map(|i| {
+            let mut best = f32::MAX;
+            grid.for_each_within(&pts, pts[i], REACH, |j, d2| {
+                if j as usize != i && d2 > 0.0 && d2 < best {
+                    best = d2;
+                }
+            });
+            (best < f32::MAX).then(|| best.sqrt())
+        })
+        .collect();
+    if nearest.is_empty() {
+        return 0.0;
+    }
+    let mid = nearest.len() / 2;
+    *nearest.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1 as f64
 }
 
 /// Slices along the long axis: at most this many, each at least two fill cells long.
