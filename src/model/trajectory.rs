@@ -123,11 +123,26 @@ pub struct TrackIndex {
     cell: f64,
     grid_min: [f64; 2],
     grid_dims: [usize; 2],
-    /// `starts[c]..starts[c + 1]` indexes `order` (vertex ids) for grid cell `c`.
+    /// Per segment `s` (from vertex `s` to `s + 1`): the constants every projection needs,
+    /// computed once (the direction's `atan2` was the costliest part of a projection).
+    segments: Vec<Segment>,
+    /// `starts[c]..starts[c + 1]` indexes `cell_verts` for grid cell `c`.
     starts: Vec<u32>,
-    order: Vec<u32>,
+    /// Vertices grouped by grid cell (ascending id within a cell), with their coordinates
+    /// inline so the ring search reads one contiguous slice per cell.
+    cell_verts: Vec<([f64; 2], u32)>,
     /// Points farther than this from the path are "outside" for `project_within`.
     reach: f64,
+}
+
+/// One polyline segment's constants.
+#[derive(Debug, Clone, Copy)]
+struct Segment {
+    a: [f64; 2],
+    d: [f64; 2],
+    len2: f64,
+    len: f64,
+    direction: f64,
 }
 
 /// Longest segment kept after densifying (m).
@@ -192,13 +207,33 @@ impl TrackIndex {
             starts[c + 1] += starts[c];
         }
         let mut fill = starts.clone();
-        let mut order = vec![0u32; verts.len()];
+        let mut cell_verts = vec![([0.0; 2], 0u32); verts.len()];
         for (i, v) in verts.iter().enumerate() {
             let c = cell_of(v);
-            order[fill[c] as usize] = i as u32;
+            cell_verts[fill[c] as usize] = (*v, i as u32);
             fill[c] += 1;
         }
-        TrackIndex { origin: origin2, verts, stations, cell, grid_min: lo, grid_dims: dims, starts, order, reach }
+        let segments = verts
+            .windows(2)
+            .map(|w| {
+                let (a, b) = (w[0], w[1]);
+                let d = [b[0] - a[0], b[1] - a[1]];
+                let len2 = d[0] * d[0] + d[1] * d[1];
+                Segment { a, d, len2, len: len2.sqrt(), direction: d[1].atan2(d[0]) }
+            })
+            .collect();
+        TrackIndex {
+            origin: origin2,
+            verts,
+            stations,
+            segments,
+            cell,
+            grid_min: lo,
+            grid_dims: dims,
+            starts,
+            cell_verts,
+            reach,
+        }
     }
 
     pub fn length(&self) -> f64 {
@@ -210,15 +245,21 @@ impl TrackIndex {
         self.origin
     }
 
-    fn project_segment(&self, s: usize, p: [f64; 2]) -> (f64, TrackCoord) {
-        let (a, b) = (self.verts[s], self.verts[s + 1]);
-        let d = [b[0] - a[0], b[1] - a[1]];
-        let len2 = d[0] * d[0] + d[1] * d[1];
+    /// Squared plan distance from `p` to segment `s`: all a projection compares, so the
+    /// full coordinate is computed only for the winning segment.
+    #[inline]
+    fn segment_dist2(&self, s: usize, p: [f64; 2]) -> f64 {
+        let Segment { a, d, len2, .. } = self.segments[s];
         let t = (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0);
         let foot = [a[0] + t * d[0], a[1] + t * d[1]];
         let v = [p[0] - foot[0], p[1] - foot[1]];
-        let dist2 = v[0] * v[0] + v[1] * v[1];
-        let len = len2.sqrt();
+        v[0] * v[0] + v[1] * v[1]
+    }
+
+    /// Station, offset and direction of `p` on segment `s`.
+    fn segment_coord(&self, s: usize, p: [f64; 2]) -> TrackCoord {
+        let Segment { a, d, len2, len, direction } = self.segments[s];
+        let t = (((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len2).clamp(0.0, 1.0);
         let cross = (d[0] * (p[1] - a[1]) - d[1] * (p[0] - a[0])) / len;
         let along = ((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / len;
         // Beyond the ends of the whole path, extrapolate the station linearly.
@@ -227,7 +268,20 @@ impl TrackIndex {
         } else {
             self.stations[s] + t * len
         };
-        (dist2, TrackCoord { station, offset: cross, direction: d[1].atan2(d[0]) })
+        TrackCoord { station, offset: cross, direction }
+    }
+
+    /// The segment of `range` nearest to `p` (the first of equals) and its squared distance.
+    #[inline]
+    fn nearest_segment(&self, range: std::ops::RangeInclusive<usize>, p: [f64; 2]) -> Option<(usize, f64)> {
+        let mut best: Option<(usize, f64)> = None;
+        for s in range {
+            let d2 = self.segment_dist2(s, p);
+            if best.is_none_or(|b| d2.total_cmp(&b.1).is_lt()) {
+                best = Some((s, d2));
+            }
+        }
+        best
     }
 
     /// Nearest vertex to `p` within `limit` (plan distance), by rings of grid cells.
@@ -247,8 +301,7 @@ impl TrackIndex {
                 return;
             }
             let c = (gy * w + gx) as usize;
-            for &v in &self.order[self.starts[c] as usize..self.starts[c + 1] as usize] {
-                let q = self.verts[v as usize];
+            for &(q, v) in &self.cell_verts[self.starts[c] as usize..self.starts[c + 1] as usize] {
                 let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
                 if best.is_none_or(|b| d2 < b.1) {
                     *best = Some((v as usize, d2));
@@ -282,7 +335,8 @@ impl TrackIndex {
     /// Projects a point given in the index's local frame (projected minus `origin`).
     pub fn project_local(&self, p: [f64; 2]) -> TrackCoord {
         self.project_within(p).unwrap_or_else(|| {
-            (0..self.verts.len() - 1).map(|s| self.project_segment(s, p)).min_by(|a, b| a.0.total_cmp(&b.0)).unwrap().1
+            let (s, _) = self.nearest_segment(0..=self.verts.len() - 2, p).expect("a path has a segment");
+            self.segment_coord(s, p)
         })
     }
 
@@ -293,8 +347,8 @@ impl TrackIndex {
         // The foot point lies on a segment next to the nearest vertex (segments are short).
         let lo = v.saturating_sub(2);
         let hi = (v + 1).min(self.verts.len() - 2);
-        let (d2, c) = (lo..=hi).map(|s| self.project_segment(s, p)).min_by(|a, b| a.0.total_cmp(&b.0))?;
-        (d2 <= self.reach * self.reach).then_some(c)
+        let (s, d2) = self.nearest_segment(lo..=hi, p)?;
+        (d2 <= self.reach * self.reach).then(|| self.segment_coord(s, p))
     }
 
     /// The reach this index was built for (m).
