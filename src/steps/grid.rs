@@ -98,6 +98,124 @@ impl Grid2 {
         }
     }
 
+    /// `f(i, neighbours)` for every point `i`, with its exact k nearest neighbours as `knn`
+    /// gives them (same set, same order), returned in point order; in parallel.
+    ///
+    /// Why not `knn` per point: points of one cell share their 3 x 3 block of cells, so the
+    /// block is gathered once into contiguous columns and every query of the cell scans it
+    /// linearly instead of walking rings through the index. The rings' stopping rule is
+    /// replayed on the block (own cell first, then the 3 x 3), so the neighbours are exactly
+    /// `knn`'s; the rare query the block does not settle falls back to `knn`.
+    pub fn map_knn<T: Send + Copy + Default>(
+        &self,
+        xyz: &[[f32; 3]],
+        k: usize,
+        max_r: f32,
+        f: impl Fn(usize, &[(f32, u32)]) -> T + Sync,
+    ) -> Vec<T> {
+        use rayon::prelude::*;
+        #[derive(Default)]
+        struct Scratch {
+            xs: Vec<f32>,
+            ys: Vec<f32>,
+            zs: Vec<f32>,
+            ids: Vec<u32>,
+            d2: Vec<f32>,
+            keys: Vec<u64>,
+            best: Vec<(f32, u32)>,
+        }
+        // One row of cells per task: rows are long along a road, and enough for both cores.
+        let per_row: Vec<Vec<(u32, T)>> = (0..self.dims[1])
+            .into_par_iter()
+            .map_init(Scratch::default, |s, cy| {
+                let mut out = Vec::new();
+                for cx in 0..self.dims[0] {
+                    let own = self.cell_points(cx as i64, cy as i64);
+                    if own.is_empty() {
+                        continue;
+                    }
+                    s.xs.clear();
+                    s.ys.clear();
+                    s.zs.clear();
+                    s.ids.clear();
+                    // Own cell first: its prefix answers the ring-0 test.
+                    let mut push = |cell: &[u32]| {
+                        for &j in cell {
+                            let q = xyz[j as usize];
+                            s.xs.push(q[0]);
+                            s.ys.push(q[1]);
+                            s.zs.push(q[2]);
+                            s.ids.push(j);
+                        }
+                    };
+                    push(own);
+                    let n_own = own.len();
+                    for dy in -1..=1 {
+                        for dx in -1..=1 {
+                            if dx != 0 || dy != 0 {
+                                push(self.cell_points(cx as i64 + dx, cy as i64 + dy));
+                            }
+                        }
+                    }
+                    for &i in own {
+                        let p = xyz[i as usize];
+                        // A point stored in a clamped edge cell is not where `knn` would look.
+                        if (self.cell_coord(p[0], 0), self.cell_coord(p[1], 1)) != (cx as i64, cy as i64) {
+                            self.knn(xyz, i as usize, k, max_r, &mut s.best);
+                            out.push((i, f(i as usize, &s.best)));
+                            continue;
+                        }
+                        s.d2.clear();
+                        s.d2.extend(
+                            s.xs.iter()
+                                .zip(&s.ys)
+                                .zip(&s.zs)
+                                .map(|((x, y), z)| (x - p[0]).powi(2) + (y - p[1]).powi(2) + (z - p[2]).powi(2)),
+                        );
+                        let margin = self.margin(p, cx as i64, cy as i64);
+                        let settled = |keys: &Vec<u64>, ring: f32| {
+                            let bound = ring * self.cell + margin;
+                            keys.len() == k && f32::from_bits((keys[k - 1] >> 32) as u32) <= bound * bound
+                        };
+                        // Ring 0 (the own cell), then the rest of the 3 x 3 block (ring 1).
+                        s.keys.clear();
+                        k_best(&s.d2[..n_own], &s.ids[..n_own], i, k, &mut s.keys);
+                        let settled_here = settled(&s.keys, 0.0) || {
+                            k_best(&s.d2[n_own..], &s.ids[n_own..], i, k, &mut s.keys);
+                            settled(&s.keys, 1.0)
+                        };
+                        if settled_here {
+                            s.best.clear();
+                            s.best.extend(s.keys.iter().map(|c| (f32::from_bits((c >> 32) as u32), *c as u32)));
+                        } else {
+                            self.knn(xyz, i as usize, k, max_r, &mut s.best);
+                        }
+                        out.push((i, f(i as usize, &s.best)));
+                    }
+                }
+                out
+            })
+            .collect();
+        let mut result = vec![T::default(); xyz.len()];
+        for (i, v) in per_row.into_iter().flatten() {
+            result[i as usize] = v;
+        }
+        result
+    }
+
+    /// Plan distance from `p` to the nearest edge of its cell `(cx, cy)` (0 when outside):
+    /// what a ring's lower bound adds to `ring * cell`.
+    #[inline]
+    fn margin(&self, p: [f32; 3], cx: i64, cy: i64) -> f32 {
+        let inner = [
+            p[0] - (self.min[0] + cx as f32 * self.cell),
+            (self.min[0] + (cx + 1) as f32 * self.cell) - p[0],
+            p[1] - (self.min[1] + cy as f32 * self.cell),
+            (self.min[1] + (cy + 1) as f32 * self.cell) - p[1],
+        ];
+        inner.iter().fold(f32::MAX, |a, b| a.min(*b)).max(0.0)
+    }
+
     /// Exact k nearest neighbours (3-D) of point `i`, excluding itself, into `out` as
     /// `(squared distance, index)` sorted ascending. Searches rings of cells outward until the
     /// k-th distance is below the ring's lower bound (or `max_r` is reached).
@@ -147,19 +265,45 @@ impl Grid2 {
             // Every unvisited point is at least `ring * cell` away in plan (minus the offset
             // of p inside its cell), hence at least that far in 3-D.
             if out.len() == k {
-                let inner = [
-                    p[0] - (self.min[0] + cx as f32 * self.cell),
-                    (self.min[0] + (cx + 1) as f32 * self.cell) - p[0],
-                    p[1] - (self.min[1] + cy as f32 * self.cell),
-                    (self.min[1] + (cy + 1) as f32 * self.cell) - p[1],
-                ];
-                let margin = inner.iter().fold(f32::MAX, |a, b| a.min(*b)).max(0.0);
+                let margin = self.margin(p, cx, cy);
                 let bound = ring as f32 * self.cell + margin;
                 if out[k - 1].0 <= bound * bound {
                     return;
                 }
             }
         }
+    }
+}
+
+/// A candidate as one integer that orders like `(d2, index)`: for the non-negative, non-NaN
+/// squared distances met here an `f32`'s bits order like its value, so one `u64` compare
+/// replaces a tuple compare of a float and an integer.
+#[inline]
+fn key(d2: f32, j: u32) -> u64 {
+    ((d2.to_bits() as u64) << 32) | j as u64
+}
+
+/// Merges candidates `(d2[m], ids[m])` (`self_id` excluded) into `best`, the ascending keys of
+/// the `k` smallest so far. Most candidates are rejected by one compare with the k-th.
+#[inline]
+fn k_best(d2: &[f32], ids: &[u32], self_id: u32, k: usize, best: &mut Vec<u64>) {
+    for (&d, &j) in d2.iter().zip(ids) {
+        let c = key(d, j);
+        if j == self_id || (best.len() == k && c >= best[k - 1]) {
+            continue;
+        }
+        if best.len() < k {
+            best.push(c);
+        } else {
+            best[k - 1] = c;
+        }
+        // Insertion step: move the new key down to its place.
+        let mut m = best.len() - 1;
+        while m > 0 && best[m - 1] > c {
+            best[m] = best[m - 1];
+            m -= 1;
+        }
+        best[m] = c;
     }
 }
 
@@ -198,5 +342,32 @@ mod tests {
             .filter(|q| (q[0] - pts[0][0]).powi(2) + (q[1] - pts[0][1]).powi(2) + (q[2] - pts[0][2]).powi(2) <= 0.25)
             .count();
         assert_eq!(n, brute);
+    }
+
+    #[test]
+    fn map_knn_gives_knn_for_every_point() {
+        // Uneven density (a dense strip and a sparse field), a few exact duplicates, and cells
+        // both larger and smaller than the k-NN radius, so every path (own cell, 3 x 3 block,
+        // fallback) is taken.
+        let mut s = 11u64;
+        let mut pts: Vec<[f32; 3]> =
+            (0..3000).map(|_| [lcg(&mut s) * 30.0, lcg(&mut s) * 3.0, lcg(&mut s) * 0.1]).collect();
+        pts.extend((0..300).map(|_| [lcg(&mut s) * 30.0, 3.0 + lcg(&mut s) * 20.0, lcg(&mut s)]));
+        pts.extend_from_within(0..20);
+        for (cell, k) in [(0.05, 8), (0.3, 8), (1.0, 3), (4.0, 16)] {
+            let g = Grid2::new(&pts, cell);
+            // A digest of the whole list (order, indices, distance bits) stands for it (T: Copy).
+            let digest = |nb: &[(f32, u32)]| {
+                nb.iter().fold(nb.len() as u64, |h, e| {
+                    (h ^ ((e.0.to_bits() as u64) << 32 | e.1 as u64)).wrapping_mul(0x100000001b3)
+                })
+            };
+            let got = g.map_knn(&pts, k, 2.0, |i, nb| (i, digest(nb)));
+            let mut out = Vec::new();
+            for (i, got) in got.iter().enumerate() {
+                g.knn(&pts, i, k, 2.0, &mut out);
+                assert_eq!(*got, (i, digest(&out)), "cell {cell} point {i}");
+            }
+        }
     }
 }

@@ -97,19 +97,12 @@ pub fn inliers_banded(xyz: &[[f32; 3]], band: Option<&[u32]>, k: usize, std_mult
     let area = occupied.len().max(1) as f64;
     let cell = ((area / xyz.len() as f64 * k as f64).sqrt() as f32).clamp(0.01, max_search);
     let grid = Grid2::new(xyz, cell);
-    let mean_dist: Vec<f32> = (0..xyz.len())
-        .into_par_iter()
-        .map_init(
-            || Vec::with_capacity(k + 1),
-            |buf, i| {
-                grid.knn(xyz, i, k, max_search, buf);
-                if buf.len() < k {
-                    return f32::INFINITY;
-                }
-                buf.iter().map(|(d2, _)| d2.sqrt()).sum::<f32>() / k as f32
-            },
-        )
-        .collect();
+    let mean_dist: Vec<f32> = grid.map_knn(xyz, k, max_search, |_, neighbours| {
+        if neighbours.len() < k {
+            return f32::INFINITY;
+        }
+        neighbours.iter().map(|(d2, _)| d2.sqrt()).sum::<f32>() / k as f32
+    });
     let band_of = |i: usize| band.map(|b| b[i] as usize).unwrap_or(0);
     let n_bands = (0..xyz.len()).map(band_of).max().unwrap_or(0) + 1;
     // Per band: mean + std_mult x deviation of the statistic, but never below 3 x the band's
