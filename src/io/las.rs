@@ -11,6 +11,8 @@ use std::path::Path;
 
 /// Points decoded per batch while streaming.
 const CHUNK: u64 = 1 << 20;
+/// Bytes of a point format 6 record (format 7 adds three u16 colour channels).
+const RECORD_6: usize = 30;
 
 /// What a LAS/LAZ header says, without reading points.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -305,33 +307,69 @@ impl LasStream {
 
     /// Appends the points `select` of `cloud` with the classes `classes` (one per selected point).
     /// In an RGB format, points of a colourless cloud are written black (LAS has no "no colour").
+    ///
+    /// The point records are encoded in parallel straight into the format's bytes (what
+    /// `las::Point::into_raw` + `write_to` give for these fields, byte for byte) and handed to
+    /// the writer a slab at a time, so the LAZ compressor also works on many chunks at once.
     pub fn write(&mut self, cloud: &PointCloud, select: &[u32], classes: &[u8]) -> Result<()> {
+        use rayon::prelude::*;
         let has_time = cloud.has_time();
-        let with_colour = self.writer.header().point_format().has_color;
+        let format = *self.writer.header().point_format();
+        let with_colour = format.has_color;
+        let record = format.len() as usize;
+        // Formats 6 and 7 without extra bytes: the only layouts `header_for` creates.
+        debug_assert_eq!(record, if with_colour { RECORD_6 + 6 } else { RECORD_6 });
         let rgb = cloud.rgb.as_deref().filter(|_| cloud.has_rgb());
+        let transforms = *self.writer.header().transforms();
+        let to_raw = |v: f64, t: &las::Transform| -> Option<i32> {
+            // `las::Transform::inverse`: round((v - offset) / scale), an error outside i32.
+            let n = ((v - t.offset) / t.scale).round();
+            (n <= f64::from(i32::MAX) && n >= f64::from(i32::MIN)).then_some(n as i32)
+        };
         for (chunk, cls) in select.chunks(CHUNK as usize).zip(classes.chunks(CHUNK as usize)) {
-            let points = chunk.iter().zip(cls).map(|(&i, &c)| {
-                let i = i as usize;
-                let p = cloud.world(i);
-                las::Point {
-                    x: p[0],
-                    y: p[1],
-                    z: p[2],
-                    intensity: cloud.intensity[i],
-                    gps_time: Some(if has_time { cloud.gps_time[i] } else { 0.0 }),
-                    classification: classification(c),
-                    return_number: 1,
-                    number_of_returns: 1,
-                    color: with_colour.then(|| {
+            let mut bytes = vec![0u8; chunk.len() * record];
+            let overflow = bytes
+                .par_chunks_exact_mut(record)
+                .zip(chunk.par_iter().zip(cls))
+                .map(|(rec, (&i, &c))| {
+                    let i = i as usize;
+                    let p = cloud.world(i);
+                    let (Some(x), Some(y), Some(z)) =
+                        (to_raw(p[0], &transforms.x), to_raw(p[1], &transforms.y), to_raw(p[2], &transforms.z))
+                    else {
+                        return Some(i);
+                    };
+                    rec[0..4].copy_from_slice(&x.to_le_bytes());
+                    rec[4..8].copy_from_slice(&y.to_le_bytes());
+                    rec[8..12].copy_from_slice(&z.to_le_bytes());
+                    rec[12..14].copy_from_slice(&cloud.intensity[i].to_le_bytes());
+                    // Return 1 of 1; scanner channel, flags and scan direction 0.
+                    rec[14] = 0x11;
+                    rec[15] = 0;
+                    rec[16] = u8::from(classification(c));
+                    // user data, scan angle (i16) and point source id stay 0.
+                    let time = if has_time { cloud.gps_time[i] } else { 0.0 };
+                    rec[22..30].copy_from_slice(&time.to_le_bytes());
+                    if with_colour {
                         let c = rgb.map_or([0; 3], |c| c[i]);
-                        las::Color::new(c[0], c[1], c[2])
-                    }),
-                    ..Default::default()
-                }
-            });
+                        for (k, v) in c.iter().enumerate() {
+                            rec[30 + 2 * k..32 + 2 * k].copy_from_slice(&v.to_le_bytes());
+                        }
+                    }
+                    None
+                })
+                .find_first(|o| o.is_some())
+                .flatten();
+            if let Some(i) = overflow {
+                return Err(Error::input(
+                    &self.path,
+                    "points",
+                    format!("point {:?} does not fit the file's 1 mm coordinate grid", cloud.world(i)),
+                ));
+            }
             let pd = las::PointDataBuilder::new()
                 .for_header(self.writer.header())
-                .build_from_points(points)
+                .build_from_bytes(bytes)
                 .map_err(|e| las_error(&self.path, "points", e))?;
             self.writer.write_points(&pd).map_err(|e| las_error(&self.path, "points", e))?;
         }
