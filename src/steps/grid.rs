@@ -287,23 +287,34 @@ fn key(d2: f32, j: u32) -> u64 {
 /// the `k` smallest so far. Most candidates are rejected by one compare with the k-th.
 #[inline]
 fn k_best(d2: &[f32], ids: &[u32], self_id: u32, k: usize, best: &mut Vec<u64>) {
-    for (&d, &j) in d2.iter().zip(ids) {
-        let c = key(d, j);
-        if j == self_id || (best.len() == k && c >= best[k - 1]) {
-            continue;
+    // Blocks of 8 candidates none of which can enter (all farther than the k-th) are skipped
+    // by one vector compare; only blocks with a possible entry go through the keys.
+    const BLOCK: usize = 8;
+    for (d2, ids) in d2.chunks(BLOCK).zip(ids.chunks(BLOCK)) {
+        if best.len() == k {
+            let worst = f32::from_bits((best[k - 1] >> 32) as u32);
+            if d2.iter().fold(true, |far, d| far & (*d > worst)) {
+                continue;
+            }
         }
-        if best.len() < k {
-            best.push(c);
-        } else {
-            best[k - 1] = c;
+        for (&d, &j) in d2.iter().zip(ids) {
+            let c = key(d, j);
+            if j == self_id || (best.len() == k && c >= best[k - 1]) {
+                continue;
+            }
+            if best.len() < k {
+                best.push(c);
+            } else {
+                best[k - 1] = c;
+            }
+            // Insertion step: move the new key down to its place.
+            let mut m = best.len() - 1;
+            while m > 0 && best[m - 1] > c {
+                best[m] = best[m - 1];
+                m -= 1;
+            }
+            best[m] = c;
         }
-        // Insertion step: move the new key down to its place.
-        let mut m = best.len() - 1;
-        while m > 0 && best[m - 1] > c {
-            best[m] = best[m - 1];
-            m -= 1;
-        }
-        best[m] = c;
     }
 }
 
