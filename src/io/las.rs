@@ -197,13 +197,112 @@ pub struct Batch<'a> {
     pub rgb: &'a [[u16; 3]],
 }
 
+/// Byte offsets of the optional fields in a point record (LAS 1.4 R15 Tables 7–19: X, Y, Z
+/// and intensity lead every format; GPS time follows the 20-byte legacy or 22-byte extended
+/// core, colour follows the time).
+#[derive(Clone, Copy)]
+struct RecordLayout {
+    len: usize,
+    time: Option<usize>,
+    rgb: Option<usize>,
+}
+
+impl RecordLayout {
+    fn of(format: &las::point::Format) -> Self {
+        let core = if format.is_extended { 22 } else { 20 };
+        let time = format.has_gps_time.then_some(core);
+        let rgb = format.has_color.then_some(core + if format.has_gps_time { 8 } else { 0 });
+        RecordLayout { len: format.len() as usize, time, rgb }
+    }
+
+    /// Whether these offsets read the first record of `pd` as the las crate does (a guard for
+    /// formats whose layout this table might get wrong: those take the crate's iterators).
+    fn agrees_with(&self, pd: &las::PointData) -> bool {
+        let Some(rec) = pd.raw_bytes().get(..self.len) else {
+            return true;
+        };
+        let time_ok = match (self.time, pd.gps_time().and_then(|mut t| t.next())) {
+            (Some(o), Some(t)) => f64::from_le_bytes(rec[o..o + 8].try_into().unwrap()).to_bits() == t.to_bits(),
+            (None, None) => true,
+            _ => false,
+        };
+        let rgb_ok = match (self.rgb, pd.rgb().and_then(|mut c| c.next())) {
+            (Some(o), Some(c)) => {
+                let ch = |k: usize| u16::from_le_bytes([rec[o + 2 * k], rec[o + 2 * k + 1]]);
+                (ch(0), ch(1), ch(2)) == c
+            }
+            (None, None) => true,
+            _ => false,
+        };
+        let xyz_ok = pd.x_raw().next() == Some(i32::from_le_bytes(rec[0..4].try_into().unwrap()))
+            && pd.intensity().next() == Some(u16::from_le_bytes([rec[12], rec[13]]));
+        time_ok && rgb_ok && xyz_ok
+    }
+}
+
+/// Columns of one decoded batch, reused from batch to batch.
+#[derive(Default)]
+struct Columns {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    intensity: Vec<u16>,
+    time: Vec<f64>,
+    rgb: Vec<[u16; 3]>,
+}
+
+impl Columns {
+    /// Splits the records of `pd` into columns, in parallel over the records.
+    fn fill(&mut self, pd: &las::PointData, layout: RecordLayout, transforms: &las::Vector<las::Transform>) {
+        use rayon::prelude::*;
+        let records = || pd.raw_bytes().par_chunks_exact(layout.len);
+        let coord = |o: usize, t: las::Transform| {
+            move |r: &[u8]| t.direct(i32::from_le_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]))
+        };
+        records().map(coord(0, transforms.x)).collect_into_vec(&mut self.x);
+        records().map(coord(4, transforms.y)).collect_into_vec(&mut self.y);
+        records().map(coord(8, transforms.z)).collect_into_vec(&mut self.z);
+        records().map(|r| u16::from_le_bytes([r[12], r[13]])).collect_into_vec(&mut self.intensity);
+        match layout.time {
+            Some(o) => {
+                records().map(|r| f64::from_le_bytes(r[o..o + 8].try_into().unwrap())).collect_into_vec(&mut self.time)
+            }
+            None => self.time.clear(),
+        }
+        match layout.rgb {
+            Some(o) => records()
+                .map(|r| {
+                    let ch = |k: usize| u16::from_le_bytes([r[o + 2 * k], r[o + 2 * k + 1]]);
+                    [ch(0), ch(1), ch(2)]
+                })
+                .collect_into_vec(&mut self.rgb),
+            None => self.rgb.clear(),
+        }
+    }
+
+    /// The same through the las crate's (serial) column iterators.
+    fn fill_by_iterators(&mut self, pd: &las::PointData) {
+        self.x = pd.x().collect();
+        self.y = pd.y().collect();
+        self.z = pd.z().collect();
+        self.intensity = pd.intensity().collect();
+        self.time = pd.gps_time().map(|t| t.collect()).unwrap_or_default();
+        self.rgb = pd.rgb().map(|c| c.map(|(r, g, b)| [r, g, b]).collect()).unwrap_or_default();
+    }
+}
+
 /// Streams the file's points in batches to `visit`, without keeping them; used by passes that
 /// only need one look (tiling, raster). Non-finite coordinates are an error naming the point.
+/// Decoding (the LAZ chunks) and splitting into columns both run in parallel.
 pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<()>) -> Result<()> {
+    use rayon::prelude::*;
     let mut reader = open(path)?;
     let header = reader.header().clone();
     let total = header.number_of_points();
+    let layout = RecordLayout::of(header.point_format());
+    let transforms = *header.transforms();
     let mut pd = las::PointDataBuilder::new().for_header(&header).build();
+    let mut cols = Columns::default();
     let mut done = 0u64;
     while done < total {
         let n = reader
@@ -216,18 +315,24 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
                 format!("file ends after {done} of {total} points (truncated?)"),
             ));
         }
-        let xs: Vec<f64> = pd.x().collect();
-        let ys: Vec<f64> = pd.y().collect();
-        let zs: Vec<f64> = pd.z().collect();
-        let is: Vec<u16> = pd.intensity().collect();
-        let ts: Vec<f64> = pd.gps_time().map(|t| t.collect()).unwrap_or_default();
-        let cs: Vec<[u16; 3]> = pd.rgb().map(|c| c.map(|(r, g, b)| [r, g, b]).collect()).unwrap_or_default();
-        for (i, ((x, y), z)) in xs.iter().zip(&ys).zip(&zs).enumerate() {
-            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
-                return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
-            }
+        if pd.record_len() == layout.len && layout.agrees_with(&pd) {
+            cols.fill(&pd, layout, &transforms);
+        } else {
+            cols.fill_by_iterators(&pd);
         }
-        visit(&Batch { start: done, x: &xs, y: &ys, z: &zs, intensity: &is, time: &ts, rgb: &cs })?;
+        let finite = |i: &usize| cols.x[*i].is_finite() && cols.y[*i].is_finite() && cols.z[*i].is_finite();
+        if let Some(i) = (0..cols.x.len()).into_par_iter().find_first(|i| !finite(i)) {
+            return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
+        }
+        visit(&Batch {
+            start: done,
+            x: &cols.x,
+            y: &cols.y,
+            z: &cols.z,
+            intensity: &cols.intensity,
+            time: &cols.time,
+            rgb: &cols.rgb,
+        })?;
         done += n;
     }
     Ok(())

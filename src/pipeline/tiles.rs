@@ -17,6 +17,8 @@ const RECORD: usize = 4 * 3 + 2 + 8 + 1;
 /// surveys spill the short record, so colour support costs them nothing.
 const RGB_BYTES: usize = 6;
 const SPILL_SCALE: f64 = 1.0e4;
+/// Points per parallel encoding task of the spill.
+const SPILL_PART: usize = 1 << 14;
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Tile {
@@ -127,38 +129,55 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
                 "the point format has colour but a batch has none",
             ));
         }
-        let mut buf = [0u8; RECORD + RGB_BYTES];
-        let rec = &mut buf[..record];
-        for i in 0..b.x.len() {
-            let enc = |v: f64, o: f64| {
-                (((v - o) * SPILL_SCALE).round() as i64).clamp(i32::MIN as i64, i32::MAX as i64) as i32
-            };
-            rec[0..4].copy_from_slice(&enc(b.x[i], origin[0]).to_le_bytes());
-            rec[4..8].copy_from_slice(&enc(b.y[i], origin[1]).to_le_bytes());
-            rec[8..12].copy_from_slice(&enc(b.z[i], origin[2]).to_le_bytes());
-            rec[12..14].copy_from_slice(&b.intensity[i].to_le_bytes());
-            rec[14..22].copy_from_slice(&b.time.get(i).copied().unwrap_or(0.0).to_le_bytes());
-            if has_rgb {
-                for (k, v) in b.rgb[i].iter().enumerate() {
-                    rec[RECORD + 2 * k..RECORD + 2 * k + 2].copy_from_slice(&v.to_le_bytes());
-                }
-            }
-            match stations[i] {
-                None => {
-                    rec[22] = 1;
-                    sinks[tiles.len()].write(rec).map_err(|e| Error::io(spill_dir, e))?;
-                    counts[tiles.len()] += 1;
-                }
-                Some(s) => {
-                    for t in &tiles {
-                        if s >= t.ext.0 && s < t.ext.1 {
-                            rec[22] = u8::from(s >= t.core.0 && s < t.core.1);
-                            sinks[t.index].write(rec).map_err(|e| Error::io(spill_dir, e))?;
-                            counts[t.index] += 1;
+        // Records are encoded in parallel, a part of the batch per task, into one buffer per
+        // destination the part touches (a part spans metres, so one or two tiles); appending
+        // the parts in order keeps every tile's points in file order.
+        let far_sink = tiles.len();
+        let parts: Vec<Vec<(usize, Vec<u8>)>> = (0..b.x.len().div_ceil(SPILL_PART))
+            .into_par_iter()
+            .map(|part| {
+                let mut out: Vec<(usize, Vec<u8>)> = Vec::new();
+                let mut buf = [0u8; RECORD + RGB_BYTES];
+                let rec = &mut buf[..record];
+                let mut put = |sink: usize, rec: &[u8]| match out.iter_mut().find(|(s, _)| *s == sink) {
+                    Some((_, v)) => v.extend_from_slice(rec),
+                    None => out.push((sink, rec.to_vec())),
+                };
+                for i in part * SPILL_PART..((part + 1) * SPILL_PART).min(b.x.len()) {
+                    let enc = |v: f64, o: f64| {
+                        (((v - o) * SPILL_SCALE).round() as i64).clamp(i32::MIN as i64, i32::MAX as i64) as i32
+                    };
+                    rec[0..4].copy_from_slice(&enc(b.x[i], origin[0]).to_le_bytes());
+                    rec[4..8].copy_from_slice(&enc(b.y[i], origin[1]).to_le_bytes());
+                    rec[8..12].copy_from_slice(&enc(b.z[i], origin[2]).to_le_bytes());
+                    rec[12..14].copy_from_slice(&b.intensity[i].to_le_bytes());
+                    rec[14..22].copy_from_slice(&b.time.get(i).copied().unwrap_or(0.0).to_le_bytes());
+                    if has_rgb {
+                        for (k, v) in b.rgb[i].iter().enumerate() {
+                            rec[RECORD + 2 * k..RECORD + 2 * k + 2].copy_from_slice(&v.to_le_bytes());
+                        }
+                    }
+                    match stations[i] {
+                        None => {
+                            rec[22] = 1;
+                            put(far_sink, rec);
+                        }
+                        Some(s) => {
+                            for t in &tiles {
+                                if s >= t.ext.0 && s < t.ext.1 {
+                                    rec[22] = u8::from(s >= t.core.0 && s < t.core.1);
+                                    put(t.index, rec);
+                                }
+                            }
                         }
                     }
                 }
-            }
+                out
+            })
+            .collect();
+        for (sink, bytes) in parts.iter().flatten() {
+            sinks[*sink].write(bytes).map_err(|e| Error::io(spill_dir, e))?;
+            counts[*sink] += (bytes.len() / record) as u64;
         }
         Ok(())
     })?;
