@@ -111,26 +111,20 @@ pub struct TrackCoord {
 }
 
 /// Projects points onto the trajectory polyline. The polyline is kept in a local frame
-/// (relative to `origin`) and densified so no segment exceeds `MAX_SEGMENT`; its vertices are
-/// bucketed on a fine grid. A projection finds the nearest vertex by a ring search and then
-/// looks only at the segments around it: O(1) per point whatever the trajectory length.
+/// (relative to `origin`) and densified so no segment exceeds `MAX_SEGMENT`. A projection finds
+/// the nearest vertex among its grid cell's candidates and then looks only at the segments
+/// around it: O(1) per point whatever the trajectory length.
 #[derive(Debug, Clone)]
 pub struct TrackIndex {
     origin: [f64; 2],
     /// Vertices (local), stations.
     verts: Vec<[f64; 2]>,
     stations: Vec<f64>,
-    cell: f64,
-    grid_min: [f64; 2],
-    grid_dims: [usize; 2],
     /// Per segment `s` (from vertex `s` to `s + 1`): the constants every projection needs,
     /// computed once (the direction's `atan2` was the costliest part of a projection).
     segments: Vec<Segment>,
-    /// `starts[c]..starts[c + 1]` indexes `cell_verts` for grid cell `c`.
-    starts: Vec<u32>,
-    /// Vertices grouped by grid cell (ascending id within a cell), with their coordinates
-    /// inline so the ring search reads one contiguous slice per cell.
-    cell_verts: Vec<([f64; 2], u32)>,
+    /// Nearest-vertex candidates per cell of a plan grid around the path (see `Candidates`).
+    candidates: Candidates,
     /// Points farther than this from the path are "outside" for `project_within`.
     reach: f64,
 }
@@ -147,10 +141,121 @@ struct Segment {
 
 /// Longest segment kept after densifying (m).
 const MAX_SEGMENT: f64 = 1.0;
-/// Vertex grid cell (m).
+/// Candidate grid cell (m): a point 10 m off the path has ~16 candidates at 2 m.
 const VERTEX_CELL: f64 = 2.0;
-/// Largest vertex grid; a longer diagonal path gets a coarser cell.
-const MAX_CELLS: f64 = 8.0e6;
+/// Largest candidate grid; a longer diagonal path gets a coarser cell.
+const MAX_CELLS: f64 = 4.0e6;
+
+/// For every cell `C` of a plan grid, the vertices that can be the nearest one to some point
+/// of `C`: those whose distance to `C` is at most the smallest "farthest distance to `C`" of
+/// any vertex (a point of `C` is never farther than that from its nearest vertex). Cells
+/// farther than `limit` from every vertex have no list: their points have no vertex within
+/// `limit`. A query scans one short list instead of searching rings of cells.
+#[derive(Debug, Clone)]
+struct Candidates {
+    cell: f64,
+    min: [f64; 2],
+    dims: [usize; 2],
+    /// `starts[c]..starts[c + 1]` indexes `ids` for cell `c`.
+    starts: Vec<u32>,
+    /// Vertex ids, ascending within a cell.
+    ids: Vec<u32>,
+}
+
+impl Candidates {
+    fn new(verts: &[[f64; 2]], limit: f64) -> Self {
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for v in verts {
+            for k in 0..2 {
+                lo[k] = lo[k].min(v[k] - limit);
+                hi[k] = hi[k].max(v[k] + limit);
+            }
+        }
+        let area = (hi[0] - lo[0] + VERTEX_CELL) * (hi[1] - lo[1] + VERTEX_CELL);
+        let cell = (area / MAX_CELLS).sqrt().max(VERTEX_CELL);
+        let dims = [((hi[0] - lo[0]) / cell) as usize + 1, ((hi[1] - lo[1]) / cell) as usize + 1];
+        // A vertex is visited in every cell within `reach` of it: enough for the cells within
+        // `limit` of some vertex, whose best "farthest distance" is at most limit + diagonal.
+        let reach = limit + cell * std::f64::consts::SQRT_2;
+        let for_cells_near = |v: [f64; 2], visit: &mut dyn FnMut(usize, f64, f64)| {
+            let range = |k: usize| {
+                let a = (((v[k] - reach - lo[k]) / cell).floor().max(0.0)) as usize;
+                let b = (((v[k] + reach - lo[k]) / cell).floor() as usize).min(dims[k] - 1);
+                a..=b
+            };
+            for cy in range(1) {
+                let (y0, y1) = (lo[1] + cy as f64 * cell, lo[1] + (cy + 1) as f64 * cell);
+                let near_y = (y0 - v[1]).max(v[1] - y1).max(0.0);
+                let far_y = (v[1] - y0).abs().max((v[1] - y1).abs());
+                for cx in range(0) {
+                    let (x0, x1) = (lo[0] + cx as f64 * cell, lo[0] + (cx + 1) as f64 * cell);
+                    let near_x = (x0 - v[0]).max(v[0] - x1).max(0.0);
+                    let far_x = (v[0] - x0).abs().max((v[0] - x1).abs());
+                    let near = near_x.hypot(near_y);
+                    if near <= reach {
+                        visit(cy * dims[0] + cx, near, far_x.hypot(far_y));
+                    }
+                }
+            }
+        };
+        let n_cells = dims[0] * dims[1];
+        let mut bound = vec![f64::INFINITY; n_cells];
+        let mut in_limit = vec![false; n_cells];
+        for v in verts {
+            for_cells_near(
+                *v,
+                &mut |c, near, far| {
+                    bound[c] = bound[c].min(far);
+                    in_limit[c] |= near <= limit;
+                },
+            );
+        }
+        // A margin far above rounding: an extra candidate costs one distance, a missing one
+        // would be wrong.
+        let slack = 1e-6 * (1.0 + limit);
+        let candidate = |c: usize, near: f64| in_limit[c] && near <= bound[c] + slack;
+        let mut starts = vec![0u32; n_cells + 1];
+        for v in verts {
+            for_cells_near(
+                *v,
+                &mut |c, near, _| {
+                    if candidate(c, near) {
+                        starts[c + 1] += 1;
+                    }
+                },
+            );
+        }
+        for c in 0..n_cells {
+            starts[c + 1] += starts[c];
+        }
+        let mut fill = starts.clone();
+        let mut ids = vec![0u32; starts[n_cells] as usize];
+        for (i, v) in verts.iter().enumerate() {
+            for_cells_near(
+                *v,
+                &mut |c, near, _| {
+                    if candidate(c, near) {
+                        ids[fill[c] as usize] = i as u32;
+                        fill[c] += 1;
+                    }
+                },
+            );
+        }
+        Candidates { cell, min: lo, dims, starts, ids }
+    }
+
+    /// The candidate vertex ids of the cell holding `p` (empty outside the grid).
+    #[inline]
+    fn of(&self, p: [f64; 2]) -> &[u32] {
+        let cx = ((p[0] - self.min[0]) / self.cell).floor();
+        let cy = ((p[1] - self.min[1]) / self.cell).floor();
+        if !(cx >= 0.0 && cy >= 0.0 && (cx as usize) < self.dims[0] && (cy as usize) < self.dims[1]) {
+            return &[];
+        }
+        let c = cy as usize * self.dims[0] + cx as usize;
+        &self.ids[self.starts[c] as usize..self.starts[c + 1] as usize]
+    }
+}
 
 impl TrackIndex {
     /// `reach`: the lateral distance within which `project_within` answers (e.g. the corridor).
@@ -184,35 +289,7 @@ impl TrackIndex {
             stations[i] = stations[i - 1] + (verts[i][0] - verts[i - 1][0]).hypot(verts[i][1] - verts[i - 1][1]);
         }
         let reach = reach.max(1.0);
-        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
-        for v in &verts {
-            for k in 0..2 {
-                lo[k] = lo[k].min(v[k]);
-                hi[k] = hi[k].max(v[k]);
-            }
-        }
-        let area = (hi[0] - lo[0] + VERTEX_CELL) * (hi[1] - lo[1] + VERTEX_CELL);
-        // Rings up to the reach stay few (a point 20 m off the path needs ~6 rings, not 20).
-        let cell = (area / MAX_CELLS).sqrt().max(VERTEX_CELL).max(reach / 6.0);
-        let dims = [((hi[0] - lo[0]) / cell) as usize + 1, ((hi[1] - lo[1]) / cell) as usize + 1];
-        let cell_of = |v: &[f64; 2]| {
-            ((((v[1] - lo[1]) / cell) as usize).min(dims[1] - 1)) * dims[0]
-                + (((v[0] - lo[0]) / cell) as usize).min(dims[0] - 1)
-        };
-        let mut starts = vec![0u32; dims[0] * dims[1] + 1];
-        for v in &verts {
-            starts[cell_of(v) + 1] += 1;
-        }
-        for c in 0..dims[0] * dims[1] {
-            starts[c + 1] += starts[c];
-        }
-        let mut fill = starts.clone();
-        let mut cell_verts = vec![([0.0; 2], 0u32); verts.len()];
-        for (i, v) in verts.iter().enumerate() {
-            let c = cell_of(v);
-            cell_verts[fill[c] as usize] = (*v, i as u32);
-            fill[c] += 1;
-        }
+        let candidates = Candidates::new(&verts, reach + MAX_SEGMENT);
         let segments = verts
             .windows(2)
             .map(|w| {
@@ -227,11 +304,7 @@ impl TrackIndex {
             verts,
             stations,
             segments,
-            cell,
-            grid_min: lo,
-            grid_dims: dims,
-            starts,
-            cell_verts,
+            candidates,
             reach,
         }
     }
@@ -284,49 +357,15 @@ impl TrackIndex {
         best
     }
 
-    /// Nearest vertex to `p` within `limit` (plan distance), by rings of grid cells.
-    fn nearest_vertex(&self, p: [f64; 2], limit: f64) -> Option<(usize, f64)> {
-        let cx = ((p[0] - self.grid_min[0]) / self.cell).floor() as i64;
-        let cy = ((p[1] - self.grid_min[1]) / self.cell).floor() as i64;
-        let (w, h) = (self.grid_dims[0] as i64, self.grid_dims[1] as i64);
-        let max_ring = (limit / self.cell).ceil() as i64 + 1;
-        // Start at the first ring that touches the grid.
-        let first_ring = (-cx).max(cx - (w - 1)).max((-cy).max(cy - (h - 1))).max(0);
-        if first_ring > max_ring {
-            return None;
-        }
+    /// Nearest vertex to `p` (the first of equals) if it is within `reach + MAX_SEGMENT`.
+    fn nearest_vertex(&self, p: [f64; 2]) -> Option<(usize, f64)> {
+        let limit = self.reach + MAX_SEGMENT;
         let mut best: Option<(usize, f64)> = None;
-        let visit = |gx: i64, gy: i64, best: &mut Option<(usize, f64)>| {
-            if gx < 0 || gy < 0 || gx >= w || gy >= h {
-                return;
-            }
-            let c = (gy * w + gx) as usize;
-            for &(q, v) in &self.cell_verts[self.starts[c] as usize..self.starts[c + 1] as usize] {
-                let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
-                if best.is_none_or(|b| d2 < b.1) {
-                    *best = Some((v as usize, d2));
-                }
-            }
-        };
-        for ring in first_ring..=max_ring {
-            if ring == 0 {
-                visit(cx, cy, &mut best);
-            } else {
-                for dx in -ring..=ring {
-                    visit(cx + dx, cy - ring, &mut best);
-                    visit(cx + dx, cy + ring, &mut best);
-                }
-                for dy in (-ring + 1)..ring {
-                    visit(cx - ring, cy + dy, &mut best);
-                    visit(cx + ring, cy + dy, &mut best);
-                }
-            }
-            if let Some((_, d2)) = best {
-                // Cells beyond this ring are at least `ring * cell` away.
-                let bound = ring as f64 * self.cell;
-                if d2 <= bound * bound {
-                    break;
-                }
+        for &v in self.candidates.of(p) {
+            let q = self.verts[v as usize];
+            let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
+            if best.is_none_or(|b| d2 < b.1) {
+                best = Some((v as usize, d2));
             }
         }
         best.filter(|b| b.1 <= limit * limit)
@@ -343,7 +382,7 @@ impl TrackIndex {
     /// Like `project_local`, but `None` (cheaply) for points farther than the index's reach
     /// from the path.
     pub fn project_within(&self, p: [f64; 2]) -> Option<TrackCoord> {
-        let (v, _) = self.nearest_vertex(p, self.reach + MAX_SEGMENT)?;
+        let (v, _) = self.nearest_vertex(p)?;
         // The foot point lies on a segment next to the nearest vertex (segments are short).
         let lo = v.saturating_sub(2);
         let hi = (v + 1).min(self.verts.len() - 2);
@@ -426,5 +465,46 @@ mod tests {
         assert!(e.to_string().contains("time"), "{e}");
         let e = Trajectory::parse_csv("time,x,y,heading\n0,0,0,90\n", p).unwrap_err();
         assert!(e.to_string().contains("`z`"), "{e}");
+    }
+
+    #[test]
+    fn candidate_search_finds_the_nearest_vertex() {
+        // A winding path (curves, a hairpin) and points scattered around it, inside and
+        // beyond the reach: the candidate lists give the brute-force nearest vertex.
+        let samples = (0..400)
+            .map(|i| {
+                let t = i as f64 * 0.05;
+                TrajectorySample {
+                    time: i as f64,
+                    x: 500.0 + 60.0 * t.cos() + 3.0 * t,
+                    y: 800.0 + 35.0 * (1.7 * t).sin(),
+                    z: 0.0,
+                    heading: 0.0,
+                    roll: 0.0,
+                    pitch: 0.0,
+                }
+            })
+            .collect();
+        let idx = TrackIndex::new(&Trajectory { samples }, [400.0, 700.0, 0.0], 20.0);
+        let limit = idx.reach + MAX_SEGMENT;
+        let mut seed = 5u64;
+        let mut rnd = || {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut inside, mut outside) = (0, 0);
+        for _ in 0..20_000 {
+            let p = [-20.0 + 220.0 * rnd(), 30.0 + 140.0 * rnd()];
+            let brute = idx
+                .verts
+                .iter()
+                .enumerate()
+                .map(|(i, q)| (i, (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2)))
+                .fold(None, |b: Option<(usize, f64)>, c| if b.is_none_or(|b| c.1 < b.1) { Some(c) } else { b })
+                .filter(|b| b.1 <= limit * limit);
+            assert_eq!(idx.nearest_vertex(p), brute, "{p:?}");
+            if brute.is_some() { inside += 1 } else { outside += 1 }
+        }
+        assert!(inside > 1000 && outside > 1000, "{inside} {outside}");
     }
 }
