@@ -80,53 +80,25 @@ impl PointCloud {
     /// A new cloud holding the points whose `keep` flag is set, in order.
     pub fn filtered(&self, keep: &[bool]) -> PointCloud {
         debug_assert_eq!(keep.len(), self.len());
-        let n = keep.iter().filter(|k| **k).count();
-        let mut out = PointCloud { origin: self.origin, crs: self.crs.clone(), ..Default::default() };
-        out.xyz.reserve_exact(n);
-        out.intensity.reserve_exact(n);
-        out.classification.reserve_exact(n);
-        if self.has_time() {
-            out.gps_time.reserve_exact(n);
-        }
-        let rgb = self.rgb.as_deref().filter(|_| self.has_rgb());
-        let mut out_rgb = rgb.map(|_| Vec::with_capacity(n));
-        for (i, _) in keep.iter().enumerate().filter(|(_, k)| **k) {
-            out.xyz.push(self.xyz[i]);
-            out.intensity.push(self.intensity[i]);
-            out.classification.push(self.classification[i]);
-            if self.has_time() {
-                out.gps_time.push(self.gps_time[i]);
-            }
-            if !self.label.is_empty() {
-                out.label.push(self.label[i]);
-            }
-            if let (Some(src), Some(dst)) = (rgb, out_rgb.as_mut()) {
-                dst.push(src[i]);
-            }
-        }
-        out.rgb = out_rgb;
-        out
+        let kept: Vec<u32> = keep.iter().enumerate().filter(|(_, k)| **k).map(|(i, _)| i as u32).collect();
+        self.select(&kept)
     }
-    /// A new cloud holding the points `indices`, in that order.
+    /// A new cloud holding the points `indices`, in that order. Columns are gathered in
+    /// parallel (the stages filter millions of points per tile).
     pub fn select(&self, indices: &[u32]) -> PointCloud {
-        let pick = |i: &u32| *i as usize;
+        use rayon::prelude::*;
+        fn gather<T: Copy + Send + Sync>(column: &[T], indices: &[u32]) -> Vec<T> {
+            indices.par_iter().with_min_len(1 << 14).map(|i| column[*i as usize]).collect()
+        }
         PointCloud {
             origin: self.origin,
             crs: self.crs.clone(),
-            xyz: indices.iter().map(|i| self.xyz[pick(i)]).collect(),
-            intensity: indices.iter().map(|i| self.intensity[pick(i)]).collect(),
-            gps_time: if self.has_time() {
-                indices.iter().map(|i| self.gps_time[pick(i)]).collect()
-            } else {
-                Vec::new()
-            },
-            classification: indices.iter().map(|i| self.classification[pick(i)]).collect(),
-            label: if self.label.is_empty() {
-                Vec::new()
-            } else {
-                indices.iter().map(|i| self.label[pick(i)]).collect()
-            },
-            rgb: self.rgb.as_deref().filter(|_| self.has_rgb()).map(|c| indices.iter().map(|i| c[pick(i)]).collect()),
+            xyz: gather(&self.xyz, indices),
+            intensity: gather(&self.intensity, indices),
+            gps_time: if self.has_time() { gather(&self.gps_time, indices) } else { Vec::new() },
+            classification: gather(&self.classification, indices),
+            label: if self.label.is_empty() { Vec::new() } else { gather(&self.label, indices) },
+            rgb: self.rgb.as_deref().filter(|_| self.has_rgb()).map(|c| gather(c, indices)),
         }
     }
 

@@ -191,35 +191,38 @@ impl Candidates {
                     let (x0, x1) = (lo[0] + cx as f64 * cell, lo[0] + (cx + 1) as f64 * cell);
                     let near_x = (x0 - v[0]).max(v[0] - x1).max(0.0);
                     let far_x = (v[0] - x0).abs().max((v[0] - x1).abs());
-                    let near = near_x.hypot(near_y);
-                    if near <= reach {
-                        visit(cy * dims[0] + cx, near, far_x.hypot(far_y));
+                    // Squared distances: the build visits thousands of cells per vertex.
+                    let near2 = near_x * near_x + near_y * near_y;
+                    if near2 <= reach * reach {
+                        visit(cy * dims[0] + cx, near2, far_x * far_x + far_y * far_y);
                     }
                 }
             }
         };
         let n_cells = dims[0] * dims[1];
+        // Per cell: the smallest squared farthest distance of a vertex, and whether any vertex
+        // is within `limit`.
         let mut bound = vec![f64::INFINITY; n_cells];
         let mut in_limit = vec![false; n_cells];
         for v in verts {
             for_cells_near(
                 *v,
-                &mut |c, near, far| {
-                    bound[c] = bound[c].min(far);
-                    in_limit[c] |= near <= limit;
+                &mut |c, near2, far2| {
+                    bound[c] = bound[c].min(far2);
+                    in_limit[c] |= near2 <= limit * limit;
                 },
             );
         }
         // A margin far above rounding: an extra candidate costs one distance, a missing one
         // would be wrong.
-        let slack = 1e-6 * (1.0 + limit);
-        let candidate = |c: usize, near: f64| in_limit[c] && near <= bound[c] + slack;
+        let slack = 1e-6 * (1.0 + limit * limit);
+        let candidate = |c: usize, near2: f64| in_limit[c] && near2 <= bound[c] + slack;
         let mut starts = vec![0u32; n_cells + 1];
         for v in verts {
             for_cells_near(
                 *v,
-                &mut |c, near, _| {
-                    if candidate(c, near) {
+                &mut |c, near2, _| {
+                    if candidate(c, near2) {
                         starts[c + 1] += 1;
                     }
                 },
@@ -233,8 +236,8 @@ impl Candidates {
         for (i, v) in verts.iter().enumerate() {
             for_cells_near(
                 *v,
-                &mut |c, near, _| {
-                    if candidate(c, near) {
+                &mut |c, near2, _| {
+                    if candidate(c, near2) {
                         ids[fill[c] as usize] = i as u32;
                         fill[c] += 1;
                     }
