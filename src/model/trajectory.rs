@@ -205,13 +205,10 @@ impl Candidates {
         let mut bound = vec![f64::INFINITY; n_cells];
         let mut in_limit = vec![false; n_cells];
         for v in verts {
-            for_cells_near(
-                *v,
-                &mut |c, near2, far2| {
-                    bound[c] = bound[c].min(far2);
-                    in_limit[c] |= near2 <= limit * limit;
-                },
-            );
+            for_cells_near(*v, &mut |c, near2, far2| {
+                bound[c] = bound[c].min(far2);
+                in_limit[c] |= near2 <= limit * limit;
+            });
         }
         // A margin far above rounding: an extra candidate costs one distance, a missing one
         // would be wrong.
@@ -219,14 +216,11 @@ impl Candidates {
         let candidate = |c: usize, near2: f64| in_limit[c] && near2 <= bound[c] + slack;
         let mut starts = vec![0u32; n_cells + 1];
         for v in verts {
-            for_cells_near(
-                *v,
-                &mut |c, near2, _| {
-                    if candidate(c, near2) {
-                        starts[c + 1] += 1;
-                    }
-                },
-            );
+            for_cells_near(*v, &mut |c, near2, _| {
+                if candidate(c, near2) {
+                    starts[c + 1] += 1;
+                }
+            });
         }
         for c in 0..n_cells {
             starts[c + 1] += starts[c];
@@ -234,15 +228,12 @@ impl Candidates {
         let mut fill = starts.clone();
         let mut ids = vec![0u32; starts[n_cells] as usize];
         for (i, v) in verts.iter().enumerate() {
-            for_cells_near(
-                *v,
-                &mut |c, near2, _| {
-                    if candidate(c, near2) {
-                        ids[fill[c] as usize] = i as u32;
-                        fill[c] += 1;
-                    }
-                },
-            );
+            for_cells_near(*v, &mut |c, near2, _| {
+                if candidate(c, near2) {
+                    ids[fill[c] as usize] = i as u32;
+                    fill[c] += 1;
+                }
+            });
         }
         Candidates { cell, min: lo, dims, starts, ids }
     }
@@ -302,14 +293,7 @@ impl TrackIndex {
                 Segment { a, d, len2, len: len2.sqrt(), direction: d[1].atan2(d[0]) }
             })
             .collect();
-        TrackIndex {
-            origin: origin2,
-            verts,
-            stations,
-            segments,
-            candidates,
-            reach,
-        }
+        TrackIndex { origin: origin2, verts, stations, segments, candidates, reach }
     }
 
     pub fn length(&self) -> f64 {
