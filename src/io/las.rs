@@ -11,6 +11,8 @@ use std::path::Path;
 
 /// Points decoded per batch while streaming.
 const CHUNK: u64 = 1 << 20;
+/// Bytes of a point format 6 record (format 7 adds three u16 colour channels).
+const RECORD_6: usize = 30;
 
 /// What a LAS/LAZ header says, without reading points.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -195,13 +197,112 @@ pub struct Batch<'a> {
     pub rgb: &'a [[u16; 3]],
 }
 
+/// Byte offsets of the optional fields in a point record (LAS 1.4 R15 Tables 7–19: X, Y, Z
+/// and intensity lead every format; GPS time follows the 20-byte legacy or 22-byte extended
+/// core, colour follows the time).
+#[derive(Clone, Copy)]
+struct RecordLayout {
+    len: usize,
+    time: Option<usize>,
+    rgb: Option<usize>,
+}
+
+impl RecordLayout {
+    fn of(format: &las::point::Format) -> Self {
+        let core = if format.is_extended { 22 } else { 20 };
+        let time = format.has_gps_time.then_some(core);
+        let rgb = format.has_color.then_some(core + if format.has_gps_time { 8 } else { 0 });
+        RecordLayout { len: format.len() as usize, time, rgb }
+    }
+
+    /// Whether these offsets read the first record of `pd` as the las crate does (a guard for
+    /// formats whose layout this table might get wrong: those take the crate's iterators).
+    fn agrees_with(&self, pd: &las::PointData) -> bool {
+        let Some(rec) = pd.raw_bytes().get(..self.len) else {
+            return true;
+        };
+        let time_ok = match (self.time, pd.gps_time().and_then(|mut t| t.next())) {
+            (Some(o), Some(t)) => f64::from_le_bytes(rec[o..o + 8].try_into().unwrap()).to_bits() == t.to_bits(),
+            (None, None) => true,
+            _ => false,
+        };
+        let rgb_ok = match (self.rgb, pd.rgb().and_then(|mut c| c.next())) {
+            (Some(o), Some(c)) => {
+                let ch = |k: usize| u16::from_le_bytes([rec[o + 2 * k], rec[o + 2 * k + 1]]);
+                (ch(0), ch(1), ch(2)) == c
+            }
+            (None, None) => true,
+            _ => false,
+        };
+        let xyz_ok = pd.x_raw().next() == Some(i32::from_le_bytes(rec[0..4].try_into().unwrap()))
+            && pd.intensity().next() == Some(u16::from_le_bytes([rec[12], rec[13]]));
+        time_ok && rgb_ok && xyz_ok
+    }
+}
+
+/// Columns of one decoded batch, reused from batch to batch.
+#[derive(Default)]
+struct Columns {
+    x: Vec<f64>,
+    y: Vec<f64>,
+    z: Vec<f64>,
+    intensity: Vec<u16>,
+    time: Vec<f64>,
+    rgb: Vec<[u16; 3]>,
+}
+
+impl Columns {
+    /// Splits the records of `pd` into columns, in parallel over the records.
+    fn fill(&mut self, pd: &las::PointData, layout: RecordLayout, transforms: &las::Vector<las::Transform>) {
+        use rayon::prelude::*;
+        let records = || pd.raw_bytes().par_chunks_exact(layout.len);
+        let coord = |o: usize, t: las::Transform| {
+            move |r: &[u8]| t.direct(i32::from_le_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]))
+        };
+        records().map(coord(0, transforms.x)).collect_into_vec(&mut self.x);
+        records().map(coord(4, transforms.y)).collect_into_vec(&mut self.y);
+        records().map(coord(8, transforms.z)).collect_into_vec(&mut self.z);
+        records().map(|r| u16::from_le_bytes([r[12], r[13]])).collect_into_vec(&mut self.intensity);
+        match layout.time {
+            Some(o) => {
+                records().map(|r| f64::from_le_bytes(r[o..o + 8].try_into().unwrap())).collect_into_vec(&mut self.time)
+            }
+            None => self.time.clear(),
+        }
+        match layout.rgb {
+            Some(o) => records()
+                .map(|r| {
+                    let ch = |k: usize| u16::from_le_bytes([r[o + 2 * k], r[o + 2 * k + 1]]);
+                    [ch(0), ch(1), ch(2)]
+                })
+                .collect_into_vec(&mut self.rgb),
+            None => self.rgb.clear(),
+        }
+    }
+
+    /// The same through the las crate's (serial) column iterators.
+    fn fill_by_iterators(&mut self, pd: &las::PointData) {
+        self.x = pd.x().collect();
+        self.y = pd.y().collect();
+        self.z = pd.z().collect();
+        self.intensity = pd.intensity().collect();
+        self.time = pd.gps_time().map(|t| t.collect()).unwrap_or_default();
+        self.rgb = pd.rgb().map(|c| c.map(|(r, g, b)| [r, g, b]).collect()).unwrap_or_default();
+    }
+}
+
 /// Streams the file's points in batches to `visit`, without keeping them; used by passes that
 /// only need one look (tiling, raster). Non-finite coordinates are an error naming the point.
+/// Decoding (the LAZ chunks) and splitting into columns both run in parallel.
 pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<()>) -> Result<()> {
+    use rayon::prelude::*;
     let mut reader = open(path)?;
     let header = reader.header().clone();
     let total = header.number_of_points();
+    let layout = RecordLayout::of(header.point_format());
+    let transforms = *header.transforms();
     let mut pd = las::PointDataBuilder::new().for_header(&header).build();
+    let mut cols = Columns::default();
     let mut done = 0u64;
     while done < total {
         let n = reader
@@ -214,18 +315,24 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
                 format!("file ends after {done} of {total} points (truncated?)"),
             ));
         }
-        let xs: Vec<f64> = pd.x().collect();
-        let ys: Vec<f64> = pd.y().collect();
-        let zs: Vec<f64> = pd.z().collect();
-        let is: Vec<u16> = pd.intensity().collect();
-        let ts: Vec<f64> = pd.gps_time().map(|t| t.collect()).unwrap_or_default();
-        let cs: Vec<[u16; 3]> = pd.rgb().map(|c| c.map(|(r, g, b)| [r, g, b]).collect()).unwrap_or_default();
-        for (i, ((x, y), z)) in xs.iter().zip(&ys).zip(&zs).enumerate() {
-            if !(x.is_finite() && y.is_finite() && z.is_finite()) {
-                return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
-            }
+        if pd.record_len() == layout.len && layout.agrees_with(&pd) {
+            cols.fill(&pd, layout, &transforms);
+        } else {
+            cols.fill_by_iterators(&pd);
         }
-        visit(&Batch { start: done, x: &xs, y: &ys, z: &zs, intensity: &is, time: &ts, rgb: &cs })?;
+        let finite = |i: &usize| cols.x[*i].is_finite() && cols.y[*i].is_finite() && cols.z[*i].is_finite();
+        if let Some(i) = (0..cols.x.len()).into_par_iter().find_first(|i| !finite(i)) {
+            return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
+        }
+        visit(&Batch {
+            start: done,
+            x: &cols.x,
+            y: &cols.y,
+            z: &cols.z,
+            intensity: &cols.intensity,
+            time: &cols.time,
+            rgb: &cols.rgb,
+        })?;
         done += n;
     }
     Ok(())
@@ -305,33 +412,69 @@ impl LasStream {
 
     /// Appends the points `select` of `cloud` with the classes `classes` (one per selected point).
     /// In an RGB format, points of a colourless cloud are written black (LAS has no "no colour").
+    ///
+    /// The point records are encoded in parallel straight into the format's bytes (what
+    /// `las::Point::into_raw` + `write_to` give for these fields, byte for byte) and handed to
+    /// the writer a slab at a time, so the LAZ compressor also works on many chunks at once.
     pub fn write(&mut self, cloud: &PointCloud, select: &[u32], classes: &[u8]) -> Result<()> {
+        use rayon::prelude::*;
         let has_time = cloud.has_time();
-        let with_colour = self.writer.header().point_format().has_color;
+        let format = *self.writer.header().point_format();
+        let with_colour = format.has_color;
+        let record = format.len() as usize;
+        // Formats 6 and 7 without extra bytes: the only layouts `header_for` creates.
+        debug_assert_eq!(record, if with_colour { RECORD_6 + 6 } else { RECORD_6 });
         let rgb = cloud.rgb.as_deref().filter(|_| cloud.has_rgb());
+        let transforms = *self.writer.header().transforms();
+        let to_raw = |v: f64, t: &las::Transform| -> Option<i32> {
+            // `las::Transform::inverse`: round((v - offset) / scale), an error outside i32.
+            let n = ((v - t.offset) / t.scale).round();
+            (n <= f64::from(i32::MAX) && n >= f64::from(i32::MIN)).then_some(n as i32)
+        };
         for (chunk, cls) in select.chunks(CHUNK as usize).zip(classes.chunks(CHUNK as usize)) {
-            let points = chunk.iter().zip(cls).map(|(&i, &c)| {
-                let i = i as usize;
-                let p = cloud.world(i);
-                las::Point {
-                    x: p[0],
-                    y: p[1],
-                    z: p[2],
-                    intensity: cloud.intensity[i],
-                    gps_time: Some(if has_time { cloud.gps_time[i] } else { 0.0 }),
-                    classification: classification(c),
-                    return_number: 1,
-                    number_of_returns: 1,
-                    color: with_colour.then(|| {
+            let mut bytes = vec![0u8; chunk.len() * record];
+            let overflow = bytes
+                .par_chunks_exact_mut(record)
+                .zip(chunk.par_iter().zip(cls))
+                .map(|(rec, (&i, &c))| {
+                    let i = i as usize;
+                    let p = cloud.world(i);
+                    let (Some(x), Some(y), Some(z)) =
+                        (to_raw(p[0], &transforms.x), to_raw(p[1], &transforms.y), to_raw(p[2], &transforms.z))
+                    else {
+                        return Some(i);
+                    };
+                    rec[0..4].copy_from_slice(&x.to_le_bytes());
+                    rec[4..8].copy_from_slice(&y.to_le_bytes());
+                    rec[8..12].copy_from_slice(&z.to_le_bytes());
+                    rec[12..14].copy_from_slice(&cloud.intensity[i].to_le_bytes());
+                    // Return 1 of 1; scanner channel, flags and scan direction 0.
+                    rec[14] = 0x11;
+                    rec[15] = 0;
+                    rec[16] = u8::from(classification(c));
+                    // user data, scan angle (i16) and point source id stay 0.
+                    let time = if has_time { cloud.gps_time[i] } else { 0.0 };
+                    rec[22..30].copy_from_slice(&time.to_le_bytes());
+                    if with_colour {
                         let c = rgb.map_or([0; 3], |c| c[i]);
-                        las::Color::new(c[0], c[1], c[2])
-                    }),
-                    ..Default::default()
-                }
-            });
+                        for (k, v) in c.iter().enumerate() {
+                            rec[30 + 2 * k..32 + 2 * k].copy_from_slice(&v.to_le_bytes());
+                        }
+                    }
+                    None
+                })
+                .find_first(|o| o.is_some())
+                .flatten();
+            if let Some(i) = overflow {
+                return Err(Error::input(
+                    &self.path,
+                    "points",
+                    format!("point {:?} does not fit the file's 1 mm coordinate grid", cloud.world(i)),
+                ));
+            }
             let pd = las::PointDataBuilder::new()
                 .for_header(self.writer.header())
-                .build_from_points(points)
+                .build_from_bytes(bytes)
                 .map_err(|e| las_error(&self.path, "points", e))?;
             self.writer.write_points(&pd).map_err(|e| las_error(&self.path, "points", e))?;
         }
