@@ -338,9 +338,46 @@ fn bar_with_line_ends(pts: &[[f32; 3]], parts: &[(usize, Vec<usize>)], dirs: [f6
     })
 }
 
-/// Classifies every piece.
+/// Classifies every piece. Small pieces broken off an arrow (a turn arrow's head joined by a
+/// thin neck) take the arrow's class, so the classified cloud labels them with it.
 pub fn classify_pieces(pieces: &mut [Piece], rules: &dyn RuleEngine) {
     pieces.par_iter_mut().for_each(|p| p.decision = rules.decide(&p.features));
+    let metas: Vec<ClassMeta> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
+    let fragments = arrow_fragments(pieces, &metas);
+    for (i, host) in fragment_hosts(pieces, &metas).into_iter().enumerate() {
+        if fragments[i]
+            && let Some(h) = host
+        {
+            pieces[i].decision = pieces[h].decision;
+        }
+    }
+}
+
+/// How far outside an arrow's box a broken-off piece's centre may lie (m).
+const ARROW_FRAGMENT_REACH: f64 = 0.5;
+
+/// For every piece, the arrow piece it is a fragment of: a guiding-line, text or arrow piece
+/// with less than half the arrow's points whose centre lies in (or within
+/// `ARROW_FRAGMENT_REACH` of) the arrow's box.
+fn fragment_hosts(pieces: &[Piece], metas: &[ClassMeta]) -> Vec<Option<usize>> {
+    let output = |p: &Piece| p.decision.map(|(c, _)| metas[c].output);
+    let arrows: Vec<usize> = (0..pieces.len()).filter(|i| output(&pieces[*i]) == Some(MarkingClass::Arrow)).collect();
+    pieces
+        .iter()
+        .map(|p| {
+            if !matches!(output(p), Some(MarkingClass::GuidingLine | MarkingClass::Text | MarkingClass::Arrow)) {
+                return None;
+            }
+            arrows.iter().copied().find(|&a| {
+                p.members.len() * 2 < pieces[a].members.len()
+                    && inside_box(&pieces[a], p.shape.centroid, ARROW_FRAGMENT_REACH)
+            })
+        })
+        .collect()
+}
+
+fn arrow_fragments(pieces: &[Piece], metas: &[ClassMeta]) -> Vec<bool> {
+    fragment_hosts(pieces, metas).iter().map(Option::is_some).collect()
 }
 
 /// Assembles candidates from classified pieces. `origin` converts local to projected coordinates.
@@ -383,14 +420,24 @@ pub fn assemble(
             ));
         }
     }
-    // Everything else, piece by piece.
-    for p in pieces.iter().filter(|p| p.decision.is_some() && !is_lane(p)) {
+    // Everything else, piece by piece; pieces broken off an arrow are part of it, not features.
+    let fragments = arrow_fragments(pieces, &metas);
+    for (_, p) in pieces.iter().enumerate().filter(|(i, p)| p.decision.is_some() && !is_lane(p) && !fragments[*i]) {
         let (c, conf) = p.decision.unwrap();
         out.push(footprint_candidate(p, cloud, &metas[c], &standard, conf));
     }
     assign_ids(&mut out);
     out.sort_by(|a, b| a.class.cmp(&b.class).then(a.station.total_cmp(&b.station)).then(a.id.cmp(&b.id)));
     out
+}
+
+/// Whether plan point `q` lies within `margin` of piece `a`'s oriented box.
+fn inside_box(a: &Piece, q: [f64; 3], margin: f64) -> bool {
+    let (c, u) = (a.shape.centroid, a.shape.axis);
+    let (dx, dy) = (q[0] - c[0], q[1] - c[1]);
+    let (along, across) = (dx * u[0] + dy * u[1], -dx * u[1] + dy * u[0]);
+    let [u0, u1, v0, v1] = a.shape.extent;
+    along >= u0 - margin && along <= u1 + margin && across >= v0 - margin && across <= v1 + margin
 }
 
 fn attr(attrs: &[(String, String)], key: &str) -> Option<String> {
