@@ -3,6 +3,13 @@
 //! the default first divides each point's intensity by the median intensity of its range band
 //! (lateral distance from the trajectory), so one threshold holds across the whole swath; the
 //! threshold, the between-class variance and every band's background level are reported.
+//!
+//! Sparse automotive sweeps break both assumptions: a point's range is not its lateral offset,
+//! and weak, worn paint leaves the histogram unimodal, where Otsu splits the asphalt mode in
+//! half. Two options cover that case: `background_radius` measures each point against the
+//! median of its neighbours instead of its band, and `min_separability` detects a histogram
+//! Otsu cannot split (effectiveness η = σ_B²/σ_T², Otsu 1979 §3) and then keeps only the
+//! robust high tail (median + `tail_mads` · MAD of ln(ratio)).
 use super::{OptKind, OptValue, OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
 use crate::error::Result;
 use crate::model::cloud::class;
@@ -49,6 +56,33 @@ static OPTIONS: &[OptionSpec] = &[
         max: 65536.0,
         doc: "Histogram bins.",
     },
+    OptionSpec {
+        name: "background_radius",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.0),
+        min: 0.0,
+        max: 50.0,
+        doc: "Background of each point = median intensity of the ground points within this plan radius (local contrast, for sparse sweeps whose range is not the lateral offset); 0 = the range band's median.",
+    },
+    OptionSpec {
+        name: "min_separability",
+        kind: OptKind::Float,
+        unit: "",
+        default: OptValue::Float(0.0),
+        min: 0.0,
+        max: 1.0,
+        doc: "Otsu effectiveness η = σ_B²/σ_T² below which the histogram counts as unimodal (no paint mode) and the robust high-tail threshold replaces Otsu's; 0 = always Otsu.",
+    },
+    OptionSpec {
+        name: "tail_mads",
+        kind: OptKind::Float,
+        unit: "",
+        default: OptValue::Float(3.0),
+        min: 0.0,
+        max: 100.0,
+        doc: "High-tail threshold used on a unimodal histogram: median + this many MADs (scaled to σ, ×1.4826) of the analysed value (ln ratio when normalised).",
+    },
 ];
 
 static INFO: StepInfo = StepInfo {
@@ -83,9 +117,23 @@ pub struct IntensityModel {
     pub between_class_variance: f64,
     /// Threshold actually applied (after the `min_ratio` floor), same units.
     pub applied_threshold: f64,
+    /// Otsu's effectiveness η = σ_B²/σ_T² of the histogram (1 = two spikes, ~0.64 for a single
+    /// Gaussian mode split at its mean); 0 when it could not be computed.
+    #[serde(default)]
+    pub separability: f64,
+    /// Which threshold was applied: `otsu`, or `tail` when η fell below `min_separability`.
+    #[serde(default = "otsu_method")]
+    pub method: String,
+    /// `background_radius` of the run (0: per-band background).
+    #[serde(default)]
+    pub background_radius: f64,
     pub normalized: bool,
     pub band_width: f64,
     pub bands: Vec<Band>,
+}
+
+fn otsu_method() -> String {
+    "otsu".into()
 }
 
 impl IntensityModel {
@@ -139,6 +187,63 @@ pub fn otsu(hist: &[u64]) -> Option<(usize, f64)> {
     Some(((first + last) / 2, best))
 }
 
+/// Otsu's effectiveness measure η = σ_B²/σ_T² (Otsu 1979 eq. 12) of a histogram, from the
+/// between-class variance `between` (bin units) at the chosen threshold. Near 1 for two
+/// well-separated modes; a single Gaussian mode gives 2/π ≈ 0.64. 0 for a degenerate histogram.
+pub fn separability(hist: &[u64], between: f64) -> f64 {
+    let n: f64 = hist.iter().sum::<u64>() as f64;
+    if n == 0.0 {
+        return 0.0;
+    }
+    let mean = hist.iter().enumerate().map(|(i, c)| i as f64 * *c as f64).sum::<f64>() / n;
+    let total = hist.iter().enumerate().map(|(i, c)| (i as f64 - mean).powi(2) * *c as f64).sum::<f64>() / n;
+    if total > 0.0 { (between / total).clamp(0.0, 1.0) } else { 0.0 }
+}
+
+/// The robust high-tail threshold: median + `mads` · 1.4826 · MAD of `values` (NaN-free).
+pub fn robust_tail(values: &[f64], mads: f64) -> f64 {
+    if values.is_empty() {
+        return f64::INFINITY;
+    }
+    let mut v = values.to_vec();
+    let mid = v.len() / 2;
+    let med = *v.select_nth_unstable_by(mid, f64::total_cmp).1;
+    let mut dev: Vec<f64> = v.iter().map(|x| (x - med).abs()).collect();
+    let mad = *dev.select_nth_unstable_by(mid, f64::total_cmp).1;
+    med + mads * 1.4826 * mad
+}
+
+/// Median intensity of the ground points within `radius` (plan distance) of every point (NaN
+/// for non-ground points and for ground points with fewer than 8 neighbours, which then fall
+/// back to their band). The point itself counts, so a lone bright point is not its own
+/// background only when it has company.
+fn local_background(cloud: &PointCloud, radius: f64) -> Vec<f64> {
+    let ground: Vec<u32> = (0..cloud.len() as u32).filter(|i| is_ground(cloud.classification[*i as usize])).collect();
+    let flat: Vec<[f32; 3]> = ground
+        .iter()
+        .map(|i| {
+            let p = cloud.xyz[*i as usize];
+            [p[0], p[1], 0.0]
+        })
+        .collect();
+    let grid = super::grid::Grid2::new(&flat, radius as f32);
+    let per_ground: Vec<f64> = (0..flat.len())
+        .into_par_iter()
+        .map_init(Vec::new, |near: &mut Vec<u16>, k| {
+            near.clear();
+            grid.for_each_within(&flat, flat[k], radius as f32, |j, _| {
+                near.push(cloud.intensity[ground[j as usize] as usize])
+            });
+            if near.len() < 8 { f64::NAN } else { median(near).max(1.0) }
+        })
+        .collect();
+    let mut out = vec![f64::NAN; cloud.len()];
+    for (k, i) in ground.iter().enumerate() {
+        out[*i as usize] = per_ground[k];
+    }
+    out
+}
+
 fn median(values: &mut [u16]) -> f64 {
     if values.is_empty() {
         return f64::NAN;
@@ -180,6 +285,9 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
     let normalized = options.bool("normalize");
     let min_ratio = options.f64("min_ratio");
     let bins = options.usize("bins");
+    let background_radius = options.f64("background_radius");
+    let min_separability = options.f64("min_separability");
+    let tail_mads = options.f64("tail_mads");
     let signed = signed_offsets(cloud, track);
     let offsets: Vec<f64> = signed.iter().map(|d| d.abs()).collect();
     let band_of = |off: f64| {
@@ -228,16 +336,25 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
     } else {
         (0.0, cloud.intensity.iter().copied().max().unwrap_or(1) as f64 + 1.0)
     };
+    // Background of each point: its neighbourhood's median (local contrast) or its band's.
+    let local = (background_radius > 0.0).then(|| local_background(cloud, background_radius));
+    let band_background: Vec<f64> = bands.iter().map(|b| b.background).collect();
+    let background_of = |i: usize| -> f64 {
+        match &local {
+            Some(l) if l[i].is_finite() => l[i],
+            _ => band_background[band_of(offsets[i])],
+        }
+    };
     let value = |i: usize| -> f64 {
         let v = cloud.intensity[i] as f64;
-        if normalized { (v.max(1.0) / bands[band_of(offsets[i])].background).ln() } else { v }
+        if normalized { (v.max(1.0) / background_of(i)).ln() } else { v }
     };
+    let ground_values: Vec<f64> =
+        (0..cloud.len()).into_par_iter().filter(|i| is_ground(cloud.classification[*i])).map(value).collect();
     let mut hist = vec![0u64; bins];
-    for i in 0..cloud.len() {
-        if is_ground(cloud.classification[i]) {
-            let b = (((value(i) - lo_v) / (hi_v - lo_v)).clamp(0.0, 1.0) * bins as f64) as usize;
-            hist[b.min(bins - 1)] += 1;
-        }
+    for v in &ground_values {
+        let b = (((v - lo_v) / (hi_v - lo_v)).clamp(0.0, 1.0) * bins as f64) as usize;
+        hist[b.min(bins - 1)] += 1;
     }
     let bin_width = (hi_v - lo_v) / bins as f64;
     let (t_bin, var) = otsu(&hist).unwrap_or((bins - 1, 0.0));
@@ -246,13 +363,34 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
     let otsu_threshold = if normalized { edge.exp() } else { edge };
     // σ_B² in the histogram's units (ln-ratio² when normalised).
     let between = var * bin_width * bin_width;
-    let applied = if normalized { otsu_threshold.max(min_ratio) } else { otsu_threshold };
+    let separability = separability(&hist, var);
+    // A unimodal histogram (weak paint contrast) has no valley for Otsu to find: it would
+    // split the asphalt mode itself. Keep only its robust high tail instead.
+    let tail = separability < min_separability;
+    let chosen = if tail {
+        let t = robust_tail(&ground_values, tail_mads);
+        if normalized { t.exp() } else { t }
+    } else {
+        otsu_threshold
+    };
+    let applied = if normalized { chosen.max(min_ratio) } else { chosen };
     for b in &mut bands {
         b.threshold = if normalized { applied * b.background } else { applied.max(min_ratio * b.background) };
     }
     let mask: Vec<bool> = (0..cloud.len())
         .into_par_iter()
-        .map(|i| is_ground(cloud.classification[i]) && cloud.intensity[i] as f64 > bands[band_of(offsets[i])].threshold)
+        .map(|i| {
+            if !is_ground(cloud.classification[i]) {
+                return false;
+            }
+            let v = cloud.intensity[i] as f64;
+            match (&local, normalized) {
+                // Local contrast: the threshold follows the point's own background.
+                (Some(_), true) => v > applied * background_of(i),
+                (Some(_), false) => v > applied.max(min_ratio * background_of(i)),
+                (None, _) => v > bands[band_of(offsets[i])].threshold,
+            }
+        })
         .collect();
     // Paint level per band and side, for telling paints apart (white vs yellow) whatever the
     // range. The reference of a band is the brightest median among its side's and the other
@@ -283,6 +421,9 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
         otsu_threshold,
         between_class_variance: between,
         applied_threshold: applied,
+        separability,
+        method: if tail { "tail" } else { "otsu" }.into(),
+        background_radius,
         normalized,
         band_width,
         bands,
@@ -305,6 +446,8 @@ impl Step for Intensity {
                 ("otsu_threshold".into(), model.otsu_threshold),
                 ("between_class_variance".into(), model.between_class_variance),
                 ("applied_threshold".into(), model.applied_threshold),
+                ("separability".into(), model.separability),
+                ("tail_threshold_used".into(), f64::from(u8::from(model.method == "tail"))),
             ],
         };
         Ok((out, report))
@@ -362,5 +505,48 @@ mod tests {
         let expected: Vec<bool> = (0..4000).map(|i| i % 17 == 0).collect();
         assert_eq!(mask, expected);
         assert!(model.otsu_threshold > 1.0 && model.otsu_threshold < 3.0, "{}", model.otsu_threshold);
+    }
+
+    /// A unimodal histogram (asphalt noise only, plus a few bright points) has a low Otsu
+    /// effectiveness; with `min_separability` set the robust tail keeps only the bright few,
+    /// where Otsu keeps about half of the asphalt.
+    #[test]
+    fn unimodal_histogram_falls_back_to_the_robust_tail() {
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        // Asphalt 4..=12 in a triangular spread; every 50th point a faint paint hit at 20.
+        for i in 0..5000u32 {
+            let v = if i % 50 == 0 { 20 } else { 4 + (i * 7919 % 9).min(i * 104729 % 9) as u16 };
+            c.push_world([(i / 70) as f64 * 0.2, (i % 70) as f64 * 0.2, 0.0], v, None, class::GROUND);
+        }
+        let mut opts = Options::defaults("intensity", OPTIONS);
+        let (otsu_model, otsu_mask) = analyse(&c, None, &opts);
+        assert_eq!(otsu_model.method, "otsu");
+        opts.set(OPTIONS, "min_separability", crate::steps::options::RawValue::Float(0.9), "test").unwrap();
+        let (model, mask) = analyse(&c, None, &opts);
+        assert!(model.separability < 0.9, "η {}", model.separability);
+        assert_eq!(model.method, "tail");
+        let kept = mask.iter().filter(|m| **m).count();
+        assert!(otsu_mask.iter().filter(|m| **m).count() > kept);
+        assert_eq!(kept, 100, "only the paint hits");
+        assert!(mask.iter().enumerate().all(|(i, m)| *m == (i % 50 == 0)));
+    }
+
+    /// With a local background, a paint hit is judged against its own neighbourhood: a dark
+    /// half and a bright half of the road (two lidar rings with different gains) both show it.
+    #[test]
+    fn local_background_follows_gain_changes() {
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        for i in 0..4000u32 {
+            let (x, y) = ((i / 40) as f64 * 0.1, (i % 40) as f64 * 0.1);
+            let bg = if x < 5.0 { 5.0 } else { 30.0 };
+            let paint = (i / 40) % 10 == 3 && (i % 40) % 8 == 0;
+            c.push_world([x, y, 0.0], (bg * if paint { 2.5 } else { 1.0 }) as u16, None, class::GROUND);
+        }
+        let mut opts = Options::defaults("intensity", OPTIONS);
+        opts.set(OPTIONS, "background_radius", crate::steps::options::RawValue::Float(1.0), "test").unwrap();
+        let (model, mask) = analyse(&c, None, &opts);
+        assert_eq!(model.background_radius, 1.0);
+        let expected: Vec<bool> = (0..4000u32).map(|i| (i / 40) % 10 == 3 && (i % 40) % 8 == 0).collect();
+        assert_eq!(mask, expected);
     }
 }
