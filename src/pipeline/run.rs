@@ -687,7 +687,7 @@ fn point_stages(
     let t = Instant::now();
     let c = profile.stage("cluster");
     let pts: Vec<[f32; 3]> = marking.iter().map(|i| work.xyz[*i as usize]).collect();
-    let (labels, clusters, _along, spacing) = crate::steps::cluster::track_clusters(
+    let (labels, clusters, _along, measured_spacing) = crate::steps::cluster::track_clusters(
         &pts,
         work.origin,
         track,
@@ -697,6 +697,9 @@ fn point_stages(
         c.usize("min_points"),
         c.usize("max_points"),
     );
+    // A declared scan-line spacing (spinning lidars) overrides the measured one.
+    let declared_spacing = c.f64("line_spacing") as f32;
+    let spacing = if declared_spacing > 0.0 { declared_spacing } else { measured_spacing };
     // Only clustered paint points are kept.
     let (marking, labels): (Vec<u32>, Vec<u32>) =
         marking.iter().zip(&labels).filter(|(_, l)| **l != crate::steps::cluster::NOISE).map(|(m, l)| (*m, *l)).unzip();

@@ -64,6 +64,15 @@ static OPTIONS: &[OptionSpec] = &[
         max: 100.0,
         doc: "Upper bound of the automatic along-track tolerance (below the 0.4 m gaps of ladder crosswalks, Art. 185).",
     },
+    OptionSpec {
+        name: "line_spacing",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.0),
+        min: 0.0,
+        max: 10.0,
+        doc: "Scan-line spacing on the road handed to the features (fill cell, rules' `line_spacing`); 0 = measured from the paint points. Set it for spinning lidars, whose rings run along the track beside the vehicle and fool the measurement.",
+    },
 ];
 
 static INFO: StepInfo = StepInfo {
