@@ -195,21 +195,28 @@ fn bad_ply_files_exit_2_with_one_line() {
         assert_one_line_error(&["info".as_ref(), p.as_ref()], &p, want);
     }
     assert!(!out.exists());
-    // `run` streams LAS only: a PLY gets the conversion to use, before the trajectory is read.
+    // `run` reads a PLY whole: a missing trajectory is named, and a broken PLY is named (with
+    // its place) before the trajectory is read.
     let p = lille();
     let traj = dir.path().join("missing.csv");
     let run_out = dir.path().join("run");
-    assert_one_line_error(
-        &[
-            "run".as_ref(),
-            "--cloud".as_ref(),
-            p.as_ref(),
-            "--trajectory".as_ref(),
-            traj.as_ref(),
-            "--out".as_ref(),
-            run_out.as_ref(),
-        ],
-        &p,
-        "roadcode step ground -i",
-    );
+    let run = |cloud: &Path, traj: &Path| -> Vec<std::ffi::OsString> {
+        ["run", "--cloud"]
+            .iter()
+            .map(Into::into)
+            .chain([cloud.into(), "--trajectory".into(), traj.into(), "--out".into(), run_out.as_os_str().into()])
+            .collect()
+    };
+    let args = run(&p, &traj);
+    let refs: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+    assert_one_line_error(&refs, &traj, "missing.csv");
+    for (name, want) in [("truncated.ply", "header line 5"), ("magic.ply", "header line 1")] {
+        let bad = dir.path().join(name);
+        for t in [traj.as_path()] {
+            let args = run(&bad, t);
+            let refs: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
+            assert_one_line_error(&refs, &bad, want);
+        }
+    }
+    assert!(!run_out.join("report.json").exists());
 }

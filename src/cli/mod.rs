@@ -101,7 +101,7 @@ pub struct DemoArgs {
 
 #[derive(Args, Debug)]
 pub struct RunArgs {
-    /// Input point cloud (.las or .laz).
+    /// Input point cloud (.las or .laz streamed; .ply read whole).
     #[arg(long)]
     pub cloud: PathBuf,
     /// Trajectory CSV with a header: time,x,y,z,heading[,roll,pitch] (heading: degrees clockwise from grid north).

@@ -5,6 +5,7 @@ pub mod cache;
 pub mod profile;
 pub mod report;
 pub mod run;
+pub mod source;
 pub mod tiles;
 
 pub use profile::Profile;

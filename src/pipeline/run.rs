@@ -160,7 +160,7 @@ fn check_overlap(req: &RunRequest, info: &crate::io::las::LasInfo, traj: &Trajec
 
 /// Validates inputs, profile and CRS and returns the plan, reading only headers.
 pub fn plan(req: &RunRequest) -> Result<Plan> {
-    let info = crate::io::las::info(&req.cloud)?;
+    let info = super::source::info(&req.cloud)?;
     if info.points == 0 {
         return Err(Error::input(&req.cloud, "header", "the cloud has no points"));
     }

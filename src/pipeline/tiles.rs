@@ -86,7 +86,7 @@ impl Drop for Spill {
 /// Streams `path` once and distributes its points over `tiles` (index `tiles.len()` holds the
 /// far points). `spill_dir` receives temporary files for large surveys.
 pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: &Path) -> Result<Spill> {
-    let info = crate::io::las::info(path)?;
+    let info = super::source::info(path)?;
     let origin = [info.min[0].floor(), info.min[1].floor(), info.min[2].floor()];
     let to = track.origin();
     let n_sinks = tiles.len() + 1;
@@ -112,7 +112,7 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
     let has_rgb = info.has_rgb;
     let record = RECORD + if has_rgb { RGB_BYTES } else { 0 };
     let mut total = 0u64;
-    crate::io::las::for_each_batch(path, |b| {
+    super::source::for_each_batch(path, |b| {
         has_time &= !b.time.is_empty();
         total += b.x.len() as u64;
         // Station per point (parallel), then append records per destination.
