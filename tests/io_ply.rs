@@ -196,7 +196,7 @@ fn bad_ply_files_exit_2_with_one_line() {
     }
     assert!(!out.exists());
     // `run` reads a PLY whole: a missing trajectory is named, and a broken PLY is named (with
-    // its place) before the trajectory is read.
+    // its place) whether the trajectory is a file or estimated from the cloud (`auto`).
     let p = lille();
     let traj = dir.path().join("missing.csv");
     let run_out = dir.path().join("run");
@@ -212,7 +212,7 @@ fn bad_ply_files_exit_2_with_one_line() {
     assert_one_line_error(&refs, &traj, "missing.csv");
     for (name, want) in [("truncated.ply", "header line 5"), ("magic.ply", "header line 1")] {
         let bad = dir.path().join(name);
-        for t in [traj.as_path()] {
+        for t in [traj.as_path(), Path::new("auto")] {
             let args = run(&bad, t);
             let refs: Vec<&std::ffi::OsStr> = args.iter().map(|a| a.as_os_str()).collect();
             assert_one_line_error(&refs, &bad, want);

@@ -1,5 +1,6 @@
 //! The pipeline on real third-party surveys from `../shared/data` (beside the checkout, as in CI;
-//! never copied into the repository): the Argoverse 2 sweep scored against its HD map.
+//! never copied into the repository): the Argoverse 2 sweep scored against its HD map, and the
+//! vendor MLS slice and the Lille street crop run without a trajectory file.
 use roadcode::eval::{EvalOptions, evaluate_truth_files};
 use roadcode::pipeline::{self, Profile, RulesIdentity, RunRequest};
 use roadcode::rules::RuleSet;
@@ -66,4 +67,88 @@ fn av2_sweep_finds_painted_lane_lines() {
     assert!(coverage >= 0.08, "lane-line coverage {coverage:.3} (measured 0.117)");
     assert!(precision >= 0.10, "lane-line precision {precision:.3} (measured 0.183)");
     assert!(lanes.lateral_rmse_m.unwrap() <= 0.15, "lateral RMSE {:?}", lanes.lateral_rmse_m);
+}
+
+fn bin() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_roadcode"))
+}
+
+/// Runs `roadcode run --trajectory auto` on `cloud` and returns the report and stderr.
+fn run_auto(cloud: &Path, out: &Path) -> (serde_json::Value, String) {
+    let o = bin()
+        .args(["run", "--no-cache", "--trajectory", "auto", "--cloud"])
+        .arg(cloud)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr).to_string();
+    assert!(o.status.success(), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    (report, stderr)
+}
+
+fn stage(report: &serde_json::Value, name: &str) -> (u64, u64) {
+    let s = report["stages"].as_array().unwrap().iter().find(|s| s["name"] == name).unwrap();
+    (s["points_in"].as_u64().unwrap(), s["points_out"].as_u64().unwrap())
+}
+
+/// The estimate is announced on stderr and in the report, written beside the outputs, and
+/// every output is there.
+fn assert_estimated_run(out: &Path, report: &serde_json::Value, stderr: &str) {
+    assert!(stderr.contains("trajectory estimated from"), "{stderr}");
+    let warnings = report["warnings"].as_array().unwrap();
+    assert!(warnings.iter().any(|w| w.as_str().unwrap().contains("trajectory estimated from")), "{warnings:?}");
+    let estimated = out.join(roadcode::pipeline::autotrack::FILE_NAME);
+    assert!(roadcode::model::Trajectory::load_csv(&estimated).unwrap().samples.len() >= 2);
+    assert_eq!(report["trajectory"]["path"].as_str().unwrap(), estimated.display().to_string());
+    for f in ["features.geojson", "cloud.laz", "project.gpkg", "clusters.json"] {
+        assert!(out.join(f).exists(), "{f} missing");
+    }
+}
+
+/// Lille street crop (PLY, xyz only, no trajectory): read whole, drive line along the street.
+/// Measured: 77,776 of 170,610 points ground (46 %), kerb keeps 66,827; without intensity no
+/// point is paint, so no feature (the honest answer).
+#[test]
+fn lille_ply_runs_without_a_trajectory() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let (report, stderr) = run_auto(&data("npm3d-lille-street-small/Lille_street_small.ply"), &out);
+    assert_estimated_run(&out, &report, &stderr);
+    assert_eq!(report["cloud"]["points"], 170_610);
+    assert_eq!(report["far_points"], 0, "the estimated line reaches the whole crop");
+    let (points, ground) = stage(&report, "ground");
+    let share = ground as f64 / points as f64;
+    assert!((0.3..0.7).contains(&share), "ground share {share:.3}");
+    assert_eq!(stage(&report, "intensity").1, 0, "no intensity, no paint");
+    assert_eq!(report["features"], 0);
+    // The street runs along the crop's long side and its façades (NNE, about 15°): so does the
+    // estimate, end to end (its samples wander by a metre or two: the crop's point density is
+    // nearly even, so the density peak under the vehicle is weak).
+    let est = roadcode::model::Trajectory::load_csv(&out.join(roadcode::pipeline::autotrack::FILE_NAME)).unwrap();
+    let (a, b) = (&est.samples[1], &est.samples[est.samples.len() - 2]);
+    let h = (b.x - a.x).atan2(b.y - a.y).to_degrees().rem_euclid(180.0);
+    assert!(h < 40.0 || h > 170.0, "heading {h}");
+}
+
+/// Jakarto vendor slice (LAS, 0.02 s: five scan lines, GPS time, no CRS): the windows move
+/// 0.12 m, so the heading comes from across the scan lines (east, the lines run north).
+/// Measured: 9,203 of 10,253 points ground; 3 paint points, no feature (one instant of a survey
+/// holds no marking a rule can recognise).
+#[test]
+fn jakarto_slice_runs_without_a_trajectory() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let (report, stderr) = run_auto(&data("jakarto-mls-slice/test_0.02_seconde.las"), &out);
+    assert_estimated_run(&out, &report, &stderr);
+    assert!(stderr.contains("heading across the scan lines"), "{stderr}");
+    assert_eq!(report["cloud"]["points"], 10_310);
+    let (points, ground) = stage(&report, "ground");
+    assert!(ground as f64 > 0.6 * points as f64 && ground < points, "ground {ground} of {points}");
+    let est = roadcode::model::Trajectory::load_csv(&out.join(roadcode::pipeline::autotrack::FILE_NAME)).unwrap();
+    let h = est.samples[0].heading;
+    assert!((60.0..120.0).contains(&h) || (240.0..300.0).contains(&h), "heading {h}");
+    assert!(report["features"].as_u64().unwrap() <= 2);
 }

@@ -71,12 +71,28 @@ fn build_request(a: &RunArgs, quiet: bool) -> Result<(RunRequest, PathBuf)> {
         assign_crs: a.assign_crs,
         cache_dir,
         show_progress: !quiet && std::io::stderr().is_terminal(),
+        trajectory_note: None,
     };
     Ok((req, rules))
 }
 
+/// `--trajectory auto`: estimates the drive line, writes it to OUT and points the request at it
+/// (also with `--dry-run`, so the estimate can be inspected before a run).
+fn estimate_trajectory(req: &mut RunRequest) -> Result<()> {
+    let est = pipeline::autotrack::estimate(&req.cloud)?;
+    std::fs::create_dir_all(&req.out).map_err(|e| Error::io(&req.out, e))?;
+    let path = req.out.join(pipeline::autotrack::FILE_NAME);
+    pipeline::autotrack::write(&est, &path)?;
+    req.trajectory_note = Some(est.note(&req.cloud, &path));
+    req.trajectory = path;
+    Ok(())
+}
+
 fn run(a: RunArgs, quiet: bool) -> Result<i32> {
-    let (req, rules_path) = build_request(&a, quiet)?;
+    let (mut req, rules_path) = build_request(&a, quiet)?;
+    if req.trajectory.as_os_str() == pipeline::autotrack::AUTO {
+        estimate_trajectory(&mut req)?;
+    }
     let (rules, identity) = load_rules(&rules_path)?;
     if a.dry_run {
         let plan = pipeline::plan(&req)?;
@@ -85,13 +101,12 @@ fn run(a: RunArgs, quiet: bool) -> Result<i32> {
                 &serde_json::json!({ "plan": plan, "rules": { "path": identity.path, "id": identity.id, "version": identity.version, "hash": identity.hash, "classes": rules.classes().len() } }),
             ),
             Format::Text => {
-                println!(
-                    "cloud      {} (LAS {}, format {}, {} points)",
-                    req.cloud.display(),
-                    plan.cloud.version,
-                    plan.cloud.point_format,
-                    plan.cloud.points
-                );
+                let format = if pipeline::source::is_whole_file(&req.cloud) {
+                    "PLY, read whole".to_string()
+                } else {
+                    format!("LAS {}, format {}", plan.cloud.version, plan.cloud.point_format)
+                };
+                println!("cloud      {} ({format}, {} points)", req.cloud.display(), plan.cloud.points);
                 println!("crs        {}", plan.crs.clone().unwrap_or_else(|| "none".into()));
                 println!(
                     "trajectory {} ({} samples, {:.1} m)",

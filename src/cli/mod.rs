@@ -104,7 +104,8 @@ pub struct RunArgs {
     /// Input point cloud (.las or .laz streamed; .ply read whole).
     #[arg(long)]
     pub cloud: PathBuf,
-    /// Trajectory CSV with a header: time,x,y,z,heading[,roll,pitch] (heading: degrees clockwise from grid north).
+    /// Trajectory CSV with a header: time,x,y,z,heading[,roll,pitch] (heading: degrees clockwise from grid north),
+    /// or `auto` to estimate the drive line from the cloud (written to OUT/trajectory.estimated.csv; a warning says so).
     #[arg(long)]
     pub trajectory: PathBuf,
     /// Output folder.

@@ -31,6 +31,8 @@ pub struct RunRequest {
     /// Cache folder (`None`: no cache).
     pub cache_dir: Option<PathBuf>,
     pub show_progress: bool,
+    /// Set when `trajectory` is an estimate (`--trajectory auto`): the run warns with it.
+    pub trajectory_note: Option<String>,
 }
 
 impl RunRequest {
@@ -45,6 +47,7 @@ impl RunRequest {
             assign_crs: false,
             cache_dir: None,
             show_progress: false,
+            trajectory_note: None,
         }
     }
 }
@@ -165,7 +168,7 @@ pub fn plan(req: &RunRequest) -> Result<Plan> {
         return Err(Error::input(&req.cloud, "header", "the cloud has no points"));
     }
     let traj = Trajectory::load_csv(&req.trajectory)?;
-    let mut warnings = Vec::new();
+    let mut warnings: Vec<String> = req.trajectory_note.iter().cloned().collect();
     let crs = resolve_crs(req, info.crs.clone(), &mut warnings)?;
     check_overlap(req, &info, &traj)?;
     let tiling = &req.profile.tiling;
