@@ -130,7 +130,7 @@ fn lille_ply_runs_without_a_trajectory() {
     let est = roadcode::model::Trajectory::load_csv(&out.join(roadcode::pipeline::autotrack::FILE_NAME)).unwrap();
     let (a, b) = (&est.samples[1], &est.samples[est.samples.len() - 2]);
     let h = (b.x - a.x).atan2(b.y - a.y).to_degrees().rem_euclid(180.0);
-    assert!(h < 40.0 || h > 170.0, "heading {h}");
+    assert!(!(40.0..=170.0).contains(&h), "heading {h}");
 }
 
 /// Jakarto vendor slice (LAS, 0.02 s: five scan lines, GPS time, no CRS): the windows move

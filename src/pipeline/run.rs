@@ -369,6 +369,7 @@ fn run_staged(
     let track = TrackIndex::new(traj, origin_guess, corridor + profile.tiling.f64("overlap"));
     let spill_dir = req.cache_dir.clone().unwrap_or_else(|| staging.to_path_buf());
     let spill = tiles::distribute(&req.cloud, &track, plan.tiles.clone(), &spill_dir)?;
+    super::source::forget();
     stats.add("tiling", t.elapsed().as_secs_f64(), spill.total as usize, spill.total as usize, None);
     if spill.far == spill.total {
         return Err(Error::input(
