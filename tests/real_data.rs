@@ -109,7 +109,7 @@ fn assert_estimated_run(out: &Path, report: &serde_json::Value, stderr: &str) {
 }
 
 /// Lille street crop (PLY, xyz only, no trajectory): read whole, drive line along the street.
-/// Measured: 77,776 of 170,610 points ground (46 %), kerb keeps 66,827; without intensity no
+/// Measured: 77,776 of 170,610 points ground (46 %), kerb keeps 63,287; without intensity no
 /// point is paint, so no feature (the honest answer).
 #[test]
 fn lille_ply_runs_without_a_trajectory() {
