@@ -27,18 +27,16 @@ fn rules() -> (RuleSet, RulesIdentity) {
 /// holds 801 m of painted lines over the whole 16 s log; one sweep sees 69 m of them).
 const AV2_REGION: &str = "5198.8,2360.4,5248.8,2410.4";
 
-/// AV2 log 7fab2350, first sweep, with the sparse profile (only options differ from the
-/// default). Measured: lane-line coverage 0.117, length precision 0.183, lateral RMSE 0.080 m.
-/// The floors have margin; Otsu on this unimodal histogram (the old behaviour) kept 28 % of the
-/// ground as paint and covered 0.004.
-#[test]
-fn av2_sweep_finds_painted_lane_lines() {
+/// Runs the sparse profile on one AV2 sweep (only options differ from the default) and scores
+/// it against the map inside [`AV2_REGION`]; checks that the split kept a thin tail, not the
+/// ground (Otsu on this unimodal histogram, the old behaviour, kept 28 % of it and covered 0.004).
+fn av2_lanes(sweep: &str) -> roadcode::eval::LaneScore {
     let av2 = data("av2-sensor-log-7fab2350");
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let profile = Profile::load(&root().join("profiles/av2-sparse.toml")).unwrap();
     let req = RunRequest::new(
-        &av2.join("sensors/lidar/315966265259836000_city.las"),
+        &av2.join(format!("sensors/lidar/{sweep}_city.las")),
         &av2.join("derived/trajectory.csv"),
         &out,
         profile,
@@ -46,11 +44,9 @@ fn av2_sweep_finds_painted_lane_lines() {
     let (rules, identity) = rules();
     let outcome = pipeline::run(&req, &rules, &identity).unwrap();
 
-    // The split detected the unimodal histogram and kept a thin tail, not the ground.
     let model = &outcome.report.intensity[0];
     assert_eq!(model.method, "tail", "η {}", model.separability);
-    let stage = |n: &str| outcome.report.stages.iter().find(|s| s.name == n).cloned().unwrap();
-    let split = stage("intensity");
+    let split = outcome.report.stages.iter().find(|s| s.name == "intensity").cloned().unwrap();
     let share = split.points_out as f64 / split.points_in as f64;
     assert!(share < 0.10, "the intensity split kept {:.1} % of the ground as paint", 100.0 * share);
 
@@ -60,13 +56,28 @@ fn av2_sweep_finds_painted_lane_lines() {
     let truths = [av2.join("derived/painted_lines.geojson"), av2.join("derived/crosswalks.geojson")];
     let truth_refs: Vec<&Path> = truths.iter().map(PathBuf::as_path).collect();
     let report = evaluate_truth_files(&truth_refs, &out.join("features.geojson"), &opts).unwrap();
-    let lanes = &report.lanes;
-    let coverage = lanes.coverage.unwrap();
-    let precision = lanes.precision.unwrap();
+    let lanes = report.lanes;
     assert!(lanes.truth_length_m > 60.0 && lanes.truth_length_m < 80.0, "region truth {} m", lanes.truth_length_m);
+    assert!(lanes.lateral_rmse_m.unwrap() <= 0.18, "lateral RMSE {:?}", lanes.lateral_rmse_m);
+    lanes
+}
+
+/// First sweep. Measured: coverage 0.117, length precision 0.266, lateral RMSE 0.080 m.
+#[test]
+fn av2_first_sweep_finds_painted_lane_lines() {
+    let lanes = av2_lanes("315966265259836000");
+    let (coverage, precision) = (lanes.coverage.unwrap(), lanes.precision.unwrap());
     assert!(coverage >= 0.08, "lane-line coverage {coverage:.3} (measured 0.117)");
-    assert!(precision >= 0.10, "lane-line precision {precision:.3} (measured 0.183)");
-    assert!(lanes.lateral_rmse_m.unwrap() <= 0.15, "lateral RMSE {:?}", lanes.lateral_rmse_m);
+    assert!(precision >= 0.18, "lane-line precision {precision:.3} (measured 0.266)");
+}
+
+/// Second sweep, 0.1 s later. Measured: coverage 0.186, precision 0.400, RMSE 0.132 m.
+#[test]
+fn av2_second_sweep_finds_painted_lane_lines() {
+    let lanes = av2_lanes("315966265360032000");
+    let (coverage, precision) = (lanes.coverage.unwrap(), lanes.precision.unwrap());
+    assert!(coverage >= 0.12, "lane-line coverage {coverage:.3} (measured 0.186)");
+    assert!(precision >= 0.28, "lane-line precision {precision:.3} (measured 0.400)");
 }
 
 fn bin() -> std::process::Command {
