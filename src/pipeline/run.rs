@@ -31,6 +31,8 @@ pub struct RunRequest {
     /// Cache folder (`None`: no cache).
     pub cache_dir: Option<PathBuf>,
     pub show_progress: bool,
+    /// Set when `trajectory` is an estimate (`--trajectory auto`): the run warns with it.
+    pub trajectory_note: Option<String>,
 }
 
 impl RunRequest {
@@ -45,6 +47,7 @@ impl RunRequest {
             assign_crs: false,
             cache_dir: None,
             show_progress: false,
+            trajectory_note: None,
         }
     }
 }
@@ -160,12 +163,12 @@ fn check_overlap(req: &RunRequest, info: &crate::io::las::LasInfo, traj: &Trajec
 
 /// Validates inputs, profile and CRS and returns the plan, reading only headers.
 pub fn plan(req: &RunRequest) -> Result<Plan> {
-    let info = crate::io::las::info(&req.cloud)?;
+    let info = super::source::info(&req.cloud)?;
     if info.points == 0 {
         return Err(Error::input(&req.cloud, "header", "the cloud has no points"));
     }
     let traj = Trajectory::load_csv(&req.trajectory)?;
-    let mut warnings = Vec::new();
+    let mut warnings: Vec<String> = req.trajectory_note.iter().cloned().collect();
     let crs = resolve_crs(req, info.crs.clone(), &mut warnings)?;
     check_overlap(req, &info, &traj)?;
     let tiling = &req.profile.tiling;
@@ -366,6 +369,7 @@ fn run_staged(
     let track = TrackIndex::new(traj, origin_guess, corridor + profile.tiling.f64("overlap"));
     let spill_dir = req.cache_dir.clone().unwrap_or_else(|| staging.to_path_buf());
     let spill = tiles::distribute(&req.cloud, &track, plan.tiles.clone(), &spill_dir)?;
+    super::source::forget();
     stats.add("tiling", t.elapsed().as_secs_f64(), spill.total as usize, spill.total as usize, None);
     if spill.far == spill.total {
         return Err(Error::input(
@@ -688,7 +692,11 @@ fn point_stages(
     let c = profile.stage("cluster");
     let pts: Vec<[f32; 3]> = marking.iter().map(|i| work.xyz[*i as usize]).collect();
     let params = crate::steps::cluster::TrackClusterParams::from_options(c);
-    let (labels, clusters, _along, spacing) = crate::steps::cluster::track_clusters(&pts, work.origin, track, &params);
+    let (labels, clusters, _along, measured_spacing) =
+        crate::steps::cluster::track_clusters(&pts, work.origin, track, &params);
+    // A declared scan-line spacing (spinning lidars) overrides the measured one.
+    let declared_spacing = c.f64("line_spacing") as f32;
+    let spacing = if declared_spacing > 0.0 { declared_spacing } else { measured_spacing };
     // Only clustered paint points are kept.
     let (marking, labels): (Vec<u32>, Vec<u32>) =
         marking.iter().zip(&labels).filter(|(_, l)| **l != crate::steps::cluster::NOISE).map(|(m, l)| (*m, *l)).unzip();
