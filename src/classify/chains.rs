@@ -100,6 +100,10 @@ pub fn runs(pieces: &[Piece], chain: &[usize], merge_gap: f64) -> Vec<Vec<usize>
     out
 }
 
+/// Half-width of the along-chain window over which dash statistics are taken (m): four
+/// modules of the longest common dash pattern (Art. 182: 4 m dash + 6 m gap).
+pub const STYLE_WINDOW: f64 = 40.0;
+
 /// Fills the chain-scope features of every piece in every chain.
 pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>], join_gap: f64) {
     // Dash statistics over the chain's contiguous runs (pieces closer than `join_gap` are one
@@ -109,22 +113,38 @@ pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>], join_gap
         let extent = |run: &Vec<usize>| (pieces[run[0]].shape.station.0, pieces[*run.last().unwrap()].shape.station.1);
         let spans: Vec<(f64, f64)> = dashes.iter().map(extent).collect();
         let chain_length = spans.last().unwrap().1 - spans[0].0;
-        let painted: f64 = spans.iter().map(|(a, b)| b - a).sum();
-        let gaps: Vec<f64> = spans.windows(2).map(|w| (w[1].0 - w[0].1).max(0.0)).collect();
-        let gap_mean = if gaps.is_empty() { 0.0 } else { gaps.iter().sum::<f64>() / gaps.len() as f64 };
-        let gap_cv = if gaps.len() < 2 || gap_mean <= 0.0 {
-            0.0
-        } else {
-            (gaps.iter().map(|g| (g - gap_mean).powi(2)).sum::<f64>() / gaps.len() as f64).sqrt() / gap_mean
-        };
-        for &i in chain {
-            let f = &mut pieces[i].features;
-            f.set(idx::CHAIN_LENGTH, chain_length);
-            f.set(idx::CHAIN_PIECES, dashes.len() as f64);
-            f.set(idx::DASH_MEAN, painted / dashes.len() as f64);
-            f.set(idx::GAP_MEAN, gap_mean);
-            f.set(idx::GAP_CV, gap_cv);
-            f.set(idx::PAINTED_FRACTION, if chain_length > 0.0 { (painted / chain_length).min(1.0) } else { 1.0 });
+        // The dash pattern is measured around each dash (within `STYLE_WINDOW`), not over the
+        // whole chain: a dashed line that turns solid before a ramp or a junction is one chain
+        // with two styles, and the longer part must not decide for the other.
+        let mut first = 0usize;
+        for (k, run) in dashes.iter().enumerate() {
+            let (s0, s1) = spans[k];
+            while spans[first].1 < s0 - STYLE_WINDOW {
+                first += 1;
+            }
+            let mut last = k;
+            while last + 1 < spans.len() && spans[last + 1].0 <= s1 + STYLE_WINDOW {
+                last += 1;
+            }
+            let local = &spans[first..=last];
+            let length = local.last().unwrap().1 - local[0].0;
+            let painted: f64 = local.iter().map(|(a, b)| b - a).sum();
+            let gaps: Vec<f64> = local.windows(2).map(|w| (w[1].0 - w[0].1).max(0.0)).collect();
+            let gap_mean = if gaps.is_empty() { 0.0 } else { gaps.iter().sum::<f64>() / gaps.len() as f64 };
+            let gap_cv = if gaps.len() < 2 || gap_mean <= 0.0 {
+                0.0
+            } else {
+                (gaps.iter().map(|g| (g - gap_mean).powi(2)).sum::<f64>() / gaps.len() as f64).sqrt() / gap_mean
+            };
+            for &i in run {
+                let f = &mut pieces[i].features;
+                f.set(idx::CHAIN_LENGTH, chain_length);
+                f.set(idx::CHAIN_PIECES, dashes.len() as f64);
+                f.set(idx::DASH_MEAN, painted / local.len() as f64);
+                f.set(idx::GAP_MEAN, gap_mean);
+                f.set(idx::GAP_CV, gap_cv);
+                f.set(idx::PAINTED_FRACTION, if length > 0.0 { (painted / length).min(1.0) } else { 1.0 });
+            }
         }
     }
     // Clear gap to the nearest parallel chain that runs beside it (station overlap).
@@ -140,7 +160,9 @@ pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>], join_gap
     let all: Vec<usize> = chains.iter().flatten().copied().collect();
     let mut by_station = all.clone();
     by_station.sort_by(|a, b| pieces[*a].shape.station.0.total_cmp(&pieces[*b].shape.station.0));
-    let mut gap_of_chain = vec![f64::NAN; chains.len()];
+    // Per piece, not per chain: a long chain that runs beside another line for a while (where
+    // lines converge at a ramp) is double only there.
+    let mut gap_of_piece = vec![f64::NAN; pieces.len()];
     for &i in &all {
         let (a0, a1) = pieces[i].shape.station;
         for &j in &by_station {
@@ -157,18 +179,13 @@ pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>], join_gap
             }
             let dd = (pieces[i].shape.offset - pieces[j].shape.offset).abs();
             let clear = dd - 0.5 * (pieces[i].features.get(idx::WIDTH) + pieces[j].features.get(idx::WIDTH));
-            if dd < 1.0 {
-                let c = chain_of[i].unwrap();
-                if !(gap_of_chain[c] <= clear) {
-                    gap_of_chain[c] = clear.max(0.0);
-                }
+            if dd < 1.0 && !(gap_of_piece[i] <= clear) {
+                gap_of_piece[i] = clear.max(0.0);
             }
         }
     }
-    for (c, chain) in chains.iter().enumerate() {
-        for &i in chain {
-            pieces[i].features.set(idx::PARALLEL_GAP, gap_of_chain[c]);
-        }
+    for &i in &all {
+        pieces[i].features.set(idx::PARALLEL_GAP, gap_of_piece[i]);
     }
 }
 

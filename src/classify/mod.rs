@@ -401,23 +401,29 @@ pub fn assemble(
             let (c, _) = pieces[i].decision.unwrap();
             rules.attributes(c, &pieces[i].features)
         };
-        // Style of the chain: the attribute most of its pieces derive.
-        let style = majority(chain.iter().map(|&i| attr(&attrs_of(i), "style")));
+        // Colour of the chain: the attribute most of its pieces derive. Style by segment: a
+        // chain that changes style (dashed to solid before a ramp) is published as one line per
+        // style, each segment's style the one most of its pieces derive.
         let color = majority(chain.iter().map(|&i| attr(&attrs_of(i), "color")));
-        let merge_gap = if style.as_deref() == Some("dashed") { opts.join_gap } else { opts.bridge_gap };
-        for run in chains::runs(pieces, chain, merge_gap) {
-            let (c, _) = pieces[run[0]].decision.unwrap();
-            out.push(lane_candidate(
-                pieces,
-                &run,
-                cloud,
-                track,
-                &metas[c],
-                &standard,
-                style.clone(),
-                color.clone(),
-                opts,
-            ));
+        let styles: Vec<Option<String>> = chain.iter().map(|&i| attr(&attrs_of(i), "style")).collect();
+        for (lo, hi) in style_segments(&styles) {
+            let segment = &chain[lo..hi];
+            let style = majority(styles[lo..hi].iter().cloned());
+            let merge_gap = if style.as_deref() == Some("dashed") { opts.join_gap } else { opts.bridge_gap };
+            for run in chains::runs(pieces, segment, merge_gap) {
+                let (c, _) = pieces[run[0]].decision.unwrap();
+                out.push(lane_candidate(
+                    pieces,
+                    &run,
+                    cloud,
+                    track,
+                    &metas[c],
+                    &standard,
+                    style.clone(),
+                    color.clone(),
+                    opts,
+                ));
+            }
         }
     }
     // Everything else, piece by piece; pieces broken off an arrow are part of it, not features.
@@ -438,6 +444,34 @@ fn inside_box(a: &Piece, q: [f64; 3], margin: f64) -> bool {
     let (along, across) = (dx * u[0] + dy * u[1], -dx * u[1] + dy * u[0]);
     let [u0, u1, v0, v1] = a.shape.extent;
     along >= u0 - margin && along <= u1 + margin && across >= v0 - margin && across <= v1 + margin
+}
+
+/// A style change takes at least this many consecutive pieces; shorter runs of another
+/// style (a dash read as solid at a scan gap) stay in the segment around them.
+const MIN_STYLE_RUN: usize = 3;
+
+/// Index ranges `[lo, hi)` of a chain's pieces with one style: runs of equal style, where runs
+/// shorter than `MIN_STYLE_RUN` join the segment before them (or after, at the start).
+fn style_segments(styles: &[Option<String>]) -> Vec<(usize, usize)> {
+    let mut runs: Vec<(usize, usize)> = Vec::new();
+    for (i, s) in styles.iter().enumerate() {
+        match runs.last_mut() {
+            Some((_, hi)) if styles[*hi - 1] == *s => *hi = i + 1,
+            _ => runs.push((i, i + 1)),
+        }
+    }
+    let mut out: Vec<(usize, usize)> = Vec::new();
+    for (lo, hi) in runs {
+        let long = hi - lo >= MIN_STYLE_RUN;
+        match out.last_mut() {
+            // A short run, or a long one of the same style as the segment so far, extends it.
+            Some(last) if !long || styles[last.0] == styles[lo] => last.1 = hi,
+            // A short first segment is absorbed by the first long run after it.
+            Some(last) if last.1 - last.0 < MIN_STYLE_RUN => last.1 = hi,
+            _ => out.push((lo, hi)),
+        }
+    }
+    out
 }
 
 fn attr(attrs: &[(String, String)], key: &str) -> Option<String> {

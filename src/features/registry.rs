@@ -100,12 +100,12 @@ features! {
     YELLOWNESS = "yellowness", Ratio, Cluster, -1.0, 1.0, "((R + G) / 2 - B) / max(R, G, B) of the mean colour: 1 for pure yellow, ~0 for white and grey, negative for bluish. Brightness-normalised, so exposure and range do not move it. Unknown without colour.";
     CHAIN_LENGTH = "chain_length", Length, Chain, 0.0, 1.0e6, "Length of the chain of collinear lane-line pieces this cluster belongs to, first to last end.";
     CHAIN_PIECES = "chain_pieces", Count, Chain, 0.0, 1.0e6, "Number of pieces in the chain.";
-    DASH_MEAN = "dash_mean", Length, Chain, 0.0, 1.0e6, "Mean length of the chain's pieces.";
-    GAP_MEAN = "gap_mean", Length, Chain, 0.0, 1.0e6, "Mean gap between consecutive pieces of the chain (0 when it is one piece).";
+    DASH_MEAN = "dash_mean", Length, Chain, 0.0, 1.0e6, "Mean length of the chain's dashes within 40 m along the chain.";
+    GAP_MEAN = "gap_mean", Length, Chain, 0.0, 1.0e6, "Mean gap between consecutive dashes of the chain within 40 m (0 when there is one).";
     GAP_CV = "gap_cv", Ratio, Chain, 0.0, 1.0e3, "Coefficient of variation of the gaps: low for painted dash patterns, high for occlusion gaps.";
-    PAINTED_FRACTION = "painted_fraction", Ratio, Chain, 0.0, 1.0, "Painted length / chain length: ~0.4 for 4 m / 6 m dashes, ~1 for solid lines.";
+    PAINTED_FRACTION = "painted_fraction", Ratio, Chain, 0.0, 1.0, "Painted length / length of the chain within 40 m: ~0.4 for 4 m / 6 m dashes, ~1 for solid lines.";
     LADDER_BARS = "ladder_bars", Count, Neighbours, 1.0, 1.0e4, "Number of bars in the row of side-by-side parallel bars (within 12°, lengths within a factor 2, overlapping by half the shorter, clear gaps 0.1-2 m) this piece belongs to; 1 for a bar alone (a stop line) or a piece that is no bar (width > 1 m or L/W < 2.5). A ladder crosswalk's bars form a row whatever their angle to the track.";
-    PARALLEL_GAP = "parallel_gap", Length, Chain, 0.0, 1.0e3, "Clear gap to the nearest parallel lane-line chain (NaN when none within 1 m): 0.10 m for double lines.";
+    PARALLEL_GAP = "parallel_gap", Length, Chain, 0.0, 1.0e3, "Clear gap from this piece to the nearest parallel piece of another lane-line chain beside it (NaN when none within 1 m): 0.10 m for double lines.";
 }
 
 /// Number of features in the registry.
