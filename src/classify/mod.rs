@@ -183,13 +183,7 @@ pub fn split_by_orientation(cloud: &PointCloud, members: Vec<u32>) -> Vec<Vec<u3
     if members.len() < 60 {
         return vec![members];
     }
-    let pts: Vec<[f32; 3]> = members
-        .iter()
-        .map(|&i| {
-            let p = cloud.xyz[i as usize];
-            [p[0], p[1], 0.0]
-        })
-        .collect();
+    let pts = cloud.plan_points(&members);
     let (lo, hi) = pts.iter().fold(([f32::MAX; 2], [f32::MIN; 2]), |(lo, hi), p| {
         ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])
     });

@@ -197,13 +197,7 @@ fn typical_spacing(cloud: &PointCloud, members: &[u32]) -> f64 {
     if members.len() < 3 {
         return 0.0;
     }
-    let pts: Vec<[f32; 3]> = members
-        .iter()
-        .map(|&i| {
-            let p = cloud.xyz[i as usize];
-            [p[0], p[1], 0.0]
-        })
-        .collect();
+    let pts = cloud.plan_points(members);
     const REACH: f32 = 1.0;
     let grid = crate::steps::grid::Grid2::new(&pts, REACH / 4.0);
     let step = (pts.len() / SPACING_SAMPLES).max(1);

@@ -77,6 +77,17 @@ impl PointCloud {
         let p = self.xyz[i];
         [self.origin[0] + p[0] as f64, self.origin[1] + p[1] as f64, self.origin[2] + p[2] as f64]
     }
+    /// The points `members` projected onto the plan (z = 0), for planar neighbour searches.
+    pub fn plan_points(&self, members: &[u32]) -> Vec<[f32; 3]> {
+        members
+            .iter()
+            .map(|&i| {
+                let p = self.xyz[i as usize];
+                [p[0], p[1], 0.0]
+            })
+            .collect()
+    }
+
     /// A new cloud holding the points whose `keep` flag is set, in order.
     pub fn filtered(&self, keep: &[bool]) -> PointCloud {
         debug_assert_eq!(keep.len(), self.len());
