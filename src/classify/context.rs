@@ -16,7 +16,8 @@ const PARALLEL_DEG: f64 = 12.0;
 const GAP_MIN: f64 = 0.1;
 const GAP_MAX: f64 = 2.0;
 /// Side by side: their extents along the common axis overlap by at least this share of the
-/// shorter bar, and their lengths differ by at most a factor of two.
+/// shorter bar, and their lengths (and widths: a lane line's dash beside an arrow is no row)
+/// differ by at most a factor of two.
 const OVERLAP_MIN: f64 = 0.5;
 const LENGTH_RATIO_MAX: f64 = 2.0;
 
@@ -48,7 +49,7 @@ fn side_by_side(a: &Bar, b: &Bar) -> bool {
         return false;
     }
     let (long, short) = if a.length >= b.length { (a.length, b.length) } else { (b.length, a.length) };
-    if long > LENGTH_RATIO_MAX * short {
+    if long > LENGTH_RATIO_MAX * short || a.width.max(b.width) > LENGTH_RATIO_MAX * a.width.min(b.width) {
         return false;
     }
     let d = [b.centre[0] - a.centre[0], b.centre[1] - a.centre[1]];
