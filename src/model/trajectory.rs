@@ -409,16 +409,15 @@ impl TrackIndex {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn straight() -> Trajectory {
+impl Trajectory {
+    /// A level drive due east from `start`: `samples` samples `step` m (and 1 s) apart.
+    pub(crate) fn straight_east(start: [f64; 2], samples: usize, step: f64) -> Trajectory {
         Trajectory {
-            samples: (0..11)
+            samples: (0..samples)
                 .map(|i| TrajectorySample {
                     time: i as f64,
-                    x: 1000.0 + i as f64 * 10.0,
-                    y: 5000.0,
+                    x: start[0] + i as f64 * step,
+                    y: start[1],
                     z: 0.0,
                     heading: 90.0,
                     roll: 0.0,
@@ -426,6 +425,15 @@ mod tests {
                 })
                 .collect(),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn straight() -> Trajectory {
+        Trajectory::straight_east([1000.0, 5000.0], 11, 10.0)
     }
 
     #[test]

@@ -371,19 +371,7 @@ mod tests {
     use super::*;
 
     fn straight_track() -> crate::model::TrackIndex {
-        let traj = crate::model::Trajectory {
-            samples: (0..30)
-                .map(|k| crate::model::TrajectorySample {
-                    time: k as f64,
-                    x: k as f64 * 10.0,
-                    y: 0.0,
-                    z: 0.0,
-                    heading: 90.0,
-                    roll: 0.0,
-                    pitch: 0.0,
-                })
-                .collect(),
-        };
+        let traj = crate::model::Trajectory::straight_east([0.0, 0.0], 30, 10.0);
         crate::model::TrackIndex::new(&traj, [0.0; 3], 30.0)
     }
 

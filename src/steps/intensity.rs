@@ -486,19 +486,7 @@ mod tests {
                 class::GROUND,
             );
         }
-        let traj = crate::model::Trajectory {
-            samples: (0..3)
-                .map(|k| crate::model::TrajectorySample {
-                    time: k as f64,
-                    x: k as f64 * 10.0,
-                    y: 0.0,
-                    z: 0.0,
-                    heading: 90.0,
-                    roll: 0.0,
-                    pitch: 0.0,
-                })
-                .collect(),
-        };
+        let traj = crate::model::Trajectory::straight_east([0.0, 0.0], 3, 10.0);
         let idx = TrackIndex::new(&traj, [0.0; 3], 20.0);
         let opts = Options::defaults("intensity", OPTIONS);
         let (model, mask) = analyse(&c, Some(&idx), &opts);
