@@ -6,6 +6,7 @@
 pub mod chains;
 pub mod context;
 pub mod engine;
+pub mod sparse_lines;
 
 pub use engine::{ClassMeta, RuleEngine};
 
@@ -33,6 +34,8 @@ pub struct AssembleOptions {
     pub bridge_gap: f64,
     /// Spacing of centre-line vertices (m).
     pub vertex_step: f64,
+    /// The along-track search for lines too sparse to cluster.
+    pub sparse: sparse_lines::SparseLineParams,
 }
 
 impl Default for AssembleOptions {
@@ -45,6 +48,7 @@ impl Default for AssembleOptions {
             join_gap: 1.0,
             bridge_gap: 14.0,
             vertex_step: 1.0,
+            sparse: sparse_lines::SparseLineParams::default(),
         }
     }
 }
@@ -71,6 +75,9 @@ pub struct PieceContext<'a> {
     pub fill_cell: f64,
     /// Along-track scan-line spacing (m; NaN when unknown), published as `line_spacing`.
     pub line_spacing: f64,
+    /// Clusters from this label on were grouped by the sparse-line search
+    /// ([`sparse_lines::group`]), not by clustering.
+    pub sparse_from: u32,
 }
 
 /// Cuts clusters into pieces and computes their features.
@@ -91,6 +98,7 @@ pub fn make_pieces(ctx: &PieceContext<'_>, labels: &[u32], n_clusters: usize, op
 fn piece(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>) -> Piece {
     let (mut features, shape) = compute(ctx.cloud, &members, ctx.track, ctx.model, ctx.fill_cell);
     features.set(idx::LINE_SPACING, ctx.line_spacing);
+    features.set(idx::SPARSE_LINE, if cluster >= ctx.sparse_from { 1.0 } else { 0.0 });
     Piece { cluster, features, shape, members, decision: None }
 }
 

@@ -35,6 +35,31 @@ pub static CLASSIFY_OPTIONS: &[OptionSpec] = &[
     ),
     spec("bridge_gap", "m", 14.0, 0.0, 1000.0, "Gaps up to this in a solid line are bridged (occlusion, worn paint)."),
     spec("vertex_step", "m", 1.0, 0.05, 100.0, "Spacing of lane-line centre-line vertices."),
+    spec(
+        "sparse_window",
+        "m",
+        10.0,
+        0.0,
+        1000.0,
+        "Along-track window of the search for lines too sparse to cluster (a point or two per metre at grazing range: the other carriageway over a median); 0 disables it.",
+    ),
+    spec(
+        "sparse_min_points",
+        "",
+        6.0,
+        3.0,
+        1.0e6,
+        "Fewest loose paint points along one offset in a window for a sparse line (half as many 1 m bins must hold one).",
+    ),
+    spec(
+        "sparse_band",
+        "m",
+        0.1,
+        0.01,
+        2.0,
+        "Half-width of a sparse line's band: the paint's half-width plus the lateral noise at range.",
+    ),
+    spec("sparse_min_windows", "", 3.0, 1.0, 1.0e6, "Fewest consecutive windows a sparse line spans."),
 ];
 
 /// Tiling options (`[tiling]` table).
@@ -276,6 +301,12 @@ impl Profile {
             join_gap: c.f64("join_gap"),
             bridge_gap: c.f64("bridge_gap"),
             vertex_step: c.f64("vertex_step"),
+            sparse: crate::classify::sparse_lines::SparseLineParams {
+                window: c.f64("sparse_window"),
+                min_points: c.f64("sparse_min_points").round() as usize,
+                band: c.f64("sparse_band"),
+                min_windows: c.f64("sparse_min_windows").round() as usize,
+            },
         }
     }
 

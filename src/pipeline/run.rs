@@ -462,7 +462,8 @@ fn run_staged(
         let t = Instant::now();
         let work = match cache.get("cluster", &work_key).and_then(|b| TileWork::decode(&b, cloud.origin, crs.clone())) {
             Some(w) => {
-                stats.add("cluster", t.elapsed().as_secs_f64(), w.work.len(), w.marking.len(), Some(true));
+                let clustered = w.labels.iter().filter(|l| **l != crate::steps::cluster::NOISE).count();
+                stats.add("cluster", t.elapsed().as_secs_f64(), w.work.len(), clustered, Some(true));
                 w
             }
             None => {
@@ -479,7 +480,10 @@ fn run_staged(
         // Marking indices ascend (they are filtered in order), so the labels line up with them.
         debug_assert!(work.marking.windows(2).all(|w| w[0] < w[1]));
         let mut mcloud = work.work.select(&work.marking);
-        mcloud.label = work.labels.clone();
+        // Lines too sparse to cluster, grouped from the loose paint points.
+        let mut labels = work.labels.clone();
+        let n_groups = classify::sparse_lines::group(&mcloud, &mut labels, work.clusters, &track, &opts.sparse);
+        mcloud.label = labels;
         let mut pieces = {
             let ctx = classify::PieceContext {
                 cloud: &mcloud,
@@ -487,8 +491,9 @@ fn run_staged(
                 model: Some(&work.model),
                 fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
                 line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
+                sparse_from: work.clusters as u32,
             };
-            classify::make_pieces(&ctx, &mcloud.label, work.clusters, &opts)
+            classify::make_pieces(&ctx, &mcloud.label, n_groups, &opts)
         };
         pieces.retain(|p| {
             let s = p.features.get(crate::features::registry::idx::STATION);
@@ -697,10 +702,9 @@ fn point_stages(
     // A declared scan-line spacing (spinning lidars) overrides the measured one.
     let declared_spacing = c.f64("line_spacing") as f32;
     let spacing = if declared_spacing > 0.0 { declared_spacing } else { measured_spacing };
-    // Only clustered paint points are kept.
-    let (marking, labels): (Vec<u32>, Vec<u32>) =
-        marking.iter().zip(&labels).filter(|(_, l)| **l != crate::steps::cluster::NOISE).map(|(m, l)| (*m, *l)).unzip();
-    stats.add("cluster", t.elapsed().as_secs_f64(), pts.len(), marking.len(), Some(false));
+    // Every paint point is kept: the loose ones (label NOISE) may still be a sparse line.
+    let clustered = labels.iter().filter(|l| **l != crate::steps::cluster::NOISE).count();
+    stats.add("cluster", t.elapsed().as_secs_f64(), pts.len(), clustered, Some(false));
     Ok(TileWork { anchor, edge, work, marking, labels, clusters, line_spacing: spacing as f64, model })
 }
 

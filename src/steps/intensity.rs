@@ -327,6 +327,22 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
             }
         }
     }
+    // The asphalt background per band and side of the path: the two sides can see different
+    // surfaces at the same range (a grass verge on one, the other carriageway seen over a
+    // median barrier on the other), and one side's background would make the other's verge
+    // look like paint. A side with too few points in a band uses the band's.
+    let mut per_side: Vec<Vec<u16>> = vec![Vec::new(); 2 * n_bands];
+    for (((o, d), c), v) in offsets.iter().zip(&signed).zip(&cloud.classification).zip(&cloud.intensity) {
+        if is_ground(*c) {
+            per_side[2 * band_of(*o) + usize::from(*d < 0.0)].push(*v);
+        }
+    }
+    let side_background: Vec<f64> = per_side
+        .iter_mut()
+        .enumerate()
+        .map(|(k, vals)| if vals.len() >= 50 { median(vals).max(1.0) } else { bands[k / 2].background })
+        .collect();
+    let band_side = |i: usize| 2 * band_of(offsets[i]) + usize::from(signed[i] < 0.0);
     // Histogram of the analysed quantity.
     // Normalised ratios are multiplicative (paint reflects several times the asphalt), so the
     // histogram is taken over ln(ratio): asphalt, yellow and white paint then form comparably
@@ -338,11 +354,10 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
     };
     // Background of each point: its neighbourhood's median (local contrast) or its band's.
     let local = (background_radius > 0.0).then(|| local_background(cloud, background_radius));
-    let band_background: Vec<f64> = bands.iter().map(|b| b.background).collect();
     let background_of = |i: usize| -> f64 {
         match &local {
             Some(l) if l[i].is_finite() => l[i],
-            _ => band_background[band_of(offsets[i])],
+            _ => side_background[band_side(i)],
         }
     };
     let value = |i: usize| -> f64 {
@@ -388,7 +403,8 @@ pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options
                 // Local contrast: the threshold follows the point's own background.
                 (Some(_), true) => v > applied * background_of(i),
                 (Some(_), false) => v > applied.max(min_ratio * background_of(i)),
-                (None, _) => v > bands[band_of(offsets[i])].threshold,
+                (None, true) => v > applied * side_background[band_side(i)],
+                (None, false) => v > applied.max(min_ratio * side_background[band_side(i)]),
             }
         })
         .collect();

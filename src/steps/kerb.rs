@@ -29,6 +29,9 @@ const REFERENCE_LENGTH: f64 = 1.0;
 const MAX_CROSS_SLOPE: f64 = 0.12;
 /// Floor of the point noise used in the significance test (survey-grade scanners).
 const MIN_POINT_NOISE: f64 = 0.005;
+/// Narrowest median (raised part plus the road hidden behind it) searched past: a barrier's
+/// foot (New Jersey profile ~0.6 m) or a kerbed island is wider, a lip is not.
+const MIN_MEDIAN_WIDTH: f64 = 0.5;
 /// Heights are summed in fixed point (0.1 mm) so the parallel sums are order-free.
 const Z_UNITS: f64 = 1e4;
 
@@ -106,6 +109,33 @@ static OPTIONS: &[OptionSpec] = &[
         doc: "Longest along-track run without a detected edge that is bridged by interpolation (parked cars, driveways); longer runs (junction mouths) use max_half_width.",
     },
     OptionSpec {
+        name: "max_median_width",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(1.5),
+        min: 0.0,
+        max: 20.0,
+        doc: "Widest median (barrier or kerbed island, its observed raised part) that median_left / median_right search past.",
+    },
+    OptionSpec {
+        name: "median_left",
+        kind: OptKind::Bool,
+        unit: "",
+        default: OptValue::Bool(false),
+        min: 0.0,
+        max: 0.0,
+        doc: "On the left of the driven path, an edge whose raised part is at most max_median_width wide with road-level surface behind it is a median: the road goes on past it (the other carriageway of a divided road, seen over the barrier), the median itself is not road. Right-hand traffic has its median on the left.",
+    },
+    OptionSpec {
+        name: "median_right",
+        kind: OptKind::Bool,
+        unit: "",
+        default: OptValue::Bool(false),
+        min: 0.0,
+        max: 0.0,
+        doc: "As median_left, on the right of the driven path (left-hand traffic).",
+    },
+    OptionSpec {
         name: "drop_outside",
         kind: OptKind::Bool,
         unit: "",
@@ -134,6 +164,9 @@ pub struct KerbParams {
     pub max_half_width: f64,
     pub smooth_length: f64,
     pub max_gap: f64,
+    pub max_median_width: f64,
+    pub median_left: bool,
+    pub median_right: bool,
     pub drop_outside: bool,
 }
 
@@ -154,6 +187,9 @@ impl KerbParams {
             max_half_width: o.f64("max_half_width"),
             smooth_length: o.f64("smooth_length"),
             max_gap: o.f64("max_gap"),
+            max_median_width: o.f64("max_median_width"),
+            median_left: o.bool("median_left"),
+            median_right: o.bool("median_right"),
             drop_outside: o.bool("drop_outside"),
         }
     }
@@ -177,6 +213,10 @@ pub struct RoadEdges {
     /// Raw detections that were kerbs (not higher walls).
     pub kerbs_left: usize,
     pub kerbs_right: usize,
+    /// Per bin, the median searched past on that side (inner and outer distance), smoothed
+    /// along track: not road surface, though the road goes on behind it.
+    pub median_left: Vec<Option<(f64, f64)>>,
+    pub median_right: Vec<Option<(f64, f64)>>,
 }
 
 impl RoadEdges {
@@ -188,6 +228,19 @@ impl RoadEdges {
         let j = (i + 1).min(n - 1);
         let t = f - i as f64;
         (self.left[i] + (self.left[j] - self.left[i]) * t, self.right[i] + (self.right[j] - self.right[i]) * t)
+    }
+
+    /// Whether the point at (`station`, `offset`) (offset positive to the left) is on the road
+    /// surface: within the edges and not on a median.
+    pub fn is_road(&self, station: f64, offset: f64) -> bool {
+        let (left, right) = self.at(station);
+        if offset > left || -offset > right {
+            return false;
+        }
+        let n = self.left.len();
+        let b = (((station - self.station0) / self.bin).floor().max(0.0) as usize).min(n - 1);
+        let (bands, d) = if offset >= 0.0 { (&self.median_left, offset) } else { (&self.median_right, -offset) };
+        !matches!(bands[b], Some((inner, outer)) if d >= inner && d < outer)
     }
 }
 
@@ -205,20 +258,109 @@ fn median(v: &mut [f64]) -> Option<f64> {
     Some(if v.len() % 2 == 1 { v[m] } else { 0.5 * (v[m - 1] + v[m]) })
 }
 
+/// What one profile shows: the first edge outward (its distance from the trajectory, and
+/// whether it is a kerb rather than a higher wall) and the median crossed on the way.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct Detection {
+    edge: Option<(f64, bool)>,
+    /// Inner and outer distance of the last median searched past (not road surface).
+    median: Option<(f64, f64)>,
+}
+
 /// The first edge outward along one profile (`z[k]`: mean height of lateral cell k from `n[k]`
-/// points, NaN when empty; cell k spans `[k, k+1) * cell` from the trajectory). Returns the edge
-/// distance and whether it is a kerb (rather than a higher wall).
+/// points, NaN when empty; cell k spans `[k, k+1) * cell` from the trajectory); see [`edge_from`].
+///
+/// With `cross_medians`, an edge whose raised part is no wider than `max_median_width` with
+/// road-level surface behind it is a median ([`far_side`]): the search goes on from the
+/// surface behind it, and a profile that finds no edge past a median ends at its far end.
+fn first_edge(z: &[f64], n: &[u32], p: &KerbParams, cross_medians: bool) -> Detection {
+    let mut start = 0;
+    let mut median = None;
+    loop {
+        let Some(edge) = edge_from(z, n, p, start) else {
+            // Past a median the road goes on to the end of the search.
+            let end = median.map(|_| (z.len() as f64 * p.cell, false));
+            return Detection { edge: end, median };
+        };
+        let here = Detection { edge: Some((edge.distance, edge.kerb)), median };
+        if !cross_medians || p.max_median_width <= 0.0 {
+            return here;
+        }
+        match far_side(z, n, p, edge.face, edge.level) {
+            // A "median" narrower than a barrier's foot, the road resuming right behind the
+            // rise, is a lip or a noise spike: the first edge stands, as without crossing.
+            Some(resume) if resume > start && resume as f64 * p.cell - edge.distance >= MIN_MEDIAN_WIDTH => {
+                median = Some((edge.distance, resume as f64 * p.cell));
+                start = resume;
+            }
+            _ => return here,
+        }
+    }
+}
+
+/// One edge found by [`edge_from`].
+struct Edge {
+    /// Distance of the face from the trajectory.
+    distance: f64,
+    /// A kerb (rise up to `max_step`) rather than a higher wall.
+    kerb: bool,
+    /// Cell of the face.
+    face: usize,
+    /// Plain mean height of the road cells just inside the face.
+    level: f64,
+}
+
+/// Where the road surface resumes behind the wall whose face is cell `face`, when the wall is
+/// a median barrier: its observed cells above road `level` span at most `max_median_width`
+/// (cells hidden behind it hold no points and do not count: a barrier lower than the sensor
+/// shadows the road behind it), and behind them at least [`REFERENCE_LENGTH`] of surface
+/// lies at road level — no higher than `min_step` above it (a sidewalk or verge behind a kerb
+/// stands higher) and no lower than `max_step` below it (a ditch or embankment). Returns the
+/// first cell of that surface.
+fn far_side(z: &[f64], n: &[u32], p: &KerbParams, face: usize, level: f64) -> Option<usize> {
+    let cell = p.cell;
+    let max_width = (p.max_median_width / cell).round() as usize;
+    let reference = ((REFERENCE_LENGTH / cell).round() as usize).max(3);
+    let at_road_level = |k: usize| {
+        let dz = z[k] - level;
+        (-p.max_step..=p.min_step).contains(&dz)
+    };
+    for k in face + 1..z.len() {
+        if n[k] == 0 {
+            continue;
+        }
+        if z[k] - level > p.min_step {
+            if k - face > max_width {
+                return None;
+            }
+            continue;
+        }
+        if !at_road_level(k) {
+            return None;
+        }
+        // The surface behind must stay at road level for a reference length.
+        let window = k..(k + reference).min(z.len());
+        let observed: Vec<usize> = window.clone().filter(|&j| n[j] > 0).collect();
+        if observed.len() >= 3 && observed.iter().all(|&j| at_road_level(j)) {
+            return Some(k);
+        }
+        return None;
+    }
+    None
+}
+
+/// The first edge outward from cell `start`.
 ///
 /// A candidate rise must clear `min_step` and also stand out of the noise: four standard errors
 /// of the difference between the high side's mean and the fitted road plane, with the noise
 /// measured from the plane fit's residuals — sparse profiles (a point or two per cell) would
 /// otherwise show 5 cm "kerbs" by chance.
-fn first_edge(z: &[f64], n: &[u32], p: &KerbParams) -> Option<(f64, bool)> {
+fn edge_from(z: &[f64], n: &[u32], p: &KerbParams, start: usize) -> Option<Edge> {
     let cell = p.cell;
     let gap = ((p.step_width / cell).round() as usize).max(1);
     let reference = ((REFERENCE_LENGTH / cell).round() as usize).max(3);
     let line_at = |fit: (f64, f64), k: usize| fit.0 + fit.1 * (k as f64 + 0.5) * cell;
-    for k in (reference + gap)..z.len() {
+    for k in (start + reference + gap)..z.len() {
         if z[k].is_nan() {
             continue;
         }
@@ -279,7 +421,12 @@ fn first_edge(z: &[f64], n: &[u32], p: &KerbParams) -> Option<(f64, bool)> {
         // of it that is up interpolated from its mean height.
         let first = (k + 1 - gap..=k).find(|&j| n[j] > 0 && z[j] - line_at(fit, j) > 0.1 * rise).unwrap_or(k);
         let up = ((z[first] - line_at(fit, first)) / rise).clamp(0.0, 1.0);
-        return Some(((first as f64 + 1.0 - up) * cell, rise <= p.max_step));
+        return Some(Edge {
+            distance: (first as f64 + 1.0 - up) * cell,
+            kerb: rise <= p.max_step,
+            face: first,
+            level: sy / w,
+        });
     }
     None
 }
@@ -314,6 +461,25 @@ fn smooth_side(raw: &[Option<f64>], window: usize, max_gap_bins: usize, fallback
         }
     }
     out
+}
+
+/// Median bands along track: a bin keeps a band when most of the bins with data in the
+/// window around it crossed one (isolated crossings, or isolated failures to cross, are
+/// outvoted), with the window's median inner and outer distances.
+fn smooth_medians(raw: &[Option<(f64, f64)>], has_data: &[bool], window: usize) -> Vec<Option<(f64, f64)>> {
+    let half = window / 2;
+    (0..raw.len())
+        .into_par_iter()
+        .map(|i| {
+            let range = i.saturating_sub(half)..(i + half + 1).min(raw.len());
+            let with_data = range.clone().filter(|&j| has_data[j]).count();
+            let (mut inner, mut outer): (Vec<f64>, Vec<f64>) = raw[range].iter().flatten().copied().unzip();
+            if inner.is_empty() || 2 * inner.len() <= with_data {
+                return None;
+            }
+            Some((median(&mut inner)?, median(&mut outer)?))
+        })
+        .collect()
 }
 
 /// Projections of the ground points onto the track: (station, offset) in f32, NaN for others.
@@ -379,8 +545,8 @@ pub fn find_edges(cloud: &PointCloud, coords: &[[f32; 2]], p: &KerbParams) -> Re
         sums[i].fetch_add((xyz[2] as f64 * Z_UNITS).round() as i64, Ordering::Relaxed);
         counts[i].fetch_add(1, Ordering::Relaxed);
     });
-    // Detect per (bin, side) in parallel.
-    let detections: Vec<(bool, Option<(f64, bool)>)> = (0..bins * 2)
+    // Detect per (bin, side) in parallel; side 0 is the left (positive offsets).
+    let detections: Vec<(bool, Detection)> = (0..bins * 2)
         .into_par_iter()
         .map_init(
             || (vec![f64::NAN; ncell], vec![0u32; ncell]),
@@ -396,19 +562,23 @@ pub fn find_edges(cloud: &PointCloud, coords: &[[f32; 2]], p: &KerbParams) -> Re
                         sums[bs * ncell + k].load(Ordering::Relaxed) as f64 / Z_UNITS / n as f64
                     };
                 }
-                (any, if any { first_edge(profile, points, p) } else { None })
+                let cross = if bs % 2 == 0 { p.median_left } else { p.median_right };
+                (any, if any { first_edge(profile, points, p, cross) } else { Detection::default() })
             },
         )
         .collect();
-    let side = |s: usize| -> (Vec<Option<f64>>, Vec<bool>, usize) {
-        let raw: Vec<Option<f64>> = (0..bins).map(|b| detections[b * 2 + s].1.map(|d| d.0)).collect();
-        let data = (0..bins).map(|b| detections[b * 2 + s].0).collect();
-        let kerbs = (0..bins).filter(|b| matches!(detections[b * 2 + s].1, Some((_, true)))).count();
-        (raw, data, kerbs)
+    let side = |s: usize| {
+        let raw: Vec<Option<f64>> = (0..bins).map(|b| detections[b * 2 + s].1.edge.map(|d| d.0)).collect();
+        let data: Vec<bool> = (0..bins).map(|b| detections[b * 2 + s].0).collect();
+        let kerbs = (0..bins).filter(|b| matches!(detections[b * 2 + s].1.edge, Some((_, true)))).count();
+        let medians: Vec<Option<(f64, f64)>> = (0..bins).map(|b| detections[b * 2 + s].1.median).collect();
+        (raw, data, kerbs, medians)
     };
-    let (raw_left, has_data_left, kerbs_left) = side(0);
-    let (raw_right, has_data_right, kerbs_right) = side(1);
+    let (raw_left, has_data_left, kerbs_left, medians_left) = side(0);
+    let (raw_right, has_data_right, kerbs_right, medians_right) = side(1);
     let window = ((p.smooth_length / p.station_bin).round() as usize).max(1);
+    let median_left = smooth_medians(&medians_left, &has_data_left, window);
+    let median_right = smooth_medians(&medians_right, &has_data_right, window);
     let max_gap_bins = (p.max_gap / p.station_bin).floor() as usize;
     Ok(Some(RoadEdges {
         station0: lo,
@@ -421,6 +591,8 @@ pub fn find_edges(cloud: &PointCloud, coords: &[[f32; 2]], p: &KerbParams) -> Re
         has_data_right,
         kerbs_left,
         kerbs_right,
+        median_left,
+        median_right,
     }))
 }
 
@@ -457,9 +629,7 @@ impl Step for Kerb {
                     if t[0].is_nan() {
                         return 0;
                     }
-                    let (left, right) = e.at(t[0] as f64);
-                    let o = t[1] as f64;
-                    let road = o <= left && -o <= right;
+                    let road = e.is_road(t[0] as f64, t[1] as f64);
                     *c = if road { class::ROAD_SURFACE } else { class::GROUND };
                     usize::from(road)
                 })
@@ -506,5 +676,87 @@ impl Step for Kerb {
         }
         let report = StepReport { points_in, points_out: cloud.len(), figures };
         Ok((cloud, report))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A cross-section profile from a height function over 0..20 m (NaN: no ground point).
+    fn profile(height: impl Fn(f64) -> f64) -> (Vec<f64>, Vec<u32>) {
+        let cell = 0.1;
+        let (mut z, mut n) = (Vec::new(), Vec::new());
+        for k in 0..200 {
+            let h = height((k as f64 + 0.5) * cell);
+            z.push(h);
+            n.push(if h.is_nan() { 0 } else { 8 });
+        }
+        (z, n)
+    }
+
+    fn params(cross: bool) -> KerbParams {
+        KerbParams { median_left: cross, max_half_width: 20.0, ..KerbParams::default() }
+    }
+
+    /// Road with 2 % crossfall from the track; a barrier foot at 6.2-6.5 m (the ground points
+    /// CSF keeps on its face), its shadow to 11 m, the other carriageway at road level beyond.
+    fn divided(d: f64) -> f64 {
+        match d {
+            d if d < 6.2 => -0.02 * d,
+            d if d < 6.5 => 0.2,
+            d if d < 11.0 => f64::NAN,
+            d => -0.124 - 0.02 * (d - 11.0),
+        }
+    }
+
+    #[test]
+    fn a_median_barrier_is_searched_past_and_is_not_road() {
+        let (z, n) = profile(divided);
+        let stop = first_edge(&z, &n, &params(false), false);
+        let (edge, _) = stop.edge.expect("barrier found");
+        assert!((edge - 6.2).abs() < 0.15, "edge {edge}");
+        assert_eq!(stop.median, None);
+        let past = first_edge(&z, &n, &params(true), true);
+        // No edge beyond the other carriageway: the road runs to the end of the search.
+        assert_eq!(past.edge.map(|e| e.0), Some(20.0));
+        let (inner, outer) = past.median.expect("median");
+        assert!((inner - 6.2).abs() < 0.15 && (outer - 11.0).abs() < 0.15, "median {inner}..{outer}");
+    }
+
+    #[test]
+    fn a_kerb_with_a_sidewalk_or_a_lip_is_not_a_median() {
+        // Kerb at 7 m, sidewalk 15 cm up beyond it: the sidewalk is no road level.
+        let (z, n) = profile(|d| if d < 7.0 { -0.02 * d } else { -0.14 + 0.15 });
+        let e = first_edge(&z, &n, &params(true), true);
+        assert!((e.edge.unwrap().0 - 7.0).abs() < 0.15 && e.median.is_none(), "{e:?}");
+        // A 10 cm lip at 8.2 m with road right behind it: the first edge stands.
+        let (z, n) = profile(|d| if (8.2..8.3).contains(&d) { 0.15 } else { 0.0 });
+        let e = first_edge(&z, &n, &params(true), true);
+        assert!(e.median.is_none(), "{e:?}");
+        // A wall wider than max_median_width (a 3 m raised island) ends the road.
+        let (z, n) = profile(|d| if (6.0..9.0).contains(&d) { 0.5 } else { 0.0 });
+        let e = first_edge(&z, &n, &params(true), true);
+        assert!(e.median.is_none() && (e.edge.unwrap().0 - 6.0).abs() < 0.15, "{e:?}");
+    }
+
+    #[test]
+    fn road_edges_exclude_the_median_band() {
+        let edges = RoadEdges {
+            station0: 0.0,
+            bin: 1.0,
+            left: vec![20.0; 3],
+            right: vec![5.0; 3],
+            raw_left: vec![None; 3],
+            raw_right: vec![None; 3],
+            has_data_left: vec![true; 3],
+            has_data_right: vec![true; 3],
+            kerbs_left: 0,
+            kerbs_right: 0,
+            median_left: vec![Some((6.2, 11.0)); 3],
+            median_right: vec![None; 3],
+        };
+        assert!(edges.is_road(1.5, 5.0) && edges.is_road(1.5, 15.0) && edges.is_road(1.5, -4.0));
+        assert!(!edges.is_road(1.5, 8.0) && !edges.is_road(1.5, -6.0) && !edges.is_road(1.5, 21.0));
     }
 }

@@ -1,0 +1,263 @@
+//! Sparse lines: lane lines seen at grazing range — the far carriageway over a median barrier,
+//! the far side of a wide road — come back as a point or two per metre, fewer than one per
+//! scan line. No clustering tolerance joins points 0.5-1 m apart into a line without also
+//! joining everything else, so these points are left as noise by `cluster`.
+//!
+//! A painted line runs at a nearly constant offset from the trajectory, so in track
+//! coordinates (station, offset) its points line up however sparse they are. This module
+//! searches the loose paint points (those no cluster took) window by window along the track
+//! for such alignments — a small Hough search over offset and a slight slope — and links the
+//! windows into tracks. A track becomes one new cluster; `make_pieces` then cuts it on the
+//! station grid like any long line and the rule file classifies its pieces, with the
+//! `sparse_line` feature telling the rules how the points were grouped.
+//!
+//! What makes an alignment a line rather than chance or a bright patch (a verge, a worn area):
+//! enough points within the band, spread along the window, few points on the flanks beside
+//! the band, and agreement with the neighbouring windows.
+use crate::model::{PointCloud, TrackIndex};
+use rayon::prelude::*;
+use std::collections::BTreeMap;
+
+/// Parameters of the search (the `sparse_*` options of the `[classify]` table).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct SparseLineParams {
+    /// Along-track window (m); 0 disables the search.
+    pub window: f64,
+    /// Fewest points within the band in one window.
+    pub min_points: usize,
+    /// Half-width of the band around the line (m): the paint's half-width plus the points'
+    /// lateral noise at range.
+    pub band: f64,
+    /// Fewest consecutive windows a track spans.
+    pub min_windows: usize,
+}
+
+impl Default for SparseLineParams {
+    fn default() -> Self {
+        SparseLineParams { window: 10.0, min_points: 6, band: 0.1, min_windows: 3 }
+    }
+}
+
+/// Largest slope of a line in track coordinates (offset change per metre of station): lane
+/// lines follow the driven path; the vehicle's wander within its lane stays well below it.
+const MAX_SLOPE: f64 = 0.03;
+/// Slope steps of the search.
+const SLOPE_STEPS: i32 = 6;
+/// Most lines accepted in one window (a far carriageway holds 4-5 lines).
+const MAX_LINES_PER_WINDOW: usize = 8;
+/// Outer edge of the flanks beside the band, in band half-widths.
+const FLANK_BANDS: f64 = 5.0;
+/// Along-window bins (m) whose occupancy tells a line (spread along) from a blob.
+const SPREAD_BIN: f64 = 1.0;
+
+/// One alignment found in one window.
+#[derive(Debug, Clone)]
+struct WindowLine {
+    window: i64,
+    /// Offset at the window's centre station, and slope.
+    centre: f64,
+    slope: f64,
+    members: Vec<u32>,
+}
+
+/// Groups loose points of `cloud` (label `>= n_clusters`) into sparse-line tracks, labelled
+/// `n_clusters..`; returns the new cluster count. Deterministic: windows are searched in
+/// station order, candidates in a fixed order, ties broken by index.
+pub fn group(
+    cloud: &PointCloud,
+    labels: &mut [u32],
+    n_clusters: usize,
+    track: &TrackIndex,
+    p: &SparseLineParams,
+) -> usize {
+    if p.window <= 0.0 || p.min_points < 3 {
+        return n_clusters;
+    }
+    let (o, to) = (cloud.origin, track.origin());
+    let loose: Vec<u32> = (0..labels.len() as u32).filter(|&i| labels[i as usize] as usize >= n_clusters).collect();
+    let coords: Vec<(u32, f64, f64)> = loose
+        .par_iter()
+        .map(|&i| {
+            let q = cloud.xyz[i as usize];
+            let t = track.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]]);
+            (i, t.station, t.offset)
+        })
+        .collect();
+    let mut windows: BTreeMap<i64, Vec<(u32, f64, f64)>> = BTreeMap::new();
+    for c in coords {
+        if c.1.is_finite() && c.2.is_finite() {
+            windows.entry((c.1 / p.window).floor() as i64).or_default().push(c);
+        }
+    }
+    let found: Vec<Vec<WindowLine>> =
+        windows.into_par_iter().map(|(k, pts)| search_window(k, &pts, p)).collect::<Vec<_>>();
+    let tracks = link(found.into_iter().flatten().collect(), p);
+    let mut next = n_clusters;
+    for t in tracks {
+        for m in t.iter().flat_map(|w| &w.members) {
+            labels[*m as usize] = next as u32;
+        }
+        next += 1;
+    }
+    next
+}
+
+/// The alignments of one window, best first, each taking its points away from the next.
+fn search_window(window: i64, pts: &[(u32, f64, f64)], p: &SparseLineParams) -> Vec<WindowLine> {
+    let mid = (window as f64 + 0.5) * p.window;
+    let mut left: Vec<(u32, f64, f64)> = pts.to_vec();
+    let mut out = Vec::new();
+    while left.len() >= p.min_points && out.len() < MAX_LINES_PER_WINDOW {
+        let Some((centre, slope, n)) = best_alignment(&left, mid, p.band) else { break };
+        if n < p.min_points {
+            break;
+        }
+        let resid = |&(_, s, d): &(u32, f64, f64)| d - centre - slope * (s - mid);
+        let (inside, rest): (Vec<(u32, f64, f64)>, Vec<(u32, f64, f64)>) =
+            left.iter().partition(|q| resid(q).abs() <= p.band);
+        // Spread along the window: a line, not a blob (a glyph, a patch of bright grass).
+        let bins = ((p.window / SPREAD_BIN).ceil() as usize).max(1);
+        let mut seen = vec![false; bins];
+        for q in &inside {
+            seen[(((q.1 - mid) / SPREAD_BIN + bins as f64 / 2.0).floor().max(0.0) as usize).min(bins - 1)] = true;
+        }
+        let spread = seen.iter().filter(|s| **s).count();
+        // Flanks, 4 band widths each side: paint beside a line is bare asphalt, while a bright
+        // area (or chance) puts points there too. The flanks' density must stay below a
+        // quarter of the band's: flanks / (8 band) <= inside / (2 band) / 4.
+        // Counted over all the window's points: spent points of an earlier search still count.
+        let flanks = pts.iter().filter(|q| (p.band..FLANK_BANDS * p.band).contains(&resid(q).abs())).count();
+        let accepted = spread * 2 >= p.min_points && flanks <= inside.len();
+        if accepted {
+            out.push(WindowLine { window, centre, slope, members: inside.iter().map(|q| q.0).collect() });
+        }
+        // Either way its points are spent: the next search looks for another line.
+        left = rest;
+    }
+    out
+}
+
+/// The (centre offset, slope, count) with most points within `band`, over the slope steps;
+/// for each slope the densest band of residual offsets by a sliding window over the sorted
+/// values. Ties go to the smaller |slope|, then the smaller centre.
+fn best_alignment(pts: &[(u32, f64, f64)], mid: f64, band: f64) -> Option<(f64, f64, usize)> {
+    let mut best: Option<(f64, f64, usize)> = None;
+    let mut ds: Vec<f64> = Vec::with_capacity(pts.len());
+    let order = (0..=SLOPE_STEPS).flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] });
+    for k in order {
+        let slope = MAX_SLOPE * k as f64 / SLOPE_STEPS as f64;
+        ds.clear();
+        ds.extend(pts.iter().map(|&(_, s, d)| d - slope * (s - mid)));
+        ds.sort_unstable_by(f64::total_cmp);
+        let mut j = 0;
+        for i in 0..ds.len() {
+            while ds[i] - ds[j] > 2.0 * band {
+                j += 1;
+            }
+            let n = i + 1 - j;
+            if best.is_none_or(|b| n > b.2) {
+                // Centre of the run: the median of the points in it.
+                best = Some((ds[(i + j) / 2], slope, n));
+            }
+        }
+    }
+    best
+}
+
+/// Links window alignments into tracks: an alignment continues a track when its offset at
+/// the windows' common border agrees within the band (one empty window may lie between).
+/// Tracks shorter than `min_windows` windows are dropped.
+fn link(mut lines: Vec<WindowLine>, p: &SparseLineParams) -> Vec<Vec<WindowLine>> {
+    lines.sort_by(|a, b| a.window.cmp(&b.window).then(a.centre.total_cmp(&b.centre)));
+    let mut tracks: Vec<Vec<WindowLine>> = Vec::new();
+    let at = |w: &WindowLine, station: f64| w.centre + w.slope * (station - (w.window as f64 + 0.5) * p.window);
+    for line in lines {
+        let start = line.window as f64 * p.window;
+        let best = tracks
+            .iter()
+            .enumerate()
+            .filter(|(_, t)| {
+                let last = t.last().unwrap();
+                (1..=2).contains(&(line.window - last.window))
+            })
+            .map(|(k, t)| (k, (at(t.last().unwrap(), start) - at(&line, start)).abs()))
+            .filter(|(_, d)| *d <= 2.0 * p.band)
+            .min_by(|a, b| a.1.total_cmp(&b.1).then(a.0.cmp(&b.0)));
+        match best {
+            Some((k, _)) if tracks[k].last().unwrap().window != line.window => tracks[k].push(line),
+            _ => tracks.push(vec![line]),
+        }
+    }
+    tracks.retain(|t| t.len() >= p.min_windows);
+    tracks
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{TrackIndex, Trajectory};
+
+    /// A straight track along +x from x = -10 m, origin at 0.
+    fn track_east(length: f64) -> TrackIndex {
+        let samples = (length / 5.0) as usize + 5;
+        TrackIndex::new(&Trajectory::straight_east([-10.0, 0.0], samples, 5.0), [0.0; 3], 30.0)
+    }
+
+    /// A cloud of points at (x, y) with the track along +x (offset = y).
+    fn cloud(points: &[[f64; 2]]) -> PointCloud {
+        let mut c = PointCloud::default();
+        for q in points {
+            c.xyz.push([q[0] as f32, q[1] as f32, 0.0]);
+            c.intensity.push(1000);
+        }
+        c
+    }
+
+    /// A deterministic pseudo-random sequence in [0, 1).
+    fn lcg(state: &mut u64) -> f64 {
+        *state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        (*state >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    #[test]
+    fn a_line_of_one_point_per_metre_is_one_track_and_scattered_points_are_not() {
+        let track = track_east(200.0);
+        let mut pts = Vec::new();
+        let mut r = 7u64;
+        // The line: ~1.2 points per metre at offset 18.8, lateral noise ±5 cm, random gaps.
+        let mut s = 0.0;
+        while s < 150.0 {
+            s += 0.2 + 1.2 * lcg(&mut r);
+            pts.push([s, 18.8 + 0.1 * (lcg(&mut r) - 0.5)]);
+        }
+        let line_points = pts.len();
+        // Bright scatter over a 6 m wide strip (a verge): 2 points per square metre.
+        for _ in 0..1800 {
+            pts.push([150.0 * lcg(&mut r), -16.0 - 6.0 * lcg(&mut r)]);
+        }
+        let c = cloud(&pts);
+        let mut labels = vec![u32::MAX; c.len()];
+        let n = group(&c, &mut labels, 0, &track, &SparseLineParams::default());
+        assert!(n >= 1, "no track found");
+        let on_line = labels[..line_points].iter().filter(|l| **l == labels[0]).count();
+        assert!(on_line as f64 > 0.9 * line_points as f64, "{on_line} of {line_points} line points in its track");
+        let scatter_taken = labels[line_points..].iter().filter(|l| **l != u32::MAX).count();
+        assert!(scatter_taken < 30, "{scatter_taken} scatter points made into lines");
+    }
+
+    #[test]
+    fn clustered_points_are_left_alone_and_short_runs_are_no_track() {
+        let track = track_east(100.0);
+        // 15 m of line: fewer than min_windows windows of 10 m.
+        let pts: Vec<[f64; 2]> = (0..15).map(|k| [40.0 + k as f64, 5.0]).collect();
+        let c = cloud(&pts);
+        let mut labels = vec![u32::MAX; c.len()];
+        assert_eq!(group(&c, &mut labels, 0, &track, &SparseLineParams::default()), 0);
+        // Points already in cluster 0 are never relabelled.
+        let long: Vec<[f64; 2]> = (0..80).map(|k| [k as f64, 5.0]).collect();
+        let c = cloud(&long);
+        let mut labels = vec![0u32; c.len()];
+        assert_eq!(group(&c, &mut labels, 1, &track, &SparseLineParams::default()), 1);
+        assert!(labels.iter().all(|l| *l == 0));
+    }
+}
