@@ -275,3 +275,56 @@ fn bar(cx: f64, cy: f64) -> Value {
     predicted(json!({"type": "Feature", "properties": {"class": "crosswalk_line"}, "geometry": {"type": "Polygon",
         "coordinates": [[[cx - 0.2, cy - 0.2], [cx + 0.2, cy - 0.2], [cx + 0.2, cy + 0.2], [cx - 0.2, cy + 0.2], [cx - 0.2, cy - 0.2]]]}}))
 }
+
+#[test]
+fn predictions_on_unscored_truth_are_neither_right_nor_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let seen = |mut f: Value, points: u64| {
+        f["properties"]["scanned_points"] = json!(points);
+        f
+    };
+    // Stop line "b" and lane "far" were barely scanned: below min_truth_points = 20.
+    let truth = write(
+        dir.path(),
+        "truth.geojson",
+        &collection(
+            None,
+            vec![
+                seen(stop_line("a", 10.0), 200),
+                seen(stop_line("b", 20.0), 5),
+                seen(lane("l", "solid", 5.0), 900),
+                seen(lane("far", "solid", 19.0), 12),
+            ],
+        ),
+    );
+    let pred = write(
+        dir.path(),
+        "features.geojson",
+        &collection(
+            None,
+            vec![
+                predicted(stop_line("p1", 10.0)),
+                predicted(stop_line("p2", 20.0)),
+                predicted(stop_line("p3", 30.0)),
+                predicted(lane("q", "solid", 5.0)),
+                predicted(lane("q2", "solid", 19.0)),
+                predicted(lane("q3", "solid", 12.0)),
+            ],
+        ),
+    );
+    let mut opts = EvalOptions::default();
+    opts.min_truth_points = 20.0;
+    let r = evaluate_files(&truth, &pred, &opts).unwrap();
+    let stop = r.classes.iter().find(|c| c.class == "stop_line").unwrap();
+    // p2 lies on the unscored "b": not counted; p3 lies on nothing: a false positive.
+    assert_eq!((stop.truth, stop.pred, stop.tp, stop.fp, stop.fn_), (1, 2, 1, 1, 0));
+    // Lanes: "far" is not owed (coverage 1), q2 along it is not counted, q3 is wrong.
+    assert!(r.lanes.coverage.unwrap() > 0.99);
+    assert!((r.lanes.pred_unscored_length_m - 50.0).abs() < 1.0, "{}", r.lanes.pred_unscored_length_m);
+    assert!((r.lanes.precision.unwrap() - 0.5).abs() < 0.02, "{:?}", r.lanes.precision);
+    // Without the option every feature is scored: p2 is a hit and q2 covers "far".
+    let r = evaluate_files(&truth, &pred, &EvalOptions::default()).unwrap();
+    let stop = r.classes.iter().find(|c| c.class == "stop_line").unwrap();
+    assert_eq!((stop.tp, stop.fp, stop.fn_), (2, 1, 0));
+    assert_eq!(r.lanes.pred_unscored_length_m, 0.0);
+}

@@ -24,6 +24,9 @@ pub struct Collection {
     pub crs: Option<String>,
     /// Features deliberately left out (e.g. map boundaries of type `NONE`: not painted).
     pub skipped: usize,
+    /// Truth the survey observed too little of to score (`min_truth_points`,
+    /// `min_scanned_fraction`): real markings, so predictions on them are neither right nor wrong.
+    pub unscored: Vec<EvalFeature>,
 }
 
 pub fn read_collection(path: &Path, role: Role, opts: &EvalOptions) -> Result<Collection> {
@@ -48,13 +51,15 @@ pub fn parse_collection(text: &str, path: &Path, role: Role, opts: &EvalOptions)
         .ok_or_else(|| Error::input(path, "features", "missing `features` array"))?;
     let mut features = Vec::with_capacity(list.len());
     let mut skipped = 0;
+    let mut unscored = Vec::new();
     for (index, f) in list.iter().enumerate() {
         match parse_feature(f, index, role, opts).map_err(|msg| Error::input(path, format!("feature {index}"), msg))? {
-            Some(feat) => features.push(feat),
+            Some((feat, Scored::Yes)) => features.push(feat),
+            Some((feat, Scored::No)) => unscored.push(feat),
             None => skipped += 1,
         }
     }
-    Ok(Collection { features, crs, skipped })
+    Ok(Collection { features, crs, skipped, unscored })
 }
 
 /// `{"type":"name","properties":{"name":"EPSG:3826"}}`, URN forms and `{"type":"EPSG",...code}`
@@ -80,7 +85,19 @@ fn normalise_crs(v: &Value) -> Option<String> {
     Some(name)
 }
 
-fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Result<Option<EvalFeature>, String> {
+/// Whether a parsed truth feature is scored (see [`Collection::unscored`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Scored {
+    Yes,
+    No,
+}
+
+fn parse_feature(
+    f: &Value,
+    index: usize,
+    role: Role,
+    opts: &EvalOptions,
+) -> Result<Option<(EvalFeature, Scored)>, String> {
     let props = match f.get("properties") {
         Some(Value::Object(m)) => m.clone(),
         None | Some(Value::Null) => serde_json::Map::new(),
@@ -102,20 +119,13 @@ fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Res
         Some(v) => Some(v.as_f64().filter(|w| w.is_finite()).ok_or("property `width` is not a number")?),
     };
 
-    if role == Role::Truth
-        && opts.min_truth_points > 0.0
-        && let Some(n) = props.get("scanned_points").and_then(Value::as_f64)
-        && n < opts.min_truth_points
-    {
-        return Ok(None); // never scanned: outside what the survey can show
-    }
-    if role == Role::Truth
-        && opts.min_scanned_fraction > 0.0
-        && let Some(f) = props.get("scanned_fraction").and_then(Value::as_f64)
-        && f < opts.min_scanned_fraction
-    {
-        return Ok(None); // mostly unobserved (occluded, at the edge of the swath)
-    }
+    // Barely scanned (outside what the survey can show) or mostly unobserved (occluded, at the
+    // edge of the swath): not scored, but still a marking.
+    let few_points = opts.min_truth_points > 0.0
+        && props.get("scanned_points").and_then(Value::as_f64).is_some_and(|n| n < opts.min_truth_points);
+    let little_seen = opts.min_scanned_fraction > 0.0
+        && props.get("scanned_fraction").and_then(Value::as_f64).is_some_and(|f| f < opts.min_scanned_fraction);
+    let scored = if role == Role::Truth && (few_points || little_seen) { Scored::No } else { Scored::Yes };
 
     // Map vocabularies (Argoverse 2 `lane_mark_type`) give style and colour in one word.
     let mark_type = text_prop("lane_mark_type")?.or(text_prop("av2_type")?);
@@ -171,7 +181,7 @@ fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Res
     if !linear {
         style = None;
     }
-    Ok(Some(EvalFeature { id, class, style, color, width, geometry }))
+    Ok(Some((EvalFeature { id, class, style, color, width, geometry }, scored)))
 }
 
 fn is_area_class(c: &str) -> bool {

@@ -46,7 +46,15 @@ fn samples(lines: &[(usize, Vec<P2>)], opts: &EvalOptions, region: &Option<Bbox>
 }
 
 /// Scores predicted lane lines against true ones (both: features of class `lane_line`).
-pub fn score_lanes(truth: &[&EvalFeature], pred: &[&EvalFeature], origin: P2, opts: &EvalOptions) -> LaneScore {
+/// `unscored`: truth lines observed too little to score; predicted length along them (and
+/// along no scored line) is left out of the precision.
+pub fn score_lanes(
+    truth: &[&EvalFeature],
+    unscored: &[&EvalFeature],
+    pred: &[&EvalFeature],
+    origin: P2,
+    opts: &EvalOptions,
+) -> LaneScore {
     let tol = opts.lane_tolerance_m;
     let cell = (2.0 * tol).max(1.0);
     let region = opts.region.map(|r| [r[0] - origin[0], r[1] - origin[1], r[2] - origin[0], r[3] - origin[1]]);
@@ -110,7 +118,14 @@ pub fn score_lanes(truth: &[&EvalFeature], pred: &[&EvalFeature], origin: P2, op
     // Precision: predicted length lying within the tolerance of some truth line.
     let pred_samples = samples(&pred_lines, opts, &region);
     let near_truth: Vec<bool> = pred_samples.par_iter().map(|s| truth_grid.nearest(s.point, tol).is_some()).collect();
+    let unscored_lines: Vec<(usize, Vec<P2>)> =
+        lines_of(unscored).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
+    let unscored_grid = SegmentGrid::new(&unscored_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
     for (s, near) in pred_samples.iter().zip(&near_truth) {
+        if !*near && !unscored_lines.is_empty() && unscored_grid.nearest(s.point, tol).is_some() {
+            score.pred_unscored_length_m += s.length;
+            continue;
+        }
         score.pred_length_m += s.length;
         if *near {
             score.pred_matched_length_m += s.length;

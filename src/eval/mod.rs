@@ -58,7 +58,8 @@ pub struct EvalOptions {
     pub region: Option<[f64; 4]>,
     /// Truth features whose `scanned_points` property (written by `roadcode scene`) is below
     /// this are not scored: a marking no ray reached (occluded by a barrier, beyond range) is
-    /// not a miss of the extraction. 0 scores every truth feature.
+    /// not a miss of the extraction; a prediction on such a marking is not a false positive
+    /// either (it is left out of the counts and the lane precision). 0 scores every truth feature.
     pub min_truth_points: f64,
     /// Likewise for the `scanned_fraction` property (share of the feature the scan observed).
     pub min_scanned_fraction: f64,
@@ -290,8 +291,11 @@ pub struct LaneScore {
     /// Measured length where both truth and prediction carry a colour.
     pub color_compared_m: f64,
     pub color_accuracy: Option<f64>,
+    /// Predicted length scored for precision (along scored truth or along no truth at all).
     pub pred_length_m: f64,
     pub pred_matched_length_m: f64,
+    /// Predicted length along unscored truth lines only: neither right nor wrong.
+    pub pred_unscored_length_m: f64,
     pub precision: Option<f64>,
     /// Harmonic mean of length precision and coverage.
     pub f1: Option<f64>,
@@ -371,13 +375,20 @@ pub fn evaluate_truth_files(truths: &[&Path], pred: &Path, opts: &EvalOptions) -
     }
     let crs = crs.map(|(c, _)| c.clone());
     let skipped: usize = truth_sets.iter().map(|(_, c)| c.skipped).sum();
+    let unscored: Vec<EvalFeature> = truth_sets.iter().flat_map(|(_, c)| c.unscored.iter().cloned()).collect();
     let features: Vec<EvalFeature> = truth_sets.into_iter().flat_map(|(_, c)| c.features).collect();
-    let mut report = evaluate(&features, &p.features, opts);
+    let mut report = evaluate_with_unscored(&features, &unscored, &p.features, opts);
     report.truth_file = Some(truths.iter().map(|t| t.display().to_string()).collect::<Vec<_>>().join(", "));
     report.pred_file = Some(pred.display().to_string());
     report.truth_skipped = skipped;
     if skipped > 0 {
         report.notes.push(format!("{skipped} truth features skipped (unpainted map boundaries, type NONE)"));
+    }
+    if !unscored.is_empty() {
+        report.notes.push(format!(
+            "{} truth features observed too little to score (min_truth_points, min_scanned_fraction): predictions on them are not counted",
+            unscored.len()
+        ));
     }
     if crs.is_some() && !undeclared.is_empty() {
         report.notes.push(format!("no crs declared in {}; assumed to be the same", undeclared.join(", ")));
@@ -389,6 +400,19 @@ pub fn evaluate_truth_files(truths: &[&Path], pred: &Path, opts: &EvalOptions) -
 /// Scores `pred` against `truth`. Options out of range fall back to their defaults here
 /// ([`evaluate_files`] and [`EvalOptions::set`] reject them with an error instead).
 pub fn evaluate(truth: &[EvalFeature], pred: &[EvalFeature], opts: &EvalOptions) -> EvalReport {
+    evaluate_with_unscored(truth, &[], pred, opts)
+}
+
+/// Like [`evaluate`], with truth markings the survey observed too little of to score
+/// (`unscored`): a prediction matching one is neither a true nor a false positive — it is
+/// left out of the counts and of the lane-line precision, as detection benchmarks treat
+/// "don't care" objects.
+pub fn evaluate_with_unscored(
+    truth: &[EvalFeature],
+    unscored: &[EvalFeature],
+    pred: &[EvalFeature],
+    opts: &EvalOptions,
+) -> EvalReport {
     let opts = sanitised(opts);
     let origin = local_origin(truth.iter().chain(pred));
     let in_region = |f: &EvalFeature| -> bool {
@@ -423,8 +447,18 @@ pub fn evaluate(truth: &[EvalFeature], pred: &[EvalFeature], opts: &EvalOptions)
             continue;
         }
         let pairs = matching::match_features(&t, &p, origin, &opts);
+        // Unmatched predictions on an unscored marking of the class are not counted.
+        let matched: std::collections::BTreeSet<usize> = pairs.iter().map(|x| x.pred).collect();
+        let rest: Vec<&EvalFeature> = (0..p.len()).filter(|i| !matched.contains(i)).map(|i| p[i]).collect();
+        let dont_care: Vec<&EvalFeature> = unscored.iter().filter(|f| f.class == name && in_region(f)).collect();
+        let ignored = if dont_care.is_empty() || rest.is_empty() {
+            0
+        } else {
+            matching::match_features(&dont_care, &rest, origin, &opts).len()
+        };
+        let counted = p.len() - ignored;
         let mut row =
-            ClassScore::new(name, t.len(), p.len(), pairs.len(), p.len() - pairs.len(), t.len() - pairs.len());
+            ClassScore::new(name, t.len(), counted, pairs.len(), counted - pairs.len(), t.len() - pairs.len());
         if !pairs.is_empty() {
             row.mean_iou = Some(pairs.iter().map(|x| x.iou).sum::<f64>() / pairs.len() as f64);
         }
@@ -466,7 +500,8 @@ pub fn evaluate(truth: &[EvalFeature], pred: &[EvalFeature], opts: &EvalOptions)
     let lane = MarkingClass::LaneLine.as_str();
     let t_lanes: Vec<&EvalFeature> = of_class(&all_truth, lane).into_iter().map(|i| all_truth[i]).collect();
     let p_lanes: Vec<&EvalFeature> = of_class(&all_pred, lane).into_iter().map(|i| all_pred[i]).collect();
-    let lanes = lanes::score_lanes(&t_lanes, &p_lanes, origin, &opts);
+    let u_lanes: Vec<&EvalFeature> = unscored.iter().filter(|f| f.class == lane).collect();
+    let lanes = lanes::score_lanes(&t_lanes, &u_lanes, &p_lanes, origin, &opts);
 
     EvalReport {
         truth_file: None,
@@ -566,6 +601,10 @@ impl EvalReport {
             "\nlane lines by length (the lane_line row above counts pieces, e.g. dashes; tolerance {:.3} m): truth {:.3} m, predicted {:.3} m",
             l.tolerance_m, l.truth_length_m, l.pred_length_m
         );
+        if l.pred_unscored_length_m > 0.0 {
+            let _ =
+                writeln!(s, "  (and {:.3} m predicted along unscored truth: not counted)", l.pred_unscored_length_m);
+        }
         let _ =
             writeln!(s, "  coverage {}  precision {}  F1 {}", fmt_opt(l.coverage), fmt_opt(l.precision), fmt_opt(l.f1));
         let _ = writeln!(
