@@ -11,19 +11,24 @@
 #   BENCH_REPEATS  repetitions of every measurement (default 3)
 #   BENCH_SIZES    "label:length_m ..." highway scenes (default "5m:850 20m:3400 50m:8500")
 #   BENCH_STAGE    label of the scene the stage comparison uses (default 5m)
-#   BENCH_OUT      results folder (default target/bench)
-# Raw results: target/bench/{machine.json,e2e.csv,stages.csv,ground_accuracy.csv,summary.md}
+#   BENCH_OUT      results folder (default $CARGO_TARGET_DIR/bench)
+#   CARGO_TARGET_DIR  cargo's build folder (default target/): the binary is taken from its release/
+# Raw results: $BENCH_OUT/{machine.json,e2e.csv,stages.csv,ground_accuracy.csv,summary.md}
 set -euo pipefail
 
 ROOT=$(cd "$(dirname "$0")/.." && pwd)
 cd "$ROOT"
 DATA=${BENCH_DATA:-/tmp/roadcode-bench}
-OUT=${BENCH_OUT:-$ROOT/target/bench}
+# The binary lives where cargo builds it: honour CARGO_TARGET_DIR (relative paths are relative
+# to the crate, as cargo reads them).
+TARGET=${CARGO_TARGET_DIR:-$ROOT/target}
+case $TARGET in /*) ;; *) TARGET=$ROOT/$TARGET ;; esac
+OUT=${BENCH_OUT:-$TARGET/bench}
 REPEATS=${BENCH_REPEATS:-3}
 SIZES=${BENCH_SIZES:-"5m:850 20m:3400 50m:8500"}
 STAGE=${BENCH_STAGE:-5m}
 PHASES=${*:-e2e stages orient summary}
-BIN=$ROOT/target/release/roadcode
+BIN=$TARGET/release/roadcode
 HELP=$ROOT/scripts/bench
 PROFILE=$ROOT/profiles/tw-default.toml
 TIME=/usr/bin/time
