@@ -382,6 +382,27 @@ impl TrackIndex {
         self.reach
     }
 
+    /// Projects a point of a cloud stored relative to `origin` (f32 local coordinates). Every
+    /// stage that projects a cloud's points goes through this one formula, so a projection
+    /// computed once for a cloud gives each stage exactly the coordinates it would compute.
+    #[inline]
+    pub fn project_cloud_point(&self, p: &[f32; 3], origin: [f64; 3]) -> TrackCoord {
+        self.project_local([p[0] as f64 + origin[0] - self.origin[0], p[1] as f64 + origin[1] - self.origin[1]])
+    }
+
+    /// `[station, offset]` of every point of a cloud stored relative to `origin` (see
+    /// [`Self::project_cloud_point`]), in parallel: computed once per cloud and shared by the
+    /// stages of a chain instead of each projecting every point again.
+    pub fn project_cloud(&self, xyz: &[[f32; 3]], origin: [f64; 3]) -> Vec<[f64; 2]> {
+        use rayon::prelude::*;
+        xyz.par_iter()
+            .map(|p| {
+                let c = self.project_cloud_point(p, origin);
+                [c.station, c.offset]
+            })
+            .collect()
+    }
+
     /// Projects an absolute projected point.
     pub fn project(&self, x: f64, y: f64) -> TrackCoord {
         self.project_local([x - self.origin[0], y - self.origin[1]])

@@ -223,6 +223,8 @@ struct TileWork {
     /// Median scan-line spacing along the track of the paint points (m; 0 when unknown).
     line_spacing: f64,
     model: IntensityModel,
+    /// `[station, offset]` of `work`'s points when the chain computed them (not cached).
+    projected: Option<Vec<[f64; 2]>>,
 }
 
 impl TileWork {
@@ -262,7 +264,7 @@ impl TileWork {
             && (!has_rgb || work.has_rgb())
             && marking.len() == labels.len()
             && marking.iter().all(|m| (*m as usize) < n))
-        .then_some(TileWork { anchor, edge, work, marking, labels, clusters, line_spacing, model })
+        .then_some(TileWork { anchor, edge, work, marking, labels, clusters, line_spacing, model, projected: None })
     }
 }
 
@@ -508,17 +510,14 @@ fn run_staged(
 
         // Ground voxels of the core for the PCD.
         if let Some(ground_pcd) = ground_pcd.as_mut() {
-            let to = track.origin();
-            let o = work.work.origin;
-            let keep: Vec<bool> = work
-                .work
-                .xyz
-                .par_iter()
-                .map(|p| {
-                    let s = track.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).station;
-                    s >= tile.core.0 && s < tile.core.1
-                })
-                .collect();
+            let in_core = |s: f64| s >= tile.core.0 && s < tile.core.1;
+            let keep: Vec<bool> = match &work.projected {
+                Some(p) => p.par_iter().map(|p| in_core(p[0])).collect(),
+                None => {
+                    let o = work.work.origin;
+                    work.work.xyz.par_iter().map(|p| in_core(track.project_cloud_point(p, o).station)).collect()
+                }
+            };
             ground_pcd.write(&work.work.filtered(&keep))?;
         }
         // Move the kept pieces (classified or not: a changed rule may classify them) into the survey-wide marking cloud.
@@ -670,22 +669,76 @@ fn point_stages(
     let ground: Vec<bool> = cloud.classification.iter().map(|c| *c == class::GROUND).collect();
     let mut work = cloud.filtered(&ground);
     let edge = if profile.has("voxel") { profile.stage("voxel").f64("edge") as f32 } else { 0.05 };
+    // `[station, offset]` of `work`'s points, projected once and carried along while the stages
+    // only drop or reclassify points (corridor, outliers, kerb, intensity all read it); `None`
+    // after a stage that makes new points (voxel). Each stage projected every point itself
+    // before: the same formula (`TrackIndex::project_cloud_point`), so the same values.
+    let mut projected: Option<Vec<[f64; 2]>> = None;
+    let project = |work: &PointCloud, projected: &mut Option<Vec<[f64; 2]>>| {
+        if projected.is_none() {
+            *projected = Some(track.project_cloud(&work.xyz, work.origin));
+        }
+    };
     for name in ["corridor", "voxel", "outliers", "kerb"] {
         if !profile.has(name) {
             continue;
         }
         let t = Instant::now();
         let n = work.len();
-        work = if name == "voxel" {
+        let options = profile.stage(name);
+        match name {
             // Anchored on the tile so full-resolution points find their voxel later.
-            voxel::downsample_from(&work, edge, Some(anchor))?
-        } else {
-            steps::find(name)?.run(StepInput { cloud: work, track: Some(track) }, profile.stage(name))?.0
-        };
+            "voxel" => {
+                work = voxel::downsample_from(&work, edge, Some(anchor))?;
+                projected = None;
+            }
+            "corridor" => {
+                project(&work, &mut projected);
+                let p = projected.as_deref().expect("projected");
+                let keep =
+                    steps::corridor::inside(p, track.length(), options.f64("max_offset"), options.f64("end_margin"));
+                work = work.filtered(&keep);
+                // Voxel next makes new points: the full-resolution projection is of no more use.
+                projected = (!profile.has("voxel")).then(|| filter_by(p, &keep));
+            }
+            "outliers" => {
+                project(&work, &mut projected);
+                let p = projected.as_deref().expect("projected");
+                let bands = steps::outliers::offset_bands(p);
+                let keep = steps::outliers::inliers_banded(
+                    &work.xyz,
+                    Some(&bands),
+                    options.usize("k"),
+                    options.f64("std_mult") as f32,
+                    options.f64("max_search") as f32,
+                );
+                work = work.filtered(&keep);
+                projected = Some(filter_by(p, &keep));
+            }
+            _ => {
+                // kerb: reclassifies ground as road surface. Its `drop_outside` (keep only the
+                // road surface) is applied here, so the projection is filtered alongside.
+                project(&work, &mut projected);
+                let p = projected.as_deref().expect("projected");
+                let coords = steps::kerb::ground_coords(&work, |i| p[i]);
+                let mut keep_all = options.clone();
+                keep_all.values.insert("drop_outside".into(), steps::OptValue::Bool(false));
+                work = steps::kerb::Kerb
+                    .run_projected(StepInput { cloud: work, track: Some(track) }, Some(coords), &keep_all)?
+                    .0;
+                if options.bool("drop_outside") {
+                    let keep: Vec<bool> = work.classification.par_iter().map(|c| *c == class::ROAD_SURFACE).collect();
+                    work = work.filtered(&keep);
+                    projected = Some(filter_by(p, &keep));
+                }
+            }
+        }
         stats.add(name, t.elapsed().as_secs_f64(), n, work.len(), None);
     }
     let t = Instant::now();
-    let (model, mask) = crate::steps::intensity::analyse(&work, Some(track), profile.stage("intensity"));
+    project(&work, &mut projected);
+    let signed: Vec<f64> = projected.as_deref().expect("projected").iter().map(|p| p[1]).collect();
+    let (model, mask) = crate::steps::intensity::analyse_with_offsets(&work, Some(signed), profile.stage("intensity"));
     let marking: Vec<u32> = (0..work.len() as u32).filter(|i| mask[*i as usize]).collect();
     stats.add("intensity", t.elapsed().as_secs_f64(), work.len(), marking.len(), None);
     let t = Instant::now();
@@ -701,7 +754,12 @@ fn point_stages(
     let (marking, labels): (Vec<u32>, Vec<u32>) =
         marking.iter().zip(&labels).filter(|(_, l)| **l != crate::steps::cluster::NOISE).map(|(m, l)| (*m, *l)).unzip();
     stats.add("cluster", t.elapsed().as_secs_f64(), pts.len(), marking.len(), Some(false));
-    Ok(TileWork { anchor, edge, work, marking, labels, clusters, line_spacing: spacing as f64, model })
+    Ok(TileWork { anchor, edge, work, marking, labels, clusters, line_spacing: spacing as f64, model, projected })
+}
+
+/// The entries of `values` whose `keep` is set, in order (a column filtered like the cloud).
+fn filter_by<T: Copy + Send + Sync>(values: &[T], keep: &[bool]) -> Vec<T> {
+    values.iter().zip(keep).filter(|(_, k)| **k).map(|(v, _)| *v).collect()
 }
 
 /// Classes of the core points: marking class where the point's voxel belongs to a classified

@@ -43,19 +43,21 @@ impl Step for Corridor {
         let track = input.track.ok_or_else(|| Error::usage("stage `corridor` needs a trajectory (--trajectory)"))?;
         let (max_off, margin) = (options.f64("max_offset"), options.f64("end_margin"));
         let cloud = input.cloud;
-        let o = cloud.origin;
-        let to = track.origin();
-        let len = track.length();
-        let keep: Vec<bool> = cloud
-            .xyz
-            .par_iter()
-            .map(|p| {
-                let c = track.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]);
-                c.offset.abs() <= max_off && c.station >= -margin && c.station <= len + margin
-            })
-            .collect();
+        let projected = track.project_cloud(&cloud.xyz, cloud.origin);
+        let keep = inside(&projected, track.length(), max_off, margin);
         let out = cloud.filtered(&keep);
         let report = StepReport { points_in: cloud.len(), points_out: out.len(), figures: vec![] };
         Ok((out, report))
     }
+}
+
+/// Which points the corridor keeps, from their `[station, offset]` on a path of length
+/// `length` (e.g. [`crate::model::TrackIndex::project_cloud`]'s output, shared with later stages).
+pub fn inside(projected: &[[f64; 2]], length: f64, max_offset: f64, end_margin: f64) -> Vec<bool> {
+    projected
+        .par_iter()
+        .map(|&[station, offset]| {
+            offset.abs() <= max_offset && station >= -end_margin && station <= length + end_margin
+        })
+        .collect()
 }

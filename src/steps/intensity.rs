@@ -281,14 +281,24 @@ pub fn signed_offsets(cloud: &PointCloud, track: Option<&TrackIndex>) -> Vec<f64
 
 /// Analyses the ground points' intensity and returns the model and the paint mask.
 pub fn analyse(cloud: &PointCloud, track: Option<&TrackIndex>, options: &Options) -> (IntensityModel, Vec<bool>) {
-    let band_width = if track.is_some() { options.f64("band_width") } else { 0.0 };
+    analyse_with_offsets(cloud, track.map(|t| signed_offsets(cloud, Some(t))), options)
+}
+
+/// [`analyse`] given the points' signed offsets from the trajectory (`None`: no trajectory),
+/// e.g. from a projection computed once for a whole chain of stages.
+pub fn analyse_with_offsets(
+    cloud: &PointCloud,
+    signed: Option<Vec<f64>>,
+    options: &Options,
+) -> (IntensityModel, Vec<bool>) {
+    let band_width = if signed.is_some() { options.f64("band_width") } else { 0.0 };
     let normalized = options.bool("normalize");
     let min_ratio = options.f64("min_ratio");
     let bins = options.usize("bins");
     let background_radius = options.f64("background_radius");
     let min_separability = options.f64("min_separability");
     let tail_mads = options.f64("tail_mads");
-    let signed = signed_offsets(cloud, track);
+    let signed = signed.unwrap_or_else(|| vec![0.0; cloud.len()]);
     let offsets: Vec<f64> = signed.iter().map(|d| d.abs()).collect();
     let band_of = |off: f64| {
         if band_width > 0.0 { (off / band_width) as usize } else { 0 }

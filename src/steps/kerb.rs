@@ -318,18 +318,26 @@ fn smooth_side(raw: &[Option<f64>], window: usize, max_gap_bins: usize, fallback
 
 /// Projections of the ground points onto the track: (station, offset) in f32, NaN for others.
 pub fn project_ground(cloud: &PointCloud, track: &TrackIndex) -> Vec<[f32; 2]> {
-    let o = track.origin();
-    let shift = [cloud.origin[0] - o[0], cloud.origin[1] - o[1]];
+    ground_coords(cloud, |i| {
+        let t = track.project_cloud_point(&cloud.xyz[i], cloud.origin);
+        [t.station, t.offset]
+    })
+}
+
+/// [`project_ground`] from each point's `[station, offset]` (`coord(i)`, e.g. a projection
+/// computed once for a whole chain of stages); asked only for ground points.
+pub fn ground_coords(cloud: &PointCloud, coord: impl Fn(usize) -> [f64; 2] + Sync) -> Vec<[f32; 2]> {
     cloud
         .xyz
         .par_iter()
         .zip(cloud.classification.par_iter())
-        .map(|(p, &c)| {
+        .enumerate()
+        .map(|(i, (p, &c))| {
             if !is_ground(c) || !(p[0].is_finite() && p[1].is_finite() && p[2].is_finite()) {
                 return [f32::NAN; 2];
             }
-            let t = track.project_local([p[0] as f64 + shift[0], p[1] as f64 + shift[1]]);
-            [t.station as f32, t.offset as f32]
+            let t = coord(i);
+            [t[0] as f32, t[1] as f32]
         })
         .collect()
 }
@@ -430,6 +438,19 @@ impl Step for Kerb {
     }
 
     fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
+        self.run_projected(input, None, options)
+    }
+}
+
+impl Kerb {
+    /// [`Step::run`] with the ground points' track coordinates when they are already known
+    /// (`coords`, as [`ground_coords`] gives them; `None`: projected here).
+    pub fn run_projected(
+        &self,
+        input: StepInput<'_>,
+        coords: Option<Vec<[f32; 2]>>,
+        options: &Options,
+    ) -> Result<(PointCloud, StepReport)> {
         let track = input.track.ok_or_else(|| {
             Error::usage(
                 "stage `kerb` needs the vehicle trajectory to search outward from (give --trajectory TRAJ.csv)",
@@ -446,7 +467,7 @@ impl Step for Kerb {
         let mut cloud = input.cloud;
         cloud.classification.resize(cloud.xyz.len(), class::UNCLASSIFIED);
         let points_in = cloud.len();
-        let coords = project_ground(&cloud, track);
+        let coords = coords.unwrap_or_else(|| project_ground(&cloud, track));
         let edges = find_edges(&cloud, &coords, &p)?;
         let road_points = match &edges {
             Some(e) => cloud

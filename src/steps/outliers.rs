@@ -54,9 +54,7 @@ impl Step for Outliers {
     fn run(&self, input: StepInput<'_>, options: &Options) -> Result<(PointCloud, StepReport)> {
         let cloud = input.cloud;
         // With a trajectory, statistics per 2 m band of lateral distance (density falls with range).
-        let bands: Option<Vec<u32>> = input
-            .track
-            .map(|t| crate::steps::intensity::abs_offsets(&cloud, Some(t)).iter().map(|d| (d / 2.0) as u32).collect());
+        let bands: Option<Vec<u32>> = input.track.map(|t| offset_bands(&t.project_cloud(&cloud.xyz, cloud.origin)));
         let keep = inliers_banded(
             &cloud.xyz,
             bands.as_deref(),
@@ -73,6 +71,12 @@ impl Step for Outliers {
         };
         Ok((out, report))
     }
+}
+
+/// The statistics band of every point from its `[station, offset]` on the trajectory: 2 m of
+/// lateral distance per band.
+pub fn offset_bands(projected: &[[f64; 2]]) -> Vec<u32> {
+    projected.par_iter().map(|p| (p[1].abs() / 2.0) as u32).collect()
 }
 
 /// Inlier mask by statistical outlier removal.
