@@ -3,22 +3,39 @@
 //! bucket beats a 3-D kd-tree by a wide margin (dependency-notes §7); queries still use 3-D
 //! distances, and 2-D ring distance is a valid lower bound for them, so k-NN stays exact.
 
-/// Cells are capped so a large extent never allocates absurdly; the cell grows instead.
+/// The cell count of the bounding box is capped: past it the cell grows. (Storage no longer
+/// follows the bounding box, see `rows`; the cap stays because it fixes the cell edge, and with
+/// it which neighbours `knn`'s rings reach within `max_r`.)
 const MAX_CELLS: f64 = 24.0e6;
 
 pub struct Grid2 {
     cell: f32,
     min: [f32; 2],
     dims: [usize; 2],
-    /// `starts[c]..starts[c + 1]` indexes `order` for cell `c`.
+    /// Per row `cy`: the occupied column range `first..=last` and where its cells start in
+    /// `starts`. Only the span of each row between its first and last occupied cell is stored,
+    /// so a sparse or diagonal cloud (a road across its bounding box) costs memory and build
+    /// time in proportion to its points, not to its box.
+    rows: Vec<Row>,
+    /// `starts[c]..starts[c + 1]` indexes `order` for stored cell `c` (row by row).
     starts: Vec<u32>,
-    /// Point indices, grouped by cell.
+    /// Point indices, grouped by cell (rows in order, columns in order within a row), in
+    /// ascending index within a cell.
     order: Vec<u32>,
+}
+
+/// One row's stored span: columns `first..first + len`, cells `base..base + len` of `starts`.
+#[derive(Clone, Copy, Default)]
+struct Row {
+    first: u32,
+    len: u32,
+    base: u32,
 }
 
 impl Grid2 {
     /// Builds a grid with (at least) the requested cell edge over `xyz`.
     pub fn new(xyz: &[[f32; 3]], cell: f32) -> Self {
+        use rayon::prelude::*;
         let (mut lo, mut hi) = ([f32::MAX; 2], [f32::MIN; 2]);
         for p in xyz {
             for k in 0..2 {
@@ -38,20 +55,42 @@ impl Grid2 {
         }
         let cell = cell as f32;
         let dims = [(extent[0] / cell as f64) as usize + 1, (extent[1] / cell as f64) as usize + 1];
-        let ncell = dims[0] * dims[1];
-        let cell_of: Vec<u32> = xyz
-            .iter()
+        let cell_xy: Vec<(u32, u32)> = xyz
+            .par_iter()
             .map(|p| {
                 let cx = (((p[0] - lo[0]) / cell) as usize).min(dims[0] - 1);
                 let cy = (((p[1] - lo[1]) / cell) as usize).min(dims[1] - 1);
-                (cy * dims[0] + cx) as u32
+                (cx as u32, cy as u32)
             })
             .collect();
-        let mut starts = vec![0u32; ncell + 1];
+        // Occupied column range per row, then the rows' spans laid end to end.
+        let mut span = vec![(u32::MAX, 0u32); dims[1]];
+        for &(cx, cy) in &cell_xy {
+            let s = &mut span[cy as usize];
+            *s = (s.0.min(cx), s.1.max(cx));
+        }
+        let mut rows = vec![Row::default(); dims[1]];
+        let mut n_stored = 0u64;
+        for (row, &(first, last)) in rows.iter_mut().zip(&span) {
+            if first <= last {
+                *row = Row { first, len: last - first + 1, base: n_stored as u32 };
+                n_stored += (last - first + 1) as u64;
+            }
+        }
+        let n_stored = n_stored as usize; // at most the capped box, so it fits u32
+        let cell_of: Vec<u32> = cell_xy
+            .par_iter()
+            .map(|&(cx, cy)| {
+                let r = rows[cy as usize];
+                r.base + (cx - r.first)
+            })
+            .collect();
+        drop(cell_xy);
+        let mut starts = vec![0u32; n_stored + 1];
         for &c in &cell_of {
             starts[c as usize + 1] += 1;
         }
-        for c in 0..ncell {
+        for c in 0..n_stored {
             starts[c + 1] += starts[c];
         }
         let mut fill = starts.clone();
@@ -60,7 +99,7 @@ impl Grid2 {
             order[fill[c as usize] as usize] = i as u32;
             fill[c as usize] += 1;
         }
-        Grid2 { cell, min: lo, dims, starts, order }
+        Grid2 { cell, min: lo, dims, rows, starts, order }
     }
 
     pub fn cell_size(&self) -> f32 {
@@ -73,10 +112,15 @@ impl Grid2 {
 
     #[inline]
     fn cell_points(&self, cx: i64, cy: i64) -> &[u32] {
-        if cx < 0 || cy < 0 || cx as usize >= self.dims[0] || cy as usize >= self.dims[1] {
+        if cy < 0 || cy as usize >= self.dims[1] {
             return &[];
         }
-        let c = cy as usize * self.dims[0] + cx as usize;
+        let r = self.rows[cy as usize];
+        let col = cx - r.first as i64;
+        if col < 0 || col >= r.len as i64 {
+            return &[];
+        }
+        let c = (r.base + col as u32) as usize;
         &self.order[self.starts[c] as usize..self.starts[c + 1] as usize]
     }
 
@@ -129,7 +173,8 @@ impl Grid2 {
             .into_par_iter()
             .map_init(Scratch::default, |s, cy| {
                 let mut out = Vec::new();
-                for cx in 0..self.dims[0] {
+                let row = self.rows[cy];
+                for cx in row.first as usize..(row.first + row.len) as usize {
                     let own = self.cell_points(cx as i64, cy as i64);
                     if own.is_empty() {
                         continue;
@@ -353,6 +398,35 @@ mod tests {
             .filter(|q| (q[0] - pts[0][0]).powi(2) + (q[1] - pts[0][1]).powi(2) + (q[2] - pts[0][2]).powi(2) <= 0.25)
             .count();
         assert_eq!(n, brute);
+    }
+
+    #[test]
+    fn diagonal_strip_stores_its_rows_spans_only() {
+        // A 2 m wide strip along the diagonal of a 400 m box: the box has 16 M cells of 0.1 m,
+        // the strip touches a few hundred thousand; every point is still found where it lies.
+        let mut s = 3u64;
+        let pts: Vec<[f32; 3]> = (0..50_000)
+            .map(|_| {
+                let (t, w) = (lcg(&mut s) * 400.0, lcg(&mut s) * 2.0);
+                [t + w, t - w, lcg(&mut s) * 0.1]
+            })
+            .collect();
+        let g = Grid2::new(&pts, 0.1);
+        assert!(g.dims[0] * g.dims[1] > 15_000_000, "{:?}", g.dims);
+        assert!(g.starts.len() < 500_000, "{} cells stored", g.starts.len());
+        for (i, p) in pts.iter().enumerate().step_by(101) {
+            let (cx, cy) = (g.cell_coord(p[0], 0), g.cell_coord(p[1], 1));
+            let (cx, cy) = (cx.min(g.dims[0] as i64 - 1), cy.min(g.dims[1] as i64 - 1));
+            assert!(g.cell_points(cx, cy).contains(&(i as u32)), "point {i}");
+        }
+        let mut n = 0;
+        g.for_each_within(&pts, pts[7], 0.3, |_, _| n += 1);
+        let brute = pts
+            .iter()
+            .filter(|q| (q[0] - pts[7][0]).powi(2) + (q[1] - pts[7][1]).powi(2) + (q[2] - pts[7][2]).powi(2) <= 0.09)
+            .count();
+        assert_eq!(n, brute);
+        assert_eq!(g.order.len(), pts.len());
     }
 
     #[test]
