@@ -129,11 +129,11 @@ STAGES_CSV=$OUT/stages.csv
 timed() {
     local op=$1 tool=$2 input=$3 rep=$4; shift 4
     local logf=$OUT/stages/${op}_${tool}_${input}_${rep}.log l1; l1=$(load1)
-    $TIME -f "%e %M" -o "$OUT/stages/time.txt" "$@" >"$logf" 2>&1
+    $TIME -f "%e %M %U %S" -o "$OUT/stages/time.txt" "$@" >"$logf" 2>&1
     python3 - "$logf" "$OUT/stages/time.txt" "$op" "$tool" "$input" "$rep" "$l1" >>"$STAGES_CSV" <<'PY'
 import json, re, sys
 text = open(sys.argv[1]).read()
-wall, rss = open(sys.argv[2]).read().split()
+wall, rss, user, sys_s = open(sys.argv[2]).read().split()
 op, tool = sys.argv[3], sys.argv[4]
 compute = pin = pout = clusters = ""
 if tool == "roadcode":
@@ -155,14 +155,14 @@ elif tool == "pcl":
 else:
     j = json.loads(text.strip().splitlines()[-1])
     compute, pin, pout, clusters = j["seconds"], j["points_in"], j["points_out"], j.get("clusters", "")
-print(f"{op},{tool},{sys.argv[5]},{sys.argv[6]},{pin},{pout},{clusters},{compute},{wall},{rss},{sys.argv[7]}")
+print(f"{op},{tool},{sys.argv[5]},{sys.argv[6]},{pin},{pout},{clusters},{compute},{wall},{rss},{float(user) + float(sys_s):.2f},{sys.argv[7]}")
 PY
 }
 
 run_stages() {
     local dir=$DATA/hw$STAGE work=$DATA/stages_$STAGE
     mkdir -p "$work" "$OUT/stages"
-    [ -s "$STAGES_CSV" ] || echo "op,tool,input,rep,points_in,points_out,clusters,compute_s,wall_s,max_rss_kib,load1_before" >"$STAGES_CSV"
+    [ -s "$STAGES_CSV" ] || echo "op,tool,input,rep,points_in,points_out,clusters,compute_s,wall_s,max_rss_kib,cpu_s,load1_before" >"$STAGES_CSV"
     # Common inputs, the same files for every tool: the raw scene cloud as PCD (file order, so
     # the truth classes index it), its 5 cm voxel centroids (input of outliers and cluster), and
     # a paint-only cloud as the pipeline clusters it (ground -> voxel -> intensity, Otsu per band).

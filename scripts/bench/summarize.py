@@ -71,8 +71,8 @@ def main():
     st = rows(os.path.join(out, "stages.csv"))
     if st:
         print("### Stages vs peers (same input file)\n")
-        print("| stage | input | tool | points in | points out | clusters | compute s | wall s (incl. I/O, start-up) | peak RSS MiB | runs |")
-        print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|")
+        print("| stage | input | tool | points in | points out | clusters | compute s | wall s (incl. I/O, start-up) | CPU s (user+sys, whole process) | peak RSS MiB | load before | runs |")
+        print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
         keys = []
         for r in st:
             if (r["op"], r["input"], r["tool"]) not in keys:
@@ -82,11 +82,14 @@ def main():
             comp, sc = med_range([r["compute_s"] for r in g], "{:.2f}")
             wall, sw = med_range([r["wall_s"] for r in g], "{:.2f}")
             rss, _ = med_range([float(r["max_rss_kib"]) / 1024 for r in g], "{:.0f}")
+            # Older stages.csv files have no CPU column.
+            cpu, scpu = med_range([r.get("cpu_s") for r in g], "{:.2f}")
+            load, _ = med_range([r["load1_before"] for r in g], "{:.1f}")
             pin = g[-1]["points_in"]
             pout = g[-1]["points_out"]
             fmt = lambda v: f"{int(float(v)):,}" if v else "-"
-            print(f"| {op} | {inp} | {tool} | {fmt(pin)} | {fmt(pout)} | {g[-1]['clusters'] or '-'} | {comp} | {wall} | {rss} | {len(g)} |")
-            summary[f"stage/{op}/{inp}/{tool}"] = {"compute_s": sc, "wall_s": sw}
+            print(f"| {op} | {inp} | {tool} | {fmt(pin)} | {fmt(pout)} | {g[-1]['clusters'] or '-'} | {comp} | {wall} | {cpu} | {rss} | {load} | {len(g)} |")
+            summary[f"stage/{op}/{inp}/{tool}"] = {"compute_s": sc, "wall_s": sw, "cpu_s": scpu}
         print()
     acc = rows(os.path.join(out, "ground_accuracy.csv"))
     if acc:
