@@ -89,7 +89,7 @@ pub fn make_pieces(ctx: &PieceContext<'_>, labels: &[u32], n_clusters: usize, op
 }
 
 fn piece(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>) -> Piece {
-    let (mut features, shape) = compute(ctx.cloud, &members, ctx.track, ctx.model, ctx.fill_cell);
+    let (mut features, shape) = compute(ctx.cloud, &members, ctx.track, ctx.model, ctx.fill_cell, ctx.line_spacing);
     features.set(idx::LINE_SPACING, ctx.line_spacing);
     Piece { cluster, features, shape, members, decision: None }
 }

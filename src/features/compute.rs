@@ -40,6 +40,7 @@ pub fn compute(
     track: Option<&TrackIndex>,
     model: Option<&IntensityModel>,
     fill_cell: f64,
+    line_spacing: f64,
 ) -> (FeatureVector, Shape) {
     let mut f = FeatureVector::default();
     let n = members.len().max(1) as f64;
@@ -97,21 +98,50 @@ pub fn compute(
     // from the scanner, where one scan line's points spread at grazing incidence) looks
     // half empty: the cluster's own typical spacing sets a floor.
     let cell = fill_cell.max(FILL_CELL).max(SPACING_CELL_FACTOR * typical_spacing(cloud, members));
+    // A profiler samples a lattice: scan lines `line_spacing` apart along the track, points
+    // within a line apart by a spacing that grows with range. Far out, the nearest neighbour
+    // is the next line's point while one line's points lie decimetres apart across the
+    // track, so the cell is stretched across the track to the cluster's own in-line spacing,
+    // and each box axis takes the lattice step in its direction.
+    let (cell_u, cell_v) = match track {
+        Some(t) if line_spacing > 0.0 => {
+            let (o, to) = (cloud.origin, t.origin());
+            let coords: Vec<(f64, f64)> = pts()
+                .map(|p| {
+                    let q = t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]);
+                    (q.station, q.offset)
+                })
+                .collect();
+            let across = SPACING_CELL_FACTOR * in_line_spacing(&coords, line_spacing);
+            let direction = t.project_local([cx + o[0] - to[0], cy + o[1] - to[1]]).direction;
+            let phi = theta - direction;
+            lattice_cells(cell, cell.max(across), phi)
+        }
+        _ => (cell, cell),
+    };
     let mut cells: Vec<u64> = pts()
         .map(|p| {
             let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
-            let u = ((dx * axis[0] + dy * axis[1] - umin) / cell) as u64;
-            let v = ((dx * perp[0] + dy * perp[1] - vmin) / cell) as u64;
+            let u = ((dx * axis[0] + dy * axis[1] - umin) / cell_u) as u64;
+            let v = ((dx * perp[0] + dy * perp[1] - vmin) / cell_v) as u64;
             (u << 32) | v
         })
         .collect();
     cells.sort_unstable();
     cells.dedup();
-    let occupied = cells.len() as f64 * cell * cell;
-    shape_profile(&pts().collect::<Vec<_>>(), [cx, cy], axis, [umin, umax, vmin, vmax], cell, &cells, &mut f);
-    let box_area = ((umax - umin).max(cell)) * ((vmax - vmin).max(cell));
+    let occupied = cells.len() as f64 * cell_u * cell_v;
+    shape_profile(
+        &pts().collect::<Vec<_>>(),
+        [cx, cy],
+        axis,
+        [umin, umax, vmin, vmax],
+        (cell_u, cell_v),
+        &cells,
+        &mut f,
+    );
+    let box_area = ((umax - umin).max(cell_u)) * ((vmax - vmin).max(cell_v));
     f.set(idx::FILL, (occupied / box_area).min(1.0));
-    f.set(idx::DENSITY, members.len() as f64 / occupied.max(cell * cell));
+    f.set(idx::DENSITY, members.len() as f64 / occupied.max(cell_u * cell_v));
 
     // Intensity statistics.
     let mean_i = members.iter().map(|&i| cloud.intensity[i as usize] as f64).sum::<f64>() / n;
@@ -188,6 +218,39 @@ pub fn compute(
 
 /// Fill cells are at least this many times the cluster's typical nearest-neighbour spacing.
 const SPACING_CELL_FACTOR: f64 = 1.25;
+/// Fill cells along the box axes `(u, v)` for a lattice whose cells are `along` x `across`
+/// the track, `phi` (radians) being the angle of the box's u axis to the track: each axis takes
+/// the lattice step in its direction (elliptic blend; exact along and across the track).
+fn lattice_cells(along: f64, across: f64, phi: f64) -> (f64, f64) {
+    let (sin, cos) = phi.sin_cos();
+    let step = |c: f64, s: f64| ((along * c).powi(2) + (across * s).powi(2)).sqrt();
+    (step(cos, sin), step(sin, cos))
+}
+
+/// Median spacing between consecutive points of one scan line across the track, from the
+/// points' (station, offset): a line's points share a station, and a station jump of more than
+/// half a line step starts the next line. 0 with fewer than 3 such gaps (too few to tell).
+fn in_line_spacing(coords: &[(f64, f64)], line_spacing: f64) -> f64 {
+    let mut sorted = coords.to_vec();
+    sorted.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let mut gaps: Vec<f64> = Vec::new();
+    let mut start = 0;
+    for k in 1..=sorted.len() {
+        if k == sorted.len() || sorted[k].0 - sorted[k - 1].0 > 0.5 * line_spacing {
+            let mut line: Vec<f64> = sorted[start..k].iter().map(|c| c.1).collect();
+            line.sort_by(f64::total_cmp);
+            // Coincident points (voxel centroids never are) say nothing about the spacing.
+            gaps.extend(line.windows(2).map(|w| w[1] - w[0]).filter(|g| *g > 0.005));
+            start = k;
+        }
+    }
+    if gaps.len() < 3 {
+        return 0.0;
+    }
+    let mid = gaps.len() / 2;
+    *gaps.select_nth_unstable_by(mid, f64::total_cmp).1
+}
+
 /// Points sampled for the typical spacing (evenly through the cluster).
 const SPACING_SAMPLES: usize = 256;
 
@@ -233,7 +296,7 @@ fn shape_profile(
     centre: [f64; 2],
     axis: [f64; 2],
     [umin, umax, vmin, vmax]: [f64; 4],
-    cell: f64,
+    (cell_u, cell_v): (f64, f64),
     cells: &[u64],
     f: &mut FeatureVector,
 ) {
@@ -245,7 +308,7 @@ fn shape_profile(
     if width <= 0.0 || length <= 0.0 {
         return;
     }
-    let slice = (length / PROFILE_SLICES).max(2.0 * cell);
+    let slice = (length / PROFILE_SLICES).max(2.0 * if along_u { cell_u } else { cell_v });
     let n_slices = ((length / slice).ceil() as usize).max(1);
     let mut span = vec![(f64::MAX, f64::MIN, 0usize); n_slices];
     for p in pts {
@@ -262,7 +325,7 @@ fn shape_profile(
         f.set(idx::NARROW_FRACTION, narrow as f64 / measured.len() as f64);
     }
     // Central third of the box, in fill cells (u and v as the fill grid counts them).
-    let (nu, nv) = (((umax - umin) / cell) as u64 + 1, ((vmax - vmin) / cell) as u64 + 1);
+    let (nu, nv) = (((umax - umin) / cell_u) as u64 + 1, ((vmax - vmin) / cell_v) as u64 + 1);
     let (u_lo, u_hi) = (nu / 3, (2 * nu).div_ceil(3).max(nu / 3 + 1));
     let (v_lo, v_hi) = (nv / 3, (2 * nv).div_ceil(3).max(nv / 3 + 1));
     let total = (u_hi - u_lo) * (v_hi - v_lo);
@@ -395,7 +458,7 @@ mod tests {
             }
         }
         let members: Vec<u32> = (0..c.len() as u32).collect();
-        let (f, s) = compute(&c, &members, None, None, FILL_CELL);
+        let (f, s) = compute(&c, &members, None, None, FILL_CELL, f64::NAN);
         assert!((f.get(idx::LENGTH) - 4.0).abs() < 1e-3, "{}", f.get(idx::LENGTH));
         assert!((f.get(idx::WIDTH) - 0.4).abs() < 1e-3);
         assert!((f.get(idx::ASPECT) - 10.0).abs() < 0.05);
@@ -424,7 +487,7 @@ mod tests {
             }
         }
         let members: Vec<u32> = (0..c.len() as u32).collect();
-        compute(&c, &members, None, None, FILL_CELL).0
+        compute(&c, &members, None, None, FILL_CELL, f64::NAN).0
     }
 
     #[test]
@@ -461,8 +524,8 @@ mod tests {
         c.rgb = Some(rgb);
         let yellow: Vec<u32> = (0..200).collect();
         let white: Vec<u32> = (200..400).collect();
-        let (fy, _) = compute(&c, &yellow, None, None, FILL_CELL);
-        let (fw, _) = compute(&c, &white, None, None, FILL_CELL);
+        let (fy, _) = compute(&c, &yellow, None, None, FILL_CELL, f64::NAN);
+        let (fw, _) = compute(&c, &white, None, None, FILL_CELL, f64::NAN);
         assert!((fy.get(idx::RGB_PRESENT) - 199.0 / 200.0).abs() < 1e-9);
         assert!((fy.get(idx::HUE) - 44.2).abs() < 2.0, "{}", fy.get(idx::HUE));
         assert!(fy.get(idx::SATURATION) > 0.7 && fy.get(idx::YELLOWNESS) > 0.5);
@@ -472,7 +535,7 @@ mod tests {
         assert_eq!(fy.get(idx::MEAN_INTENSITY), fw.get(idx::MEAN_INTENSITY));
         // Without a colour channel: present 0, colour unknown.
         c.rgb = None;
-        let (fn_, _) = compute(&c, &yellow, None, None, FILL_CELL);
+        let (fn_, _) = compute(&c, &yellow, None, None, FILL_CELL, f64::NAN);
         assert_eq!(fn_.get(idx::RGB_PRESENT), 0.0);
         assert!(fn_.get(idx::HUE).is_nan() && fn_.get(idx::SATURATION).is_nan() && fn_.get(idx::YELLOWNESS).is_nan());
     }

@@ -71,7 +71,7 @@ static OPTIONS: &[OptionSpec] = &[
         default: OptValue::Float(0.35),
         min: 0.0,
         max: 100.0,
-        doc: "Upper bound of the automatic across-track tolerance when a trajectory is known: per 1 m band of lateral offset, 1.5 x the measured point spacing within scan lines (which grows with range and grazing incidence), at least `tolerance`. 0 = off (`tolerance` everywhere). Below the 0.4 m gaps between crosswalk bars (Art. 185).",
+        doc: "Upper bound of the automatic across-track tolerance when a trajectory is known: per 1 m band of lateral offset, 1.5 x the measured point spacing within scan lines (which grows with range and grazing incidence), at least `tolerance`; where the spacing nears the bound, 1.2 x the spacing (a scan that sparse cannot show the gaps the bound keeps open, and a smaller tolerance would cut every scan line into single points). 0 = off (`tolerance` everywhere). Below the 0.4 m gaps between crosswalk bars (Art. 185).",
     },
     OptionSpec {
         name: "line_spacing",
@@ -168,6 +168,11 @@ const ACROSS_BAND: f64 = 1.0;
 /// A gap up to this many times the typical in-line spacing still joins two points of one
 /// marking (a missed return, worn paint).
 const ACROSS_FACTOR: f64 = 1.5;
+/// Where the in-line spacing itself comes near the `max_across` cap, the cap would cut one
+/// scan line's consecutive points apart: the tolerance never falls below this many times the
+/// spacing (the spacing grows by ~10-20 % across one 1 m band at 10-15 m, and beam jitter adds
+/// to it). Such a scan cannot show the 0.4 m gaps of Art. 185 that the cap keeps open.
+const ACROSS_FLOOR: f64 = 1.2;
 /// Fewest in-line gaps that make a band's spacing measured; other bands take their nearest
 /// measured neighbour's.
 const MIN_BAND_GAPS: usize = 10;
@@ -319,7 +324,7 @@ pub fn track_clusters(
         |(first, per_band)| {
             let local: Vec<f64> = per_band
                 .iter()
-                .map(|g| (ACROSS_FACTOR * g).clamp(tolerance as f64, params.max_across as f64))
+                .map(|g| (ACROSS_FACTOR * g).clamp(tolerance as f64, params.max_across as f64).max(ACROSS_FLOOR * g))
                 .collect();
             OffsetWarp::new(first, &local, tolerance as f64)
         },
