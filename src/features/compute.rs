@@ -541,6 +541,21 @@ mod tests {
     }
 
     #[test]
+    fn fill_cells_follow_the_scan_lattice() {
+        // Three scan lines 0.12 m apart, 0.45 m between a line's points: the in-line spacing.
+        let coords: Vec<(f64, f64)> =
+            (0..3).flat_map(|l| (0..7).map(move |k| (100.0 + l as f64 * 0.12, 13.0 + k as f64 * 0.45))).collect();
+        assert!((in_line_spacing(&coords, 0.12) - 0.45).abs() < 1e-9);
+        // One point per line: nothing to measure.
+        assert_eq!(in_line_spacing(&coords[..1], 0.12), 0.0);
+        // A box along the track keeps the along step on u; across it (90°), the axes swap.
+        let (u, v) = lattice_cells(0.15, 0.56, 0.0);
+        assert!((u - 0.15).abs() < 1e-9 && (v - 0.56).abs() < 1e-9);
+        let (u, v) = lattice_cells(0.15, 0.56, std::f64::consts::FRAC_PI_2);
+        assert!((u - 0.56).abs() < 1e-9 && (v - 0.15).abs() < 1e-9);
+    }
+
+    #[test]
     fn hsv_of_primaries() {
         let (h, s, y) = hsv_features([1.0, 1.0, 0.0]);
         assert_eq!((h, s, y), (60.0, 1.0, 1.0));

@@ -71,7 +71,7 @@ static OPTIONS: &[OptionSpec] = &[
         default: OptValue::Float(0.35),
         min: 0.0,
         max: 100.0,
-        doc: "Upper bound of the automatic across-track tolerance when a trajectory is known: per 1 m band of lateral offset, 1.5 x the measured point spacing within scan lines (which grows with range and grazing incidence), at least `tolerance`; where the spacing nears the bound, 1.2 x the spacing (a scan that sparse cannot show the gaps the bound keeps open, and a smaller tolerance would cut every scan line into single points). 0 = off (`tolerance` everywhere). Below the 0.4 m gaps between crosswalk bars (Art. 185).",
+        doc: "Upper bound of the automatic across-track tolerance when a trajectory is known: per 1 m band of lateral offset, 1.5 x the measured point spacing within scan lines (which grows with range and grazing incidence), at least `tolerance`. 0 = off (`tolerance` everywhere). Below the 0.4 m gaps between crosswalk bars (Art. 185).",
     },
     OptionSpec {
         name: "line_spacing",
@@ -168,11 +168,14 @@ const ACROSS_BAND: f64 = 1.0;
 /// A gap up to this many times the typical in-line spacing still joins two points of one
 /// marking (a missed return, worn paint).
 const ACROSS_FACTOR: f64 = 1.5;
-/// Where the in-line spacing itself comes near the `max_across` cap, the cap would cut one
-/// scan line's consecutive points apart: the tolerance never falls below this many times the
-/// spacing (the spacing grows by ~10-20 % across one 1 m band at 10-15 m, and beam jitter adds
-/// to it). Such a scan cannot show the 0.4 m gaps of Art. 185 that the cap keeps open.
-const ACROSS_FLOOR: f64 = 1.2;
+/// Points of one scan line closer than this are one sample for the spacing that joins fragments
+/// (m): double echoes, one footprint cut by a voxel boundary; half a 5 cm voxel step (seed 000
+/// eq. 2), below any spacing of consecutive voxel centroids.
+const COINCIDENT: f64 = 0.025;
+/// Pieces of a bar across the track are no longer along the track than the widest transverse
+/// bar, 0.60 m (seed 000 Table 1 crosswalk W 0.30-0.60 m; Art. 170 stop line 30-40 cm), plus
+/// one scan-line step.
+const TRANSVERSE_BAR_MAX: f64 = 0.60;
 /// Fewest in-line gaps that make a band's spacing measured; other bands take their nearest
 /// measured neighbour's.
 const MIN_BAND_GAPS: usize = 10;
@@ -184,7 +187,12 @@ const MIN_BAND_GAPS: usize = 10;
 /// share a station to within a small fraction of the line step, so within one band they fall
 /// in one station bucket of half a line step; consecutive offsets in a bucket are the gaps.
 /// `None` without a line spacing or without any measured band.
-pub fn across_spacing(stations: &[f64], offsets: &[f64], line_spacing: f64) -> Option<(i64, Vec<f64>)> {
+pub fn across_spacing(
+    stations: &[f64],
+    offsets: &[f64],
+    line_spacing: f64,
+    coincident: f64,
+) -> Option<(i64, Vec<f64>)> {
     if !(line_spacing > 0.0) || stations.is_empty() {
         return None;
     }
@@ -200,9 +208,9 @@ pub fn across_spacing(stations: &[f64], offsets: &[f64], line_spacing: f64) -> O
     let mut gaps: Vec<Vec<f64>> = vec![Vec::new(); n_bands];
     for w in keyed.windows(2) {
         let g = w[1].2 - w[0].2;
-        // Same band, same line; coincident points (voxel centroids never are) and gaps wider
-        // than any in-line spacing (the next marking) say nothing about the spacing.
-        if w[0].0 == w[1].0 && w[0].1 == w[1].1 && g > 0.005 && g < 1.5 {
+        // Same band, same line; points closer than `coincident` and gaps wider than any
+        // in-line spacing (the next marking) say nothing about the spacing.
+        if w[0].0 == w[1].0 && w[0].1 == w[1].1 && g > coincident && g < 1.5 {
             gaps[(w[0].0 - first) as usize].push(g);
         }
     }
@@ -227,6 +235,13 @@ pub fn across_spacing(stations: &[f64], offsets: &[f64], line_spacing: f64) -> O
         }
     }
     Some((first, spacing))
+}
+
+/// The in-line spacing of `across_spacing`'s table at lateral `offset` (bands beyond the
+/// table take its nearest end's).
+pub fn in_line_spacing_at((first_band, per_band): &(i64, Vec<f64>), offset: f64) -> f64 {
+    let band = ((offset / ACROSS_BAND).floor() as i64 - first_band).clamp(0, per_band.len() as i64 - 1);
+    per_band[band as usize]
 }
 
 /// A monotone map of lateral offset in which one isotropic tolerance stands for a tolerance
@@ -320,11 +335,15 @@ pub fn track_clusters(
     } else {
         tolerance
     };
-    let warp = (params.max_across > tolerance).then(|| across_spacing(&s, &d, spacing as f64)).flatten().map(
+    // The tolerance keeps the spacing as measured since session 3 (pairs closer than 5 mm
+    // dropped): the near-coincident pairs it counts keep it small where a band holds a sparse
+    // kerb beside the paint. The joining of fragments below takes the spacing without them.
+    let table = (params.max_across > tolerance).then(|| across_spacing(&s, &d, spacing as f64, COINCIDENT)).flatten();
+    let warp = (params.max_across > tolerance).then(|| across_spacing(&s, &d, spacing as f64, 0.005)).flatten().map(
         |(first, per_band)| {
             let local: Vec<f64> = per_band
                 .iter()
-                .map(|g| (ACROSS_FACTOR * g).clamp(tolerance as f64, params.max_across as f64).max(ACROSS_FLOOR * g))
+                .map(|g| (ACROSS_FACTOR * g).clamp(tolerance as f64, params.max_across as f64))
                 .collect();
             OffsetWarp::new(first, &local, tolerance as f64)
         },
@@ -337,8 +356,110 @@ pub fn track_clusters(
             [(s * scale) as f32, d as f32, 0.0]
         })
         .collect();
-    let (labels, n) = euclidean(&pts, tolerance, params.min_points, params.max_points, true);
+    let (labels, n) = euclidean(&pts, tolerance, 1, usize::MAX, true);
+    let (labels, n) = match &table {
+        Some(table) => join_across_fragments(&labels, n, &coords, table, spacing as f64, params.max_across as f64),
+        None => (labels, n),
+    };
+    let (labels, n) = keep_sizes(&labels, n, params.min_points, params.max_points);
     (labels, n, along, spacing)
+}
+
+/// Extent of one cluster in the track frame.
+#[derive(Clone, Copy)]
+struct TrackBox {
+    s: (f64, f64),
+    d: (f64, f64),
+}
+
+/// Far from the track the capped across tolerance (`max_across`, kept below the 0.4 m gaps
+/// between bars along the track, Art. 185) is below the in-line spacing, and a bar lying
+/// across the track (a side road's crossing bar) falls into chunks along its length, each a
+/// few scan lines across the bar's width. Where the cap binds (`ACROSS_FACTOR` x the in-line
+/// spacing above `max_across`), chunks no longer along the track than a transverse bar
+/// (`TRANSVERSE_BAR_MAX` plus a line step), over the same stations (along-track overlap at least
+/// half the shorter), end to end across the track with a gap of at most `ACROSS_FACTOR` x the
+/// in-line spacing, are one cluster. Lines along the track are longer, so a line and the kerb
+/// beside it stay apart.
+fn join_across_fragments(
+    labels: &[u32],
+    n: usize,
+    coords: &[(f64, f64)],
+    table: &(i64, Vec<f64>),
+    line_spacing: f64,
+    max_across: f64,
+) -> (Vec<u32>, usize) {
+    let mut boxes = vec![TrackBox { s: (f64::MAX, f64::MIN), d: (f64::MAX, f64::MIN) }; n];
+    let mut count = vec![0usize; n];
+    for (l, (s, d)) in labels.iter().zip(coords) {
+        let b = &mut boxes[*l as usize];
+        b.s = (b.s.0.min(*s), b.s.1.max(*s));
+        b.d = (b.d.0.min(*d), b.d.1.max(*d));
+        count[*l as usize] += 1;
+    }
+    let chunk = |k: usize| boxes[k].s.1 - boxes[k].s.0 <= TRANSVERSE_BAR_MAX + line_spacing;
+    let mut cands: Vec<usize> = (0..n).filter(|k| chunk(*k)).collect();
+    cands.sort_by(|a, b| boxes[*a].s.0.total_cmp(&boxes[*b].s.0).then(a.cmp(b)));
+    let mut parent: Vec<usize> = (0..n).collect();
+    let mut joined_box = boxes.clone();
+    fn find(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    let step = line_spacing.max(0.0);
+    for (x, &i) in cands.iter().enumerate() {
+        let a = boxes[i];
+        for &j in &cands[x + 1..] {
+            let b = boxes[j];
+            if b.s.0 > a.s.1 + step {
+                break;
+            }
+            let (lo, hi) = if a.d.0 <= b.d.0 { (a, b) } else { (b, a) };
+            let gap = hi.d.0 - lo.d.1;
+            let limit = ACROSS_FACTOR * in_line_spacing_at(table, 0.5 * (hi.d.0 + lo.d.1));
+            let overlap = a.s.1.min(b.s.1) - a.s.0.max(b.s.0);
+            let shorter = (a.s.1 - a.s.0).min(b.s.1 - b.s.0);
+            if limit > max_across && gap > 0.0 && gap <= limit && overlap >= 0.5 * shorter {
+                let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+                // The joined bar must still be one bar's width along the track (no chain of
+                // chunks drifting along it).
+                let (p, q) = (joined_box[ri], joined_box[rj]);
+                let merged =
+                    TrackBox { s: (p.s.0.min(q.s.0), p.s.1.max(q.s.1)), d: (p.d.0.min(q.d.0), p.d.1.max(q.d.1)) };
+                if ri != rj && merged.s.1 - merged.s.0 <= TRANSVERSE_BAR_MAX + line_spacing {
+                    let (keep, gone) = (ri.min(rj), ri.max(rj));
+                    parent[gone] = keep;
+                    joined_box[keep] = merged;
+                }
+            }
+        }
+    }
+    let joined: Vec<u32> = labels.iter().map(|l| find(&mut parent, *l as usize) as u32).collect();
+    (joined, n)
+}
+
+/// Drops clusters outside [min_points, max_points] and numbers the rest by their smallest
+/// point index (the order `euclidean` gives).
+fn keep_sizes(labels: &[u32], n: usize, min_points: usize, max_points: usize) -> (Vec<u32>, usize) {
+    let mut count = vec![0usize; n];
+    for l in labels {
+        count[*l as usize] += 1;
+    }
+    let mut id = vec![NOISE; n];
+    let mut next = 0u32;
+    let mut out = Vec::with_capacity(labels.len());
+    for l in labels {
+        let l = *l as usize;
+        if id[l] == NOISE && count[l] >= min_points && count[l] <= max_points {
+            id[l] = next;
+            next += 1;
+        }
+        out.push(if count[l] >= min_points && count[l] <= max_points { id[l] } else { NOISE });
+    }
+    (out, next as usize)
 }
 
 impl Step for Cluster {
@@ -427,6 +548,41 @@ mod tests {
         let (labels, ..) = track_clusters(&pts, [0.0; 3], &straight_track(), &fixed);
         assert!(!labels[240..276].iter().all(|l| *l == labels[240] && *l != NOISE));
     }
+    #[test]
+    fn far_bars_across_the_track_join_but_far_lines_along_it_do_not() {
+        // A side road's crossing 13-16 m out: 6 bars 1 m apart along the track, each crossed by
+        // 3 scan lines 0.12 m apart, with 0.45 m between a line's points (above the 0.35 m cap).
+        let mut pts = Vec::new();
+        for bar in 0..6 {
+            for line in 0..3 {
+                for k in 0..7 {
+                    pts.push([60.0 + bar as f32 + line as f32 * 0.12, 13.1 + k as f32 * 0.45, 0.0]);
+                }
+            }
+        }
+        let bars = pts.len();
+        // Far out on the other side, an edge line and a kerb 0.6 m beside it, one point each per
+        // scan line, 0.5 m apart along the track at most.
+        for line in 0..40 {
+            pts.push([40.0 + line as f32 * 0.12, -14.4, 0.0]);
+            pts.push([40.0 + line as f32 * 0.12, -15.0, 0.0]);
+        }
+        let far_lines = pts.len();
+        for line in 0..300 {
+            pts.push([line as f32 * 0.12, 1.5, 0.0]); // a lane line: one point per scan line
+        }
+        let p = TrackClusterParams { min_points: 10, ..params() };
+        let (labels, ..) = track_clusters(&pts, [0.0; 3], &straight_track(), &p);
+        for bar in 0..6 {
+            let of_bar = &labels[bar * 21..(bar + 1) * 21];
+            assert!(of_bar.iter().all(|l| *l == of_bar[0] && *l != NOISE), "bar {bar} split: {of_bar:?}");
+        }
+        assert_ne!(labels[0], labels[21], "bars 1 m apart joined");
+        let (edge, kerb) = (labels[bars], labels[bars + 1]);
+        assert!(edge != NOISE && kerb != NOISE && edge != kerb, "edge line and kerb joined");
+        assert!(labels[bars..far_lines].iter().step_by(2).all(|l| *l == edge));
+    }
+
     #[test]
     fn separates_known_blobs() {
         let mut pts = Vec::new();
