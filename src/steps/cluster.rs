@@ -71,7 +71,7 @@ static OPTIONS: &[OptionSpec] = &[
         default: OptValue::Float(0.35),
         min: 0.0,
         max: 100.0,
-        doc: "Upper bound of the automatic across-track tolerance when a trajectory is known: per 1 m band of lateral offset, 1.5 x the measured point spacing within scan lines (which grows with range and grazing incidence), at least `tolerance`. 0 = off (`tolerance` everywhere). Below the 0.4 m gaps between crosswalk bars (Art. 185).",
+        doc: "Upper bound of the automatic across-track tolerance when a trajectory is known: per 1 m band of lateral offset, 1.5 x the measured point spacing within scan lines (which grows with range and grazing incidence), at least `tolerance`. 0 = off (`tolerance` everywhere). Below the 0.4 m gaps between crosswalk bars (Art. 185). Where it binds, chunks of one bar across the track (no longer along the track than a 0.6 m bar, end to end within 1.5 x the spacing) are joined again.",
     },
     OptionSpec {
         name: "line_spacing",
@@ -390,12 +390,10 @@ fn join_across_fragments(
     max_across: f64,
 ) -> (Vec<u32>, usize) {
     let mut boxes = vec![TrackBox { s: (f64::MAX, f64::MIN), d: (f64::MAX, f64::MIN) }; n];
-    let mut count = vec![0usize; n];
     for (l, (s, d)) in labels.iter().zip(coords) {
         let b = &mut boxes[*l as usize];
         b.s = (b.s.0.min(*s), b.s.1.max(*s));
         b.d = (b.d.0.min(*d), b.d.1.max(*d));
-        count[*l as usize] += 1;
     }
     let chunk = |k: usize| boxes[k].s.1 - boxes[k].s.0 <= TRANSVERSE_BAR_MAX + line_spacing;
     let mut cands: Vec<usize> = (0..n).filter(|k| chunk(*k)).collect();
@@ -562,7 +560,7 @@ mod tests {
         }
         let bars = pts.len();
         // Far out on the other side, an edge line and a kerb 0.6 m beside it, one point each per
-        // scan line, 0.5 m apart along the track at most.
+        // scan line: long along the track, so never joined however sparse the band.
         for line in 0..40 {
             pts.push([40.0 + line as f32 * 0.12, -14.4, 0.0]);
             pts.push([40.0 + line as f32 * 0.12, -15.0, 0.0]);
