@@ -247,14 +247,20 @@ fn differential_stop_line_min_width_tw_motc_junction() {
     assert_eq!(d.constants.len(), 1);
     assert_eq!(d.constants[0].name, "stop_w_min");
     assert_eq!((d.constants[0].old.as_deref(), d.constants[0].new.as_deref()), (Some("0.3 m"), Some("0.2 m")));
-    assert!(d.classes.iter().all(|c| c.class == "stop_line"), "only stop_line reads stop_w_min: {:?}", d.classes);
+    // Both stop-line classes (across the track, and beside a crossing) read stop_w_min.
+    let stop_classes = ["stop_line", "stop_line_at_crossing"];
+    assert!(
+        d.classes.iter().all(|c| stop_classes.contains(&c.class.as_str())),
+        "only the stop-line classes read stop_w_min: {:?}",
+        d.classes
+    );
     // A wider stop-line band can only bring clusters into stop_line (old stop lines stay), and
     // only clusters whose width (plus the scan-line spacing) lies in the newly admitted band
     // [0.20 m - tol, 0.30 m - tol).
     let (new_lower, old_lower) = (0.20 - 0.05, 0.30 - 0.05);
     for c in &d.changes {
-        assert_eq!(c.to.as_deref(), Some("stop_line"), "{} went to {:?}", c.id, c.to);
-        assert_ne!(c.from.as_deref(), Some("stop_line"), "{} was a stop line already", c.id);
+        assert!(c.to.as_deref().is_some_and(|t| stop_classes.contains(&t)), "{} went to {:?}", c.id, c.to);
+        assert!(!c.from.as_deref().is_some_and(|f| stop_classes.contains(&f)), "{} was a stop line already", c.id);
         let rec = records.iter().find(|x| x.id == c.id).unwrap();
         // The rule reads `width + line_spacing >= stop_w_min - tol` (along-track resolution).
         let w = rec.features["width"].unwrap() + rec.features["line_spacing"].unwrap_or(0.0);

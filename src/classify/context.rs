@@ -105,6 +105,52 @@ pub fn fill_ladder_features(pieces: &mut [Piece]) {
     }
 }
 
+/// Bars at right angles: headings 90° apart within this (degrees).
+const PERPENDICULAR_DEG: f64 = 12.0;
+/// Largest clear gap searched for `crossing_gap` (m): beyond Art. 170's 3 m, with room for an
+/// enlarged setback.
+const CROSSING_GAP_MAX: f64 = 6.0;
+
+/// Sets `crossing_gap` on every bar: the clear gap from it to the nearest end of a crossing's
+/// bar (a bar in a row of at least two, so `ladder_bars` must be filled first) that stands at
+/// right angles to it and beside it along its length — the setback of a stop line from the
+/// crosswalk it serves (Art. 170: 1-3 m). NaN when no such bar ends within
+/// `CROSSING_GAP_MAX`, and for pieces that are no bar.
+pub fn fill_crossing_gap(pieces: &mut [Piece]) {
+    let bars: Vec<(usize, Bar)> = pieces.iter().enumerate().filter_map(|(i, p)| bar(p).map(|b| (i, b))).collect();
+    let row_bars: Vec<Bar> =
+        bars.iter().filter(|(i, _)| pieces[*i].features.get(idx::LADDER_BARS) >= 2.0).map(|(_, b)| *b).collect();
+    let gaps: Vec<f64> = bars
+        .iter()
+        .map(|(_, a)| {
+            let mut best = f64::NAN;
+            for b in &row_bars {
+                let dh = (a.heading - b.heading).rem_euclid(180.0);
+                if (dh - 90.0).abs() > PERPENDICULAR_DEG {
+                    continue;
+                }
+                let d = [b.centre[0] - a.centre[0], b.centre[1] - a.centre[1]];
+                let along = d[0] * a.axis[0] + d[1] * a.axis[1];
+                if along.abs() > (a.length + b.width) / 2.0 {
+                    continue;
+                }
+                let across = (d[1] * a.axis[0] - d[0] * a.axis[1]).abs();
+                let gap = across - b.length / 2.0 - a.width / 2.0;
+                if gap >= 0.0 && gap <= CROSSING_GAP_MAX && !(gap >= best) {
+                    best = gap;
+                }
+            }
+            best
+        })
+        .collect();
+    for p in pieces.iter_mut() {
+        p.features.set(idx::CROSSING_GAP, f64::NAN);
+    }
+    for ((i, _), g) in bars.iter().zip(gaps) {
+        pieces[*i].features.set(idx::CROSSING_GAP, g);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -130,6 +176,27 @@ mod tests {
             split_by_offset: false,
         };
         Piece { cluster: 0, features, shape, members: vec![0], decision: None }
+    }
+
+    #[test]
+    fn a_stop_line_before_a_crossing_knows_its_setback() {
+        // A row of five 3 m bars running north (x = 0..4 m, y = -1.5..1.5), and a 4 m stop line
+        // running east 2 m clear of their south ends (centre line y = -3.7, 0.4 m wide).
+        let mut pieces: Vec<Piece> = (0..5).map(|k| bar_piece(k as f64, 0.0, 3.0, 0.4, 0.0)).collect();
+        pieces.push(bar_piece(2.0, -3.7, 4.0, 0.4, 90.0));
+        // A lane line parallel to the bars, beside the row: no crossing at right angles to it.
+        pieces.push(bar_piece(8.0, 0.0, 4.0, 0.12, 0.0));
+        fill_ladder_features(&mut pieces);
+        fill_crossing_gap(&mut pieces);
+        let gap = pieces[5].features.get(idx::CROSSING_GAP);
+        assert!((gap - 2.0).abs() < 1e-9, "setback {gap}");
+        assert!(pieces[6].features.get(idx::CROSSING_GAP).is_nan());
+        // Moved 10 m east, the stop line has no crossing beside it along its length.
+        let mut far: Vec<Piece> = (0..5).map(|k| bar_piece(k as f64, 0.0, 3.0, 0.4, 0.0)).collect();
+        far.push(bar_piece(12.0, -3.7, 4.0, 0.4, 90.0));
+        fill_ladder_features(&mut far);
+        fill_crossing_gap(&mut far);
+        assert!(far[5].features.get(idx::CROSSING_GAP).is_nan());
     }
 
     fn ladder(pieces: &mut [Piece]) -> Vec<f64> {

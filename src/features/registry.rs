@@ -106,6 +106,7 @@ features! {
     PAINTED_FRACTION = "painted_fraction", Ratio, Chain, 0.0, 1.0, "Painted length / length of the chain within 40 m: ~0.4 for 4 m / 6 m dashes, ~1 for solid lines.";
     LADDER_BARS = "ladder_bars", Count, Neighbours, 1.0, 1.0e4, "Number of bars in the row of side-by-side parallel bars (within 12°, lengths and widths within a factor 2, overlapping by half the shorter, clear gaps 0.1-2 m) this piece belongs to; 1 for a bar alone (a stop line) or a piece that is no bar (width > 1 m or L/W < 2.5). A ladder crosswalk's bars form a row whatever their angle to the track.";
     SPARSE_LINE = "sparse_line", Ratio, Cluster, 0.0, 1.0, "1 when the piece's points were grouped by the along-track search for sparse lines (a line at grazing range, a point or two per metre, fewer than one per scan line: too sparse to cluster), 0 when by clustering. Its fill ratio and width then come from a handful of points.";
+    CROSSING_GAP = "crossing_gap", Length, Neighbours, 0.0, 6.0, "Clear gap from this bar to the nearest end of a crossing's bar (in a row of two or more) standing at right angles to it and beside it along its length: the setback of a stop line from its crosswalk (Art. 170: 1-3 m). Unknown when none ends within 6 m, and for pieces that are no bar (width > 1 m or L/W < 2.5).";
     PARALLEL_GAP = "parallel_gap", Length, Chain, 0.0, 1.0e3, "Clear gap from this piece to the nearest parallel piece of another lane-line chain beside it (NaN when none within 1 m): 0.10 m for double lines.";
 }
 
