@@ -283,13 +283,17 @@ fn first_edge(z: &[f64], n: &[u32], p: &KerbParams, cross_medians: bool) -> Dete
             return Detection { edge: end, median };
         };
         let here = Detection { edge: Some((edge.distance, edge.kerb)), median };
-        if !cross_medians || p.max_median_width <= 0.0 {
+        if p.max_median_width <= 0.0 {
             return here;
         }
         match far_side(z, n, p, edge.face, edge.level) {
-            // A "median" narrower than a barrier's foot, the road resuming right behind the
-            // rise, is a lip or a noise spike: the first edge stands, as without crossing.
-            Some(resume) if resume > start && resume as f64 * p.cell - edge.distance >= MIN_MEDIAN_WIDTH => {
+            // A rise narrower than a barrier's foot with the road resuming right behind it is
+            // no edge on either side: a lip, a noise spike, the foot of a parked car that CSF
+            // keeps as ground. The search goes on behind it.
+            Some(resume) if resume > start && resume as f64 * p.cell - edge.distance < MIN_MEDIAN_WIDTH => {
+                start = resume;
+            }
+            Some(resume) if resume > start && cross_medians => {
                 median = Some((edge.distance, resume as f64 * p.cell));
                 start = resume;
             }
@@ -751,10 +755,17 @@ mod tests {
         let (z, n) = profile(|d| if d < 7.0 { -0.02 * d } else { -0.14 + 0.15 });
         let e = first_edge(&z, &n, &params(true), true);
         assert!((e.edge.unwrap().0 - 7.0).abs() < 0.15 && e.median.is_none(), "{e:?}");
-        // A 10 cm lip at 8.2 m with road right behind it: the first edge stands.
-        let (z, n) = profile(|d| if (8.2..8.3).contains(&d) { 0.15 } else { 0.0 });
-        let e = first_edge(&z, &n, &params(true), true);
-        assert!(e.median.is_none(), "{e:?}");
+        // A 20 cm lip at 8.2 m (the foot of a parked car kept as ground) with road right behind
+        // it is no edge on either side, and no median; the kerb at 12 m is.
+        let (z, n) = profile(|d| match d {
+            d if (8.2..8.4).contains(&d) => 0.2,
+            d if d >= 12.0 => 0.15,
+            _ => 0.0,
+        });
+        for cross in [false, true] {
+            let e = first_edge(&z, &n, &params(cross), cross);
+            assert!(e.median.is_none() && (e.edge.unwrap().0 - 12.0).abs() < 0.15, "{e:?}");
+        }
         // A wall wider than max_median_width (a 3 m raised island) ends the road.
         let (z, n) = profile(|d| if (6.0..9.0).contains(&d) { 0.5 } else { 0.0 });
         let e = first_edge(&z, &n, &params(true), true);
