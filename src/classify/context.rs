@@ -68,11 +68,18 @@ fn find(parent: &mut [usize], mut i: usize) -> usize {
     i
 }
 
+/// Sets the neighbourhood features of every piece (`ladder_bars`, then `crossing_gap`, which
+/// reads it) from one list of the bar-like pieces.
+pub fn fill_neighbour_features(pieces: &mut [Piece]) {
+    let bars: Vec<(usize, Bar)> = pieces.iter().enumerate().filter_map(|(i, p)| bar(p).map(|b| (i, b))).collect();
+    fill_ladder_features(pieces, &bars);
+    fill_crossing_gap(pieces, &bars);
+}
+
 /// Sets `ladder_bars` on every piece: the number of bars in the row of side-by-side parallel
 /// bars it belongs to (rows are joined transitively), 1 for a bar alone or a piece that is no
 /// bar. Deterministic: depends only on the pieces' geometry, not on their order.
-pub fn fill_ladder_features(pieces: &mut [Piece]) {
-    let bars: Vec<(usize, Bar)> = pieces.iter().enumerate().filter_map(|(i, p)| bar(p).map(|b| (i, b))).collect();
+fn fill_ladder_features(pieces: &mut [Piece], bars: &[(usize, Bar)]) {
     let mut parent: Vec<usize> = (0..bars.len()).collect();
     // Sorted by x, a pair farther apart in x than any possible neighbour is never compared.
     let mut by_x: Vec<usize> = (0..bars.len()).collect();
@@ -116,8 +123,7 @@ const CROSSING_GAP_MAX: f64 = 6.0;
 /// right angles to it and beside it along its length — the setback of a stop line from the
 /// crosswalk it serves (Art. 170: 1-3 m). NaN when no such bar ends within
 /// `CROSSING_GAP_MAX`, and for pieces that are no bar.
-pub fn fill_crossing_gap(pieces: &mut [Piece]) {
-    let bars: Vec<(usize, Bar)> = pieces.iter().enumerate().filter_map(|(i, p)| bar(p).map(|b| (i, b))).collect();
+fn fill_crossing_gap(pieces: &mut [Piece], bars: &[(usize, Bar)]) {
     let row_bars: Vec<Bar> =
         bars.iter().filter(|(i, _)| pieces[*i].features.get(idx::LADDER_BARS) >= 2.0).map(|(_, b)| *b).collect();
     let gaps: Vec<f64> = bars
@@ -186,21 +192,19 @@ mod tests {
         pieces.push(bar_piece(2.0, -3.7, 4.0, 0.4, 90.0));
         // A lane line parallel to the bars, beside the row: no crossing at right angles to it.
         pieces.push(bar_piece(8.0, 0.0, 4.0, 0.12, 0.0));
-        fill_ladder_features(&mut pieces);
-        fill_crossing_gap(&mut pieces);
+        fill_neighbour_features(&mut pieces);
         let gap = pieces[5].features.get(idx::CROSSING_GAP);
         assert!((gap - 2.0).abs() < 1e-9, "setback {gap}");
         assert!(pieces[6].features.get(idx::CROSSING_GAP).is_nan());
         // Moved 10 m east, the stop line has no crossing beside it along its length.
         let mut far: Vec<Piece> = (0..5).map(|k| bar_piece(k as f64, 0.0, 3.0, 0.4, 0.0)).collect();
         far.push(bar_piece(12.0, -3.7, 4.0, 0.4, 90.0));
-        fill_ladder_features(&mut far);
-        fill_crossing_gap(&mut far);
+        fill_neighbour_features(&mut far);
         assert!(far[5].features.get(idx::CROSSING_GAP).is_nan());
     }
 
     fn ladder(pieces: &mut [Piece]) -> Vec<f64> {
-        fill_ladder_features(pieces);
+        fill_neighbour_features(pieces);
         pieces.iter().map(|p| p.features.get(idx::LADDER_BARS)).collect()
     }
 

@@ -91,8 +91,7 @@ pub fn make_pieces(ctx: &PieceContext<'_>, labels: &[u32], n_clusters: usize, op
     let mut pieces: Vec<Piece> =
         members.into_par_iter().enumerate().flat_map_iter(|(c, m)| split_cluster(ctx, c as u32, m, opts)).collect();
     pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
-    context::fill_ladder_features(&mut pieces);
-    context::fill_crossing_gap(&mut pieces);
+    context::fill_neighbour_features(&mut pieces);
     pieces
 }
 
