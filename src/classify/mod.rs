@@ -106,11 +106,53 @@ fn split_cluster(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>, opts: 
     if members.is_empty() {
         return Vec::new();
     }
+    // A line along the track longer than a curve keeps straight (joined over tens of metres,
+    // curving through more than the orientation split's 50°) is cut on the station grid first:
+    // stroke directions are compared within one piece, not along the whole bend.
+    if let Some(bins) = station_bins(ctx, &members, opts) {
+        return bins.into_iter().flat_map(|m| split_cluster_part(ctx, cluster, m, opts)).collect();
+    }
     let parts = split_by_orientation(ctx.cloud, members);
     if parts.len() > 1 {
         return parts.into_iter().flat_map(|m| split_cluster_part(ctx, cluster, m, opts)).collect();
     }
     split_cluster_part(ctx, cluster, parts.into_iter().next().unwrap(), opts)
+}
+
+/// Length along the track beyond which a cluster is cut on the station grid before the
+/// orientation split (m): past twice the cutting length, so only clusters that the cut would
+/// make several pieces of anyway; a line on a 100 m radius turns 50° in 87 m.
+const BEND_LENGTH_FACTOR: f64 = 2.0;
+
+/// The station-grid bins of one line along the track far longer than `split_length`.
+fn station_bins(ctx: &PieceContext<'_>, members: &[u32], opts: &AssembleOptions) -> Option<Vec<Vec<u32>>> {
+    let t = ctx.track?;
+    let (o, to) = (ctx.cloud.origin, t.origin());
+    let (stations, offsets): (Vec<f64>, Vec<f64>) = members
+        .iter()
+        .map(|&i| {
+            let p = ctx.cloud.xyz[i as usize];
+            let c = t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]);
+            (c.station, c.offset)
+        })
+        .unzip();
+    let extent = |v: &[f64]| {
+        let (lo, hi) = v.iter().fold((f64::MAX, f64::MIN), |(lo, hi), s| (lo.min(*s), hi.max(*s)));
+        hi - lo
+    };
+    // One line along the track: long, and within a bar's width across it all along (a stop
+    // line or a crossing with lane lines ending on it spans metres across the track, and
+    // needs the orientation split over the whole cluster).
+    if !(extent(&stations) > BEND_LENGTH_FACTOR * opts.split_length.max(opts.piece_length))
+        || extent(&offsets) > BAR_WIDTH
+    {
+        return None;
+    }
+    let mut bins: std::collections::BTreeMap<i64, Vec<u32>> = Default::default();
+    for (&i, s) in members.iter().zip(&stations) {
+        bins.entry((s / opts.piece_length).floor() as i64).or_default().push(i);
+    }
+    Some(bins.into_values().collect())
 }
 
 fn split_cluster_part(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>, opts: &AssembleOptions) -> Vec<Piece> {

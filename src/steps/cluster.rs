@@ -358,7 +358,11 @@ pub fn track_clusters(
         .collect();
     let (labels, n) = euclidean(&pts, tolerance, 1, usize::MAX, true);
     let (labels, n) = match &table {
-        Some(table) => join_across_fragments(&labels, n, &coords, table, spacing as f64, params.max_across as f64),
+        Some(table) => {
+            let (labels, n) =
+                join_across_fragments(&labels, n, &coords, table, spacing as f64, params.max_across as f64);
+            join_along_fragments(&labels, n, &coords, table, spacing as f64, along as f64, params.max_across as f64)
+        }
         None => (labels, n),
     };
     let (labels, n) = keep_sizes(&labels, n, params.min_points, params.max_points);
@@ -432,6 +436,76 @@ fn join_across_fragments(
                     parent[gone] = keep;
                     joined_box[keep] = merged;
                 }
+            }
+        }
+    }
+    let joined: Vec<u32> = labels.iter().map(|l| find(&mut parent, *l as usize) as u32).collect();
+    (joined, n)
+}
+
+/// Widest marking that lies along the track as a line (m): a side road's stop line, 30-40 cm
+/// (Art. 170), a crossing bar 30-60 cm (seed 000 Table 1), with room for range noise.
+const ALONG_LINE_MAX_WIDTH: f64 = 0.60;
+
+/// Far from the track a line along it (a side road's stop line, an edge line) is narrower than
+/// the in-line spacing: each scan line hits it at most once, at a random place across its width,
+/// and consecutive hits zigzag by up to the width across the track, more than the capped across
+/// tolerance allows together with one line step along it, so the line falls into pieces. Where
+/// the cap binds, a piece lying at the same offsets as a line (offset ranges overlap, the joined
+/// piece still no wider than `ALONG_LINE_MAX_WIDTH`), end to end along the track within twice
+/// the along-track tolerance (a missed scan line or two), joins it. One of the two must already
+/// be longer along the track than a transverse bar, so the chunks of a side road's crossing bars
+/// (each one bar wide along the track, 0.4-0.8 m apart) never join one another.
+fn join_along_fragments(
+    labels: &[u32],
+    n: usize,
+    coords: &[(f64, f64)],
+    table: &(i64, Vec<f64>),
+    line_spacing: f64,
+    along: f64,
+    max_across: f64,
+) -> (Vec<u32>, usize) {
+    let mut boxes = vec![TrackBox { s: (f64::MAX, f64::MIN), d: (f64::MAX, f64::MIN) }; n];
+    for (l, (s, d)) in labels.iter().zip(coords) {
+        let b = &mut boxes[*l as usize];
+        b.s = (b.s.0.min(*s), b.s.1.max(*s));
+        b.d = (b.d.0.min(*d), b.d.1.max(*d));
+    }
+    let narrow = |b: &TrackBox| b.d.1 - b.d.0 <= ALONG_LINE_MAX_WIDTH;
+    let is_line = |b: &TrackBox| b.s.1 - b.s.0 > TRANSVERSE_BAR_MAX + line_spacing;
+    let cap_binds = |b: &TrackBox| ACROSS_FACTOR * in_line_spacing_at(table, 0.5 * (b.d.0 + b.d.1)) > max_across;
+    let mut cands: Vec<usize> = (0..n).filter(|k| boxes[*k].s.0 <= boxes[*k].s.1).collect();
+    cands.retain(|k| narrow(&boxes[*k]) && cap_binds(&boxes[*k]));
+    cands.sort_by(|a, b| boxes[*a].s.0.total_cmp(&boxes[*b].s.0).then(a.cmp(b)));
+    let mut parent: Vec<usize> = (0..n).collect();
+    let mut joined_box = boxes.clone();
+    fn find(parent: &mut [usize], mut i: usize) -> usize {
+        while parent[i] != i {
+            parent[i] = parent[parent[i]];
+            i = parent[i];
+        }
+        i
+    }
+    let reach = 2.0 * along;
+    for (x, &i) in cands.iter().enumerate() {
+        for &j in &cands[x + 1..] {
+            let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+            let (p, q) = (joined_box[ri], joined_box[rj]);
+            if boxes[j].s.0 > p.s.1.max(boxes[i].s.1) + reach {
+                break;
+            }
+            if ri == rj {
+                continue;
+            }
+            // End to end along the track (the later one starts after the earlier one's end),
+            // at the same offsets.
+            let gap = q.s.0.max(p.s.0) - p.s.1.min(q.s.1);
+            let overlap = p.d.1.min(q.d.1) - p.d.0.max(q.d.0);
+            let merged = TrackBox { s: (p.s.0.min(q.s.0), p.s.1.max(q.s.1)), d: (p.d.0.min(q.d.0), p.d.1.max(q.d.1)) };
+            if gap > 0.0 && gap <= reach && overlap >= -COINCIDENT && (is_line(&p) || is_line(&q)) && narrow(&merged) {
+                let (keep, gone) = (ri.min(rj), ri.max(rj));
+                parent[gone] = keep;
+                joined_box[keep] = merged;
             }
         }
     }
@@ -579,6 +653,45 @@ mod tests {
         let (edge, kerb) = (labels[bars], labels[bars + 1]);
         assert!(edge != NOISE && kerb != NOISE && edge != kerb, "edge line and kerb joined");
         assert!(labels[bars..far_lines].iter().step_by(2).all(|l| *l == edge));
+    }
+
+    #[test]
+    fn a_far_line_along_the_track_hit_once_per_scan_line_stays_one_piece() {
+        // A side road's 0.4 m stop line 14.6 m out, along the track, seen by scan lines 0.115 m
+        // apart whose points are 0.42 m apart there (above the 0.35 m cap): each line hits the
+        // stop line once, at a different place across its width, and lines 7, 8, 21 miss it.
+        let mut pts = Vec::new();
+        let zigzag = [0.02f32, 0.35, 0.05, 0.38, 0.12, 0.33, 0.01, 0.0, 0.0, 0.27, 0.08, 0.39, 0.15];
+        let mut line_pts = Vec::new();
+        for line in 0..30 {
+            if [7, 8, 21].contains(&line) {
+                continue;
+            }
+            line_pts.push(pts.len());
+            pts.push([60.0 + line as f32 * 0.115, 14.6 + zigzag[line % zigzag.len()], 0.0]);
+        }
+        // Beyond it, a side road's crossing: 4 bars across the track, each 3 scan lines wide,
+        // 0.5 m apart along the track, their points 0.42 m apart (they measure the spacing).
+        let bars = pts.len();
+        for bar in 0..4 {
+            for line in 0..3 {
+                for k in 0..8 {
+                    pts.push([70.0 + bar as f32 * 0.85 + line as f32 * 0.115, 12.9 + k as f32 * 0.42, 0.0]);
+                }
+            }
+        }
+        for line in 0..300 {
+            pts.push([line as f32 * 0.115, 1.5, 0.0]); // a lane line near the vehicle
+        }
+        let p = TrackClusterParams { min_points: 5, ..params() };
+        let (labels, ..) = track_clusters(&pts, [0.0; 3], &straight_track(), &p);
+        let first = labels[line_pts[0]];
+        assert!(first != NOISE && line_pts.iter().all(|i| labels[*i] == first), "stop line split");
+        for bar in 0..4 {
+            let of_bar = &labels[bars + bar * 24..bars + (bar + 1) * 24];
+            assert!(of_bar.iter().all(|l| *l == of_bar[0] && *l != NOISE), "bar {bar} split");
+        }
+        assert_ne!(labels[bars], labels[bars + 24], "crossing bars 0.5 m apart joined");
     }
 
     #[test]
