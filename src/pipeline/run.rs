@@ -414,7 +414,7 @@ fn run_staged(
     let bar = progress(req.show_progress, plan.tiles.len() as u64);
 
     for tile in &plan.tiles {
-        let (mut cloud, core) = spill.load(tile.index)?;
+        let (mut cloud, core, near) = spill.load(tile.index)?;
         if cloud.is_empty() {
             bar.inc(1);
             continue;
@@ -469,7 +469,7 @@ fn run_staged(
                 w
             }
             None => {
-                let w = point_stages(&cloud, anchor, &track, profile, &mut stats)?;
+                let w = point_stages(&cloud, &near, anchor, &track, profile, &mut stats)?;
                 cache.put("cluster", &work_key, &w.encode())?;
                 w
             }
@@ -538,7 +538,7 @@ fn run_staged(
     // Far points go to the classified cloud as unclassified.
     if let Some(mut w) = las_out.take() {
         if spill.far > 0 {
-            let (far, _) = spill.load(plan.tiles.len())?;
+            let (far, _, _) = spill.load(plan.tiles.len())?;
             let idx: Vec<u32> = (0..far.len() as u32).collect();
             w.write(&far, &idx, &vec![class::UNCLASSIFIED; far.len()])?;
         }
@@ -664,8 +664,11 @@ fn progress(show: bool, n: u64) -> indicatif::ProgressBar {
 }
 
 /// Runs corridor → voxel → outliers → kerb → intensity → cluster on the tile's ground points.
+/// `near`: the tiling's approximate `[station, offset]` of every point of `cloud` (see
+/// `Spill::load`), which spares the corridor most of its projections.
 fn point_stages(
     cloud: &PointCloud,
+    near: &[[f32; 2]],
     anchor: [f32; 3],
     track: &TrackIndex,
     profile: &Profile,
@@ -673,6 +676,8 @@ fn point_stages(
 ) -> Result<TileWork> {
     let ground: Vec<bool> = cloud.classification.iter().map(|c| *c == class::GROUND).collect();
     let mut work = cloud.filtered(&ground);
+    // The tiling's projection of `work`'s points, while `work` still is the tile's ground.
+    let mut near = (near.len() == cloud.len()).then(|| filter_by(near, &ground));
     let edge = if profile.has("voxel") { profile.stage("voxel").f64("edge") as f32 } else { 0.05 };
     // `[station, offset]` of `work`'s points, projected once and carried along while the stages
     // only drop or reclassify points (corridor, outliers, kerb, intensity all read it); `None`
@@ -696,6 +701,25 @@ fn point_stages(
             "voxel" => {
                 work = voxel::downsample_from(&work, edge, Some(anchor))?;
                 projected = None;
+                near = None;
+            }
+            // With voxel next, only the corridor's keep mask is needed from the full-resolution
+            // projection: the tiling's approximate one decides it, exact projections only near
+            // the limits (same mask; `corridor::inside_near`).
+            "corridor" if profile.has("voxel") && projected.is_none() && near.is_some() => {
+                let near = near.take().expect("near");
+                let (xyz, origin) = (&work.xyz, work.origin);
+                let keep = steps::corridor::inside_near(
+                    &near,
+                    |i| {
+                        let c = track.project_cloud_point(&xyz[i], origin);
+                        [c.station, c.offset]
+                    },
+                    track.length(),
+                    options.f64("max_offset"),
+                    options.f64("end_margin"),
+                );
+                work = work.filtered(&keep);
             }
             "corridor" => {
                 project(&work, &mut projected);

@@ -5,14 +5,14 @@
 use crate::error::{Error, Result};
 use crate::model::{PointCloud, TrackIndex};
 use rayon::prelude::*;
-use std::io::{BufWriter, Read, Write};
+use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 /// Surveys with fewer points than this are spilled to memory instead of files.
 const IN_MEMORY_POINTS: u64 = 4_000_000;
 /// Bytes per spilled point: x, y, z as i32 in 0.1 mm from the origin, intensity u16, time f64,
-/// and a core flag.
-const RECORD: usize = 4 * 3 + 2 + 8 + 1;
+/// a core flag, and the tiling's `[station, offset]` as two f32 (see [`Spill::load`]).
+const RECORD: usize = 4 * 3 + 2 + 8 + 1 + 4 * 2;
 /// Extra bytes per point when the survey has colour (three u16 after the core flag); colourless
 /// surveys spill the short record, so colour support costs them nothing.
 const RGB_BYTES: usize = 6;
@@ -117,10 +117,10 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
     super::source::for_each_batch(path, |b| {
         has_time &= !b.time.is_empty();
         total += b.x.len() as u64;
-        // Station per point (parallel), then append records per destination.
-        let stations: Vec<Option<f64>> = (0..b.x.len())
+        // `[station, offset]` per point (parallel), then append records per destination.
+        let stations: Vec<Option<(f64, f64)>> = (0..b.x.len())
             .into_par_iter()
-            .map(|i| track.project_within([b.x[i] - to[0], b.y[i] - to[1]]).map(|c| c.station))
+            .map(|i| track.project_within([b.x[i] - to[0], b.y[i] - to[1]]).map(|c| (c.station, c.offset)))
             .collect();
         if has_rgb && b.rgb.len() != b.x.len() {
             return Err(Error::input(
@@ -139,9 +139,14 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
                 let mut out: Vec<(usize, Vec<u8>)> = Vec::new();
                 let mut buf = [0u8; RECORD + RGB_BYTES];
                 let rec = &mut buf[..record];
+                // A part's first destination usually takes all of it: sized once, no regrowth.
                 let mut put = |sink: usize, rec: &[u8]| match out.iter_mut().find(|(s, _)| *s == sink) {
                     Some((_, v)) => v.extend_from_slice(rec),
-                    None => out.push((sink, rec.to_vec())),
+                    None => {
+                        let mut v = Vec::with_capacity(if out.is_empty() { SPILL_PART * record } else { 0 });
+                        v.extend_from_slice(rec);
+                        out.push((sink, v))
+                    }
                 };
                 for i in part * SPILL_PART..((part + 1) * SPILL_PART).min(b.x.len()) {
                     let enc = |v: f64, o: f64| {
@@ -160,9 +165,12 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
                     match stations[i] {
                         None => {
                             rec[22] = 1;
+                            rec[23..31].fill(0);
                             put(far_sink, rec);
                         }
-                        Some(s) => {
+                        Some((s, offset)) => {
+                            rec[23..27].copy_from_slice(&(s as f32).to_le_bytes());
+                            rec[27..31].copy_from_slice(&(offset as f32).to_le_bytes());
                             for t in &tiles {
                                 if s >= t.ext.0 && s < t.ext.1 {
                                     rec[22] = u8::from(s >= t.core.0 && s < t.core.1);
@@ -192,15 +200,16 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
 
 impl Spill {
     /// Loads buffer `i` (a tile, or `tiles.len()` for the far points): the cloud (all points
-    /// unclassified) and which of its points are the tile's core.
-    pub fn load(&self, i: usize) -> Result<(PointCloud, Vec<bool>)> {
+    /// unclassified), which of its points are the tile's core, and every point's `[station,
+    /// offset]` as the tiling projected it (from the file's f64 coordinates, stored as f32;
+    /// zeros for the far points). That projection is *near* what
+    /// [`TrackIndex::project_cloud_point`] gives for the cloud's f32 coordinates (within a
+    /// few mm), not equal: a stage may decide with it only where a few mm cannot matter.
+    pub fn load(&self, i: usize) -> Result<(PointCloud, Vec<bool>, Vec<[f32; 2]>)> {
         let bytes: std::borrow::Cow<'_, [u8]> = match &self.sinks[i] {
             Sink::Memory(v) => std::borrow::Cow::Borrowed(v),
-            Sink::File(p, _) => {
-                let mut v = Vec::new();
-                std::fs::File::open(p).and_then(|mut f| f.read_to_end(&mut v)).map_err(|e| Error::io(p, e))?;
-                std::borrow::Cow::Owned(v)
-            }
+            // `fs::read` sizes the buffer from the file's length: no regrowth of a tile's bytes.
+            Sink::File(p, _) => std::borrow::Cow::Owned(std::fs::read(p).map_err(|e| Error::io(p, e))?),
         };
         let record = RECORD + if self.has_rgb { RGB_BYTES } else { 0 };
         let n = bytes.len() / record;
@@ -223,7 +232,9 @@ impl Spill {
         }
         cloud.classification = vec![crate::model::cloud::class::UNCLASSIFIED; n];
         let core = bytes.par_chunks_exact(record).map(|r| r[22] == 1).collect();
-        Ok((cloud, core))
+        let f32_at = |r: &[u8], o: usize| f32::from_le_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]);
+        let projected = bytes.par_chunks_exact(record).map(|r| [f32_at(r, 23), f32_at(r, 27)]).collect();
+        Ok((cloud, core, projected))
     }
 }
 
