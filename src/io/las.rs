@@ -9,8 +9,11 @@ use crate::error::{Error, Result};
 use crate::model::{Crs, PointCloud};
 use std::path::Path;
 
-/// Points decoded per batch while streaming.
+/// Points decoded per batch while reading a whole file.
 const CHUNK: u64 = 1 << 20;
+/// Points per batch of [`for_each_batch`]: three batches are alive at once (one visited, one
+/// queued, one decoding), each ~60 MB per M points; ten LAZ chunks still decode in parallel.
+const STREAM_BATCH: u64 = 1 << 19;
 /// Bytes of a point format 6 record (format 7 adds three u16 colour channels).
 const RECORD_6: usize = 30;
 
@@ -293,8 +296,44 @@ impl Columns {
 
 /// Streams the file's points in batches to `visit`, without keeping them; used by passes that
 /// only need one look (tiling, raster). Non-finite coordinates are an error naming the point.
-/// Decoding (the LAZ chunks) and splitting into columns both run in parallel.
+/// Decoding (the LAZ chunks) and splitting into columns both run in parallel, on a reader
+/// thread one batch ahead of `visit`: the decoder's serial parts (reading the compressed
+/// bytes, the chunk that straddles two batches) overlap the caller's work on the batch before.
 pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<()>) -> Result<()> {
+    use std::sync::mpsc;
+    // Decoded batches (first point, columns) one ahead; emptied columns come back for reuse.
+    let (batches, decoded) = mpsc::sync_channel::<Result<(u64, Columns)>>(1);
+    let (recycle, recycled) = mpsc::channel::<Columns>();
+    std::thread::scope(|scope| {
+        scope.spawn(move || {
+            if let Err(e) = decode_batches(path, &batches, &recycled) {
+                let _ = batches.send(Err(e));
+            }
+        });
+        for batch in decoded {
+            let (start, cols) = batch?;
+            visit(&Batch {
+                start,
+                x: &cols.x,
+                y: &cols.y,
+                z: &cols.z,
+                intensity: &cols.intensity,
+                time: &cols.time,
+                rgb: &cols.rgb,
+            })?;
+            let _ = recycle.send(cols);
+        }
+        Ok(())
+    })
+}
+
+/// The reader thread of [`for_each_batch`]: decodes every batch of `path` into columns and
+/// sends them on, until the file ends, an error (returned), or the receiver hangs up.
+fn decode_batches(
+    path: &Path,
+    batches: &std::sync::mpsc::SyncSender<Result<(u64, Columns)>>,
+    recycled: &std::sync::mpsc::Receiver<Columns>,
+) -> Result<()> {
     use rayon::prelude::*;
     let mut reader = open(path)?;
     let header = reader.header().clone();
@@ -302,11 +341,10 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
     let layout = RecordLayout::of(header.point_format());
     let transforms = *header.transforms();
     let mut pd = las::PointDataBuilder::new().for_header(&header).build();
-    let mut cols = Columns::default();
     let mut done = 0u64;
     while done < total {
         let n = reader
-            .fill_points(CHUNK.min(total - done), &mut pd)
+            .fill_points(STREAM_BATCH.min(total - done), &mut pd)
             .map_err(|e| las_error(path, &format!("point {}", done + 1), e))?;
         if n == 0 {
             return Err(Error::input(
@@ -315,6 +353,7 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
                 format!("file ends after {done} of {total} points (truncated?)"),
             ));
         }
+        let mut cols = recycled.try_recv().unwrap_or_default();
         if pd.record_len() == layout.len && layout.agrees_with(&pd) {
             cols.fill(&pd, layout, &transforms);
         } else {
@@ -324,15 +363,9 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
         if let Some(i) = (0..cols.x.len()).into_par_iter().find_first(|i| !finite(i)) {
             return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
         }
-        visit(&Batch {
-            start: done,
-            x: &cols.x,
-            y: &cols.y,
-            z: &cols.z,
-            intensity: &cols.intensity,
-            time: &cols.time,
-            rgb: &cols.rgb,
-        })?;
+        if batches.send(Ok((done, cols))).is_err() {
+            return Ok(()); // the caller stopped (its own error)
+        }
         done += n;
     }
     Ok(())
@@ -380,10 +413,31 @@ pub fn write_with_vlrs(path: &Path, cloud: &PointCloud, vlrs: Vec<las::Vlr>) -> 
 
 /// A LAS/LAZ file written in pieces (tile by tile): the caller writes into a staging path and
 /// renames it when the whole run succeeded.
+///
+/// Writing overlaps the caller's work: encoded records collect into slabs of whole LAZ chunks
+/// that a writer thread hands to the las crate (header statistics, parallel compression, file
+/// writes) while the caller goes on (the next tile's stages). The compressor cuts its chunks at
+/// fixed point counts whatever the slabs, so the file is the same bytes as one written in
+/// the caller's pieces; whole-chunk slabs also spare it the serial chunk a piece ending
+/// mid-chunk leaves for the next call.
 pub struct LasStream {
     path: std::path::PathBuf,
-    writer: las::Writer<std::io::BufWriter<std::fs::File>>,
+    header: las::Header,
+    /// Encoded records not yet handed to the writer thread (`filled` of them).
+    pending: las::PointData,
+    filled: usize,
+    /// Points per slab handed over (whole LAZ chunks).
+    slab: usize,
+    to_writer: Option<std::sync::mpsc::SyncSender<las::PointData>>,
+    /// Slabs the writer is done with, for reuse (no fresh, page-faulting buffer per slab).
+    recycled: std::sync::mpsc::Receiver<las::PointData>,
+    writer: Option<std::thread::JoinHandle<Result<()>>>,
 }
+
+/// Points per slab handed to the writer thread (rounded up to whole LAZ chunks): ten chunks or
+/// more for the cores to share, few enough that the three slabs alive (filling, queued,
+/// compressing) stay small (~16 MB each).
+const SLAB_POINTS: usize = 1 << 19;
 
 impl LasStream {
     /// Creates `path` (LAZ when it ends in `.laz`) for points around `origin`, with an RGB point
@@ -405,9 +459,36 @@ impl LasStream {
         let template = PointCloud { origin, crs, rgb: rgb.then(Vec::new), ..Default::default() };
         let header = header_for(&template, vlrs, compressed)?;
         let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
-        let writer =
+        let mut writer =
             las::Writer::new(std::io::BufWriter::new(file), header).map_err(|e| las_error(path, "header", e))?;
-        Ok(LasStream { path: path.to_path_buf(), writer })
+        let header = writer.header().clone();
+        let chunk_points = if compressed { header.laz_vlr().map_or(1, |v| v.chunk_size().max(1) as usize) } else { 1 };
+        let slab = SLAB_POINTS.div_ceil(chunk_points) * chunk_points;
+        // One slab queued while one is written: the caller runs at most one slab ahead.
+        let (to_writer, slabs) = std::sync::mpsc::sync_channel::<las::PointData>(1);
+        let (recycle, recycled) = std::sync::mpsc::channel::<las::PointData>();
+        let thread_path = path.to_path_buf();
+        let worker = std::thread::Builder::new()
+            .name("las-writer".into())
+            .spawn(move || -> Result<()> {
+                for pd in slabs {
+                    writer.write_points(&pd).map_err(|e| las_error(&thread_path, "points", e))?;
+                    let _ = recycle.send(pd);
+                }
+                writer.close().map_err(|e| las_error(&thread_path, "closing", e))
+            })
+            .map_err(|e| Error::io(path, e))?;
+        let pending = las::PointDataBuilder::new().for_header(&header).build();
+        Ok(LasStream {
+            path: path.to_path_buf(),
+            header,
+            pending,
+            filled: 0,
+            slab,
+            to_writer: Some(to_writer),
+            recycled,
+            writer: Some(worker),
+        })
     }
 
     /// Appends the points `select` of `cloud` with the classes `classes` (one per selected point).
@@ -415,25 +496,29 @@ impl LasStream {
     ///
     /// The point records are encoded in parallel straight into the format's bytes (what
     /// `las::Point::into_raw` + `write_to` give for these fields, byte for byte) and handed to
-    /// the writer a slab at a time, so the LAZ compressor also works on many chunks at once.
+    /// the writer thread a slab at a time, so the LAZ compressor also works on many chunks at once.
     pub fn write(&mut self, cloud: &PointCloud, select: &[u32], classes: &[u8]) -> Result<()> {
         use rayon::prelude::*;
         let has_time = cloud.has_time();
-        let format = *self.writer.header().point_format();
+        let format = *self.header.point_format();
         let with_colour = format.has_color;
         let record = format.len() as usize;
         // Formats 6 and 7 without extra bytes: the only layouts `header_for` creates.
         debug_assert_eq!(record, if with_colour { RECORD_6 + 6 } else { RECORD_6 });
         let rgb = cloud.rgb.as_deref().filter(|_| cloud.has_rgb());
-        let transforms = *self.writer.header().transforms();
+        let transforms = *self.header.transforms();
         let to_raw = |v: f64, t: &las::Transform| -> Option<i32> {
             // `las::Transform::inverse`: round((v - offset) / scale), an error outside i32.
             let n = ((v - t.offset) / t.scale).round();
             (n <= f64::from(i32::MAX) && n >= f64::from(i32::MIN)).then_some(n as i32)
         };
-        for (chunk, cls) in select.chunks(CHUNK as usize).zip(classes.chunks(CHUNK as usize)) {
-            let mut bytes = vec![0u8; chunk.len() * record];
-            let overflow = bytes
+        let mut done = 0;
+        while done < select.len() {
+            // Fill the pending slab up to its size, encode, hand it over when full.
+            let n = (self.slab - self.filled).min(select.len() - done);
+            let (chunk, cls) = (&select[done..done + n], &classes[done..done + n]);
+            let at = self.filled * record;
+            let overflow = self.pending.resize_for(self.filled + n)[at..]
                 .par_chunks_exact_mut(record)
                 .zip(chunk.par_iter().zip(cls))
                 .map(|(rec, (&i, &c))| {
@@ -466,23 +551,62 @@ impl LasStream {
                 .find_first(|o| o.is_some())
                 .flatten();
             if let Some(i) = overflow {
+                self.pending.resize_for(self.filled);
                 return Err(Error::input(
                     &self.path,
                     "points",
                     format!("point {:?} does not fit the file's 1 mm coordinate grid", cloud.world(i)),
                 ));
             }
-            let pd = las::PointDataBuilder::new()
-                .for_header(self.writer.header())
-                .build_from_bytes(bytes)
-                .map_err(|e| las_error(&self.path, "points", e))?;
-            self.writer.write_points(&pd).map_err(|e| las_error(&self.path, "points", e))?;
+            done += n;
+            self.filled += n;
+            if self.filled >= self.slab {
+                self.hand_over()?;
+            }
         }
         Ok(())
     }
 
+    /// Sends the pending records to the writer thread; a failed writer reports its error.
+    fn hand_over(&mut self) -> Result<()> {
+        if self.filled == 0 {
+            return Ok(());
+        }
+        let mut next =
+            self.recycled.try_recv().unwrap_or_else(|_| las::PointDataBuilder::new().for_header(&self.header).build());
+        next.resize_for(0);
+        let full = std::mem::replace(&mut self.pending, next);
+        self.filled = 0;
+        let sent = self.to_writer.as_ref().is_some_and(|tx| tx.send(full).is_ok());
+        if sent {
+            return Ok(());
+        }
+        // The thread stopped early: its result names the failure.
+        self.to_writer = None;
+        match self.writer.take().map(|w| w.join()) {
+            Some(Ok(Err(e))) => Err(e),
+            _ => Err(Error::input(&self.path, "points", "the LAS writer thread stopped")),
+        }
+    }
+
     pub fn finish(mut self) -> Result<()> {
-        self.writer.close().map_err(|e| las_error(&self.path, "closing", e))
+        self.hand_over()?;
+        self.to_writer = None;
+        match self.writer.take().map(|w| w.join()) {
+            Some(Ok(result)) => result,
+            _ => Err(Error::input(&self.path, "closing", "the LAS writer thread panicked")),
+        }
+    }
+}
+
+impl Drop for LasStream {
+    /// An unfinished stream (an error elsewhere) still ends its thread before the staging
+    /// folder goes.
+    fn drop(&mut self) {
+        self.to_writer = None;
+        if let Some(w) = self.writer.take() {
+            let _ = w.join();
+        }
     }
 }
 
@@ -561,6 +685,60 @@ mod tests {
         write(&p, &sample()).unwrap();
         assert!(read(&p).unwrap().rgb.is_none());
         assert!(!info(&p).unwrap().has_rgb);
+    }
+
+    #[test]
+    fn stream_in_uneven_pieces_writes_the_same_file_as_one_piece() {
+        // More points than a slab, written in pieces that end mid-chunk and mid-slab: the
+        // writer thread's slabs must give the bytes of a single write, LAZ and LAS alike.
+        let mut c = PointCloud::with_origin([300_000.0, 2_770_000.0, 10.0]);
+        let n = SLAB_POINTS + 80_001;
+        for i in 0..n {
+            let f = (i % 100_000) as f64 * 0.003;
+            c.push_world([300_000.0 + f, 2_770_000.0 + (i / 100_000) as f64, 10.0 + f * 0.01], i as u16, Some(f), 2);
+        }
+        let dir = tempfile::tempdir().unwrap();
+        for ext in ["laz", "las"] {
+            let whole = dir.path().join(format!("whole.{ext}"));
+            write(&whole, &c).unwrap();
+            let pieces = dir.path().join(format!("pieces.{ext}"));
+            let mut stream = LasStream::create(&pieces, c.origin, None, Vec::new(), false).unwrap();
+            let all: Vec<u32> = (0..n as u32).collect();
+            let mut at = 0;
+            for len in [1, 70_001, SLAB_POINTS - 3, n] {
+                let end = (at + len).min(n);
+                stream.write(&c, &all[at..end], &c.classification[at..end]).unwrap();
+                at = end;
+            }
+            stream.finish().unwrap();
+            assert!(std::fs::read(&whole).unwrap() == std::fs::read(&pieces).unwrap(), "{ext}");
+            // And both are the file the las crate writes from its own encoding of the points
+            // handed over in one call (no slabs).
+            let reference = dir.path().join(format!("reference.{ext}"));
+            let header = header_for(&c, Vec::new(), ext == "laz").unwrap();
+            let mut w =
+                las::Writer::new(std::io::BufWriter::new(std::fs::File::create(&reference).unwrap()), header).unwrap();
+            let points = (0..n).map(|i| {
+                let p = c.world(i);
+                las::Point {
+                    x: p[0],
+                    y: p[1],
+                    z: p[2],
+                    intensity: c.intensity[i],
+                    return_number: 1,
+                    number_of_returns: 1,
+                    classification: classification(c.classification[i]),
+                    gps_time: Some(c.gps_time[i]),
+                    ..Default::default()
+                }
+            });
+            let pd = las::PointDataBuilder::new().for_header(w.header()).build_from_points(points).unwrap();
+            w.write_points(&pd).unwrap();
+            w.close().unwrap();
+            drop(w);
+            assert!(std::fs::read(&reference).unwrap() == std::fs::read(&pieces).unwrap(), "{ext} vs las::Writer");
+            assert_eq!(info(&pieces).unwrap().points, n as u64);
+        }
     }
 
     #[test]
