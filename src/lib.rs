@@ -7,6 +7,7 @@
 //! chains) → `export` (GeoJSON, shapefile, LAS, PCD, report) and `eval` (scores against truth).
 //! `pipeline` chains the stages from a processing profile, with tiling and an on-disk cache;
 //! `scene` writes synthetic surveys for tests and the demo. The CLI is a thin client of this library.
+pub mod assets;
 pub mod classify;
 pub mod error;
 pub mod eval;

@@ -3,6 +3,7 @@ use super::{
     Cli, Command, DemoArgs, EvalArgs, ExportArgs, Format, InfoArgs, LogFormatArg, MapFormat, RulesCommand, RunArgs,
     SceneArgs, StepArgs,
 };
+use roadcode::assets::{AssetKind, Source};
 use roadcode::error::{Error, Result};
 use roadcode::model::{Crs, TrackIndex, Trajectory};
 use roadcode::pipeline::{self, Profile, RulesIdentity, RunRequest};
@@ -28,31 +29,30 @@ pub fn dispatch(cli: Cli) -> Result<i32> {
     }
 }
 
-/// A relative path that does not exist from the working directory is looked up in the source
-/// tree the binary was built from, so `--profile profiles/tw-default.toml` (the default) works
-/// from any folder on the build machine.
-fn shipped(path: &Path) -> PathBuf {
-    if path.is_relative() && !path.exists() {
-        let candidate = Path::new(env!("CARGO_MANIFEST_DIR")).join(path);
-        if candidate.exists() {
-            return candidate;
-        }
-    }
-    path.to_path_buf()
+/// A `--rules` value (or a rule-file operand): a built-in name or a file.
+fn rules_source(value: &Path) -> Result<Source> {
+    Source::resolve(value, AssetKind::Rules)
+}
+
+/// Loads a rule set by name or path.
+fn load_rule_set(value: &Path) -> Result<RuleSet> {
+    roadcode::assets::load_rules(&rules_source(value)?)
 }
 
 fn print_json<T: serde::Serialize>(v: &T) {
     println!("{}", serde_json::to_string_pretty(v).expect("serialisable"));
 }
 
-fn load_rules(path: &Path) -> Result<(RuleSet, RulesIdentity)> {
-    let rules = RuleSet::load(path)?;
-    let identity = RulesIdentity::of(path, &rules);
+/// The rule set and its identity for the report: `path` is the file as given, or
+/// `builtin:NAME` for a built-in, beside the rule set's source hash.
+fn load_rules(source: &Source) -> Result<(RuleSet, RulesIdentity)> {
+    let rules = roadcode::assets::load_rules(source)?;
+    let identity = RulesIdentity::of(&source.label_path(), &rules);
     Ok((rules, identity))
 }
 
-fn build_request(a: &RunArgs, quiet: bool) -> Result<(RunRequest, PathBuf)> {
-    let mut profile = Profile::load(&shipped(&a.profile))?;
+fn build_request(a: &RunArgs, quiet: bool) -> Result<(RunRequest, Source)> {
+    let mut profile = Profile::from_source(&Source::resolve(&a.profile, AssetKind::Profile)?)?;
     for s in &a.set {
         let (k, v) = parse_set(s)?;
         profile.set(&k, v)?;
@@ -60,6 +60,7 @@ fn build_request(a: &RunArgs, quiet: bool) -> Result<(RunRequest, PathBuf)> {
     let rules = a.rules.clone().or_else(|| profile.rules.clone()).ok_or_else(|| {
         Error::usage(format!("no rule file: pass --rules or name one in {} [profile] rules", a.profile.display()))
     })?;
+    let rules = rules_source(&rules)?;
     let crs_flag = a.crs.as_deref().map(Crs::parse_flag).transpose().map_err(|m| Error::option("--crs", "crs", m))?;
     let cache_dir = if a.no_cache { None } else { Some(a.cache.clone().unwrap_or_else(|| a.out.join("cache"))) };
     let req = RunRequest {
@@ -89,16 +90,16 @@ fn estimate_trajectory(req: &mut RunRequest) -> Result<()> {
 }
 
 fn run(a: RunArgs, quiet: bool) -> Result<i32> {
-    let (mut req, rules_path) = build_request(&a, quiet)?;
+    let (mut req, rules_source) = build_request(&a, quiet)?;
     if req.trajectory.as_os_str() == pipeline::autotrack::AUTO {
         estimate_trajectory(&mut req)?;
     }
-    let (rules, identity) = load_rules(&rules_path)?;
+    let (rules, identity) = load_rules(&rules_source)?;
     if a.dry_run {
         let plan = pipeline::plan(&req)?;
         match a.format {
             Format::Json => print_json(
-                &serde_json::json!({ "plan": plan, "rules": { "path": identity.path, "id": identity.id, "version": identity.version, "hash": identity.hash, "classes": rules.classes().len() } }),
+                &serde_json::json!({ "plan": plan, "rules": { "path": identity.path, "id": identity.id, "version": identity.version, "hash": identity.hash, "classes": rules.classes().len() }, "profile": { "path": req.profile.path, "name": req.profile.name, "hash": req.profile.hash } }),
             ),
             Format::Text => {
                 let format = if pipeline::source::is_whole_file(&req.cloud) {
@@ -120,6 +121,11 @@ fn run(a: RunArgs, quiet: bool) -> Result<i32> {
                     identity.id,
                     identity.version,
                     rules.classes().len()
+                );
+                println!(
+                    "profile    {} ({})",
+                    req.profile.path.as_deref().unwrap_or(Path::new("stage defaults")).display(),
+                    req.profile.name
                 );
                 println!("tiles      {}", plan.tiles.len());
                 println!("chain      {}", plan.chain.join(" → "));
@@ -203,8 +209,8 @@ fn demo(a: DemoArgs, quiet: bool) -> Result<i32> {
         dry_run: false,
         format: Format::Text,
     };
-    let (req, rules_path) = build_request(&args, quiet)?;
-    let (rules, identity) = load_rules(&rules_path)?;
+    let (req, rules_source) = build_request(&args, quiet)?;
+    let (rules, identity) = load_rules(&rules_source)?;
     let outcome = pipeline::run(&req, &rules, &identity)?;
     // Score what the survey can show: truth markings no ray reached (behind a median barrier,
     // beyond range) are left out, as a surveyor would not digitise them from this cloud either.
@@ -448,6 +454,24 @@ fn export(a: ExportArgs, quiet: bool) -> Result<i32> {
 
 fn rules(cmd: RulesCommand) -> Result<i32> {
     match cmd {
+        RulesCommand::List { format } => list_builtins(format),
+        RulesCommand::Show { name } => {
+            let name = name.strip_prefix(roadcode::assets::BUILTIN_PREFIX).unwrap_or(&name);
+            let asset = roadcode::assets::builtin(AssetKind::Rules, name)
+                .or_else(|| roadcode::assets::builtin(AssetKind::Profile, name))
+                .ok_or_else(|| {
+                    let all: Vec<&str> = roadcode::assets::ASSETS.iter().map(|a| a.name).collect();
+                    let hint = roadcode::util::did_you_mean(name, &all)
+                        .map(|s| format!(" (did you mean `{s}`?)"))
+                        .unwrap_or_default();
+                    Error::usage(format!(
+                        "rules show `{name}`: no built-in of that name{hint}; built-ins: {}",
+                        all.join(", ")
+                    ))
+                })?;
+            print!("{}", asset.text);
+            Ok(0)
+        }
         RulesCommand::Check { files, format } => {
             if files.is_empty() {
                 return Err(Error::usage("rules check: name at least one rule file"));
@@ -455,7 +479,7 @@ fn rules(cmd: RulesCommand) -> Result<i32> {
             let mut errors = 0;
             let mut json = Vec::new();
             for f in &files {
-                let report = roadcode::rules::check::check_file(f)?;
+                let report = roadcode::assets::check_rules(&rules_source(f)?)?;
                 errors += report.errors();
                 match format {
                     Format::Json => json.push(report.to_json()),
@@ -474,7 +498,7 @@ fn rules(cmd: RulesCommand) -> Result<i32> {
             Ok(0)
         }
         RulesCommand::Explain { file, features, run, cluster, format } => {
-            let rules = RuleSet::load(&file)?;
+            let rules = load_rule_set(&file)?;
             let (f, header) = match (features, run, cluster) {
                 (Some(features), _, _) => {
                     let f = roadcode::features::FeatureVector::parse_assignments(&features)
@@ -500,7 +524,7 @@ fn rules(cmd: RulesCommand) -> Result<i32> {
             Ok(0)
         }
         RulesCommand::Diff { old, new, run, out, max_rows, fail_on_change, format } => {
-            let (old_rules, new_rules) = (RuleSet::load(&old)?, RuleSet::load(&new)?);
+            let (old_rules, new_rules) = (load_rule_set(&old)?, load_rule_set(&new)?);
             let records = roadcode::rules::diff::load_clusters(&run)?;
             let d = roadcode::rules::diff(&old_rules, &new_rules, &records, &run.join("clusters.json"))?;
             if let Some(path) = &out {
@@ -517,12 +541,10 @@ fn rules(cmd: RulesCommand) -> Result<i32> {
             Ok(if fail_on_change && d.has_changes() { 1 } else { 0 })
         }
         RulesCommand::Doc { file, out } => {
-            let rules = RuleSet::load(&file)?;
+            let source = rules_source(&file)?;
+            let rules = roadcode::assets::load_rules(&source)?;
             let md = roadcode::rules::render_doc(&rules);
-            let out = out.unwrap_or_else(|| {
-                PathBuf::from("docs/standards")
-                    .join(format!("{}.md", file.file_stem().unwrap_or_default().to_string_lossy()))
-            });
+            let out = out.unwrap_or_else(|| PathBuf::from("docs/standards").join(format!("{}.md", source.stem())));
             if out.as_os_str() == "-" {
                 print!("{md}");
             } else {
@@ -535,4 +557,69 @@ fn rules(cmd: RulesCommand) -> Result<i32> {
             Ok(0)
         }
     }
+}
+
+/// One line of `rules list`.
+#[derive(serde::Serialize)]
+struct BuiltinEntry {
+    kind: AssetKind,
+    name: &'static str,
+    /// `builtin:NAME`, as `report.json` records it.
+    label: String,
+    /// The repository file it was embedded from.
+    file: &'static str,
+    /// Rule file: the standard id; profile: the profile's name.
+    id: String,
+    /// Rule file: the standard's version; profile: empty.
+    version: String,
+    /// The hash `report.json` records (rule set source hash; blake3 of a profile's text).
+    hash: String,
+    /// blake3 of the text.
+    content_hash: String,
+    /// Profile: the rule file it names; rule file: its title.
+    detail: String,
+}
+
+fn list_builtins(format: Format) -> Result<i32> {
+    let mut entries = Vec::new();
+    for a in roadcode::assets::ASSETS {
+        let source = Source::Builtin(a);
+        let (id, version, hash, detail) = match a.kind {
+            AssetKind::Rules => {
+                let r = roadcode::assets::load_rules(&source)?;
+                let st = r.standard();
+                (st.id.clone(), st.version.clone(), r.source_hash().to_string(), st.title.clone())
+            }
+            AssetKind::Profile => {
+                let p = Profile::from_source(&source)?;
+                let rules = p.rules.as_deref().map(|r| r.display().to_string()).unwrap_or_default();
+                (p.name.clone(), String::new(), a.content_hash(), format!("rules {rules}: {}", p.description))
+            }
+        };
+        entries.push(BuiltinEntry {
+            kind: a.kind,
+            name: a.name,
+            label: a.label(),
+            file: a.file,
+            id,
+            version,
+            hash,
+            content_hash: a.content_hash(),
+            detail,
+        });
+    }
+    match format {
+        Format::Json => print_json(&entries),
+        Format::Text => {
+            for (kind, heading) in [(AssetKind::Rules, "rule files"), (AssetKind::Profile, "profiles")] {
+                println!("{heading} (built in; use the name with --rules/--profile, `rules show NAME` prints one):");
+                for e in entries.iter().filter(|e| e.kind == kind) {
+                    let version = if e.version.is_empty() { String::new() } else { format!(" {}", e.version) };
+                    println!("  {:<11} {}{version}  {}  (from {})", e.name, e.id, &e.hash, e.file);
+                    println!("  {:<11} {}", "", e.detail);
+                }
+            }
+        }
+    }
+    Ok(0)
 }

@@ -69,8 +69,14 @@ project gets a message (lock). Keys: n/p next/previous, c confirm, x reject, r r
         after_help = "Examples:\n  roadcode review out/demo/run\n  roadcode review out/run/project.gpkg --operator alice --colors 256\n  roadcode review out/run --bench 200 --format json"
     )]
     Review(review::ReviewArgs),
-    /// Rule files: check, explain, diff, doc.
-    #[command(subcommand)]
+    /// Rule files: list and show the built-ins, check, explain, diff, doc.
+    #[command(
+        subcommand,
+        long_about = "Rule files: list and show the built-ins, check, explain, diff, doc.\n\nWherever a rule file or a \
+profile is asked for, a built-in name (`tw-motc`, `it-cds`; profiles `tw-default`, `av2-sparse`) or `builtin:NAME` \
+means the file shipped inside the binary, and a path (anything with a `/` or an extension) means that file. A bare \
+word that is an existing file in the working directory is that file."
+    )]
     Rules(RulesCommand),
 }
 
@@ -92,8 +98,9 @@ pub struct DemoArgs {
     /// Output folder (scene in OUT/scene, run in OUT/run).
     #[arg(long, default_value = "out/demo")]
     pub out: PathBuf,
-    /// Processing profile.
-    #[arg(long, default_value = "profiles/tw-default.toml")]
+    /// Processing profile: a built-in name (`tw-default`, `av2-sparse`; see `roadcode rules list`)
+    /// or a TOML file. A word without `/` or extension that is not a file here is a built-in name.
+    #[arg(long, default_value = roadcode::assets::DEFAULT_PROFILE, value_name = "NAME|FILE")]
     pub profile: PathBuf,
     #[arg(long, value_enum, default_value_t = Format::Text)]
     pub format: Format,
@@ -111,11 +118,12 @@ pub struct RunArgs {
     /// Output folder.
     #[arg(long)]
     pub out: PathBuf,
-    /// Processing profile (TOML).
-    #[arg(long, default_value = "profiles/tw-default.toml")]
+    /// Processing profile: a built-in name (`tw-default`, `av2-sparse`; see `roadcode rules list`)
+    /// or a TOML file. A word without `/` or extension that is not a file here is a built-in name.
+    #[arg(long, default_value = roadcode::assets::DEFAULT_PROFILE, value_name = "NAME|FILE")]
     pub profile: PathBuf,
-    /// Rule file (default: the one the profile names).
-    #[arg(long)]
+    /// Rule file: a built-in name (`tw-motc`, `it-cds`) or a file (default: the one the profile names).
+    #[arg(long, value_name = "NAME|FILE")]
     pub rules: Option<PathBuf>,
     /// CRS of cloud and trajectory, EPSG:NNNN. Used when the file has none; an error when the file declares another.
     #[arg(long)]
@@ -251,8 +259,27 @@ pub struct InfoArgs {
 
 #[derive(Subcommand, Debug)]
 pub enum RulesCommand {
+    /// List the rule files and profiles built into the binary: name, standard id, version, hash.
+    ///
+    /// `hash` is what `report.json` records for a run with that built-in (for a rule file the
+    /// rule set's source hash, for a profile blake3 of its text); `--format json` adds each rule
+    /// file's content hash (blake3 of the text, as `b3sum` prints for the repository file).
+    List {
+        #[arg(long, value_enum, default_value_t = Format::Text)]
+        format: Format,
+    },
+    /// Write a built-in rule file or profile to stdout (e.g. to start a country file from it).
+    #[command(
+        after_help = "Examples:\n  roadcode rules show tw-motc > rules/xx-national.rules\n  roadcode rules show tw-default > my-profile.toml"
+    )]
+    Show {
+        /// Built-in name (see `roadcode rules list`), optionally as `builtin:NAME`.
+        name: String,
+    },
     /// Compile rule files and analyse them (never-matching, shadowed, overlapping classes, gaps, physical ranges).
     Check {
+        /// Rule files or built-in names.
+        #[arg(value_name = "NAME|FILE")]
         files: Vec<PathBuf>,
         #[arg(long, value_enum, default_value_t = Format::Text)]
         format: Format,
@@ -262,6 +289,8 @@ pub enum RulesCommand {
     /// The vector is given with --features, or taken from a run: --run DIR --cluster ID reads
     /// DIR/clusters.json (ids as in `rules diff` and the run's cluster records).
     Explain {
+        /// Rule file or built-in name.
+        #[arg(value_name = "NAME|FILE")]
         file: PathBuf,
         /// Feature values, name=value,... (base units: m, m², deg).
         #[arg(long, required_unless_present = "run", conflicts_with_all = ["run", "cluster"])]
@@ -280,7 +309,11 @@ pub enum RulesCommand {
     /// Reports the edit (constants, classes, changed lines), counts by class and by from → to,
     /// and every changed cluster by id. Exit code 0 whatever changed, unless --fail-on-change.
     Diff {
+        /// The rule file before the edit (file or built-in name).
+        #[arg(value_name = "OLD")]
         old: PathBuf,
+        /// The rule file after the edit (file or built-in name).
+        #[arg(value_name = "NEW")]
         new: PathBuf,
         /// Output folder of `roadcode run` (reads DIR/clusters.json, and the CRS of DIR/features.geojson).
         #[arg(long, value_name = "DIR")]
@@ -299,8 +332,10 @@ pub enum RulesCommand {
     },
     /// Render a Markdown summary of a rule file (into docs/standards/ by default).
     Doc {
+        /// Rule file or built-in name.
+        #[arg(value_name = "NAME|FILE")]
         file: PathBuf,
-        /// Output file (default: docs/standards/<file stem>.md; `-` for stdout).
+        /// Output file (default: docs/standards/<file stem or built-in name>.md; `-` for stdout).
         #[arg(long)]
         out: Option<PathBuf>,
     },

@@ -3,10 +3,10 @@
 //! over to the TUI — or, with `--bench`, times frames instead.
 use super::Format;
 use clap::{Args, ValueEnum};
+use roadcode::assets::{AssetKind, Source};
 use roadcode::error::{Error, Result};
 use roadcode::project::GpkgStore;
 use roadcode::review::{Session, SnapIndex};
-use roadcode::rules::RuleSet;
 use roadcode::tui::{self, App, Keymap, Palette};
 use std::path::{Path, PathBuf};
 
@@ -23,8 +23,9 @@ pub struct ReviewArgs {
     /// Colours: auto (truecolor, except on terminals known to lack it), truecolor, or 256.
     #[arg(long, value_enum, default_value_t = Colours::Auto)]
     pub colors: Colours,
-    /// Rule file for the "why" panel; default the one recorded by the run, if unchanged.
-    #[arg(long)]
+    /// Rule file (or built-in name) for the "why" panel; default the one recorded by the run
+    /// (a file or `builtin:NAME`), with a note if it changed since.
+    #[arg(long, value_name = "NAME|FILE")]
     pub rules: Option<PathBuf>,
     /// Don't build or show the plan-view raster.
     #[arg(long)]
@@ -125,11 +126,20 @@ pub fn review(a: ReviewArgs) -> Result<i32> {
     }
 
     let rules_path = a.rules.clone().or_else(|| runs.last().map(|r| PathBuf::from(&r.rules)));
-    let rules = match &rules_path {
-        Some(p) if p.is_file() => match RuleSet::load(p) {
+    // An explicit --rules that names nothing is an error; a recorded rule file that is gone is a note.
+    let rules_source = match (&a.rules, &rules_path) {
+        (Some(p), _) => Some(Source::resolve(p, AssetKind::Rules)?),
+        (None, Some(p)) => Source::resolve(p, AssetKind::Rules).ok().filter(|s| match s {
+            Source::File(f) => f.is_file(),
+            Source::Builtin(_) => true,
+        }),
+        (None, None) => None,
+    };
+    let rules = match &rules_source {
+        Some(source) => match roadcode::assets::load_rules(source) {
             Ok(r) => {
                 if a.rules.is_none() && runs.last().is_some_and(|run| run.rules_hash != r.source_hash()) {
-                    notes.push(format!("{} changed since the run", p.display()));
+                    notes.push(format!("{} changed since the run", source.label()));
                 }
                 Some(r)
             }
@@ -138,7 +148,7 @@ pub fn review(a: ReviewArgs) -> Result<i32> {
                 None
             }
         },
-        _ => None,
+        None => None,
     };
 
     let title = path.display().to_string();

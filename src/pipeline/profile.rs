@@ -1,6 +1,7 @@
 //! Processing profiles: a TOML file naming the rule file, the stage chain, each stage's
 //! options, tiling and outputs. Every table and key is checked: an unknown one is an error that
 //! names the file, the table and the key (with a suggestion), before anything runs.
+use crate::assets::{Source, resolve_profile_rules};
 use crate::classify::AssembleOptions;
 use crate::error::{Error, Result};
 use crate::steps::options::RawValue;
@@ -110,11 +111,15 @@ impl Default for Outputs {
 
 #[derive(Debug, Clone, Serialize)]
 pub struct Profile {
-    /// Where the profile came from (`None`: built-in defaults).
+    /// Where the profile came from: its file, or `builtin:NAME` for a profile shipped in the
+    /// binary (`None`: the stage defaults of [`Profile::builtin`]).
     pub path: Option<PathBuf>,
+    /// blake3 of the profile's text (`None`: the stage defaults), so a report pins it exactly.
+    pub hash: Option<String>,
     pub name: String,
     pub description: String,
-    /// Rule file named by the profile (resolved relative to the profile's folder).
+    /// Rule file named by the profile: a path (resolved relative to the profile's folder) or
+    /// `builtin:NAME` (see [`crate::assets::resolve_profile_rules`]).
     pub rules: Option<PathBuf>,
     pub chain: Vec<String>,
     pub stages: BTreeMap<String, Options>,
@@ -132,6 +137,7 @@ impl Profile {
             .collect();
         Profile {
             path: None,
+            hash: None,
             name: "builtin".into(),
             description: "built-in defaults".into(),
             rules: None,
@@ -148,7 +154,22 @@ impl Profile {
         Self::parse(&text, path)
     }
 
+    /// A profile file or a built-in profile (`--profile tw-default`).
+    pub fn from_source(source: &Source) -> Result<Self> {
+        match source {
+            Source::File(p) => Self::load(p),
+            Source::Builtin(a) => Self::parse_from(a.text, source),
+        }
+    }
+
+    /// Parses a profile file's text; `path` names it in errors and anchors its `rules` line.
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
+        Self::parse_from(text, &Source::File(path.to_path_buf()))
+    }
+
+    fn parse_from(text: &str, source: &Source) -> Result<Self> {
+        let label = source.label_path();
+        let path = label.as_path();
         let doc: toml::Table = text.parse().map_err(|e: toml::de::Error| {
             let place = match e.span() {
                 Some(span) => {
@@ -161,7 +182,8 @@ impl Profile {
         })?;
         let mut p = Profile::builtin();
         p.path = Some(path.to_path_buf());
-        p.name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        p.hash = Some(crate::util::hash_bytes(text.as_bytes()));
+        p.name = source.stem();
         let ctx = |table: &str| format!("{} [{table}]", path.display());
         let stage_names: Vec<&str> = STAGE_ORDER.to_vec();
         for (table, value) in &doc {
@@ -175,12 +197,7 @@ impl Profile {
                             "name" => p.name = string(v, &ctx(table), k)?,
                             "description" => p.description = string(v, &ctx(table), k)?,
                             "rules" => {
-                                let rel = PathBuf::from(string(v, &ctx(table), k)?);
-                                p.rules = Some(if rel.is_absolute() {
-                                    rel
-                                } else {
-                                    path.parent().unwrap_or(Path::new(".")).join(rel)
-                                });
+                                p.rules = Some(resolve_profile_rules(&string(v, &ctx(table), k)?, source)?);
                             }
                             "chain" => {
                                 let arr = v
