@@ -10,6 +10,11 @@
 //!   running median. When the windows barely move (a slice of a fraction of a second), the
 //!   direction of travel is taken across the scan lines instead (a profiler's lines run across
 //!   the road).
+//! * One sweep of a spinning lidar (GPS time, captured from one place): time windows are sectors
+//!   of one turn, so the density peaks ring the sensor. Recognised by its firing rays (runs of
+//!   consecutive points) pointing every way and meeting in one point, where the sample goes; the
+//!   heading is the principal axis of the flat ground, its sign the sensor's drift within the
+//!   sweep when there is enough (see `single_sweep`).
 //! * Without time: the low points' principal axis gives the direction of the street; slices
 //!   across it give one sample each, again at the density peak of the low points; times are
 //!   made up at 10 m/s (only their order matters to the pipeline).
@@ -47,6 +52,28 @@ const MIN_SLICE_POINTS: usize = 20;
 const REFINE_PASSES: usize = 2;
 /// Below this travel (m) the windows' own motion is not trusted for the heading.
 const MIN_TRAVEL: f64 = 2.0;
+/// Fastest plausible platform (m/s): a cloud captured in less time than it takes to cross a
+/// tenth of its extent at this speed may be a single sweep from one place.
+const MAX_PLATFORM_SPEED: f64 = 40.0;
+/// Consecutive points (in time) fitted as one firing ray of a spinning lidar.
+const RAY_POINTS: usize = 64;
+/// A ray's plan extent (variance along it, m²) and elongation (along/across variance) for it
+/// to count as a ray through the sensor rather than a blob on a wall or a car.
+const RAY_MIN_VARIANCE: f64 = 4.0;
+const RAY_MIN_ELONGATION: f64 = 50.0;
+/// Fewest rays for a single-sweep estimate.
+const MIN_RAYS: usize = 20;
+/// Least spread of the rays' directions: the mean squared sine of their angle to the
+/// direction they agree on most (0.5 for rays every way, 0 for a profiler's parallel scan lines;
+/// 0.05 is about ±20° around the street in a narrow canyon, where only rays along it are long).
+const MIN_RAY_SPREAD: f64 = 0.03;
+/// Median distance of the rays from their common point (m) for one centre to be believed.
+const MAX_RAY_MISS: f64 = 1.0;
+/// Plan cell of the flat-ground map (m) and the radius its height near the sensor is read in.
+const FLAT_CELL: f64 = 1.0;
+const SENSOR_GROUND_RADIUS: f64 = 10.0;
+/// Drift of the sensor between the sweep's halves (m) that gives the direction of travel.
+const MIN_SWEEP_DRIFT: f64 = 0.2;
 
 /// How the estimate was made.
 #[derive(Debug, Clone, PartialEq)]
@@ -196,6 +223,9 @@ fn smooth(samples: &[[f64; 4]], half: usize, coords: std::ops::Range<usize>) -> 
 
 fn from_time(pts: &mut [Low], bounds: ([f64; 3], [f64; 3])) -> Option<Estimate> {
     pts.sort_by(|a, b| a.t.total_cmp(&b.t));
+    if let Some(est) = single_sweep(pts, bounds) {
+        return Some(est);
+    }
     let windows: Vec<&[Low]> =
         pts.chunks(WINDOW_POINTS).filter(|w| w.len() * 2 >= WINDOW_POINTS.min(pts.len())).collect();
     let mut samples = Vec::new();
@@ -242,6 +272,146 @@ fn from_time(pts: &mut [Low], bounds: ([f64; 3], [f64; 3])) -> Option<Estimate> 
         trajectory: polyline(&line, bounds),
         method: format!("gps-time windows, {travel:.2} m of travel: heading across the scan lines"),
         samples_from: samples.len(),
+    })
+}
+
+/// A line fitted to one firing ray: its centre (relative to the fit origin) and unit normal.
+struct Ray {
+    centre: [f64; 2],
+    normal: [f64; 2],
+}
+
+/// Rays of consecutive points (sorted by time), relative to `origin`.
+fn firing_rays(pts: &[Low], origin: [f64; 2]) -> Vec<Ray> {
+    pts.chunks_exact(RAY_POINTS)
+        .filter_map(|c| {
+            let n = c.len() as f64;
+            let (mx, my) =
+                c.iter().fold((0.0, 0.0), |(a, b), p| (a + (p.x - origin[0]) / n, b + (p.y - origin[1]) / n));
+            let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
+            for p in c {
+                let (dx, dy) = (p.x - origin[0] - mx, p.y - origin[1] - my);
+                sxx += dx * dx / n;
+                sxy += dx * dy / n;
+                syy += dy * dy / n;
+            }
+            let mean = 0.5 * (sxx + syy);
+            let spread = (0.25 * (sxx - syy).powi(2) + sxy * sxy).sqrt();
+            let (major, minor) = (mean + spread, (mean - spread).max(1e-9));
+            if major < RAY_MIN_VARIANCE || major / minor < RAY_MIN_ELONGATION {
+                return None;
+            }
+            let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
+            Some(Ray { centre: [mx, my], normal: [-angle.sin(), angle.cos()] })
+        })
+        .collect()
+}
+
+/// The point nearest to every ray in the least-squares sense, the median miss distance, and the
+/// spread of the rays' directions (smaller eigenvalue of the normal matrix per ray).
+fn ray_meeting_point(rays: &[Ray]) -> Option<([f64; 2], f64, f64)> {
+    let (mut a, mut b) = ([0.0; 3], [0.0; 2]);
+    for r in rays {
+        let [nx, ny] = r.normal;
+        let d = nx * r.centre[0] + ny * r.centre[1];
+        a[0] += nx * nx;
+        a[1] += nx * ny;
+        a[2] += ny * ny;
+        b[0] += nx * d;
+        b[1] += ny * d;
+    }
+    let det = a[0] * a[2] - a[1] * a[1];
+    if rays.is_empty() || det.abs() < 1e-9 * (a[0] + a[2]).powi(2).max(1e-300) {
+        return None;
+    }
+    let (mean, half_gap) = (0.5 * (a[0] + a[2]), (0.25 * (a[0] - a[2]).powi(2) + a[1] * a[1]).sqrt());
+    let spread = (mean - half_gap) / rays.len() as f64;
+    let c = [(a[2] * b[0] - a[1] * b[1]) / det, (a[0] * b[1] - a[1] * b[0]) / det];
+    let mut miss: Vec<f64> =
+        rays.iter().map(|r| (r.normal[0] * (c[0] - r.centre[0]) + r.normal[1] * (c[1] - r.centre[1])).abs()).collect();
+    let k = miss.len() / 2;
+    let median = *miss.select_nth_unstable_by(k, f64::total_cmp).1;
+    Some((c, median, spread))
+}
+
+/// One sweep of a spinning lidar (e.g. an automotive 0.1 s sweep): the cloud is round around
+/// the sensor, so time windows are sectors of one turn and the density peak lies on the nearest
+/// ring, not under the vehicle. Recognised by a capture too short to travel across the cloud
+/// and by its firing rays (consecutive points in time lie on a line through the sensor) pointing
+/// every way and meeting in one point, the sensor. The heading is the principal axis of the
+/// flat ground (1 m cells whose points lie within `LOW_BAND` in height, so every cell counts once
+/// whatever its ring density): the road runs farther than walls and parked cars let the sweep
+/// see across it. The sign comes from the sensor's drift between the sweep's halves when it
+/// moved enough; otherwise it is unknown (the axis is what stations and offsets need).
+/// Points must be sorted by time.
+fn single_sweep(pts: &[Low], (min, max): ([f64; 3], [f64; 3])) -> Option<Estimate> {
+    let (t0, t1) = (pts.first()?.t, pts.last()?.t);
+    let extent = (max[0] - min[0]).hypot(max[1] - min[1]);
+    if (t1 - t0) * MAX_PLATFORM_SPEED > 0.1 * extent {
+        return None;
+    }
+    let origin = [pts[0].x, pts[0].y];
+    let rays = firing_rays(pts, origin);
+    if rays.len() < MIN_RAYS {
+        return None;
+    }
+    let (centre, miss, spread) = ray_meeting_point(&rays)?;
+    if spread < MIN_RAY_SPREAD || miss > MAX_RAY_MISS {
+        return None;
+    }
+    // Flat ground cells: (lowest, highest) height per cell.
+    let mut cells: std::collections::BTreeMap<(i64, i64), (f64, f64)> = std::collections::BTreeMap::new();
+    for p in pts {
+        let e = cells
+            .entry(((p.x / FLAT_CELL).floor() as i64, (p.y / FLAT_CELL).floor() as i64))
+            .or_insert((f64::MAX, f64::MIN));
+        *e = (e.0.min(p.z), e.1.max(p.z));
+    }
+    let flat: Vec<(f64, f64, f64)> = cells
+        .iter()
+        .filter(|(_, (lo, hi))| hi - lo < LOW_BAND)
+        .map(|(&(cx, cy), &(lo, _))| ((cx as f64 + 0.5) * FLAT_CELL, (cy as f64 + 0.5) * FLAT_CELL, lo))
+        .collect();
+    if flat.len() < 10 {
+        return None;
+    }
+    let axis = principal_axis(flat.iter().map(|c| (c.0, c.1)));
+    let sensor = [centre[0] + origin[0], centre[1] + origin[1]];
+    let median = |mut v: Vec<f64>| -> Option<f64> {
+        let k = v.len() / 2;
+        (!v.is_empty()).then(|| *v.select_nth_unstable_by(k, f64::total_cmp).1)
+    };
+    let near: Vec<f64> =
+        flat.iter().filter(|c| (c.0 - sensor[0]).hypot(c.1 - sensor[1]) <= SENSOR_GROUND_RADIUS).map(|c| c.2).collect();
+    let z = median(near).or_else(|| median(flat.iter().map(|c| c.2).collect()))?;
+    // Direction of travel: where the sensor went between the first and the second half.
+    let half = pts.len() / 2;
+    let drift = match (
+        ray_meeting_point(&firing_rays(&pts[..half], origin)),
+        ray_meeting_point(&firing_rays(&pts[half..], origin)),
+    ) {
+        (Some((a, ..)), Some((b, ..))) => [b[0] - a[0], b[1] - a[1]],
+        _ => [0.0, 0.0],
+    };
+    let along = drift[0] * axis[0] + drift[1] * axis[1];
+    let (dir, sign) = if along.abs() >= MIN_SWEEP_DRIFT {
+        (if along < 0.0 { [-axis[0], -axis[1]] } else { axis }, format!("sign from {along:.2} m of drift"))
+    } else {
+        // No usable drift: report the axis pointing into the northern half-plane (or east).
+        let north = axis[1] > 0.0 || (axis[1] == 0.0 && axis[0] > 0.0);
+        (if north { axis } else { [-axis[0], -axis[1]] }, "direction of travel unknown".to_string())
+    };
+    let tm = 0.5 * (t0 + t1);
+    let line = [[sensor[0], sensor[1], z, tm], [sensor[0] + dir[0], sensor[1] + dir[1], z, tm + 1.0 / ASSUMED_SPEED]];
+    Some(Estimate {
+        trajectory: polyline(&line, (min, max)),
+        method: format!(
+            "single spinning sweep: sensor where {} firing rays meet (median miss {miss:.2} m), heading along the \
+             flat ground's principal axis ({} cells), {sign}",
+            rays.len(),
+            flat.len()
+        ),
+        samples_from: rays.len(),
     })
 }
 
@@ -437,6 +607,78 @@ mod tests {
         let refs: Vec<&Low> = pts.iter().collect();
         let s = density_peak(&refs).unwrap();
         assert!((s[1] - 3.0).abs() < 0.3, "{s:?}");
+    }
+
+    /// One 0.1 s turn of a 16-beam spinning lidar at `sensor`, 1.8 m above a straight road
+    /// 20 m wide whose axis heads `heading_deg` (clockwise from north), walls on both sides; the
+    /// sensor drives `speed` m/s along the axis during the turn.
+    fn round_sweep(sensor: [f64; 2], heading_deg: f64, speed: f64) -> Vec<Low> {
+        let h = heading_deg.to_radians();
+        let (along, across) = ([h.sin(), h.cos()], [h.cos(), -h.sin()]);
+        let mut pts = Vec::new();
+        let firings = 1800;
+        for f in 0..firings {
+            let t = 0.1 * f as f64 / firings as f64;
+            let az = std::f64::consts::TAU * f as f64 / firings as f64;
+            let ray = [az.sin(), az.cos()];
+            let at = [sensor[0] + along[0] * speed * t, sensor[1] + along[1] * speed * t];
+            for beam in 0..16 {
+                // Ground ranges of the beams: 3 m to 45 m, farther apart with range.
+                let range = 3.0 * (15.0f64).powf(beam as f64 / 15.0);
+                let offset = range * (ray[0] * across[0] + ray[1] * across[1]);
+                let (r, z) = if offset.abs() <= 10.0 {
+                    (range, 0.0)
+                } else {
+                    // The beam meets the wall 10 m out, higher up the farther its ground range.
+                    let r = range * 10.0 / offset.abs();
+                    (r, 1.8 * (1.0 - r / range))
+                };
+                pts.push(Low { x: at[0] + r * ray[0], y: at[1] + r * ray[1], z, t });
+            }
+        }
+        pts
+    }
+
+    fn bounds_of(pts: &[Low]) -> ([f64; 3], [f64; 3]) {
+        pts.iter().fold(([f64::MAX; 3], [f64::MIN; 3]), |(lo, hi), p| {
+            ([lo[0].min(p.x), lo[1].min(p.y), lo[2].min(p.z)], [hi[0].max(p.x), hi[1].max(p.y), hi[2].max(p.z)])
+        })
+    }
+
+    #[test]
+    fn a_round_sweep_of_a_straight_road_heads_along_the_road() {
+        let sensor = [1000.0, 2000.0];
+        for (heading, speed) in [(122.0, 0.0), (35.0, 10.0), (300.0, 10.0)] {
+            let mut pts = round_sweep(sensor, heading, speed);
+            let bounds = bounds_of(&pts);
+            let est = from_time(&mut pts, bounds).unwrap();
+            assert!(est.method.starts_with("single spinning sweep"), "{}", est.method);
+            let index = crate::model::TrackIndex::new(&est.trajectory, [sensor[0], sensor[1], 0.0], 1.0e3);
+            let c = index.project(sensor[0], sensor[1]);
+            assert!(c.offset.abs() < 0.3, "heading {heading}: sensor {:.2} m off the line", c.offset);
+            let h = est.trajectory.samples[1].heading;
+            let axis_error = ((h - heading).rem_euclid(180.0) + 90.0).rem_euclid(180.0) - 90.0;
+            assert!(axis_error.abs() < 2.0, "heading {heading}: estimated {h:.1}");
+            if speed > 0.0 {
+                // 1 m of travel in the turn: the drift gives the direction too.
+                let error = ((h - heading).rem_euclid(360.0) + 180.0).rem_euclid(360.0) - 180.0;
+                assert!(error.abs() < 2.0, "heading {heading}: estimated {h:.1} ({})", est.method);
+            }
+        }
+    }
+
+    #[test]
+    fn a_profiler_slice_is_not_a_round_sweep() {
+        // Five scan lines across a road heading north, 0.02 s: every ray runs east-west.
+        let pts: Vec<Low> = (0..5)
+            .flat_map(|line| {
+                (0..2000).map(move |i| {
+                    let x = -40.0 + 80.0 * i as f64 / 2000.0;
+                    Low { x, y: 0.05 * line as f64, z: 0.0, t: 0.004 * line as f64 + 1e-6 * i as f64 }
+                })
+            })
+            .collect();
+        assert!(single_sweep(&pts, bounds_of(&pts)).is_none());
     }
 
     #[test]
