@@ -84,6 +84,14 @@ pub fn compute(
     let corners = [corner(umin, vmin), corner(umax, vmin), corner(umax, vmax), corner(umin, vmax)];
     f.set(idx::LENGTH, length);
     f.set(idx::WIDTH, width);
+    f.set(
+        idx::TRIMMED_WIDTH,
+        trimmed_width(pts().map(|p| {
+            let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
+            // Across the short side of the box.
+            if umax - umin >= vmax - vmin { dx * perp[0] + dy * perp[1] } else { dx * axis[0] + dy * axis[1] }
+        })),
+    );
     f.set(idx::ASPECT, if width > 0.0 { length / width } else { f64::INFINITY });
     // Heading of the long axis, clockwise from north, folded to [0, 180).
     let long = if umax - umin >= vmax - vmin { axis } else { perp };
@@ -225,6 +233,21 @@ fn lattice_cells(along: f64, across: f64, phi: f64) -> (f64, f64) {
     let (sin, cos) = phi.sin_cos();
     let step = |c: f64, s: f64| ((along * c).powi(2) + (across * s).powi(2)).sqrt();
     (step(cos, sin), step(sin, cos))
+}
+
+/// Fewest points for which `trimmed_width` trims.
+const TRIM_MIN_POINTS: usize = 20;
+
+/// Range of the across-box coordinates `v` without the outermost 5 % (at least one) on each
+/// side, from `TRIM_MIN_POINTS` points on; the plain range below.
+fn trimmed_width(v: impl Iterator<Item = f64>) -> f64 {
+    let mut v: Vec<f64> = v.collect();
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    let k = if v.len() >= TRIM_MIN_POINTS { (v.len() / 20).max(1) } else { 0 };
+    v[v.len() - 1 - k] - v[k]
 }
 
 /// Median spacing between consecutive points of one scan line across the track, from the
@@ -445,6 +468,20 @@ pub fn stripe_count(cross: &[f64]) -> (usize, Option<f64>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn trimmed_width_drops_one_stray_point_beside_a_line() {
+        // 30 hits spread over a 0.4 m line's width and one bled return 0.12 m beside it.
+        let mut v: Vec<f64> = (0..30).map(|k| -0.2 + 0.4 * ((k * 7) % 30) as f64 / 29.0).collect();
+        v.push(-0.32);
+        assert!((trimmed_width(v.iter().copied()) - 0.4).abs() < 0.03, "{}", trimmed_width(v.iter().copied()));
+        // Below 20 points nothing is trimmed: the range.
+        assert!(
+            (trimmed_width(v[20..].iter().copied()) - (v[20..].iter().cloned().fold(f64::MIN, f64::max) + 0.32)).abs()
+                < 1e-12
+        );
+        assert_eq!(trimmed_width(std::iter::empty()), 0.0);
+    }
 
     #[test]
     fn obb_of_a_known_rectangle() {

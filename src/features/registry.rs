@@ -108,6 +108,7 @@ features! {
     SPARSE_LINE = "sparse_line", Ratio, Cluster, 0.0, 1.0, "1 when the piece's points were grouped by the along-track search for sparse lines (a line at grazing range, a point or two per metre, fewer than one per scan line: too sparse to cluster), 0 when by clustering. Its fill ratio and width then come from a handful of points.";
     CROSSING_GAP = "crossing_gap", Length, Neighbours, 0.0, 6.0, "Clear gap from this bar to the nearest end of a crossing's bar (in a row of two or more) standing at right angles to it and beside it along its length: the setback of a stop line from its crosswalk (Art. 170: 1-3 m). Unknown when none ends within 6 m, and for pieces that are no bar (width > 1 m or L/W < 2.5).";
     PARALLEL_GAP = "parallel_gap", Length, Chain, 0.0, 1.0e3, "Clear gap from this piece to the nearest parallel piece of another lane-line chain beside it (NaN when none within 1 m): 0.10 m for double lines.";
+    TRIMMED_WIDTH = "trimmed_width", Length, Cluster, 0.0, 1.0e4, "Short side of the oriented box without the outermost 5 % of the points on each side across it (at least one point each side, with 20 points or more; `width` below 20): the paint's own width where one stray or bled-over return beside a sparsely sampled line widens the box.";
 }
 
 /// Number of features in the registry.
