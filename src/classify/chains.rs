@@ -27,6 +27,8 @@ pub fn link(pieces: &[Piece], lane: &[usize], track: Option<&TrackIndex>, opts: 
     if track.is_none() {
         return lane.iter().map(|i| vec![*i]).collect();
     }
+    // A line across the track (a side road's) is its own chain: chains run along the track.
+    let (lane, across): (Vec<usize>, Vec<usize>) = lane.iter().partition(|&&i| !runs_across(&pieces[i]));
     let spans: Vec<Span> = lane.iter().map(|&i| span(&pieces[i])).collect();
     let mut order: Vec<usize> = (0..lane.len()).collect();
     order.sort_by(|a, b| spans[*a].s0.total_cmp(&spans[*b].s0).then(a.cmp(b)));
@@ -76,7 +78,16 @@ pub fn link(pieces: &[Piece], lane: &[usize], track: Option<&TrackIndex>, opts: 
         }
         chains.push(chain);
     }
+    chains.extend(across.into_iter().map(|i| vec![i]));
     chains
+}
+
+/// Angle to the track from which a lane-line piece runs across it (degrees).
+const ACROSS_DEG: f64 = 45.0;
+
+/// Whether a lane-line piece runs across the track (a side road's line) rather than along it.
+fn runs_across(p: &Piece) -> bool {
+    p.features.get(idx::ANGLE_TO_TRACK) >= ACROSS_DEG
 }
 
 /// Consecutive pieces whose gap is at most `merge_gap` form one run (one published feature).
@@ -201,6 +212,8 @@ pub fn centre_line(
     let first = &pieces[run[0]];
     let (o, members) = (cloud.origin, run.iter().flat_map(|&i| pieces[i].members.iter().copied()));
     // (along, across, z) samples in a frame that straightens the line.
+    // A line across the track is straightened in its own box frame, not the track's.
+    let track = track.filter(|_| !(run.len() == 1 && runs_across(first)));
     let samples: Vec<(f64, f64, f64)> = match track {
         Some(t) => {
             let to = t.origin();

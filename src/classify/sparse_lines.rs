@@ -38,11 +38,20 @@ impl Default for SparseLineParams {
     }
 }
 
-/// Largest slope of a line in track coordinates (offset change per metre of station): lane
-/// lines follow the driven path; the vehicle's wander within its lane stays well below it.
-const MAX_SLOPE: f64 = 0.03;
-/// Slope steps of the search.
-const SLOPE_STEPS: i32 = 6;
+/// The slopes a search tries, in its own frame (across-coordinate change per metre along).
+#[derive(Debug, Clone, Copy)]
+struct Slopes {
+    max: f64,
+    steps: i32,
+}
+
+/// Along the track: lane lines follow the driven path; the vehicle's wander within its lane
+/// stays well below 3 cm per metre.
+const ALONG_SLOPES: Slopes = Slopes { max: 0.03, steps: 6 };
+/// Across the track (station change per metre of offset): a side road's lines meet the road
+/// within 30° of a right angle (tan 30° = 0.58), in steps that keep a 10 m window's ends within
+/// the band.
+const ACROSS_SLOPES: Slopes = Slopes { max: 0.6, steps: 30 };
 /// Most lines accepted in one window (a far carriageway holds 4-5 lines).
 const MAX_LINES_PER_WINDOW: usize = 8;
 /// Outer edge of the flanks beside the band, in band half-widths.
@@ -58,6 +67,10 @@ struct WindowLine {
     centre: f64,
     slope: f64,
     members: Vec<u32>,
+    /// Occupied `SPREAD_BIN` bins along the window.
+    spread: usize,
+    /// Points on the flanks beside the band.
+    flanks: usize,
 }
 
 /// Groups loose points of `cloud` (label `>= n_clusters`) into sparse-line tracks, labelled
@@ -73,27 +86,46 @@ pub fn group(
     if p.window <= 0.0 || p.min_points < 3 {
         return n_clusters;
     }
-    let (o, to) = (cloud.origin, track.origin());
     let loose: Vec<u32> = (0..labels.len() as u32).filter(|&i| labels[i as usize] as usize >= n_clusters).collect();
-    let coords: Vec<(u32, f64, f64)> = loose
-        .par_iter()
-        .map(|&i| {
-            let q = cloud.xyz[i as usize];
-            let t = track.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]]);
-            (i, t.station, t.offset)
-        })
-        .collect();
     let mut windows: BTreeMap<i64, Vec<(u32, f64, f64)>> = BTreeMap::new();
-    for c in coords {
-        if c.1.is_finite() && c.2.is_finite() {
-            windows.entry((c.1 / p.window).floor() as i64).or_default().push(c);
-        }
+    for c in coords_of(&loose, cloud, track) {
+        windows.entry((c.1 / p.window).floor() as i64).or_default().push(c);
     }
     let found: Vec<Vec<WindowLine>> =
-        windows.into_par_iter().map(|(k, pts)| search_window(k, &pts, p)).collect::<Vec<_>>();
+        windows.into_par_iter().map(|(k, pts)| search_window(k, &pts, p, ALONG_SLOPES)).collect::<Vec<_>>();
     let tracks = link(found.into_iter().flatten().collect(), p);
     let mut next = n_clusters;
+    let mut taken = vec![false; labels.len()];
     for t in tracks {
+        for m in t.iter().flat_map(|w| &w.members) {
+            labels[*m as usize] = next as u32;
+            taken[*m as usize] = true;
+        }
+        next += 1;
+    }
+    // Across the track: a side road's lane and edge lines beyond the carriageway's edge, seen
+    // over the junction mouth at grazing range. The same search in the swapped frame (windows
+    // along the offset, lines at a near-constant station); the corridor shows only their first
+    // metres, so one window suffices when the line spans at least half of it.
+    let across: Vec<(u32, f64, f64)> = coords_of(&loose, cloud, track)
+        .into_iter()
+        .filter(|c| !taken[c.0 as usize])
+        .map(|(i, station, offset)| (i, offset, station))
+        .collect();
+    let mut windows: BTreeMap<i64, Vec<(u32, f64, f64)>> = BTreeMap::new();
+    for c in across {
+        windows.entry((c.1 / p.window).floor() as i64).or_default().push(c);
+    }
+    let found: Vec<Vec<WindowLine>> =
+        windows.into_par_iter().map(|(k, pts)| search_window(k, &pts, p, ACROSS_SLOPES)).collect::<Vec<_>>();
+    let single = SparseLineParams { min_windows: 1, ..*p };
+    for t in link(found.into_iter().flatten().collect(), &single) {
+        // Without neighbouring windows to agree with, a lone window's line must span half of
+        // it and stand on clean asphalt: flanks at most half as dense as the rule above allows.
+        let lone = t.len() < p.min_windows;
+        if lone && (spread(&t, p) < 0.5 * p.window || t.iter().any(|w| 2 * w.flanks > w.members.len())) {
+            continue;
+        }
         for m in t.iter().flat_map(|w| &w.members) {
             labels[*m as usize] = next as u32;
         }
@@ -102,13 +134,31 @@ pub fn group(
     next
 }
 
+/// (index, station, offset) of the points `idx` with finite track coordinates.
+fn coords_of(idx: &[u32], cloud: &PointCloud, track: &TrackIndex) -> Vec<(u32, f64, f64)> {
+    let (o, to) = (cloud.origin, track.origin());
+    idx.par_iter()
+        .map(|&i| {
+            let q = cloud.xyz[i as usize];
+            let t = track.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]]);
+            (i, t.station, t.offset)
+        })
+        .filter(|c| c.1.is_finite() && c.2.is_finite())
+        .collect()
+}
+
+/// Occupied `SPREAD_BIN` bins of a track along its search frame (m).
+fn spread(t: &[WindowLine], p: &SparseLineParams) -> f64 {
+    t.iter().map(|w| w.spread as f64 * SPREAD_BIN).sum::<f64>().min(t.len() as f64 * p.window)
+}
+
 /// The alignments of one window, best first, each taking its points away from the next.
-fn search_window(window: i64, pts: &[(u32, f64, f64)], p: &SparseLineParams) -> Vec<WindowLine> {
+fn search_window(window: i64, pts: &[(u32, f64, f64)], p: &SparseLineParams, slopes: Slopes) -> Vec<WindowLine> {
     let mid = (window as f64 + 0.5) * p.window;
     let mut left: Vec<(u32, f64, f64)> = pts.to_vec();
     let mut out = Vec::new();
     while left.len() >= p.min_points && out.len() < MAX_LINES_PER_WINDOW {
-        let Some((centre, slope, n)) = best_alignment(&left, mid, p.band) else { break };
+        let Some((centre, slope, n)) = best_alignment(&left, mid, p.band, slopes) else { break };
         if n < p.min_points {
             break;
         }
@@ -127,9 +177,9 @@ fn search_window(window: i64, pts: &[(u32, f64, f64)], p: &SparseLineParams) -> 
         // quarter of the band's: flanks / (8 band) <= inside / (2 band) / 4.
         // Counted over all the window's points: spent points of an earlier search still count.
         let flanks = pts.iter().filter(|q| (p.band..FLANK_BANDS * p.band).contains(&resid(q).abs())).count();
-        let accepted = spread * 2 >= p.min_points && flanks <= inside.len();
-        if accepted {
-            out.push(WindowLine { window, centre, slope, members: inside.iter().map(|q| q.0).collect() });
+        if spread * 2 >= p.min_points && flanks <= inside.len() {
+            let members = inside.iter().map(|q| q.0).collect();
+            out.push(WindowLine { window, centre, slope, members, spread, flanks });
         }
         // Either way its points are spent: the next search looks for another line.
         left = rest;
@@ -140,12 +190,12 @@ fn search_window(window: i64, pts: &[(u32, f64, f64)], p: &SparseLineParams) -> 
 /// The (centre offset, slope, count) with most points within `band`, over the slope steps;
 /// for each slope the densest band of residual offsets by a sliding window over the sorted
 /// values. Ties go to the smaller |slope|, then the smaller centre.
-fn best_alignment(pts: &[(u32, f64, f64)], mid: f64, band: f64) -> Option<(f64, f64, usize)> {
+fn best_alignment(pts: &[(u32, f64, f64)], mid: f64, band: f64, slopes: Slopes) -> Option<(f64, f64, usize)> {
     let mut best: Option<(f64, f64, usize)> = None;
     let mut ds: Vec<f64> = Vec::with_capacity(pts.len());
-    let order = (0..=SLOPE_STEPS).flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] });
+    let order = (0..=slopes.steps).flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] });
     for k in order {
-        let slope = MAX_SLOPE * k as f64 / SLOPE_STEPS as f64;
+        let slope = slopes.max * k as f64 / slopes.steps as f64;
         ds.clear();
         ds.extend(pts.iter().map(|&(_, s, d)| d - slope * (s - mid)));
         ds.sort_unstable_by(f64::total_cmp);
@@ -243,6 +293,36 @@ mod tests {
         assert!(on_line as f64 > 0.9 * line_points as f64, "{on_line} of {line_points} line points in its track");
         let scatter_taken = labels[line_points..].iter().filter(|l| **l != u32::MAX).count();
         assert!(scatter_taken < 30, "{scatter_taken} scatter points made into lines");
+    }
+
+    #[test]
+    fn a_side_roads_line_across_the_track_is_found_in_one_window_and_scatter_is_not() {
+        let track = track_east(200.0);
+        let mut r = 11u64;
+        // A side road's edge line at 80° to the track: 15-20 m out (the corridor's last metres),
+        // one point per 0.5 m on a single scan line, near-constant station 101.9.
+        let mut pts: Vec<[f64; 2]> = (0..10)
+            .map(|k| {
+                let d = 15.2 + 0.5 * k as f64;
+                [101.9 + 0.176 * (d - 15.0) + 0.04 * (lcg(&mut r) - 0.5), d]
+            })
+            .collect();
+        let line_points = pts.len();
+        // Bright scatter across the other side's mouth: 1.5 points per square metre.
+        for _ in 0..120 {
+            pts.push([130.0 + 8.0 * lcg(&mut r), -12.0 - 10.0 * lcg(&mut r)]);
+        }
+        let c = cloud(&pts);
+        let mut labels = vec![u32::MAX; c.len()];
+        let n = group(&c, &mut labels, 0, &track, &SparseLineParams::default());
+        assert_eq!(n, 1, "one track expected");
+        assert!(labels[..line_points].iter().filter(|l| **l == 0).count() >= line_points - 1);
+        let scatter_taken = labels[line_points..].iter().filter(|l| **l != u32::MAX).count();
+        assert_eq!(scatter_taken, 0);
+        // Half a window's spread is needed from a single window: 3 m of it is no line.
+        let short = cloud(&pts[4..line_points]);
+        let mut labels = vec![u32::MAX; short.len()];
+        assert_eq!(group(&short, &mut labels, 0, &track, &SparseLineParams::default()), 0);
     }
 
     #[test]
