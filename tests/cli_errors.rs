@@ -160,3 +160,16 @@ fn unknown_subcommand_and_stage_exit_2() {
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("did you mean `voxel`"));
 }
+
+#[test]
+fn a_json_report_to_a_reader_that_hung_up_ends_without_a_panic() {
+    use std::process::Stdio;
+    // `roadcode steps --format json | true`: the reader is gone before the report is written.
+    let mut child =
+        bin().args(["steps", "--format", "json"]).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(out.status.code(), Some(0), "{stderr}");
+}

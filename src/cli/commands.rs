@@ -39,8 +39,13 @@ fn load_rule_set(value: &Path) -> Result<RuleSet> {
     roadcode::assets::load_rules(&rules_source(value)?)
 }
 
+/// Writes a report as JSON to stdout. A reader that hangs up early (`| head`) ends the output,
+/// not the program with a panic.
 fn print_json<T: serde::Serialize>(v: &T) {
-    println!("{}", serde_json::to_string_pretty(v).expect("serialisable"));
+    use std::io::Write;
+    let text = serde_json::to_string_pretty(v).expect("serialisable");
+    let mut out = std::io::stdout().lock();
+    let _ = writeln!(out, "{text}").and_then(|_| out.flush());
 }
 
 /// The rule set and its identity for the report: `path` is the file as given, or
