@@ -446,6 +446,8 @@ fn join_across_fragments(
 /// Widest marking that lies along the track as a line (m): a side road's stop line, 30-40 cm
 /// (Art. 170), a crossing bar 30-60 cm (seed 000 Table 1), with room for range noise.
 const ALONG_LINE_MAX_WIDTH: f64 = 0.60;
+/// Fewest points of a piece from which its outermost offset on each side is taken for a stray.
+const STRAY_TRIM_MIN: usize = 10;
 
 /// Far from the track a line along it (a side road's stop line, an edge line) is narrower than
 /// the in-line spacing: each scan line hits it at most once, at a random place across its width,
@@ -466,10 +468,21 @@ fn join_along_fragments(
     max_across: f64,
 ) -> (Vec<u32>, usize) {
     let mut boxes = vec![TrackBox { s: (f64::MAX, f64::MIN), d: (f64::MAX, f64::MIN) }; n];
+    let mut offsets: Vec<Vec<f64>> = vec![Vec::new(); n];
     for (l, (s, d)) in labels.iter().zip(coords) {
         let b = &mut boxes[*l as usize];
         b.s = (b.s.0.min(*s), b.s.1.max(*s));
-        b.d = (b.d.0.min(*d), b.d.1.max(*d));
+        offsets[*l as usize].push(*d);
+    }
+    // Offsets without the outermost point on each side (from STRAY_TRIM_MIN points): one return
+    // bled over the line's edge or a stray beside it must not make the line look wide.
+    for (b, d) in boxes.iter_mut().zip(offsets.iter_mut()) {
+        if d.is_empty() {
+            continue;
+        }
+        d.sort_by(f64::total_cmp);
+        let k = usize::from(d.len() >= STRAY_TRIM_MIN);
+        b.d = (d[k], d[d.len() - 1 - k]);
     }
     let narrow = |b: &TrackBox| b.d.1 - b.d.0 <= ALONG_LINE_MAX_WIDTH;
     let is_line = |b: &TrackBox| b.s.1 - b.s.0 > TRANSVERSE_BAR_MAX + line_spacing;
@@ -692,6 +705,21 @@ mod tests {
             assert!(of_bar.iter().all(|l| *l == of_bar[0] && *l != NOISE), "bar {bar} split");
         }
         assert_ne!(labels[bars], labels[bars + 24], "crossing bars 0.5 m apart joined");
+
+        // Two halves of one such line 0.46 m apart along the track (three scan lines missed), one
+        // of them with a return bled 0.25 m over its edge: still one line.
+        let mut pts: Vec<[f32; 3]> = pts[bars..].to_vec();
+        let first_line = pts.len();
+        for line in (0..30).filter(|l| !(13..16).contains(l)) {
+            pts.push([60.0 + line as f32 * 0.115, 14.6 + zigzag[line % zigzag.len()], 0.0]);
+        }
+        pts.push([60.0 + 5.0 * 0.115, 14.6 - 0.25, 0.0]);
+        let (labels, ..) = track_clusters(&pts, [0.0; 3], &straight_track(), &p);
+        let first = labels[first_line];
+        assert!(
+            first != NOISE && labels[first_line..].iter().all(|l| *l == first),
+            "stray point kept the halves apart"
+        );
     }
 
     #[test]
