@@ -148,11 +148,17 @@ fn station_bins(ctx: &PieceContext<'_>, members: &[u32], opts: &AssembleOptions)
     {
         return None;
     }
+    Some(bin_by_station(members, &stations, opts.piece_length))
+}
+
+/// Members grouped by the global station grid of `piece_length` (in grid order), so the same
+/// line cut in two tiles gives the same pieces.
+fn bin_by_station(members: &[u32], stations: &[f64], piece_length: f64) -> Vec<Vec<u32>> {
     let mut bins: std::collections::BTreeMap<i64, Vec<u32>> = Default::default();
-    for (&i, s) in members.iter().zip(&stations) {
-        bins.entry((s / opts.piece_length).floor() as i64).or_default().push(i);
+    for (&i, s) in members.iter().zip(stations) {
+        bins.entry((s / piece_length).floor() as i64).or_default().push(i);
     }
-    Some(bins.into_values().collect())
+    bins.into_values().collect()
 }
 
 fn split_cluster_part(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>, opts: &AssembleOptions) -> Vec<Piece> {
@@ -168,14 +174,16 @@ fn split_cluster_part(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>, o
         && f.get(idx::ANGLE_TO_TRACK) < 30.0
     {
         let (o, to) = (ctx.cloud.origin, t.origin());
-        let mut bins: std::collections::BTreeMap<i64, Vec<u32>> = Default::default();
-        for &i in &whole.members {
-            let p = ctx.cloud.xyz[i as usize];
-            let s = t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).station;
-            bins.entry((s / opts.piece_length).floor() as i64).or_default().push(i);
-        }
-        return bins
-            .into_values()
+        let stations: Vec<f64> = whole
+            .members
+            .iter()
+            .map(|&i| {
+                let p = ctx.cloud.xyz[i as usize];
+                t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]).station
+            })
+            .collect();
+        return bin_by_station(&whole.members, &stations, opts.piece_length)
+            .into_iter()
             .filter(|m| m.len() >= 3)
             .flat_map(|m| split_stripes(ctx, piece(ctx, cluster, m)))
             .collect();
