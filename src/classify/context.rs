@@ -72,23 +72,48 @@ fn find(parent: &mut [usize], mut i: usize) -> usize {
 /// reads it) from one list of the bar-like pieces.
 pub fn fill_neighbour_features(pieces: &mut [Piece]) {
     let bars: Vec<(usize, Bar)> = pieces.iter().enumerate().filter_map(|(i, p)| bar(p).map(|b| (i, b))).collect();
-    fill_ladder_features(pieces, &bars);
-    fill_crossing_gap(pieces, &bars);
+    let plain: Vec<Bar> = bars.iter().map(|(_, b)| *b).collect();
+    let sizes = ladder_sizes(&plain);
+    let gaps = crossing_gaps(&plain, &sizes);
+    for p in pieces.iter_mut() {
+        p.features.set(idx::LADDER_BARS, 1.0);
+        p.features.set(idx::CROSSING_GAP, f64::NAN);
+    }
+    for (k, (i, _)) in bars.iter().enumerate() {
+        pieces[*i].features.set(idx::LADDER_BARS, sizes[k]);
+        pieces[*i].features.set(idx::CROSSING_GAP, gaps[k]);
+    }
 }
 
-/// Sets `ladder_bars` on every piece: the number of bars in the row of side-by-side parallel
-/// bars it belongs to (rows are joined transitively), 1 for a bar alone or a piece that is no
-/// bar. Deterministic: depends only on the pieces' geometry, not on their order.
-fn fill_ladder_features(pieces: &mut [Piece], bars: &[(usize, Bar)]) {
+/// Sets the neighbourhood features of `joined`, a piece that would replace the pieces `replaced`
+/// of `pieces`, as [`fill_neighbour_features`] would set them on the set after the replacement.
+pub fn fill_replacement_features(pieces: &[Piece], replaced: &[usize], joined: &mut Piece) {
+    joined.features.set(idx::LADDER_BARS, 1.0);
+    joined.features.set(idx::CROSSING_GAP, f64::NAN);
+    let Some(own) = bar(joined) else {
+        return; // no bar: the defaults hold whatever its neighbours
+    };
+    let mut plain: Vec<Bar> =
+        pieces.iter().enumerate().filter(|(i, _)| !replaced.contains(i)).filter_map(|(_, p)| bar(p)).collect();
+    plain.push(own);
+    let sizes = ladder_sizes(&plain);
+    let gaps = crossing_gaps(&plain, &sizes);
+    joined.features.set(idx::LADDER_BARS, sizes[plain.len() - 1]);
+    joined.features.set(idx::CROSSING_GAP, gaps[plain.len() - 1]);
+}
+
+/// The `ladder_bars` of every bar: the number of bars in the row of side-by-side parallel bars
+/// it belongs to (rows are joined transitively), 1 for a bar alone (and, in the features, for a
+/// piece that is no bar). Deterministic: depends only on the bars' geometry, not on their order.
+fn ladder_sizes(bars: &[Bar]) -> Vec<f64> {
     let mut parent: Vec<usize> = (0..bars.len()).collect();
-    // Sorted by x, a pair farther apart in x than any possible neighbour is never compared.
     let mut by_x: Vec<usize> = (0..bars.len()).collect();
-    by_x.sort_by(|a, b| bars[*a].1.centre[0].total_cmp(&bars[*b].1.centre[0]).then(a.cmp(b)));
+    by_x.sort_by(|a, b| bars[*a].centre[0].total_cmp(&bars[*b].centre[0]).then(a.cmp(b)));
     let reach = |b: &Bar| b.length + b.width + GAP_MAX;
     for (k, &i) in by_x.iter().enumerate() {
-        let a = bars[i].1;
+        let a = bars[i];
         for &j in &by_x[k + 1..] {
-            let b = bars[j].1;
+            let b = bars[j];
             if b.centre[0] - a.centre[0] > reach(&a).max(reach(&b)) {
                 break;
             }
@@ -103,13 +128,7 @@ fn fill_ladder_features(pieces: &mut [Piece], bars: &[(usize, Bar)]) {
         let r = find(&mut parent, i);
         size[r] += 1;
     }
-    for p in pieces.iter_mut() {
-        p.features.set(idx::LADDER_BARS, 1.0);
-    }
-    for (k, (i, _)) in bars.iter().enumerate() {
-        let r = find(&mut parent, k);
-        pieces[*i].features.set(idx::LADDER_BARS, size[r] as f64);
-    }
+    (0..bars.len()).map(|i| size[find(&mut parent, i)] as f64).collect()
 }
 
 /// Bars at right angles: headings 90° apart within this (degrees).
@@ -118,17 +137,15 @@ const PERPENDICULAR_DEG: f64 = 12.0;
 /// enlarged setback.
 const CROSSING_GAP_MAX: f64 = 6.0;
 
-/// Sets `crossing_gap` on every bar: the clear gap from it to the nearest end of a crossing's
-/// bar (a bar in a row of at least two, so `ladder_bars` must be filled first) that stands at
+/// The `crossing_gap` of every bar: the clear gap from it to the nearest end of a crossing's
+/// bar (a bar in a row of at least two, by `ladder`, the bars' [`ladder_sizes`]) that stands at
 /// right angles to it and beside it along its length — the setback of a stop line from the
 /// crosswalk it serves (Art. 170: 1-3 m). NaN when no such bar ends within
-/// `CROSSING_GAP_MAX`, and for pieces that are no bar.
-fn fill_crossing_gap(pieces: &mut [Piece], bars: &[(usize, Bar)]) {
-    let row_bars: Vec<Bar> =
-        bars.iter().filter(|(i, _)| pieces[*i].features.get(idx::LADDER_BARS) >= 2.0).map(|(_, b)| *b).collect();
-    let gaps: Vec<f64> = bars
-        .iter()
-        .map(|(_, a)| {
+/// `CROSSING_GAP_MAX` (pieces that are no bar get NaN too).
+fn crossing_gaps(bars: &[Bar], ladder: &[f64]) -> Vec<f64> {
+    let row_bars: Vec<Bar> = bars.iter().zip(ladder).filter(|(_, l)| **l >= 2.0).map(|(b, _)| *b).collect();
+    bars.iter()
+        .map(|a| {
             let mut best = f64::NAN;
             for b in &row_bars {
                 let dh = (a.heading - b.heading).rem_euclid(180.0);
@@ -148,13 +165,7 @@ fn fill_crossing_gap(pieces: &mut [Piece], bars: &[(usize, Bar)]) {
             }
             best
         })
-        .collect();
-    for p in pieces.iter_mut() {
-        p.features.set(idx::CROSSING_GAP, f64::NAN);
-    }
-    for ((i, _), g) in bars.iter().zip(gaps) {
-        pieces[*i].features.set(idx::CROSSING_GAP, g);
-    }
+        .collect()
 }
 
 #[cfg(test)]

@@ -6,6 +6,7 @@
 pub mod chains;
 pub mod context;
 pub mod engine;
+pub mod rejoin;
 pub mod sparse_lines;
 
 pub use engine::{ClassMeta, RuleEngine};

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"RCCACHE1";
 /// Revision of the cached stages' algorithms (part of every key).
-const CACHE_REVISION: &str = "ground1-cluster16-alongjoin-trim";
+const CACHE_REVISION: &str = "ground1-cluster17-raised";
 
 pub struct Cache {
     dir: Option<PathBuf>,

@@ -486,22 +486,21 @@ fn run_staged(
         let mut labels = work.labels.clone();
         let n_groups = classify::sparse_lines::group(&mcloud, &mut labels, work.clusters, &track, &opts.sparse);
         mcloud.label = labels;
-        let mut pieces = {
-            let ctx = classify::PieceContext {
-                cloud: &mcloud,
-                track: Some(&track),
-                model: Some(&work.model),
-                fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
-                line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
-                sparse_from: work.clusters as u32,
-            };
-            classify::make_pieces(&ctx, &mcloud.label, n_groups, &opts)
+        let ctx = classify::PieceContext {
+            cloud: &mcloud,
+            track: Some(&track),
+            model: Some(&work.model),
+            fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
+            line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
+            sparse_from: work.clusters as u32,
         };
+        let mut pieces = classify::make_pieces(&ctx, &mcloud.label, n_groups, &opts);
         pieces.retain(|p| {
             let s = p.features.get(crate::features::registry::idx::STATION);
             s >= tile.core.0 && s < tile.core.1
         });
         classify::classify_pieces(&mut pieces, rules);
+        classify::rejoin::rejoin_broken_arrows(&ctx, &mut pieces, rules);
         stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
 
         // Full-resolution classes of the tile's core points.

@@ -75,6 +75,15 @@ static OPTIONS: &[OptionSpec] = &[
         doc: "Otsu effectiveness η = σ_B²/σ_T² below which the histogram counts as unimodal (no paint mode) and the robust high-tail threshold replaces Otsu's; 0 = always Otsu.",
     },
     OptionSpec {
+        name: "max_raise",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.1),
+        min: 0.0,
+        max: 10.0,
+        doc: "Paint lies on the road: a bright ground point more than this above the local road surface (the median over the 3 x 3 surrounding 0.5 m cells of each cell's lower-quartile ground height) is no paint — a parked car's sill or a kerb top that the ground filter kept; 0 = no check.",
+    },
+    OptionSpec {
         name: "tail_mads",
         kind: OptKind::Float,
         unit: "",
@@ -130,6 +139,9 @@ pub struct IntensityModel {
     pub normalized: bool,
     pub band_width: f64,
     pub bands: Vec<Band>,
+    /// Bright points dropped because they stand more than `max_raise` above the road surface.
+    #[serde(default)]
+    pub raised_points: usize,
 }
 
 fn otsu_method() -> String {
@@ -298,6 +310,7 @@ pub fn analyse_with_offsets(
     let background_radius = options.f64("background_radius");
     let min_separability = options.f64("min_separability");
     let tail_mads = options.f64("tail_mads");
+    let max_raise = options.f64("max_raise");
     let signed = signed.unwrap_or_else(|| vec![0.0; cloud.len()]);
     let offsets: Vec<f64> = signed.iter().map(|d| d.abs()).collect();
     let band_of = |off: f64| {
@@ -402,7 +415,7 @@ pub fn analyse_with_offsets(
     for b in &mut bands {
         b.threshold = if normalized { applied * b.background } else { applied.max(min_ratio * b.background) };
     }
-    let mask: Vec<bool> = (0..cloud.len())
+    let mut mask: Vec<bool> = (0..cloud.len())
         .into_par_iter()
         .map(|i| {
             if !is_ground(cloud.classification[i]) {
@@ -418,6 +431,7 @@ pub fn analyse_with_offsets(
             }
         })
         .collect();
+    let raised_points = if max_raise > 0.0 { drop_raised(cloud, &mut mask, max_raise) } else { 0 };
     // Paint level per band and side, for telling paints apart (white vs yellow) whatever the
     // range. The reference of a band is the brightest median among its side's and the other
     // side's neighbouring bands: one side may hold only a yellow centre line while white lines
@@ -453,8 +467,100 @@ pub fn analyse_with_offsets(
         normalized,
         band_width,
         bands,
+        raised_points,
     };
     (model, mask)
+}
+
+/// Plan cell of the road-surface reference (m): small enough that a 10 % grade rises 2.5 cm
+/// from a cell's centre to its edge.
+const SURFACE_CELL: f64 = 0.5;
+/// The cell's reference height is this quantile of its ground points' heights: a cell half
+/// covered by a car's sill still gives the road, and one stray low echo does not pull it down.
+const SURFACE_QUANTILE: f64 = 0.25;
+/// More cells than this (a whole survey in one step) coarsen the reference grid.
+const SURFACE_MAX_CELLS: f64 = 16.0e6;
+
+/// Clears `mask` for the points that stand more than `max_raise` above the local road surface
+/// and returns how many. The surface at a point is the median, over the 3 × 3 cells around it,
+/// of each cell's lower-quartile ground height: robust to a few cells that only a car's sill
+/// covers. A point with no ground around it keeps its mark. Only cells near marked points are
+/// measured.
+fn drop_raised(cloud: &PointCloud, mask: &mut [bool], max_raise: f64) -> usize {
+    let marked: Vec<usize> = (0..mask.len()).filter(|i| mask[*i]).collect();
+    if marked.is_empty() {
+        return 0;
+    }
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for &i in &marked {
+        let p = cloud.xyz[i];
+        x0 = x0.min(p[0] as f64);
+        y0 = y0.min(p[1] as f64);
+        x1 = x1.max(p[0] as f64);
+        y1 = y1.max(p[1] as f64);
+    }
+    let area = (x1 - x0 + 3.0 * SURFACE_CELL) * (y1 - y0 + 3.0 * SURFACE_CELL);
+    let cell = SURFACE_CELL.max((area / SURFACE_MAX_CELLS).sqrt());
+    let (x0, y0) = (x0 - 1.5 * cell, y0 - 1.5 * cell);
+    let nx = ((x1 - x0) / cell) as usize + 2;
+    let ny = ((y1 - y0) / cell) as usize + 2;
+    let cell_of = |p: [f32; 3]| -> Option<usize> {
+        let (cx, cy) = ((p[0] as f64 - x0) / cell, (p[1] as f64 - y0) / cell);
+        (cx >= 0.0 && cy >= 0.0 && (cx as usize) < nx && (cy as usize) < ny).then(|| cy as usize * nx + cx as usize)
+    };
+    // The cells whose reference a marked point reads: its own and the eight around it.
+    let mut wanted = vec![false; nx * ny];
+    for &i in &marked {
+        let c = cell_of(cloud.xyz[i]).expect("marked points lie inside their own bounds");
+        let (cx, cy) = (c % nx, c / nx);
+        for y in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
+            for x in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
+                wanted[y * nx + x] = true;
+            }
+        }
+    }
+    let mut heights: Vec<(u32, f32)> = (0..cloud.len())
+        .into_par_iter()
+        .filter(|i| is_ground(cloud.classification[*i]))
+        .filter_map(|i| {
+            let p = cloud.xyz[i];
+            cell_of(p).filter(|c| wanted[*c]).map(|c| (c as u32, p[2]))
+        })
+        .collect();
+    heights.par_sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    let mut reference = vec![f32::NAN; nx * ny];
+    for run in heights.chunk_by(|a, b| a.0 == b.0) {
+        let k = ((run.len() - 1) as f64 * SURFACE_QUANTILE).round() as usize;
+        reference[run[0].0 as usize] = run[k].1;
+    }
+    let raised: Vec<usize> = marked
+        .par_iter()
+        .copied()
+        .filter(|&i| {
+            let p = cloud.xyz[i];
+            let c = cell_of(p).expect("marked points lie inside their own bounds");
+            let (cx, cy) = (c % nx, c / nx);
+            let mut around: Vec<f32> = Vec::with_capacity(9);
+            for y in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
+                for x in cx.saturating_sub(1)..=(cx + 1).min(nx - 1) {
+                    let r = reference[y * nx + x];
+                    if r.is_finite() {
+                        around.push(r);
+                    }
+                }
+            }
+            if around.is_empty() {
+                return false;
+            }
+            let mid = around.len() / 2;
+            let surface = *around.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
+            (p[2] - surface) as f64 > max_raise
+        })
+        .collect();
+    for &i in &raised {
+        mask[i] = false;
+    }
+    raised.len()
 }
 
 impl Step for Intensity {
@@ -474,6 +580,7 @@ impl Step for Intensity {
                 ("applied_threshold".into(), model.applied_threshold),
                 ("separability".into(), model.separability),
                 ("tail_threshold_used".into(), f64::from(u8::from(model.method == "tail"))),
+                ("raised_points".into(), model.raised_points as f64),
             ],
         };
         Ok((out, report))
@@ -524,6 +631,41 @@ mod tests {
     /// A unimodal histogram (asphalt noise only, plus a few bright points) has a low Otsu
     /// effectiveness; with `min_separability` set the robust tail keeps only the bright few,
     /// where Otsu keeps about half of the asphalt.
+    #[test]
+    fn a_bright_sill_above_the_road_is_no_paint_and_paint_on_a_grade_is() {
+        // A 20 x 6 m road on a 10 % grade with a painted bar at y 1-1.2 m, and a car's sill at
+        // 0.3 m above the road (as bright as paint; the ground filter kept it) at y 4-4.2 m,
+        // with road points under and beside it.
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        let mut sill = Vec::new();
+        let mut paint = Vec::new();
+        for ix in 0..400 {
+            for iy in 0..120 {
+                let (x, y) = (ix as f64 * 0.05, iy as f64 * 0.05);
+                let road = 0.1 * x;
+                let is_paint = (1.0..1.2).contains(&y);
+                if is_paint {
+                    paint.push(c.len());
+                }
+                c.push_world([x, y, road], if is_paint { 300 } else { 100 }, None, class::GROUND);
+                if (4.0..4.2).contains(&y) {
+                    sill.push(c.len());
+                    c.push_world([x, y, road + 0.3], 300, None, class::GROUND);
+                }
+            }
+        }
+        let opts = Options::defaults("intensity", OPTIONS);
+        let (model, mask) = analyse(&c, None, &opts);
+        assert!(paint.iter().all(|i| mask[*i]), "paint on the grade is kept");
+        assert!(sill.iter().all(|i| !mask[*i]), "the raised sill is dropped");
+        assert_eq!(model.raised_points, sill.len());
+        // With the check off the sill passes as paint.
+        let mut off = opts.clone();
+        off.set(OPTIONS, "max_raise", crate::steps::options::RawValue::Float(0.0), "test").unwrap();
+        let (_, mask) = analyse(&c, None, &off);
+        assert!(sill.iter().all(|i| mask[*i]));
+    }
+
     #[test]
     fn unimodal_histogram_falls_back_to_the_robust_tail() {
         let mut c = PointCloud::with_origin([0.0; 3]);

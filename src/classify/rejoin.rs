@@ -1,0 +1,207 @@
+//! Rejoins an arrow that arrives in pieces. A scan gap, worn paint or a thin neck can cut an
+//! arrow's shaft from its head; clustering then gives two pieces and neither alone matches a
+//! rule (the shaft is a bar too short for a line, the head a blob too short for an arrow). Two
+//! unclassified pieces that nearly touch, and whose union the rule program reads as an arrow,
+//! become one piece. The rules, not Rust, still decide what an arrow is: the join only offers
+//! them the union.
+use super::{ClassMeta, Piece, PieceContext, RuleEngine, context, piece};
+use crate::features::registry::idx;
+use crate::model::MarkingClass;
+
+/// Largest clear gap between the points of two pieces of one arrow (m): the neck of a turn
+/// arrow or a scan gap, as wide as the reach by which a broken-off fragment still belongs to
+/// its arrow (`ARROW_FRAGMENT_REACH`).
+pub const REJOIN_REACH: f64 = 0.5;
+
+/// Pieces with fewer points are left alone: too few to be half of an arrow, and every stray
+/// speck near a mark would otherwise be offered to the rules.
+const MIN_PART_POINTS: usize = 5;
+
+/// Joins pairs of unclassified neighbouring pieces whose union the rules classify as an arrow
+/// (closest pairs first, each piece in one join at most). When anything was joined, the
+/// neighbourhood features of every piece are refreshed and all pieces are classified again, so
+/// the result is what classifying the joined set gives. Returns the number of joins.
+pub fn rejoin_broken_arrows(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rules: &dyn RuleEngine) -> usize {
+    let metas: Vec<ClassMeta> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
+    let open: Vec<usize> = (0..pieces.len())
+        .filter(|&i| {
+            let p = &pieces[i];
+            p.decision.is_none() && p.members.len() >= MIN_PART_POINTS && p.features.get(idx::SPARSE_LINE) != 1.0
+        })
+        .collect();
+    let mut pairs = near_pairs(ctx, pieces, &open);
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+    let mut used = vec![false; pieces.len()];
+    let mut joins: Vec<(usize, usize, Piece)> = Vec::new();
+    for (_, a, b) in pairs {
+        if used[a] || used[b] {
+            continue;
+        }
+        let mut members = [pieces[a].members.as_slice(), pieces[b].members.as_slice()].concat();
+        members.sort_unstable();
+        let mut joined = piece(ctx, pieces[a].cluster.min(pieces[b].cluster), members);
+        context::fill_replacement_features(pieces, &[a, b], &mut joined);
+        let is_arrow = rules.decide(&joined.features).is_some_and(|(c, _)| metas[c].output == MarkingClass::Arrow);
+        if is_arrow {
+            used[a] = true;
+            used[b] = true;
+            joins.push((a, b, joined));
+        }
+    }
+    if joins.is_empty() {
+        return 0;
+    }
+    let n = joins.len();
+    // The union takes the first part's place; the second part goes.
+    let mut second = vec![false; pieces.len()];
+    for (a, b, joined) in joins {
+        pieces[a] = joined;
+        second[b] = true;
+    }
+    let mut k = 0;
+    pieces.retain(|_| {
+        k += 1;
+        !second[k - 1]
+    });
+    pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
+    context::fill_neighbour_features(pieces);
+    super::classify_pieces(pieces, rules);
+    n
+}
+
+/// Pairs `(gap, a, b)`, `a < b`, of pieces in `open` whose points come within `REJOIN_REACH`
+/// of each other; `gap` is the smallest plan distance between their points (m).
+fn near_pairs(ctx: &PieceContext<'_>, pieces: &[Piece], open: &[usize]) -> Vec<(f64, usize, usize)> {
+    // Plan bounds of every open piece, from its box corners, swept along x.
+    let bounds: Vec<[f64; 4]> = open
+        .iter()
+        .map(|&i| {
+            let c = &pieces[i].shape.corners;
+            let xs = c.iter().map(|p| p[0]);
+            let ys = c.iter().map(|p| p[1]);
+            [
+                xs.clone().fold(f64::MAX, f64::min),
+                xs.fold(f64::MIN, f64::max),
+                ys.clone().fold(f64::MAX, f64::min),
+                ys.fold(f64::MIN, f64::max),
+            ]
+        })
+        .collect();
+    let mut by_x: Vec<usize> = (0..open.len()).collect();
+    by_x.sort_by(|a, b| bounds[*a][0].total_cmp(&bounds[*b][0]).then(a.cmp(b)));
+    let mut out = Vec::new();
+    for (k, &u) in by_x.iter().enumerate() {
+        for &v in &by_x[k + 1..] {
+            if bounds[v][0] > bounds[u][1] + REJOIN_REACH {
+                break;
+            }
+            if bounds[v][2] > bounds[u][3] + REJOIN_REACH || bounds[u][2] > bounds[v][3] + REJOIN_REACH {
+                continue;
+            }
+            let (a, b) = (open[u].min(open[v]), open[u].max(open[v]));
+            let gap = point_gap(ctx, &pieces[a].members, &pieces[b].members);
+            if gap <= REJOIN_REACH {
+                out.push((gap, a, b));
+            }
+        }
+    }
+    out
+}
+
+/// Smallest plan distance between a point of `a` and a point of `b` (m).
+fn point_gap(ctx: &PieceContext<'_>, a: &[u32], b: &[u32]) -> f64 {
+    let xyz = &ctx.cloud.xyz;
+    let mut best = f32::INFINITY;
+    for &i in a {
+        let p = xyz[i as usize];
+        for &j in b {
+            let q = xyz[j as usize];
+            best = best.min((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2));
+        }
+    }
+    (best as f64).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::features::FeatureVector;
+    use crate::model::PointCloud;
+
+    /// Reads a union of shaft and head as an arrow (long, and wide somewhere), nothing else.
+    struct ArrowOnly;
+    impl RuleEngine for ArrowOnly {
+        fn standard(&self) -> String {
+            "TEST".into()
+        }
+        fn class_count(&self) -> usize {
+            1
+        }
+        fn class_meta(&self, _: usize) -> ClassMeta {
+            ClassMeta { name: "arrow".into(), output: MarkingClass::Arrow, layer: "arrows".into(), rule_id: "a".into() }
+        }
+        fn decide(&self, f: &FeatureVector) -> Option<(usize, f64)> {
+            (f.get(idx::LENGTH) > 4.0 && f.get(idx::WIDTH) > 0.6).then_some((0, 0.9))
+        }
+        fn attributes(&self, _: usize, _: &FeatureVector) -> Vec<(String, String)> {
+            Vec::new()
+        }
+    }
+
+    /// A 3.5 x 0.2 m shaft along x from 0, and a 1.2 x 1.0 m head beyond a clear gap `gap`.
+    fn shaft_and_head(gap: f64) -> (PointCloud, Vec<u32>, Vec<u32>) {
+        let mut c = PointCloud::default();
+        let mut push = |x: f64, y: f64| {
+            c.xyz.push([x as f32, y as f32, 0.0]);
+            c.intensity.push(1000);
+            c.classification.push(crate::model::cloud::class::ROAD_SURFACE);
+        };
+        let (mut shaft, mut head) = (Vec::new(), Vec::new());
+        let mut n = 0u32;
+        for i in 0..70 {
+            for j in 0..4 {
+                push(i as f64 * 0.05, j as f64 * 0.05 - 0.075);
+                shaft.push(n);
+                n += 1;
+            }
+        }
+        let x0 = 3.45 + gap;
+        for i in 0..24 {
+            for j in 0..20 {
+                push(x0 + i as f64 * 0.05, j as f64 * 0.05 - 0.475);
+                head.push(n);
+                n += 1;
+            }
+        }
+        (c, shaft, head)
+    }
+
+    fn rejoined(gap: f64) -> Vec<Piece> {
+        let (cloud, shaft, head) = shaft_and_head(gap);
+        let ctx = PieceContext {
+            cloud: &cloud,
+            track: None,
+            model: None,
+            fill_cell: 0.05,
+            line_spacing: f64::NAN,
+            sparse_from: u32::MAX,
+        };
+        let mut pieces = vec![piece(&ctx, 0, shaft), piece(&ctx, 1, head)];
+        context::fill_neighbour_features(&mut pieces);
+        super::super::classify_pieces(&mut pieces, &ArrowOnly);
+        assert!(pieces.iter().all(|p| p.decision.is_none()), "neither part alone is an arrow");
+        rejoin_broken_arrows(&ctx, &mut pieces, &ArrowOnly);
+        pieces
+    }
+
+    #[test]
+    fn an_arrow_cut_at_its_neck_is_one_arrow_again_and_parts_farther_apart_are_not() {
+        let near = rejoined(0.3);
+        assert_eq!(near.len(), 1);
+        assert_eq!(near[0].members.len(), 70 * 4 + 24 * 20);
+        assert_eq!(near[0].decision.map(|d| d.0), Some(0));
+        let far = rejoined(0.8);
+        assert_eq!(far.len(), 2);
+        assert!(far.iter().all(|p| p.decision.is_none()));
+    }
+}
