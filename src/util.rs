@@ -106,3 +106,13 @@ mod tests {
         assert_eq!(did_you_mean("zzz", &["width", "length"]), None);
     }
 }
+
+/// The root of `i` in a union-find forest stored as parent links (`parent[r] == r` at a root),
+/// halving the path on the way so later look-ups are short.
+pub fn union_find_root(parent: &mut [usize], mut i: usize) -> usize {
+    while parent[i] != i {
+        parent[i] = parent[parent[i]];
+        i = parent[i];
+    }
+    i
+}

@@ -4,6 +4,7 @@
 //! the bar stands in a row of parallel bars and the stop line stands alone.
 use super::Piece;
 use crate::features::registry::idx;
+use crate::util::union_find_root;
 
 /// Pieces wider than this are not bars (arrows, glyphs, merged areas).
 const BAR_WIDTH_MAX: f64 = 1.0;
@@ -60,14 +61,6 @@ fn side_by_side(a: &Bar, b: &Bar) -> bool {
     overlap >= OVERLAP_MIN * short && (GAP_MIN..=GAP_MAX).contains(&gap)
 }
 
-fn find(parent: &mut [usize], mut i: usize) -> usize {
-    while parent[i] != i {
-        parent[i] = parent[parent[i]];
-        i = parent[i];
-    }
-    i
-}
-
 /// Sets the neighbourhood features of every piece (`ladder_bars`, then `crossing_gap`, which
 /// reads it) from one list of the bar-like pieces.
 pub fn fill_neighbour_features(pieces: &mut [Piece]) {
@@ -118,17 +111,17 @@ fn ladder_sizes(bars: &[Bar]) -> Vec<f64> {
                 break;
             }
             if side_by_side(&a, &b) || side_by_side(&b, &a) {
-                let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+                let (ri, rj) = (union_find_root(&mut parent, i), union_find_root(&mut parent, j));
                 parent[ri.max(rj)] = ri.min(rj);
             }
         }
     }
     let mut size = vec![0usize; bars.len()];
     for i in 0..bars.len() {
-        let r = find(&mut parent, i);
+        let r = union_find_root(&mut parent, i);
         size[r] += 1;
     }
-    (0..bars.len()).map(|i| size[find(&mut parent, i)] as f64).collect()
+    (0..bars.len()).map(|i| size[union_find_root(&mut parent, i)] as f64).collect()
 }
 
 /// Bars at right angles: headings 90° apart within this (degrees).

@@ -1,9 +1,12 @@
-//! Rejoins an arrow that arrives in pieces. A scan gap, worn paint or a thin neck can cut an
-//! arrow's shaft from its head; clustering then gives two pieces and neither alone matches a
-//! rule (the shaft is a bar too short for a line, the head a blob too short for an arrow). Two
-//! unclassified pieces that nearly touch, and whose union the rule program reads as an arrow,
-//! become one piece. The rules, not Rust, still decide what an arrow is: the join only offers
-//! them the union.
+//! Repairs pieces that clustering cut apart or glued together, where the rules can judge the
+//! result. A scan gap, worn paint or a thin neck can cut an arrow's shaft from its head;
+//! clustering then gives two pieces and neither alone matches a rule (the shaft is a bar too
+//! short for a line, the head a blob too short for an arrow): two unclassified pieces that
+//! nearly touch, and whose union the rule program reads as an arrow, become one piece. The
+//! other way round, a lane line whose end touches an arrow's head makes one piece too long for
+//! any rule: the straight band of points along the track at one offset is peeled off when the
+//! rules then read it as a lane line and the rest as some marking. The rules, not Rust, still
+//! decide what everything is: the repairs only offer them the parts.
 use super::{ClassMeta, Piece, PieceContext, RuleEngine, context, piece};
 use crate::features::registry::idx;
 use crate::model::MarkingClass;
@@ -67,6 +70,115 @@ pub fn rejoin_broken_arrows(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rul
     context::fill_neighbour_features(pieces);
     super::classify_pieces(pieces, rules);
     n
+}
+
+/// Width of the band of offsets a peeled line occupies (m): a 15 cm edge line with a voxel of
+/// spread on each side.
+const PEEL_BAND: f64 = 0.25;
+/// Offset histogram bin for finding that band (m).
+const PEEL_BIN: f64 = 0.05;
+/// A peeled line spans at least this along the track (m), and holds this many points.
+const PEEL_MIN_SPAN: f64 = 2.0;
+const PEEL_MIN_POINTS: usize = 15;
+/// Pieces shorter than this are never peeled: no room for a line and a marking (m).
+const PEEL_MIN_LENGTH: f64 = 4.0;
+
+/// Splits, out of every unclassified piece, the densest band of points at one offset from the
+/// track (the two densest bands are tried; each first only where it runs on beyond the rest of
+/// the piece, then whole), when the rules then read that line as a lane line and the rest as a
+/// marking. Then refreshes the neighbourhood features and classifies every
+/// piece again. Returns the number of pieces split.
+pub fn peel_touching_lines(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rules: &dyn RuleEngine) -> usize {
+    use rayon::prelude::*;
+    let Some(track) = ctx.track else {
+        return 0;
+    };
+    let metas: Vec<ClassMeta> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
+    let output = |p: &Piece| rules.decide(&p.features).map(|(c, _)| metas[c].output);
+    let splits: Vec<(usize, Piece, Piece)> = (0..pieces.len())
+        .into_par_iter()
+        .filter(|&i| {
+            let p = &pieces[i];
+            p.decision.is_none()
+                && p.members.len() >= 2 * PEEL_MIN_POINTS
+                && p.features.get(idx::LENGTH) >= PEEL_MIN_LENGTH
+                && p.features.get(idx::SPARSE_LINE) != 1.0
+        })
+        .filter_map(|i| {
+            let p = &pieces[i];
+            let coords: Vec<[f64; 2]> = p
+                .members
+                .iter()
+                .map(|&m| {
+                    let c = track.project_cloud_point(&ctx.cloud.xyz[m as usize], ctx.cloud.origin);
+                    [c.station, c.offset]
+                })
+                .collect();
+            // Per band, first the line only where it runs beyond the stations of the marking
+            // (the points off the band: alongside it, the band's points may be the marking's
+            // own), then the whole band (a line along a marking's edge takes its strip).
+            let tries = densest_bands(&coords, 2).into_iter().flat_map(|b| [(b, true), (b, false)]);
+            for ((lo, hi), beyond_only) in tries {
+                let off_band = |k: usize| coords[k][1] < lo || coords[k][1] >= hi;
+                let (s0, s1) = (0..coords.len())
+                    .filter(|k| off_band(*k))
+                    .fold((f64::MAX, f64::MIN), |(a, b), k| (a.min(coords[k][0]), b.max(coords[k][0])));
+                let on_line = |k: usize| !off_band(k) && (!beyond_only || coords[k][0] < s0 || coords[k][0] > s1);
+                let band: Vec<u32> = (0..coords.len()).filter(|k| on_line(*k)).map(|k| p.members[k]).collect();
+                let rest: Vec<u32> = (0..coords.len()).filter(|k| !on_line(*k)).map(|k| p.members[k]).collect();
+                let span = {
+                    let st = (0..coords.len()).filter(|k| on_line(*k)).map(|k| coords[k][0]);
+                    st.clone().fold(f64::MIN, f64::max) - st.fold(f64::MAX, f64::min)
+                };
+                if band.len() < PEEL_MIN_POINTS || rest.len() < MIN_PART_POINTS || span < PEEL_MIN_SPAN {
+                    continue;
+                }
+                let mut line = piece(ctx, p.cluster, band);
+                let mut other = piece(ctx, p.cluster, rest);
+                context::fill_replacement_features(pieces, &[i], &mut line);
+                context::fill_replacement_features(pieces, &[i], &mut other);
+                if output(&line) == Some(MarkingClass::LaneLine) && output(&other).is_some() {
+                    return Some((i, line, other));
+                }
+            }
+            None
+        })
+        .collect();
+    if splits.is_empty() {
+        return 0;
+    }
+    let n = splits.len();
+    for (i, line, other) in splits {
+        pieces[i] = other;
+        pieces.push(line);
+    }
+    pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
+    context::fill_neighbour_features(pieces);
+    super::classify_pieces(pieces, rules);
+    n
+}
+
+/// Up to `count` disjoint offset bands `[lo, hi)` of width `PEEL_BAND` holding the most points
+/// of `coords` (`[station, offset]`), densest first.
+fn densest_bands(coords: &[[f64; 2]], count: usize) -> Vec<(f64, f64)> {
+    let lo = coords.iter().map(|c| c[1]).fold(f64::MAX, f64::min);
+    let bins = ((coords.iter().map(|c| c[1]).fold(f64::MIN, f64::max) - lo) / PEEL_BIN) as usize + 1;
+    let mut hist = vec![0usize; bins];
+    for c in coords {
+        hist[(((c[1] - lo) / PEEL_BIN) as usize).min(bins - 1)] += 1;
+    }
+    let width = ((PEEL_BAND / PEEL_BIN).round() as usize).max(1);
+    let mut taken = vec![false; bins];
+    let mut out = Vec::new();
+    for _ in 0..count {
+        let best = (0..bins.saturating_sub(width - 1))
+            .filter(|&b| !taken[b..b + width].iter().any(|t| *t))
+            .max_by_key(|&b| (hist[b..b + width].iter().sum::<usize>(), std::cmp::Reverse(b)));
+        let Some(b) = best else { break };
+        taken[b..b + width].iter_mut().for_each(|t| *t = true);
+        out.push((lo + b as f64 * PEEL_BIN, lo + (b + width) as f64 * PEEL_BIN));
+    }
+    out
 }
 
 /// Pairs `(gap, a, b)`, `a < b`, of pieces in `open` whose points come within `REJOIN_REACH`
@@ -192,6 +304,83 @@ mod tests {
         assert!(pieces.iter().all(|p| p.decision.is_none()), "neither part alone is an arrow");
         rejoin_broken_arrows(&ctx, &mut pieces, &ArrowOnly);
         pieces
+    }
+
+    /// Lane line: long and thin; marking: short and wide; nothing else (not the glued union).
+    struct LineOrBlob;
+    impl RuleEngine for LineOrBlob {
+        fn standard(&self) -> String {
+            "TEST".into()
+        }
+        fn class_count(&self) -> usize {
+            2
+        }
+        fn class_meta(&self, c: usize) -> ClassMeta {
+            let output = if c == 0 { MarkingClass::Arrow } else { MarkingClass::LaneLine };
+            ClassMeta { name: format!("{output:?}"), output, layer: "x".into(), rule_id: c.to_string() }
+        }
+        fn decide(&self, f: &FeatureVector) -> Option<(usize, f64)> {
+            let (l, w) = (f.get(idx::LENGTH), f.get(idx::WIDTH));
+            if l > 2.0 && w < 0.3 {
+                Some((1, 0.9))
+            } else if l < 2.0 && w > 0.8 {
+                Some((0, 0.9))
+            } else {
+                None
+            }
+        }
+        fn attributes(&self, _: usize, _: &FeatureVector) -> Vec<(String, String)> {
+            Vec::new()
+        }
+    }
+
+    #[test]
+    fn a_line_touching_a_marking_is_peeled_off_along_the_track() {
+        // Track along +x. A 1.5 x 1 m blob at y 2-3 and a 15 cm line at y 2.85-3.0 from its edge
+        // to x = 6 m: one piece, which no rule takes.
+        let mut cloud = PointCloud::default();
+        let (mut line, mut all) = (Vec::new(), Vec::new());
+        let mut push = |x: f64, y: f64, is_line: bool| {
+            let n = cloud.xyz.len() as u32;
+            cloud.xyz.push([x as f32, y as f32, 0.0]);
+            cloud.intensity.push(1000);
+            all.push(n);
+            if is_line {
+                line.push(n);
+            }
+        };
+        for i in 0..30 {
+            for j in 0..21 {
+                push(i as f64 * 0.05, 2.0 + j as f64 * 0.05, false);
+            }
+        }
+        for i in 30..120 {
+            for j in 0..3 {
+                push(i as f64 * 0.05, 2.875 + j as f64 * 0.05, true);
+            }
+        }
+        let traj = crate::model::Trajectory::straight_east([-10.0, 0.0], 10, 5.0);
+        let track = crate::model::TrackIndex::new(&traj, [0.0; 3], 30.0);
+        let ctx = PieceContext {
+            cloud: &cloud,
+            track: Some(&track),
+            model: None,
+            fill_cell: 0.05,
+            line_spacing: f64::NAN,
+            sparse_from: u32::MAX,
+        };
+        let mut pieces = vec![piece(&ctx, 0, all)];
+        context::fill_neighbour_features(&mut pieces);
+        super::super::classify_pieces(&mut pieces, &LineOrBlob);
+        assert!(pieces[0].decision.is_none(), "the glued piece matches no rule");
+        assert_eq!(peel_touching_lines(&ctx, &mut pieces, &LineOrBlob), 1);
+        assert_eq!(pieces.len(), 2);
+        let lane = pieces.iter().find(|p| p.decision.map(|d| d.0) == Some(1)).expect("a lane line");
+        // The band beyond the blob is the line, exactly.
+        assert_eq!(lane.members, line);
+        assert!(pieces.iter().any(|p| p.decision.map(|d| d.0) == Some(0)), "the rest is the marking");
+        // A classified piece is left alone.
+        assert_eq!(peel_touching_lines(&ctx, &mut pieces, &LineOrBlob), 0);
     }
 
     #[test]

@@ -501,6 +501,7 @@ fn run_staged(
         });
         classify::classify_pieces(&mut pieces, rules);
         classify::rejoin::rejoin_broken_arrows(&ctx, &mut pieces, rules);
+        classify::rejoin::peel_touching_lines(&ctx, &mut pieces, rules);
         stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
 
         // Full-resolution classes of the tile's core points.

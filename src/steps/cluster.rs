@@ -6,6 +6,7 @@ use super::grid::Grid2;
 use super::{OptKind, OptValue, OptionSpec, Options, Step, StepInfo, StepInput, StepReport};
 use crate::error::Result;
 use crate::model::PointCloud;
+use crate::util::union_find_root;
 
 pub struct Cluster;
 
@@ -404,13 +405,6 @@ fn join_across_fragments(
     cands.sort_by(|a, b| boxes[*a].s.0.total_cmp(&boxes[*b].s.0).then(a.cmp(b)));
     let mut parent: Vec<usize> = (0..n).collect();
     let mut joined_box = boxes.clone();
-    fn find(parent: &mut [usize], mut i: usize) -> usize {
-        while parent[i] != i {
-            parent[i] = parent[parent[i]];
-            i = parent[i];
-        }
-        i
-    }
     let step = line_spacing.max(0.0);
     for (x, &i) in cands.iter().enumerate() {
         let a = boxes[i];
@@ -425,7 +419,7 @@ fn join_across_fragments(
             let overlap = a.s.1.min(b.s.1) - a.s.0.max(b.s.0);
             let shorter = (a.s.1 - a.s.0).min(b.s.1 - b.s.0);
             if limit > max_across && gap > 0.0 && gap <= limit && overlap >= 0.5 * shorter {
-                let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+                let (ri, rj) = (union_find_root(&mut parent, i), union_find_root(&mut parent, j));
                 // The joined bar must still be one bar's width along the track (no chain of
                 // chunks drifting along it).
                 let (p, q) = (joined_box[ri], joined_box[rj]);
@@ -439,7 +433,7 @@ fn join_across_fragments(
             }
         }
     }
-    let joined: Vec<u32> = labels.iter().map(|l| find(&mut parent, *l as usize) as u32).collect();
+    let joined: Vec<u32> = labels.iter().map(|l| union_find_root(&mut parent, *l as usize) as u32).collect();
     (joined, n)
 }
 
@@ -492,17 +486,10 @@ fn join_along_fragments(
     cands.sort_by(|a, b| boxes[*a].s.0.total_cmp(&boxes[*b].s.0).then(a.cmp(b)));
     let mut parent: Vec<usize> = (0..n).collect();
     let mut joined_box = boxes.clone();
-    fn find(parent: &mut [usize], mut i: usize) -> usize {
-        while parent[i] != i {
-            parent[i] = parent[parent[i]];
-            i = parent[i];
-        }
-        i
-    }
     let reach = 2.0 * along;
     for (x, &i) in cands.iter().enumerate() {
         for &j in &cands[x + 1..] {
-            let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+            let (ri, rj) = (union_find_root(&mut parent, i), union_find_root(&mut parent, j));
             let (p, q) = (joined_box[ri], joined_box[rj]);
             if boxes[j].s.0 > p.s.1.max(boxes[i].s.1) + reach {
                 break;
@@ -522,7 +509,7 @@ fn join_along_fragments(
             }
         }
     }
-    let joined: Vec<u32> = labels.iter().map(|l| find(&mut parent, *l as usize) as u32).collect();
+    let joined: Vec<u32> = labels.iter().map(|l| union_find_root(&mut parent, *l as usize) as u32).collect();
     (joined, n)
 }
 
