@@ -202,12 +202,28 @@ impl Grid2 {
                             }
                         }
                     }
+                    s.keys.clear();
+                    s.keys.resize(k, NO_KEY);
+                    // The last answered query of the cell and its k-th distance: by the triangle
+                    // inequality the next query has k points within that distance plus the
+                    // distance between the two (the last one's neighbours and itself, minus the
+                    // new query), a bound that keeps most far candidates out of the k-best
+                    // lists. Only a speed-up: a list it leaves short is searched again.
+                    let mut last: Option<([f32; 3], f32)> = None;
                     for &i in own {
                         let p = xyz[i as usize];
+                        let limit = last.map_or(f32::INFINITY, |(q, kth)| {
+                            let apart = ((q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (q[2] - p[2]).powi(2)).sqrt();
+                            ((kth.sqrt() + apart) * (1.0 + 1e-5)).powi(2)
+                        });
+                        let mut answer = |best: &Vec<(f32, u32)>| {
+                            last = (best.len() == k).then(|| (p, best[k - 1].0));
+                            out.push((i, f(i as usize, best)));
+                        };
                         // A point stored in a clamped edge cell is not where `knn` would look.
                         if (self.cell_coord(p[0], 0), self.cell_coord(p[1], 1)) != (cx as i64, cy as i64) {
                             self.knn(xyz, i as usize, k, max_r, &mut s.best);
-                            out.push((i, f(i as usize, &s.best)));
+                            answer(&s.best);
                             continue;
                         }
                         s.d2.clear();
@@ -218,16 +234,25 @@ impl Grid2 {
                                 .map(|((x, y), z)| (x - p[0]).powi(2) + (y - p[1]).powi(2) + (z - p[2]).powi(2)),
                         );
                         let margin = self.margin(p, cx as i64, cy as i64);
-                        let settled = |keys: &Vec<u64>, ring: f32| {
+                        // (An unfilled slot's key reads as an infinite distance: never settled.)
+                        let settled = |keys: &[u64], ring: f32| {
                             let bound = ring * self.cell + margin;
-                            keys.len() == k && f32::from_bits((keys[k - 1] >> 32) as u32) <= bound * bound
+                            f32::from_bits((keys[k - 1] >> 32) as u32) <= bound * bound
                         };
-                        // Ring 0 (the own cell), then the rest of the 3 x 3 block (ring 1).
-                        s.keys.clear();
-                        k_best(&s.d2[..n_own], &s.ids[..n_own], i, k, &mut s.keys);
-                        let settled_here = settled(&s.keys, 0.0) || {
-                            k_best(&s.d2[n_own..], &s.ids[n_own..], i, k, &mut s.keys);
-                            settled(&s.keys, 1.0)
+                        // Ring 0 (the own cell), then the rest of the 3 x 3 block (ring 1); once
+                        // more without the limit if it left the list short.
+                        let mut limit = limit;
+                        let settled_here = loop {
+                            s.keys.fill(NO_KEY);
+                            k_best(&s.d2[..n_own], &s.ids[..n_own], i, limit, &mut s.keys);
+                            if settled(&s.keys, 0.0) {
+                                break true;
+                            }
+                            k_best(&s.d2[n_own..], &s.ids[n_own..], i, limit, &mut s.keys);
+                            if s.keys[k - 1] != NO_KEY || limit == f32::INFINITY {
+                                break settled(&s.keys, 1.0);
+                            }
+                            limit = f32::INFINITY;
                         };
                         if settled_here {
                             s.best.clear();
@@ -235,7 +260,7 @@ impl Grid2 {
                         } else {
                             self.knn(xyz, i as usize, k, max_r, &mut s.best);
                         }
-                        out.push((i, f(i as usize, &s.best)));
+                        answer(&s.best);
                     }
                 }
                 out
@@ -328,39 +353,97 @@ fn key(d2: f32, j: u32) -> u64 {
     ((d2.to_bits() as u64) << 32) | j as u64
 }
 
-/// Merges candidates `(d2[m], ids[m])` (`self_id` excluded) into `best`, the ascending keys of
-/// the `k` smallest so far. Most candidates are rejected by one compare with the k-th.
+/// The key of an unfilled slot of a k-best list: an infinite distance (so it is never
+/// "settled" and every real candidate enters before it) and the largest index.
+const NO_KEY: u64 = ((f32::INFINITY.to_bits() as u64) << 32) | u32::MAX as u64;
+
+/// Merges candidates `(d2[m], ids[m])` (`self_id` excluded) into `best`, the `k` (its length)
+/// smallest keys so far in ascending order, unfilled slots [`NO_KEY`]. Most candidates are
+/// rejected by one compare with the k-th. Candidates farther than `limit` (squared) are left
+/// out: once `best` is full, it holds the k smallest all the same if `limit` was at least
+/// their k-th distance; a list left unfilled means it was not (the caller searches again).
 #[inline]
-fn k_best(d2: &[f32], ids: &[u32], self_id: u32, k: usize, best: &mut Vec<u64>) {
-    // Blocks of 8 candidates none of which can enter (all farther than the k-th) are skipped
-    // by one vector compare; only blocks with a possible entry go through the keys.
+fn k_best(d2: &[f32], ids: &[u32], self_id: u32, limit: f32, best: &mut [u64]) {
+    // Per block of 8 candidates, one vector compare with the k-th distance gives the mask of
+    // those that may enter (usually none, or one or two); only they go through the keys, so
+    // the branches taken follow the few entries, not every candidate.
     const BLOCK: usize = 8;
-    for (d2, ids) in d2.chunks(BLOCK).zip(ids.chunks(BLOCK)) {
-        if best.len() == k {
-            let worst = f32::from_bits((best[k - 1] >> 32) as u32);
-            if d2.iter().fold(true, |far, d| far & (*d > worst)) {
-                continue;
-            }
+    let k = best.len();
+    let tail = d2.len() / BLOCK * BLOCK;
+    for (b, d) in d2.chunks_exact(BLOCK).enumerate() {
+        let worst = f32::from_bits((best[k - 1] >> 32) as u32).min(limit);
+        // The common case, no entry, is one vector compare and one branch.
+        if d.iter().fold(true, |far, d| far & (*d > worst)) {
+            continue;
         }
-        for (&d, &j) in d2.iter().zip(ids) {
-            let c = key(d, j);
-            if j == self_id || (best.len() == k && c >= best[k - 1]) {
-                continue;
+        let mask = d.iter().enumerate().fold(0u32, |m, (l, d)| m | (u32::from(*d <= worst) << l));
+        enter(mask, &d2[b * BLOCK..], &ids[b * BLOCK..], self_id, best);
+    }
+    if tail < d2.len() {
+        let worst = f32::from_bits((best[k - 1] >> 32) as u32).min(limit);
+        let mask = d2[tail..].iter().enumerate().fold(0u32, |m, (l, d)| m | (u32::from(*d <= worst) << l));
+        enter(mask, &d2[tail..], &ids[tail..], self_id, best);
+    }
+}
+
+/// The candidates of `mask` (bit `l`: `d2[l]`, `ids[l]`) that beat the k-th key enter `best`.
+#[inline]
+fn enter(mut mask: u32, d2: &[f32], ids: &[u32], self_id: u32, best: &mut [u64]) {
+    while mask != 0 {
+        let l = mask.trailing_zeros() as usize;
+        mask &= mask - 1;
+        let c = key(d2[l], ids[l]);
+        if c < best[best.len() - 1] && ids[l] != self_id {
+            // The default k gets a fixed-length list the compiler unrolls.
+            match <&mut [u64; 8]>::try_from(&mut *best) {
+                Ok(eight) => insert_sorted(eight, c),
+                Err(_) => insert_sorted(best, c),
             }
-            if best.len() < k {
-                best.push(c);
-            } else {
-                best[k - 1] = c;
-            }
-            // Insertion step: move the new key down to its place.
-            let mut m = best.len() - 1;
-            while m > 0 && best[m - 1] > c {
-                best[m] = best[m - 1];
-                m -= 1;
-            }
-            best[m] = c;
         }
     }
+}
+
+/// Inserts `c` (below the last entry) into the ascending `best`, dropping the last entry:
+/// slot `m` becomes `max(best[m - 1], min(best[m], c))` (the entry before it if that one moves
+/// up, else the smaller of its own and `c`), computed from the top down without branches.
+#[inline]
+fn insert_sorted(best: &mut [u64], c: u64) {
+    // Conditional moves: the compiler turns plain `min`/`max` here into branches (its cmov
+    // conversion), which mispredict, as where `c` lands is data.
+    #[inline(always)]
+    fn min(a: u64, b: u64) -> u64 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let mut out = a;
+            // SAFETY: register-only compare and move, no memory or stack use.
+            unsafe {
+                std::arch::asm!("cmp {a}, {b}", "cmova {a}, {b}", a = inout(reg) out, b = in(reg) b,
+                    options(pure, nomem, nostack));
+            }
+            out
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        a.min(b)
+    }
+    #[inline(always)]
+    fn max(a: u64, b: u64) -> u64 {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let mut out = a;
+            // SAFETY: as in `min`.
+            unsafe {
+                std::arch::asm!("cmp {a}, {b}", "cmovb {a}, {b}", a = inout(reg) out, b = in(reg) b,
+                    options(pure, nomem, nostack));
+            }
+            out
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        a.max(b)
+    }
+    for m in (1..best.len()).rev() {
+        best[m] = max(best[m - 1], min(best[m], c));
+    }
+    best[0] = min(best[0], c);
 }
 
 #[cfg(test)]
@@ -452,6 +535,40 @@ mod tests {
             for (i, got) in got.iter().enumerate() {
                 g.knn(&pts, i, k, 2.0, &mut out);
                 assert_eq!(*got, (i, digest(&out)), "cell {cell} point {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn k_best_keeps_the_k_smallest_keys_with_and_without_a_limit() {
+        // Distances drawn from a few values (many ties, broken by the index), the query's own
+        // index among the candidates, lists of every k the fixed-size path does and does not take.
+        let mut s = 5u64;
+        for k in [1usize, 3, 8, 16] {
+            for n in [0usize, 5, 8, 13, 40, 200] {
+                let d2: Vec<f32> = (0..n).map(|_| (lcg(&mut s) * 6.0).floor() * 0.25).collect();
+                let ids: Vec<u32> = (0..n as u32).map(|j| (j * 7919) % 1000).collect();
+                let self_id = ids.get(n / 2).copied().unwrap_or(0);
+                let mut want: Vec<u64> =
+                    d2.iter().zip(&ids).filter(|(_, j)| **j != self_id).map(|(d, j)| key(*d, *j)).collect();
+                want.sort_unstable();
+                want.truncate(k);
+                want.resize(k, NO_KEY);
+                // In two pieces, as `map_knn` feeds the own cell and then the rest of the block.
+                let mut best = vec![NO_KEY; k];
+                k_best(&d2[..n / 3], &ids[..n / 3], self_id, f32::INFINITY, &mut best);
+                k_best(&d2[n / 3..], &ids[n / 3..], self_id, f32::INFINITY, &mut best);
+                assert_eq!(best, want, "k {k} n {n}");
+                // A limit at the k-th distance changes nothing; one below it leaves the list short.
+                let kth = f32::from_bits((want[k - 1] >> 32) as u32);
+                let mut limited = vec![NO_KEY; k];
+                k_best(&d2, &ids, self_id, kth, &mut limited);
+                assert_eq!(limited, want, "k {k} n {n} limit {kth}");
+                if want[k - 1] != NO_KEY && kth > 0.0 {
+                    let mut short = vec![NO_KEY; k];
+                    k_best(&d2, &ids, self_id, kth * 0.99, &mut short);
+                    assert_eq!(short[k - 1], NO_KEY, "k {k} n {n}");
+                }
             }
         }
     }
