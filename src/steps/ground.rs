@@ -470,39 +470,90 @@ const SPRINGS: [(i32, i32); 16] = [
 /// One Jacobi constraint pass: each movable particle moves half-way toward the weighted mean of
 /// the particles it is sprung to (unmovable ones weigh 2, as they take no share of the
 /// correction). Reads `src`, writes `dst`, so rows run in parallel and the result does not
-/// depend on the order.
-fn relax(src: &[f32], dst: &mut [f32], movable: &[bool], cols: usize, rows: usize) {
+/// depend on the order. `weight[i]`: 1 for a movable particle, 2 for a settled one.
+///
+/// Interior cells (all 16 springs inside the grid) are computed a row at a time, the springs
+/// summed in `SPRINGS` order for every cell, movable or not (a settled one then keeps its
+/// height): straight-line arithmetic the compiler vectorizes, the same sums as cell by cell.
+fn relax(src: &[f32], dst: &mut [f32], weight: &[f32], cols: usize, rows: usize) {
     dst.par_chunks_mut(cols).enumerate().for_each(|(r, out)| {
         let base = r * cols;
-        let interior_rows = r >= 2 && r + 2 < rows;
-        for c in 0..cols {
+        let one_cell = |c: usize| -> f32 {
             let i = base + c;
             let h = src[i];
-            if !movable[i] {
-                out[c] = h;
-                continue;
+            if weight[i] != 1.0 {
+                return h;
             }
             let (mut acc, mut wsum) = (0f32, 0f32);
-            if interior_rows && c >= 2 && c + 2 < cols {
-                for &(dr, dc) in &SPRINGS {
-                    let j = (i as isize + dr as isize * cols as isize + dc as isize) as usize;
-                    let w = if movable[j] { 1.0 } else { 2.0 };
-                    acc += w * src[j];
-                    wsum += w;
+            for &(dr, dc) in &SPRINGS {
+                let (rr, cc) = (r as i64 + dr as i64, c as i64 + dc as i64);
+                if rr < 0 || cc < 0 || rr >= rows as i64 || cc >= cols as i64 {
+                    continue;
                 }
-            } else {
-                for &(dr, dc) in &SPRINGS {
-                    let (rr, cc) = (r as i64 + dr as i64, c as i64 + dc as i64);
-                    if rr < 0 || cc < 0 || rr >= rows as i64 || cc >= cols as i64 {
-                        continue;
-                    }
-                    let j = rr as usize * cols + cc as usize;
-                    let w = if movable[j] { 1.0 } else { 2.0 };
-                    acc += w * src[j];
-                    wsum += w;
+                let j = rr as usize * cols + cc as usize;
+                let w = weight[j];
+                acc += w * src[j];
+                wsum += w;
+            }
+            if wsum > 0.0 { h + 0.5 * (acc / wsum - h) } else { h }
+        };
+        if !(r >= 2 && r + 2 < rows && cols > 4) {
+            for (c, o) in out.iter_mut().enumerate() {
+                *o = one_cell(c);
+            }
+            return;
+        }
+        for c in [0, 1, cols - 2, cols - 1] {
+            out[c] = one_cell(c);
+        }
+        // Spring `t` of interior cell `2 + k` reads element `k` of slice `t`.
+        let m = cols - 4;
+        fn springs_of<'a>(v: &'a [f32], base: usize, cols: usize, m: usize) -> [&'a [f32]; 16] {
+            std::array::from_fn(|t| {
+                let (dr, dc) = SPRINGS[t];
+                let start = (base as isize + dr as isize * cols as isize + 2 + dc as isize) as usize;
+                &v[start..start + m]
+            })
+        }
+        let (hs, ws) = (springs_of(src, base, cols, m), springs_of(weight, base, cols, m));
+        let (h, own_weight) = (&src[base + 2..base + 2 + m], &weight[base + 2..base + 2 + m]);
+        // `LANES` cells at a time in fixed-size arrays (what the compiler turns into vector
+        // registers), the rest one by one; per cell the same operations in the same order.
+        const LANES: usize = 8;
+        let lanes = |v: &[f32], k: usize| -> [f32; LANES] { v[k..k + LANES].try_into().expect("LANES") };
+        let mut k = 0;
+        while k + LANES <= m {
+            let (hk, own) = (lanes(h, k), lanes(own_weight, k));
+            let o = &mut out[2 + k..2 + k + LANES];
+            // Settled particles keep their height: late in the simulation most cells are.
+            if own.iter().all(|w| *w != 1.0) {
+                o.copy_from_slice(&hk);
+                k += LANES;
+                continue;
+            }
+            let (mut acc, mut wsum) = ([0f32; LANES], [0f32; LANES]);
+            for t in 0..16 {
+                let (w, x) = (lanes(ws[t], k), lanes(hs[t], k));
+                for l in 0..LANES {
+                    acc[l] += w[l] * x[l];
+                    wsum[l] += w[l];
                 }
             }
-            out[c] = if wsum > 0.0 { h + 0.5 * (acc / wsum - h) } else { h };
+            for l in 0..LANES {
+                let moved = hk[l] + 0.5 * (acc[l] / wsum[l] - hk[l]);
+                o[l] = if own[l] == 1.0 { moved } else { hk[l] };
+            }
+            k += LANES;
+        }
+        for k in k..m {
+            let (mut acc, mut wsum) = (0f32, 0f32);
+            for t in 0..16 {
+                let w = ws[t][k];
+                acc += w * hs[t][k];
+                wsum += w;
+            }
+            let moved = h[k] + 0.5 * (acc / wsum - h[k]);
+            out[2 + k] = if own_weight[k] == 1.0 { moved } else { h[k] };
         }
     });
 }
@@ -590,6 +641,8 @@ pub fn simulate_cloth(xyz: &[[f32; 3]], params: &CsfParams) -> Result<Option<(Cl
     // A cell nothing can be found for (isolated by empty rows and columns) never collides;
     // the springs carry it.
     let mut movable = vec![true; n];
+    // Spring weight of every particle (`relax`): 1 while movable, 2 once settled.
+    let mut weight = vec![1f32; n];
     let gravity = (GRAVITY * params.time_step * params.time_step) as f32;
     let convergence = params.convergence as f32;
     let (mut steps, mut converged) = (0, false);
@@ -604,7 +657,7 @@ pub fn simulate_cloth(xyz: &[[f32; 3]], params: &CsfParams) -> Result<Option<(Cl
             }
         });
         for _ in 0..params.rigidness {
-            relax(&height, &mut scratch, &movable, cols, rows);
+            relax(&height, &mut scratch, &weight, cols, rows);
             std::mem::swap(&mut height, &mut scratch);
         }
         // Largest movement of this step, then collision with the terrain.
@@ -612,8 +665,9 @@ pub fn simulate_cloth(xyz: &[[f32; 3]], params: &CsfParams) -> Result<Option<(Cl
             .par_iter_mut()
             .zip(previous.par_iter_mut())
             .zip(movable.par_iter_mut())
+            .zip(weight.par_iter_mut())
             .zip(ihv.par_iter())
-            .map(|(((h, old), m), &floor)| {
+            .map(|((((h, old), m), w), &floor)| {
                 if !*m {
                     return 0.0;
                 }
@@ -622,6 +676,7 @@ pub fn simulate_cloth(xyz: &[[f32; 3]], params: &CsfParams) -> Result<Option<(Cl
                     *h = floor;
                     *old = floor;
                     *m = false;
+                    *w = 2.0;
                 }
                 moved
             })
