@@ -122,12 +122,18 @@ fn project_data(path: &Path, input: &ProjectInput) -> Result<ProjectData> {
     let output_of: BTreeMap<&str, &str> = input.classes.iter().map(|c| (c.name.as_str(), c.output.as_str())).collect();
     let clusters: Vec<(&ClusterRecord, [f64; 2])> =
         input.clusters.iter().filter(|c| c.class.is_some()).map(|c| (c, evidence::centroid(&c.footprint))).collect();
+    // Each candidate's evidence is measured against the survey's clusters (all of them when
+    // none lies near it), the one part of the project that grows with candidates x clusters:
+    // in parallel, in candidate order.
+    let links: Vec<(Vec<String>, BTreeMap<String, f64>)> = {
+        use rayon::prelude::*;
+        input.candidates.par_iter().map(|c| evidence::link(c, &clusters, &output_of)).collect()
+    };
     let mut features = Vec::with_capacity(input.candidates.len());
-    for (i, c) in input.candidates.iter().enumerate() {
+    for ((i, c), (cluster_ids, evidence)) in input.candidates.iter().enumerate().zip(links) {
         let place = || format!("candidate {i} (`{}`)", c.id);
         crate::export::validate(c).map_err(|m| Error::input(path, place(), m))?;
         add_layer(&c.layer, matches!(c.geometry, crate::model::Geometry::LineString(_)), &place)?;
-        let (cluster_ids, evidence) = evidence::link(c, &clusters, &output_of);
         let mut attributes = BTreeMap::new();
         if let Some(s) = &c.style {
             attributes.insert("style".to_string(), s.clone());
