@@ -328,3 +328,54 @@ fn predictions_on_unscored_truth_are_neither_right_nor_wrong() {
     assert_eq!((stop.tp, stop.fp, stop.fn_), (2, 1, 0));
     assert_eq!(r.lanes.pred_unscored_length_m, 0.0);
 }
+
+/// An arrow outline: a 0.3 m shaft from y = 0 to 3.5 and a 1 m wide head to y = 5, at `x`.
+fn arrow_outline(id: &str, x: f64, points: u64) -> Value {
+    let c = |dx: f64, y: f64| json!([x + dx, y, 1.0]);
+    json!({"type": "Feature", "properties": {"id": id, "class": "arrow", "scanned_points": points},
+        "geometry": {"type": "Polygon", "coordinates": [[c(-0.15, 0.0), c(0.15, 0.0), c(0.15, 3.5), c(0.5, 3.5),
+            c(0.0, 5.0), c(-0.5, 3.5), c(-0.15, 3.5), c(-0.15, 0.0)]]}})
+}
+
+/// A predicted box `x0..x1` by `y0..y1`.
+fn arrow_box(id: &str, x0: f64, x1: f64, y0: f64, y1: f64) -> Value {
+    predicted(json!({"type": "Feature", "properties": {"id": id, "class": "arrow"}, "geometry": {"type": "Polygon",
+        "coordinates": [[[x0, y0, 1.0], [x1, y0, 1.0], [x1, y1, 1.0], [x0, y1, 1.0], [x0, y0, 1.0]]]}}))
+}
+
+#[test]
+fn a_piece_lying_mostly_on_an_unscored_marking_is_not_counted_though_its_iou_is_low() {
+    let dir = tempfile::tempdir().unwrap();
+    // Two barely scanned arrows (12 points, below min_truth_points = 20) and a scored one.
+    let truth = write(
+        dir.path(),
+        "truth.geojson",
+        &collection(
+            None,
+            vec![arrow_outline("far", 0.0, 12), arrow_outline("far2", 10.0, 12), arrow_outline("near", 20.0, 400)],
+        ),
+    );
+    // Shaft-only boxes (what a few scan lines show of an arrow): on "far", on "near"; and a box
+    // beside "far2" that only grazes it (6 % of it on the arrow).
+    let pred = write(
+        dir.path(),
+        "features.geojson",
+        &collection(
+            None,
+            vec![
+                arrow_box("shaft_far", -0.17, 0.17, 0.0, 3.4),
+                arrow_box("beside_far2", 10.1, 10.9, 0.0, 3.4),
+                arrow_box("shaft_near", 19.83, 20.17, 0.0, 3.4),
+            ],
+        ),
+    );
+    let mut opts = EvalOptions::default();
+    opts.min_truth_points = 20.0;
+    let r = evaluate_files(&truth, &pred, &opts).unwrap();
+    let arrow = r.classes.iter().find(|c| c.class == "arrow").unwrap();
+    // A box is compared with the arrow's minimum-area rectangle (1 x 5 m): the shaft's IoU is
+    // 1.16 / 5 = 0.23, below `match_iou`, so on the scored arrow it is a miss and a false
+    // positive. On the unscored one it lies 88 % inside the outline: neither right nor wrong.
+    // The grazing box still counts.
+    assert_eq!((arrow.truth, arrow.pred, arrow.tp, arrow.fp, arrow.fn_), (1, 2, 0, 2, 1), "{arrow:?}");
+}

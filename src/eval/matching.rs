@@ -107,6 +107,36 @@ pub fn match_features(truth: &[&EvalFeature], pred: &[&EvalFeature], origin: P2,
     pairs
 }
 
+/// How many of `pred` lie mostly on one of `markings`: at least `min_fraction` of the
+/// prediction's own footprint inside the marking's outline (lines: their tolerance corridor).
+/// Used for markings the survey observed too little to score, which are neither right nor
+/// wrong to find: a piece of one (an arrow's shaft without its head, seen by a few scan lines)
+/// is about that marking even when its IoU with the whole outline is below `match_iou`.
+pub fn mostly_on(
+    markings: &[&EvalFeature],
+    pred: &[&EvalFeature],
+    origin: P2,
+    opts: &EvalOptions,
+    min_fraction: f64,
+) -> usize {
+    if markings.is_empty() || pred.is_empty() {
+        return 0;
+    }
+    let marking_fp: Vec<Footprint> = markings.par_iter().map(|f| footprint_of(f, origin, opts)).collect();
+    let boxes: Vec<super::geometry::Bbox> = marking_fp.iter().map(|f| f.bbox).collect();
+    let index = BboxIndex::new(&boxes);
+    pred.par_iter()
+        .filter(|f| {
+            let fp = footprint_of(f, origin, opts);
+            fp.area > 0.0
+                && index.overlapping(&fp.bbox).into_iter().any(|m| {
+                    super::geometry::bbox_overlaps(&marking_fp[m].bbox, &fp.bbox)
+                        && marking_fp[m].intersection_area(&fp) >= min_fraction * fp.area
+                })
+        })
+        .count()
+}
+
 /// Candidate lookup by bounding box: a uniform grid of cells holding the boxes that touch them;
 /// boxes spanning very many cells (long solid lines) sit in a short list checked every time.
 struct BboxIndex<'a> {

@@ -28,6 +28,9 @@ use std::path::Path;
 
 /// Class id of a truth crossing scored as an area (see [`EvalOptions::crosswalk_areas`]).
 pub const AREA_CLASS: &str = "crosswalk_area";
+/// Share of an unmatched prediction's footprint inside an unscored marking of its class above
+/// which it is "on" that marking and not counted (half: more of it on the marking than off).
+const DONT_CARE_INSIDE_FRACTION: f64 = 0.5;
 
 /// Scoring options. Defaults suit markings of 10–45 cm width surveyed at centimetre accuracy.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -447,15 +450,13 @@ pub fn evaluate_with_unscored(
             continue;
         }
         let pairs = matching::match_features(&t, &p, origin, &opts);
-        // Unmatched predictions on an unscored marking of the class are not counted.
+        // Unmatched predictions lying mostly on an unscored marking of the class are not
+        // counted: the marking is neither right nor wrong to find, and what the survey shows of
+        // it (a few scan lines) is often a piece whose IoU with the whole outline is low.
         let matched: std::collections::BTreeSet<usize> = pairs.iter().map(|x| x.pred).collect();
         let rest: Vec<&EvalFeature> = (0..p.len()).filter(|i| !matched.contains(i)).map(|i| p[i]).collect();
         let dont_care: Vec<&EvalFeature> = unscored.iter().filter(|f| f.class == name && in_region(f)).collect();
-        let ignored = if dont_care.is_empty() || rest.is_empty() {
-            0
-        } else {
-            matching::match_features(&dont_care, &rest, origin, &opts).len()
-        };
+        let ignored = matching::mostly_on(&dont_care, &rest, origin, &opts, DONT_CARE_INSIDE_FRACTION);
         let counted = p.len() - ignored;
         let mut row =
             ClassScore::new(name, t.len(), counted, pairs.len(), counted - pairs.len(), t.len() - pairs.len());
