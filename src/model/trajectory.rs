@@ -347,15 +347,18 @@ impl TrackIndex {
     /// Nearest vertex to `p` (the first of equals) if it is within `reach + MAX_SEGMENT`.
     fn nearest_vertex(&self, p: [f64; 2]) -> Option<(usize, f64)> {
         let limit = self.reach + MAX_SEGMENT;
-        let mut best: Option<(usize, f64)> = None;
+        // Selects, not a branch per candidate: which candidate wins is data (every point of a
+        // cell scans the same list), so a branch here mispredicted often. Strict `<` keeps the
+        // first of equals, as the candidates ascend.
+        let (mut best_v, mut best_d2) = (u32::MAX, f64::INFINITY);
         for &v in self.candidates.of(p) {
             let q = self.verts[v as usize];
             let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
-            if best.is_none_or(|b| d2 < b.1) {
-                best = Some((v as usize, d2));
-            }
+            let closer = d2 < best_d2;
+            best_v = if closer { v } else { best_v };
+            best_d2 = if closer { d2 } else { best_d2 };
         }
-        best.filter(|b| b.1 <= limit * limit)
+        (best_v != u32::MAX && best_d2 <= limit * limit).then_some((best_v as usize, best_d2))
     }
 
     /// Projects a point given in the index's local frame (projected minus `origin`).
