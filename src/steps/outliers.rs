@@ -94,11 +94,7 @@ pub fn inliers_banded(xyz: &[[f32; 3]], band: Option<&[u32]>, k: usize, std_mult
     // A cell of about the expected k-NN radius keeps rings small. Estimate the density from the
     // occupied area (1 m cells actually holding points), not the bounding box: a diagonal road
     // fills a small part of its box.
-    let mut occupied: Vec<u64> =
-        xyz.iter().map(|p| ((p[0].floor() as i64 as u64) << 32) ^ (p[1].floor() as i64 as u32 as u64)).collect();
-    occupied.par_sort_unstable();
-    occupied.dedup();
-    let area = occupied.len().max(1) as f64;
+    let area = occupied_cells(xyz).max(1) as f64;
     let cell = ((area / xyz.len() as f64 * k as f64).sqrt() as f32).clamp(0.01, max_search);
     let grid = Grid2::new(xyz, cell);
     let mean_dist: Vec<f32> = grid.map_knn(xyz, k, max_search, |_, neighbours| {
@@ -134,6 +130,45 @@ pub fn inliers_banded(xyz: &[[f32; 3]], band: Option<&[u32]>, k: usize, std_mult
     mean_dist.iter().enumerate().map(|(i, d)| d.is_finite() && *d <= limits[band_of(i)]).collect()
 }
 
+/// The number of distinct 1 m plan cells holding a point of `xyz`: a bitmap over the cells of
+/// the bounding box (a tile's box is a few hundred thousand cells), or, for a box too large
+/// for one, sorting the cell keys (the same count, slower: it was the only way before).
+fn occupied_cells(xyz: &[[f32; 3]]) -> usize {
+    const MAX_BITMAP_CELLS: i64 = 1 << 28; // 32 MiB of bits
+    let cell = |p: &[f32; 3]| [p[0].floor() as i64, p[1].floor() as i64];
+    let (mut lo, mut hi) = ([i64::MAX; 2], [i64::MIN; 2]);
+    for p in xyz {
+        let c = cell(p);
+        for k in 0..2 {
+            lo[k] = lo[k].min(c[k]);
+            hi[k] = hi[k].max(c[k]);
+        }
+    }
+    if xyz.is_empty() {
+        return 0;
+    }
+    let (w, h) = (hi[0] - lo[0] + 1, hi[1] - lo[1] + 1);
+    if w.saturating_mul(h) > MAX_BITMAP_CELLS {
+        let mut keys: Vec<u64> = xyz
+            .par_iter()
+            .map(|p| {
+                let c = cell(p);
+                ((c[0] as u64) << 32) ^ (c[1] as u32 as u64)
+            })
+            .collect();
+        keys.par_sort_unstable();
+        keys.dedup();
+        return keys.len();
+    }
+    let mut bits = vec![0u64; (w * h) as usize / 64 + 1];
+    for p in xyz {
+        let c = cell(p);
+        let at = ((c[1] - lo[1]) * w + (c[0] - lo[0])) as usize;
+        bits[at / 64] |= 1 << (at % 64);
+    }
+    bits.iter().map(|b| b.count_ones() as usize).sum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -150,5 +185,17 @@ mod tests {
         let keep = inliers(&pts, 8, 2.0, 5.0);
         assert!(!keep[pts.len() - 1] && !keep[pts.len() - 2]);
         assert_eq!(keep.iter().filter(|k| **k).count(), 2500);
+    }
+
+    #[test]
+    fn occupied_cells_counts_distinct_metre_cells() {
+        // Three points in cell (0, 0), one in (-1, 0), one in (5, -3), one 1 mm inside (1, 0).
+        let pts =
+            [[0.1, 0.2, 0.0], [0.9, 0.9, 5.0], [0.0, 0.0, 0.0], [-0.5, 0.5, 0.0], [5.5, -2.5, 1.0], [1.001, 0.5, 0.0]];
+        assert_eq!(occupied_cells(&pts), 4);
+        assert_eq!(occupied_cells(&[]), 0);
+        // A box too large for the bitmap (20 km x 20 km) takes the sorting path: same count.
+        let far = [[0.5, 0.5, 0.0], [20_000.5, 20_000.5, 0.0], [0.7, 0.2, 0.0]];
+        assert_eq!(occupied_cells(&far), 2);
     }
 }
