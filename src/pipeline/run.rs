@@ -193,6 +193,18 @@ struct StageStats {
 }
 
 impl StageStats {
+    /// Adds another tile's statistics.
+    fn merge(&mut self, other: StageStats) {
+        for (name, r) in other.stats {
+            let e = self.stats.entry(name.clone()).or_insert_with(|| StageReport { name, ..Default::default() });
+            e.seconds += r.seconds;
+            e.points_in += r.points_in;
+            e.points_out += r.points_out;
+            e.cache_hits += r.cache_hits;
+            e.cache_misses += r.cache_misses;
+        }
+    }
+
     fn add(&mut self, name: &str, seconds: f64, points_in: usize, points_out: usize, cache: Option<bool>) {
         let e = self
             .stats
@@ -413,126 +425,50 @@ fn run_staged(
     let opts = profile.assemble_options();
     let bar = progress(req.show_progress, plan.tiles.len() as u64);
 
-    for tile in &plan.tiles {
-        let (mut cloud, core, near) = spill.load(tile.index)?;
-        if cloud.is_empty() {
-            bar.inc(1);
-            continue;
-        }
-        cloud.crs = crs.clone();
-        let tile_key = format!("{cloud_hash};{traj_hash};{tiling_key};tile{}", tile.index);
-        // Ground (cached).
-        let ground_key = Cache::key(&[&tile_key, "ground", &stage_key(profile, "ground")]);
-        let t = Instant::now();
-        let classes = match profile
-            .has("ground")
-            .then(|| cache.get("ground", &ground_key))
-            .flatten()
-            .filter(|c| c.len() == cloud.len())
-        {
-            Some(c) => {
-                stats.add(
-                    "ground",
-                    t.elapsed().as_secs_f64(),
-                    cloud.len(),
-                    c.iter().filter(|v| **v == class::GROUND).count(),
-                    Some(true),
-                );
-                c
-            }
-            None if profile.has("ground") => {
-                // The filter only reads coordinates: classify in place, no copy of the tile.
-                let params = crate::steps::ground::CsfParams::from_options(profile.stage("ground"));
-                let mut classes = vec![class::UNCLASSIFIED; cloud.len()];
-                crate::steps::ground::classify_ground(&cloud.xyz, &params, &mut classes)?;
-                cache.put("ground", &ground_key, &classes)?;
-                let ground = classes.iter().filter(|v| **v == class::GROUND).count();
-                stats.add("ground", t.elapsed().as_secs_f64(), cloud.len(), ground, Some(false));
-                classes
-            }
-            None => vec![class::GROUND; cloud.len()],
-        };
-        cloud.classification = classes;
-        let anchor = cloud.bounds().map(|b| b.0).unwrap_or([0.0; 3]);
-
-        // Point stages up to clustering (cached as one unit).
-        let work_key = Cache::key(&[
-            &ground_key,
-            &profile.chain.join(","),
-            &["corridor", "voxel", "outliers", "kerb", "intensity", "cluster"].map(|s| stage_key(profile, s)).join("|"),
-        ]);
-        let t = Instant::now();
-        let work = match cache.get("cluster", &work_key).and_then(|b| TileWork::decode(&b, cloud.origin, crs.clone())) {
-            Some(w) => {
-                let clustered = w.labels.iter().filter(|l| **l != crate::steps::cluster::NOISE).count();
-                stats.add("cluster", t.elapsed().as_secs_f64(), w.work.len(), clustered, Some(true));
-                w
-            }
-            None => {
-                let w = point_stages(&cloud, &near, anchor, &track, profile, &mut stats)?;
-                cache.put("cluster", &work_key, &w.encode())?;
-                w
-            }
-        };
-        otsu.push(work.model.clone());
-        spacings.push(work.line_spacing);
-
-        // Pieces of this tile, kept by centroid station in the core range.
-        let t = Instant::now();
-        // Marking indices ascend (they are filtered in order), so the labels line up with them.
-        debug_assert!(work.marking.windows(2).all(|w| w[0] < w[1]));
-        let mut mcloud = work.work.select(&work.marking);
-        // Lines too sparse to cluster, grouped from the loose paint points.
-        let mut labels = work.labels.clone();
-        let n_groups = classify::sparse_lines::group(&mcloud, &mut labels, work.clusters, &track, &opts.sparse);
-        mcloud.label = labels;
-        let ctx = classify::PieceContext {
-            cloud: &mcloud,
-            track: Some(&track),
-            model: Some(&work.model),
-            fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
-            line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
-            sparse_from: work.clusters as u32,
-        };
-        let mut pieces = classify::make_pieces(&ctx, &mcloud.label, n_groups, &opts);
-        pieces.retain(|p| {
-            let s = p.features.get(crate::features::registry::idx::STATION);
-            s >= tile.core.0 && s < tile.core.1
-        });
-        classify::classify_pieces(&mut pieces, rules);
-        classify::rejoin::rejoin_broken_arrows(&ctx, &mut pieces, rules);
-        classify::rejoin::peel_touching_lines(&ctx, &mut pieces, rules);
-        stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
-
-        // Full-resolution classes of the tile's core points.
-        let t = Instant::now();
-        let core_idx: Vec<u32> = (0..cloud.len() as u32).filter(|i| core[*i as usize]).collect();
-        if let Some(w) = las_out.as_mut() {
-            let classes = full_resolution_classes(&cloud, &core_idx, &work, &mcloud, &pieces, &metas)?;
-            w.write(&cloud, &core_idx, &classes)?;
-        }
-        stats.add("classified_cloud", t.elapsed().as_secs_f64(), core_idx.len(), core_idx.len(), None);
-
-        // Ground voxels of the core for the PCD.
-        if let Some(ground_pcd) = ground_pcd.as_mut() {
-            let in_core = |s: f64| s >= tile.core.0 && s < tile.core.1;
-            let keep: Vec<bool> = match &work.projected {
-                Some(p) => p.par_iter().map(|p| in_core(p[0])).collect(),
-                None => {
-                    let o = work.work.origin;
-                    work.work.xyz.par_iter().map(|p| in_core(track.project_cloud_point(p, o).station)).collect()
-                }
+    let env = TileEnv {
+        profile,
+        cache: &cache,
+        track: &track,
+        spill: &spill,
+        crs: &crs,
+        rules,
+        metas: &metas,
+        opts: &opts,
+        tile_key_base: format!("{cloud_hash};{traj_hash};{tiling_key}"),
+        classified_cloud: las_out.is_some(),
+        ground_pcd: ground_pcd.is_some(),
+    };
+    // Tiles are worked on `TILES_IN_FLIGHT` at a time: each tile has stretches of serial work
+    // (loading, filtering, statistics) during which the other one's parallel work keeps the
+    // cores busy. The tiles are independent, and their products go to the outputs in tile
+    // order below, so the outputs do not depend on which finishes first.
+    for window in plan.tiles.chunks(TILES_IN_FLIGHT) {
+        let done: Vec<Result<Option<TileProduct>>> = window.par_iter().map(|tile| work_tile(&env, tile)).collect();
+        for product in done {
+            let Some(product) = product? else {
+                bar.inc(1);
+                continue;
             };
-            ground_pcd.write(&work.work.filtered(&keep))?;
+            stats.merge(product.stats);
+            otsu.push(product.model);
+            spacings.push(product.line_spacing);
+            let t = Instant::now();
+            if let (Some(w), Some((cloud, core_idx, classes))) = (las_out.as_mut(), &product.classified) {
+                w.write(cloud, core_idx, classes)?;
+            }
+            stats.add("classified_cloud", t.elapsed().as_secs_f64(), 0, 0, None);
+            if let (Some(ground_pcd), Some(core)) = (ground_pcd.as_mut(), &product.ground_core) {
+                ground_pcd.write(core)?;
+            }
+            // Move the kept pieces (classified or not: a changed rule may classify them) into the survey-wide marking cloud.
+            for mut p in product.pieces.into_iter() {
+                let base = markings.len() as u32;
+                markings.extend(&product.mcloud.select(&p.members));
+                p.members = (base..base + p.members.len() as u32).collect();
+                all_pieces.push(p);
+            }
+            bar.inc(1);
         }
-        // Move the kept pieces (classified or not: a changed rule may classify them) into the survey-wide marking cloud.
-        for mut p in pieces.into_iter() {
-            let base = markings.len() as u32;
-            markings.extend(&mcloud.select(&p.members));
-            p.members = (base..base + p.members.len() as u32).collect();
-            all_pieces.push(p);
-        }
-        bar.inc(1);
     }
     bar.finish_and_clear();
     // Far points go to the classified cloud as unclassified.
@@ -637,6 +573,169 @@ fn run_staged(
     let json = serde_json::to_vec_pretty(&report).expect("report serialises");
     crate::util::write_atomic(&staging.join("report.json"), &json)?;
     Ok(RunOutcome { report, candidates })
+}
+
+/// Tiles worked on at once (see the tile loop of `run_staged`): two keep both cores of a
+/// small machine busy through each tile's serial stretches; memory holds two tiles.
+const TILES_IN_FLIGHT: usize = 2;
+
+/// What every tile's work reads (shared by the tiles in flight).
+struct TileEnv<'a> {
+    profile: &'a Profile,
+    cache: &'a Cache,
+    track: &'a TrackIndex,
+    spill: &'a tiles::Spill,
+    crs: &'a Option<Crs>,
+    rules: &'a dyn RuleEngine,
+    metas: &'a [classify::ClassMeta],
+    opts: &'a classify::AssembleOptions,
+    /// Cache key prefix: input hashes and tiling.
+    tile_key_base: String,
+    /// Whether the classified cloud and the ground PCD are written.
+    classified_cloud: bool,
+    ground_pcd: bool,
+}
+
+/// One tile's contribution to the outputs, handed to them in tile order.
+struct TileProduct {
+    stats: StageStats,
+    model: IntensityModel,
+    line_spacing: f64,
+    /// The tile's points, its core points' indices and their classes (classified cloud).
+    classified: Option<(PointCloud, Vec<u32>, Vec<u8>)>,
+    /// The core's ground voxels (ground PCD).
+    ground_core: Option<PointCloud>,
+    /// Pieces kept by centroid station in the core; members index `mcloud`.
+    pieces: Vec<Piece>,
+    mcloud: PointCloud,
+}
+
+/// Ground, point stages, pieces and full-resolution classes of one tile (`None`: no points).
+fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
+    let (profile, cache, track, rules, opts) = (env.profile, env.cache, env.track, env.rules, env.opts);
+    let mut stats = StageStats::default();
+    let (mut cloud, core, near) = env.spill.load(tile.index)?;
+    if cloud.is_empty() {
+        return Ok(None);
+    }
+    cloud.crs = env.crs.clone();
+    let tile_key = format!("{};tile{}", env.tile_key_base, tile.index);
+    // Ground (cached).
+    let ground_key = Cache::key(&[&tile_key, "ground", &stage_key(profile, "ground")]);
+    let t = Instant::now();
+    let classes = match profile
+        .has("ground")
+        .then(|| cache.get("ground", &ground_key))
+        .flatten()
+        .filter(|c| c.len() == cloud.len())
+    {
+        Some(c) => {
+            stats.add(
+                "ground",
+                t.elapsed().as_secs_f64(),
+                cloud.len(),
+                c.iter().filter(|v| **v == class::GROUND).count(),
+                Some(true),
+            );
+            c
+        }
+        None if profile.has("ground") => {
+            // The filter only reads coordinates: classify in place, no copy of the tile.
+            let params = crate::steps::ground::CsfParams::from_options(profile.stage("ground"));
+            let mut classes = vec![class::UNCLASSIFIED; cloud.len()];
+            crate::steps::ground::classify_ground(&cloud.xyz, &params, &mut classes)?;
+            cache.put("ground", &ground_key, &classes)?;
+            let ground = classes.iter().filter(|v| **v == class::GROUND).count();
+            stats.add("ground", t.elapsed().as_secs_f64(), cloud.len(), ground, Some(false));
+            classes
+        }
+        None => vec![class::GROUND; cloud.len()],
+    };
+    cloud.classification = classes;
+    let anchor = cloud.bounds().map(|b| b.0).unwrap_or([0.0; 3]);
+
+    // Point stages up to clustering (cached as one unit).
+    let work_key = Cache::key(&[
+        &ground_key,
+        &profile.chain.join(","),
+        &["corridor", "voxel", "outliers", "kerb", "intensity", "cluster"].map(|s| stage_key(profile, s)).join("|"),
+    ]);
+    let t = Instant::now();
+    let work = match cache.get("cluster", &work_key).and_then(|b| TileWork::decode(&b, cloud.origin, env.crs.clone())) {
+        Some(w) => {
+            let clustered = w.labels.iter().filter(|l| **l != crate::steps::cluster::NOISE).count();
+            stats.add("cluster", t.elapsed().as_secs_f64(), w.work.len(), clustered, Some(true));
+            w
+        }
+        None => {
+            let w = point_stages(&cloud, &near, anchor, track, profile, &mut stats)?;
+            cache.put("cluster", &work_key, &w.encode())?;
+            w
+        }
+    };
+    drop(near);
+
+    // Pieces of this tile, kept by centroid station in the core range.
+    let t = Instant::now();
+    // Marking indices ascend (they are filtered in order), so the labels line up with them.
+    debug_assert!(work.marking.windows(2).all(|w| w[0] < w[1]));
+    let mut mcloud = work.work.select(&work.marking);
+    // Lines too sparse to cluster, grouped from the loose paint points.
+    let mut labels = work.labels.clone();
+    let n_groups = classify::sparse_lines::group(&mcloud, &mut labels, work.clusters, track, &opts.sparse);
+    mcloud.label = labels;
+    let ctx = classify::PieceContext {
+        cloud: &mcloud,
+        track: Some(track),
+        model: Some(&work.model),
+        fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
+        line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
+        sparse_from: work.clusters as u32,
+    };
+    let mut pieces = classify::make_pieces(&ctx, &mcloud.label, n_groups, opts);
+    pieces.retain(|p| {
+        let s = p.features.get(crate::features::registry::idx::STATION);
+        s >= tile.core.0 && s < tile.core.1
+    });
+    classify::classify_pieces(&mut pieces, rules);
+    classify::rejoin::rejoin_broken_arrows(&ctx, &mut pieces, rules);
+    classify::rejoin::peel_touching_lines(&ctx, &mut pieces, rules);
+    stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
+
+    // Full-resolution classes of the tile's core points.
+    let t = Instant::now();
+    let core_idx: Vec<u32> = (0..cloud.len() as u32).filter(|i| core[*i as usize]).collect();
+    drop(core);
+    let n_core = core_idx.len();
+    let classified = if env.classified_cloud {
+        let classes = full_resolution_classes(&cloud, &core_idx, &work, &mcloud, &pieces, env.metas)?;
+        Some((cloud, core_idx, classes))
+    } else {
+        None
+    };
+    stats.add("classified_cloud", t.elapsed().as_secs_f64(), n_core, n_core, None);
+
+    // Ground voxels of the core for the PCD.
+    let ground_core = env.ground_pcd.then(|| {
+        let in_core = |s: f64| s >= tile.core.0 && s < tile.core.1;
+        let keep: Vec<bool> = match &work.projected {
+            Some(p) => p.par_iter().map(|p| in_core(p[0])).collect(),
+            None => {
+                let o = work.work.origin;
+                work.work.xyz.par_iter().map(|p| in_core(track.project_cloud_point(p, o).station)).collect()
+            }
+        };
+        work.work.filtered(&keep)
+    });
+    Ok(Some(TileProduct {
+        stats,
+        model: work.model,
+        line_spacing: work.line_spacing,
+        classified,
+        ground_core,
+        pieces,
+        mcloud,
+    }))
 }
 
 /// The path as recorded in the project: absolute, so `review` finds the rule file from any
