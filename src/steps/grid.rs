@@ -283,7 +283,11 @@ impl Grid2 {
             p[1] - (self.min[1] + cy as f32 * self.cell),
             (self.min[1] + (cy + 1) as f32 * self.cell) - p[1],
         ];
-        inner.iter().fold(f32::MAX, |a, b| a.min(*b)).max(0.0)
+        // Points are binned by division, edges here come from multiplication: the two round
+        // differently by a few ulps of the coordinates, so the margin is taken that much short
+        // (a neighbour just across the edge would otherwise count as farther than it is).
+        let slack = 8.0 * f32::EPSILON * (1.0 + p[0].abs().max(p[1].abs()) + self.min[0].abs().max(self.min[1].abs()));
+        (inner.iter().fold(f32::MAX, |a, b| a.min(*b)) - slack).max(0.0)
     }
 
     /// Exact k nearest neighbours (3-D) of point `i`, excluding itself, into `out` as

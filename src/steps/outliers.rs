@@ -98,7 +98,10 @@ pub fn inliers_banded(xyz: &[[f32; 3]], band: Option<&[u32]>, k: usize, std_mult
     let cell = ((area / xyz.len() as f64 * k as f64).sqrt() as f32).clamp(0.01, max_search);
     let grid = Grid2::new(xyz, cell);
     let mean_dist: Vec<f32> = grid.map_knn(xyz, k, max_search, |_, neighbours| {
-        if neighbours.len() < k {
+        // Fewer than k within `max_search`: the ring search reaches a square around it and the
+        // cell blocks reach farther, so the farther ones found are not counted (the statistic
+        // must not depend on the cell size; it did for 8 of 11 M points of the 20 M survey).
+        if neighbours.len() < k || neighbours[k - 1].0 > max_search * max_search {
             return f32::INFINITY;
         }
         neighbours.iter().map(|(d2, _)| d2.sqrt()).sum::<f32>() / k as f32
@@ -197,5 +200,27 @@ mod tests {
         // A box too large for the bitmap (20 km x 20 km) takes the sorting path: same count.
         let far = [[0.5, 0.5, 0.0], [20_000.5, 20_000.5, 0.0], [0.7, 0.2, 0.0]];
         assert_eq!(occupied_cells(&far), 2);
+    }
+
+    #[test]
+    fn a_point_without_k_neighbours_within_max_search_is_an_outlier() {
+        // A dense patch and a pair of points off its corner, 2.3 m from the nearest patch
+        // point: with max_search 2 m the pair has one neighbour within reach, so both go,
+        // though the ring search's square of cells takes in the corner of the patch.
+        let mut pts: Vec<[f32; 3]> = Vec::new();
+        for i in 0..40 {
+            for j in 0..40 {
+                pts.push([i as f32 * 0.05, j as f32 * 0.05, 0.0]);
+            }
+        }
+        pts.push([3.55, 3.55, 0.0]);
+        pts.push([3.6, 3.55, 0.0]);
+        // A multiplier so generous that only the missing neighbours can make an outlier.
+        let keep = inliers(&pts, 8, 100.0, 2.0);
+        assert!(!keep[pts.len() - 1] && !keep[pts.len() - 2]);
+        assert_eq!(keep.iter().filter(|k| **k).count(), 1600);
+        // Within a reach that takes in the patch the pair has its 8 neighbours and stays.
+        let keep = inliers(&pts, 8, 100.0, 5.0);
+        assert!(keep[pts.len() - 1] && keep[pts.len() - 2]);
     }
 }
