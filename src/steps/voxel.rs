@@ -73,6 +73,42 @@ pub fn key_of(p: &[f32; 3], lo: [f32; 3], edge: f32) -> u64 {
     (iy << (2 * BITS)) | (ix << BITS) | iz
 }
 
+/// `(key, index)` of every point, ascending: the points are first counted into rows of voxels
+/// (the key's top part, `iy`), then each row is sorted on its own, in parallel. The same order
+/// as one sort of all the pairs, at a fraction of its cost: a row is a few hundred entries that
+/// stay in cache, and the one pass that places them is linear.
+fn sorted_by_key(keys: &[u64]) -> Vec<(u64, u32)> {
+    let row = |k: u64| (k >> (2 * BITS)) as usize;
+    let (lo, hi) = keys.iter().fold((usize::MAX, 0), |(lo, hi), k| (lo.min(row(*k)), hi.max(row(*k))));
+    if keys.is_empty() {
+        return Vec::new();
+    }
+    let mut starts = vec![0usize; hi - lo + 2];
+    for k in keys {
+        starts[row(*k) - lo + 1] += 1;
+    }
+    for r in 0..=hi - lo {
+        starts[r + 1] += starts[r];
+    }
+    let mut fill = starts.clone();
+    let mut order = vec![(0u64, 0u32); keys.len()];
+    for (i, k) in keys.iter().enumerate() {
+        let r = row(*k) - lo;
+        order[fill[r]] = (*k, i as u32);
+        fill[r] += 1;
+    }
+    // Rows to sort, split off the buffer in order.
+    let mut rows: Vec<&mut [(u64, u32)]> = Vec::with_capacity(hi - lo + 1);
+    let mut rest = order.as_mut_slice();
+    for r in 0..=hi - lo {
+        let (this, tail) = rest.split_at_mut(starts[r + 1] - starts[r]);
+        rows.push(this);
+        rest = tail;
+    }
+    rows.into_par_iter().with_min_len(64).for_each(|r| r.sort_unstable());
+    order
+}
+
 /// The down-sampled cloud (grid anchored at the cloud's minimum corner).
 pub fn downsample(cloud: &PointCloud, edge: f32) -> Result<PointCloud> {
     downsample_from(cloud, edge, None)
@@ -81,8 +117,7 @@ pub fn downsample(cloud: &PointCloud, edge: f32) -> Result<PointCloud> {
 /// The down-sampled cloud on a grid anchored at `lo`.
 pub fn downsample_from(cloud: &PointCloud, edge: f32, lo: Option<[f32; 3]>) -> Result<PointCloud> {
     let keys = voxel_keys(cloud, edge, lo)?;
-    let mut order: Vec<(u64, u32)> = keys.iter().enumerate().map(|(i, k)| (*k, i as u32)).collect();
-    order.par_sort_unstable();
+    let order = sorted_by_key(&keys);
     // Run boundaries of equal keys.
     let mut runs: Vec<(u32, u32)> = Vec::new();
     let mut start = 0usize;
@@ -165,5 +200,20 @@ mod tests {
         c.rgb = Some(vec![[100, 200, 0], [300, 0, 1], [7, 8, 9]]);
         let out = downsample(&c, 0.05).unwrap();
         assert_eq!(out.rgb, Some(vec![[200, 100, 1], [7, 8, 9]]));
+    }
+
+    #[test]
+    fn rows_then_columns_give_the_order_of_one_sort() {
+        let mut seed = 11u64;
+        let mut rnd = |m: u64| {
+            seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (seed >> 33) % m
+        };
+        // Keys with few rows, many columns, repeated keys (points sharing a voxel).
+        let keys: Vec<u64> = (0..20_000).map(|_| (rnd(40) << (2 * BITS)) | (rnd(300) << BITS) | rnd(3)).collect();
+        let mut expected: Vec<(u64, u32)> = keys.iter().enumerate().map(|(i, k)| (*k, i as u32)).collect();
+        expected.sort_unstable();
+        assert_eq!(sorted_by_key(&keys), expected);
+        assert!(sorted_by_key(&[]).is_empty());
     }
 }
