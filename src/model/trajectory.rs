@@ -164,6 +164,7 @@ struct Candidates {
 
 impl Candidates {
     fn new(verts: &[[f64; 2]], limit: f64) -> Self {
+        use rayon::prelude::*;
         let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
         for v in verts {
             for k in 0..2 {
@@ -177,64 +178,82 @@ impl Candidates {
         // A vertex is visited in every cell within `reach` of it: enough for the cells within
         // `limit` of some vertex, whose best "farthest distance" is at most limit + diagonal.
         let reach = limit + cell * std::f64::consts::SQRT_2;
-        let for_cells_near = |v: [f64; 2], visit: &mut dyn FnMut(usize, f64, f64)| {
-            let range = |k: usize| {
-                let a = (((v[k] - reach - lo[k]) / cell).floor().max(0.0)) as usize;
-                let b = (((v[k] + reach - lo[k]) / cell).floor() as usize).min(dims[k] - 1);
-                a..=b
-            };
-            for cy in range(1) {
-                let (y0, y1) = (lo[1] + cy as f64 * cell, lo[1] + (cy + 1) as f64 * cell);
-                let near_y = (y0 - v[1]).max(v[1] - y1).max(0.0);
-                let far_y = (v[1] - y0).abs().max((v[1] - y1).abs());
-                for cx in range(0) {
-                    let (x0, x1) = (lo[0] + cx as f64 * cell, lo[0] + (cx + 1) as f64 * cell);
-                    let near_x = (x0 - v[0]).max(v[0] - x1).max(0.0);
-                    let far_x = (v[0] - x0).abs().max((v[0] - x1).abs());
-                    // Squared distances: the build visits thousands of cells per vertex.
-                    let near2 = near_x * near_x + near_y * near_y;
-                    if near2 <= reach * reach {
-                        visit(cy * dims[0] + cx, near2, far_x * far_x + far_y * far_y);
-                    }
+        let range = |v: [f64; 2], k: usize| {
+            let a = (((v[k] - reach - lo[k]) / cell).floor().max(0.0)) as usize;
+            let b = (((v[k] + reach - lo[k]) / cell).floor() as usize).min(dims[k] - 1);
+            a..=b
+        };
+        // Visits the cells of row `cy` within `reach` of vertex `v` (if the row is in its range)
+        // with the squared nearest and farthest distances from `v` to the cell.
+        let for_cells_near_row = |v: [f64; 2], cy: usize, visit: &mut dyn FnMut(usize, f64, f64)| {
+            if !range(v, 1).contains(&cy) {
+                return;
+            }
+            let (y0, y1) = (lo[1] + cy as f64 * cell, lo[1] + (cy + 1) as f64 * cell);
+            let near_y = (y0 - v[1]).max(v[1] - y1).max(0.0);
+            let far_y = (v[1] - y0).abs().max((v[1] - y1).abs());
+            for cx in range(v, 0) {
+                let (x0, x1) = (lo[0] + cx as f64 * cell, lo[0] + (cx + 1) as f64 * cell);
+                let near_x = (x0 - v[0]).max(v[0] - x1).max(0.0);
+                let far_x = (v[0] - x0).abs().max((v[0] - x1).abs());
+                // Squared distances: the build visits thousands of cells per vertex.
+                let near2 = near_x * near_x + near_y * near_y;
+                if near2 <= reach * reach {
+                    visit(cx, near2, far_x * far_x + far_y * far_y);
                 }
             }
         };
-        let n_cells = dims[0] * dims[1];
-        // Per cell: the smallest squared farthest distance of a vertex, and whether any vertex
-        // is within `limit`.
-        let mut bound = vec![f64::INFINITY; n_cells];
-        let mut in_limit = vec![false; n_cells];
-        for v in verts {
-            for_cells_near(*v, &mut |c, near2, far2| {
-                bound[c] = bound[c].min(far2);
-                in_limit[c] |= near2 <= limit * limit;
-            });
-        }
+        // Row by row, in parallel (the build visits thousands of cells per vertex: serial, it
+        // was a measurable part of a run's start). A row sees only the vertices whose `range(1)`
+        // holds it, found through the vertices sorted by y, and visits them in index order, so
+        // every cell's list is what one pass over the vertices would build.
+        let mut by_y: Vec<u32> = (0..verts.len() as u32).collect();
+        by_y.sort_by(|a, b| verts[*a as usize][1].total_cmp(&verts[*b as usize][1]));
         // A margin far above rounding: an extra candidate costs one distance, a missing one
         // would be wrong.
         let slack = 1e-6 * (1.0 + limit * limit);
-        let candidate = |c: usize, near2: f64| in_limit[c] && near2 <= bound[c] + slack;
-        let mut starts = vec![0u32; n_cells + 1];
-        for v in verts {
-            for_cells_near(*v, &mut |c, near2, _| {
-                if candidate(c, near2) {
-                    starts[c + 1] += 1;
+        let per_row: Vec<Vec<(u32, u32)>> = (0..dims[1])
+            .into_par_iter()
+            .map(|cy| {
+                let (y0, y1) = (lo[1] + cy as f64 * cell, lo[1] + (cy + 1) as f64 * cell);
+                let first = by_y.partition_point(|v| verts[*v as usize][1] < y0 - reach - cell);
+                let last = by_y.partition_point(|v| verts[*v as usize][1] <= y1 + reach + cell);
+                let mut near: Vec<u32> = by_y[first..last].to_vec();
+                near.sort_unstable();
+                // Per cell of the row: the smallest squared farthest distance of a vertex, and
+                // whether any vertex is within `limit`.
+                let mut bound = vec![f64::INFINITY; dims[0]];
+                let mut in_limit = vec![false; dims[0]];
+                for &v in &near {
+                    for_cells_near_row(verts[v as usize], cy, &mut |cx, near2, far2| {
+                        bound[cx] = bound[cx].min(far2);
+                        in_limit[cx] |= near2 <= limit * limit;
+                    });
                 }
-            });
+                let mut found: Vec<(u32, u32)> = Vec::new();
+                for &v in &near {
+                    for_cells_near_row(verts[v as usize], cy, &mut |cx, near2, _| {
+                        if in_limit[cx] && near2 <= bound[cx] + slack {
+                            found.push((cx as u32, v));
+                        }
+                    });
+                }
+                // By column, vertices ascending within one (a stable sort keeps their order).
+                found.sort_by_key(|f| f.0);
+                found
+            })
+            .collect();
+        let n_cells = dims[0] * dims[1];
+        let mut starts = vec![0u32; n_cells + 1];
+        for (cy, row) in per_row.iter().enumerate() {
+            for &(cx, _) in row {
+                starts[cy * dims[0] + cx as usize + 1] += 1;
+            }
         }
         for c in 0..n_cells {
             starts[c + 1] += starts[c];
         }
-        let mut fill = starts.clone();
-        let mut ids = vec![0u32; starts[n_cells] as usize];
-        for (i, v) in verts.iter().enumerate() {
-            for_cells_near(*v, &mut |c, near2, _| {
-                if candidate(c, near2) {
-                    ids[fill[c] as usize] = i as u32;
-                    fill[c] += 1;
-                }
-            });
-        }
+        let ids: Vec<u32> = per_row.into_iter().flatten().map(|(_, v)| v).collect();
         Candidates { cell, min: lo, dims, starts, ids }
     }
 
