@@ -918,22 +918,37 @@ fn full_resolution_classes(
         .flat_map(|(p, code)| p.members.iter().filter_map(move |m| key(&mcloud.xyz[*m as usize]).map(|k| (k, code))))
         .collect();
     paint.par_sort_unstable();
-    Ok(core
-        .par_iter()
-        .map(|&i| {
+    let class_of_voxel = |k: u64| -> u8 {
+        if let Ok(pos) = paint.binary_search_by(|e| e.0.cmp(&k)) {
+            return paint[pos].1;
+        }
+        if road.binary_search(&k).is_ok() { class::ROAD_SURFACE } else { class::GROUND }
+    };
+    // Points come in scan order, so consecutive ground points often share a voxel: the last
+    // voxel's class is kept per stretch and the two searches run once per voxel change.
+    const STRETCH: usize = 4096;
+    let mut out = vec![class::UNCLASSIFIED; core.len()];
+    out.par_chunks_mut(STRETCH).zip(core.par_chunks(STRETCH)).for_each(|(out, core)| {
+        let mut last: Option<(u64, u8)> = None;
+        for (o, &i) in out.iter_mut().zip(core) {
             let i = i as usize;
             if cloud.classification[i] != class::GROUND {
-                return class::UNCLASSIFIED;
+                continue; // unclassified
             }
-            let Some(k) = key(&cloud.xyz[i]) else {
-                return class::GROUND;
+            *o = match key(&cloud.xyz[i]) {
+                None => class::GROUND,
+                Some(k) => match last {
+                    Some((lk, c)) if lk == k => c,
+                    _ => {
+                        let c = class_of_voxel(k);
+                        last = Some((k, c));
+                        c
+                    }
+                },
             };
-            if let Ok(pos) = paint.binary_search_by(|e| e.0.cmp(&k)) {
-                return paint[pos].1;
-            }
-            if road.binary_search(&k).is_ok() { class::ROAD_SURFACE } else { class::GROUND }
-        })
-        .collect())
+        }
+    });
+    Ok(out)
 }
 
 /// One classified piece as `clusters.json` stores it: what `rules explain --run` and
