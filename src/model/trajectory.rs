@@ -119,6 +119,9 @@ pub struct TrackIndex {
     origin: [f64; 2],
     /// Vertices (local), stations.
     verts: Vec<[f64; 2]>,
+    /// The vertices' x and y apart, for the nearest-vertex scan.
+    xs: Vec<f64>,
+    ys: Vec<f64>,
     stations: Vec<f64>,
     /// Per segment `s` (from vertex `s` to `s + 1`): the constants every projection needs,
     /// computed once (the direction's `atan2` was the costliest part of a projection).
@@ -156,10 +159,12 @@ struct Candidates {
     cell: f64,
     min: [f64; 2],
     dims: [usize; 2],
-    /// `starts[c]..starts[c + 1]` indexes `ids` for cell `c`.
+    /// `starts[c]..starts[c + 1]` indexes `runs` for cell `c`.
     starts: Vec<u32>,
-    /// Vertex ids, ascending within a cell.
-    ids: Vec<u32>,
+    /// A cell's candidates as runs of consecutive vertex ids `[first, count]`, ascending: the
+    /// path passes a cell once or a few times, so a list is one or two runs, and a run's
+    /// vertices are contiguous in memory for the distance scan.
+    runs: Vec<[u32; 2]>,
 }
 
 impl Candidates {
@@ -243,30 +248,38 @@ impl Candidates {
                 found
             })
             .collect();
+        // Each cell's ascending ids folded into runs of consecutive ids.
         let n_cells = dims[0] * dims[1];
         let mut starts = vec![0u32; n_cells + 1];
+        let mut runs: Vec<[u32; 2]> = Vec::new();
         for (cy, row) in per_row.iter().enumerate() {
-            for &(cx, _) in row {
-                starts[cy * dims[0] + cx as usize + 1] += 1;
+            for (i, &(cx, v)) in row.iter().enumerate() {
+                let same_cell = i > 0 && row[i - 1].0 == cx;
+                match runs.last_mut() {
+                    Some(run) if same_cell && run[0] + run[1] == v => run[1] += 1,
+                    _ => {
+                        runs.push([v, 1]);
+                        starts[cy * dims[0] + cx as usize + 1] += 1;
+                    }
+                }
             }
         }
         for c in 0..n_cells {
             starts[c + 1] += starts[c];
         }
-        let ids: Vec<u32> = per_row.into_iter().flatten().map(|(_, v)| v).collect();
-        Candidates { cell, min: lo, dims, starts, ids }
+        Candidates { cell, min: lo, dims, starts, runs }
     }
 
-    /// The candidate vertex ids of the cell holding `p` (empty outside the grid).
+    /// The candidate vertex runs of the cell holding `p` (empty outside the grid).
     #[inline]
-    fn of(&self, p: [f64; 2]) -> &[u32] {
+    fn of(&self, p: [f64; 2]) -> &[[u32; 2]] {
         let cx = ((p[0] - self.min[0]) / self.cell).floor();
         let cy = ((p[1] - self.min[1]) / self.cell).floor();
         if !(cx >= 0.0 && cy >= 0.0 && (cx as usize) < self.dims[0] && (cy as usize) < self.dims[1]) {
             return &[];
         }
         let c = cy as usize * self.dims[0] + cx as usize;
-        &self.ids[self.starts[c] as usize..self.starts[c + 1] as usize]
+        &self.runs[self.starts[c] as usize..self.starts[c + 1] as usize]
     }
 }
 
@@ -312,7 +325,8 @@ impl TrackIndex {
                 Segment { a, d, len2, len: len2.sqrt(), direction: d[1].atan2(d[0]) }
             })
             .collect();
-        TrackIndex { origin: origin2, verts, stations, segments, candidates, reach }
+        let (xs, ys) = (verts.iter().map(|v| v[0]).collect(), verts.iter().map(|v| v[1]).collect());
+        TrackIndex { origin: origin2, verts, xs, ys, stations, segments, candidates, reach }
     }
 
     pub fn length(&self) -> f64 {
@@ -366,16 +380,34 @@ impl TrackIndex {
     /// Nearest vertex to `p` (the first of equals) if it is within `reach + MAX_SEGMENT`.
     fn nearest_vertex(&self, p: [f64; 2]) -> Option<(usize, f64)> {
         let limit = self.reach + MAX_SEGMENT;
-        // Selects, not a branch per candidate: which candidate wins is data (every point of a
-        // cell scans the same list), so a branch here mispredicted often. Strict `<` keeps the
-        // first of equals, as the candidates ascend.
+        let d2 = |x: f64, y: f64| (x - p[0]).powi(2) + (y - p[1]).powi(2);
         let (mut best_v, mut best_d2) = (u32::MAX, f64::INFINITY);
-        for &v in self.candidates.of(p) {
-            let q = self.verts[v as usize];
-            let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2);
-            let closer = d2 < best_d2;
-            best_v = if closer { v } else { best_v };
-            best_d2 = if closer { d2 } else { best_d2 };
+        for &[first, count] in self.candidates.of(p) {
+            let (a, b) = (first as usize, (first + count) as usize);
+            let (xs, ys) = (&self.xs[a..b], &self.ys[a..b]);
+            // The run's smallest distance, four lanes at a time (vector code: a run is tens of
+            // vertices for a point 10-30 m off the path), then the first vertex at it.
+            let mut lanes = [f64::INFINITY; 4];
+            let (x4, y4) = (xs.chunks_exact(4), ys.chunks_exact(4));
+            let mut least = x4.remainder().iter().zip(y4.remainder()).fold(f64::INFINITY, |m, (x, y)| {
+                let d = d2(*x, *y);
+                if d < m { d } else { m }
+            });
+            for (x4, y4) in x4.zip(y4) {
+                for l in 0..4 {
+                    let d = d2(x4[l], y4[l]);
+                    lanes[l] = if d < lanes[l] { d } else { lanes[l] };
+                }
+            }
+            for l in lanes {
+                least = if l < least { l } else { least };
+            }
+            // Strict `<`: runs ascend, so an equal distance in a later run loses (first of equals).
+            if least < best_d2 {
+                let at = xs.iter().zip(ys).position(|(x, y)| d2(*x, *y) == least).expect("the least is in its run");
+                best_d2 = least;
+                best_v = first + at as u32;
+            }
         }
         (best_v != u32::MAX && best_d2 <= limit * limit).then_some((best_v as usize, best_d2))
     }
