@@ -25,6 +25,8 @@ pub struct RulesReport {
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct StageReport {
     pub name: String,
+    /// Wall seconds spent in the stage, summed over tiles. Two tiles are worked on at once, so
+    /// the stages' seconds can add up to more than the run's wall time.
     pub seconds: f64,
     pub points_in: u64,
     pub points_out: u64,
