@@ -62,22 +62,22 @@ fn av2_lanes(sweep: &str) -> roadcode::eval::LaneScore {
     lanes
 }
 
-/// First sweep. Measured: coverage 0.117, length precision 0.266, lateral RMSE 0.080 m.
+/// First sweep. Measured (session 8): coverage 0.117, length precision 0.368, lateral RMSE 0.080 m.
 #[test]
 fn av2_first_sweep_finds_painted_lane_lines() {
     let lanes = av2_lanes("315966265259836000");
     let (coverage, precision) = (lanes.coverage.unwrap(), lanes.precision.unwrap());
     assert!(coverage >= 0.08, "lane-line coverage {coverage:.3} (measured 0.117)");
-    assert!(precision >= 0.18, "lane-line precision {precision:.3} (measured 0.266)");
+    assert!(precision >= 0.18, "lane-line precision {precision:.3} (measured 0.368)");
 }
 
-/// Second sweep, 0.1 s later. Measured: coverage 0.186, precision 0.400, RMSE 0.132 m.
+/// Second sweep, 0.1 s later. Measured (session 8): coverage 0.186, precision 0.338, RMSE 0.132 m.
 #[test]
 fn av2_second_sweep_finds_painted_lane_lines() {
     let lanes = av2_lanes("315966265360032000");
     let (coverage, precision) = (lanes.coverage.unwrap(), lanes.precision.unwrap());
     assert!(coverage >= 0.12, "lane-line coverage {coverage:.3} (measured 0.186)");
-    assert!(precision >= 0.28, "lane-line precision {precision:.3} (measured 0.400)");
+    assert!(precision >= 0.28, "lane-line precision {precision:.3} (measured 0.338)");
 }
 
 fn bin() -> std::process::Command {
