@@ -193,10 +193,17 @@ struct StageStats {
 }
 
 impl StageStats {
+    /// The stage's entry, created empty on first use.
+    fn entry(&mut self, name: &str) -> &mut StageReport {
+        self.stats
+            .entry(name.to_string())
+            .or_insert_with(|| StageReport { name: name.to_string(), ..Default::default() })
+    }
+
     /// Adds another tile's statistics.
     fn merge(&mut self, other: StageStats) {
         for (name, r) in other.stats {
-            let e = self.stats.entry(name.clone()).or_insert_with(|| StageReport { name, ..Default::default() });
+            let e = self.entry(&name);
             e.seconds += r.seconds;
             e.points_in += r.points_in;
             e.points_out += r.points_out;
@@ -206,10 +213,7 @@ impl StageStats {
     }
 
     fn add(&mut self, name: &str, seconds: f64, points_in: usize, points_out: usize, cache: Option<bool>) {
-        let e = self
-            .stats
-            .entry(name.to_string())
-            .or_insert_with(|| StageReport { name: name.to_string(), ..Default::default() });
+        let e = self.entry(name);
         e.seconds += seconds;
         e.points_in += points_in as u64;
         e.points_out += points_out as u64;
