@@ -354,14 +354,19 @@ fn decode_batches(
             ));
         }
         let mut cols = recycled.try_recv().unwrap_or_default();
-        if pd.record_len() == layout.len && layout.agrees_with(&pd) {
+        let from_records = pd.record_len() == layout.len && layout.agrees_with(&pd);
+        if from_records {
             cols.fill(&pd, layout, &transforms);
         } else {
             cols.fill_by_iterators(&pd);
         }
-        let finite = |i: &usize| cols.x[*i].is_finite() && cols.y[*i].is_finite() && cols.z[*i].is_finite();
-        if let Some(i) = (0..cols.x.len()).into_par_iter().find_first(|i| !finite(i)) {
-            return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
+        // Records hold i32 coordinates: with transforms that keep every i32 finite, no point
+        // can fail the check, and the pass over the batch is skipped.
+        if !(from_records && always_finite(&transforms)) {
+            let finite = |i: &usize| cols.x[*i].is_finite() && cols.y[*i].is_finite() && cols.z[*i].is_finite();
+            if let Some(i) = (0..cols.x.len()).into_par_iter().find_first(|i| !finite(i)) {
+                return Err(Error::input(path, format!("point {}", done + i as u64 + 1), "coordinate is not finite"));
+            }
         }
         if batches.send(Ok((done, cols))).is_err() {
             return Ok(()); // the caller stopped (its own error)
@@ -369,6 +374,15 @@ fn decode_batches(
         done += n;
     }
     Ok(())
+}
+
+/// Whether `raw * scale + offset` is finite for every i32 `raw` on all three axes (finite
+/// scale and offset, and no overflow at the ends of the i32 range).
+fn always_finite(transforms: &las::Vector<las::Transform>) -> bool {
+    [transforms.x, transforms.y, transforms.z].iter().all(|t| {
+        let ends = [t.direct(i32::MIN), t.direct(i32::MAX)];
+        t.scale.is_finite() && t.offset.is_finite() && ends.iter().all(|v| v.is_finite())
+    })
 }
 
 /// Header for writing `cloud`: LAS 1.4, point format 6 (GPS time, classes up to 255), or 7
@@ -739,6 +753,17 @@ mod tests {
             assert!(std::fs::read(&reference).unwrap() == std::fs::read(&pieces).unwrap(), "{ext} vs las::Writer");
             assert_eq!(info(&pieces).unwrap().points, n as u64);
         }
+    }
+
+    #[test]
+    fn only_transforms_that_keep_every_i32_finite_skip_the_point_check() {
+        let t = |scale: f64, offset: f64| las::Transform { scale, offset };
+        let usual = las::Vector { x: t(0.001, 300000.0), y: t(0.001, 2.7e6), z: t(0.001, 0.0) };
+        assert!(always_finite(&usual));
+        let huge = las::Vector { z: t(1e308, 0.0), ..usual };
+        assert!(!always_finite(&huge), "i32::MAX x 1e308 overflows");
+        let nan = las::Vector { y: t(0.001, f64::NAN), ..usual };
+        assert!(!always_finite(&nan));
     }
 
     #[test]
