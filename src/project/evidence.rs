@@ -28,10 +28,11 @@ pub fn link(
     let near_box = |p: &[f64; 2]| {
         p[0] >= e[0] - NEAR_BOX_M && p[0] <= e[1] + NEAR_BOX_M && p[1] >= e[2] - NEAR_BOX_M && p[1] <= e[3] + NEAR_BOX_M
     };
+    // The box test first: a few compares reject most clusters before the class-name lookup.
     let measure = |boxed: bool| -> Vec<(f64, &ClusterRecord)> {
         clusters
             .iter()
-            .filter(|(c, centroid)| same_class(c) && (!boxed || near_box(centroid)))
+            .filter(|(c, centroid)| (!boxed || near_box(centroid)) && same_class(c))
             .map(|(c, centroid)| (distance(&candidate.geometry, *centroid), *c))
             .collect()
     };
