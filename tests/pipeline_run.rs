@@ -151,3 +151,97 @@ fn junction_pipeline_counts_determinism_cache_and_outputs() {
     assert!(coverage > 0.7, "lane coverage {coverage}");
     assert!(rmse < 0.07, "lane lateral RMSE {rmse}");
 }
+
+/// The survey's per-pulse fields as the classified cloud should carry them, keyed by the
+/// point's time and millimetre position.
+type PulseKey = (u64, i64, i64);
+
+fn pulse_of(p: &las::Point) -> (u8, u8, bool, bool, bool, i32, u8, u16) {
+    (
+        p.return_number,
+        p.number_of_returns,
+        p.scan_direction == las::point::ScanDirection::LeftToRight,
+        p.is_edge_of_flight_line,
+        p.is_synthetic,
+        (p.scan_angle / 0.006).round() as i32,
+        p.user_data,
+        p.point_source_id,
+    )
+}
+
+fn key_of(p: &las::Point) -> PulseKey {
+    (p.gps_time.unwrap().to_bits(), (p.x * 1000.0).round() as i64, (p.y * 1000.0).round() as i64)
+}
+
+#[test]
+fn classified_cloud_keeps_returns_scan_angle_source_and_user_data_of_legacy_and_extended_input() {
+    use std::collections::HashMap;
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("scene");
+    let opts = roadcode::scene::SceneOptions { density_scale: 0.3, length_m: None };
+    roadcode::scene::generate("junction", 3, &opts, &scene).unwrap();
+    let (rules, identity) = rules();
+    let mut reader = las::Reader::from_path(scene.join("cloud.laz")).unwrap();
+    let source = reader.header().clone();
+    let points: Vec<las::Point> = reader.read_all().unwrap().points().map(|p| p.unwrap()).collect();
+    // Point format 1 (legacy: 3-bit returns, scan angle rank in whole degrees) and 6 (extended).
+    for (format, name) in [(1u8, "legacy.las"), (6, "extended.laz")] {
+        let mut b = las::Builder::from(if format == 1 { (1, 2) } else { (1, 4) });
+        b.point_format = las::point::Format::new(format).unwrap();
+        b.point_format.is_compressed = name.ends_with(".laz");
+        b.transforms = *source.transforms();
+        b.vlrs = source.vlrs().clone();
+        let path = dir.path().join(name);
+        let mut w = las::Writer::from_path(&path, b.into_header().unwrap()).unwrap();
+        let mut expected: HashMap<PulseKey, (u8, u8, bool, bool, bool, i32, u8, u16)> = HashMap::new();
+        for (i, p) in points.iter().enumerate() {
+            let mut q = p.clone();
+            q.number_of_returns = 3;
+            q.return_number = 1 + (i % 3) as u8;
+            q.scan_direction = if i % 2 == 0 { las::point::ScanDirection::LeftToRight } else { Default::default() };
+            q.is_edge_of_flight_line = i % 5 == 0;
+            q.is_synthetic = i % 7 == 0;
+            q.scan_angle = (i % 61) as f32 - 30.0; // whole degrees: exact in both formats
+            q.user_data = (i % 251) as u8;
+            q.point_source_id = (i % 1000) as u16;
+            q.classification = las::point::Classification::Unclassified;
+            if format == 1 {
+                q.scanner_channel = 0;
+                q.is_overlap = false;
+            }
+            w.write_point(q).unwrap();
+        }
+        w.close().unwrap();
+        // What the file holds (the writer quantises the scan angle its own way).
+        for p in las::Reader::from_path(&path).unwrap().read_all().unwrap().points() {
+            let p = p.unwrap();
+            assert!(expected.insert(key_of(&p), pulse_of(&p)).is_none(), "time and position identify a point");
+        }
+        assert!(expected.values().any(|v| v.0 == 3 && v.7 > 500), "format {format}: the fields vary");
+        let out = dir.path().join(format!("run-{format}"));
+        let req = RunRequest {
+            cache_dir: None,
+            ..RunRequest::new(
+                &path,
+                &scene.join("trajectory.csv"),
+                &out,
+                Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
+            )
+        };
+        pipeline::run(&req, &rules, &identity).unwrap();
+        let mut written = las::Reader::from_path(out.join("cloud.laz")).unwrap();
+        let mut checked = 0;
+        let mut classes = std::collections::BTreeSet::new();
+        for p in written.read_all().unwrap().points() {
+            let p = p.unwrap();
+            let want = expected
+                .get(&key_of(&p))
+                .unwrap_or_else(|| panic!("format {format}: an output point not in the input"));
+            assert_eq!(pulse_of(&p), *want, "format {format}: pulse fields of the point at {:?}", (p.x, p.y));
+            classes.insert(u8::from(p.classification));
+            checked += 1;
+        }
+        assert_eq!(checked, points.len(), "format {format}: every input point is in the classified cloud");
+        assert!(classes.contains(&2) && classes.contains(&11), "format {format}: still classified: {classes:?}");
+    }
+}

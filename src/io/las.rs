@@ -198,6 +198,44 @@ pub struct Batch<'a> {
     pub intensity: &'a [u16],
     pub time: &'a [f64],
     pub rgb: &'a [[u16; 3]],
+    /// The records' pulse fields (see [`PulseFields`]); empty when the source has none (PLY).
+    pub pulse: &'a [PulseFields],
+}
+
+/// The per-pulse fields of a point record other than position, intensity, class, time and
+/// colour, laid out as bytes 14..22 of a LAS 1.4 extended record (formats 6-10; LAS 1.4 R15
+/// Table 16): byte 0 return number (bits 0-3) and number of returns (bits 4-7); byte 1 the
+/// classification flags (bits 0-3: synthetic, key-point, withheld, overlap), scanner channel
+/// (4-5), scan direction (6) and edge of flight line (7); byte 2 the class, unused here (0);
+/// byte 3 user data; bytes 4-5 the scan angle (i16, 0.006° steps); bytes 6-7 the point source
+/// id. Records of the legacy formats 0-5 are converted on reading ([`pulse_from_legacy`]), so
+/// the classified cloud keeps what the survey recorded, whatever its format.
+pub type PulseFields = [u8; 8];
+
+/// The pulse fields written for a point whose source had none: return 1 of 1, all else 0.
+pub const DEFAULT_PULSE: PulseFields = [0x11, 0, 0, 0, 0, 0, 0, 0];
+
+/// Pulse fields of an extended record (formats 6-10): its bytes 14..22, class cleared.
+#[inline]
+fn pulse_from_extended(record: &[u8]) -> PulseFields {
+    let mut p: PulseFields = record[14..22].try_into().expect("an extended record has 30 bytes or more");
+    p[2] = 0;
+    p
+}
+
+/// Pulse fields of a legacy record (formats 0-5; LAS 1.4 R15 Table 7): byte 14 holds return
+/// number (bits 0-2), number of returns (3-5), scan direction (6) and edge (7); byte 15 the
+/// class (bits 0-4) and the synthetic, key-point and withheld flags (5-7); byte 16 the scan
+/// angle rank in whole degrees (i8); byte 17 user data; bytes 18-19 the point source id.
+#[inline]
+pub fn pulse_from_legacy(record: &[u8]) -> PulseFields {
+    let (returns, class_byte) = (record[14], record[15]);
+    let number = returns & 0x07;
+    let of = (returns >> 3) & 0x07;
+    let flags = (class_byte >> 5) | (returns & 0xC0); // synthetic/key-point/withheld; direction, edge
+    let angle = ((record[16] as i8) as f64 / 0.006).round() as i16;
+    let a = angle.to_le_bytes();
+    [number | (of << 4), flags, 0, record[17], a[0], a[1], record[18], record[19]]
 }
 
 /// Byte offsets of the optional fields in a point record (LAS 1.4 R15 Tables 7–19: X, Y, Z
@@ -208,6 +246,8 @@ struct RecordLayout {
     len: usize,
     time: Option<usize>,
     rgb: Option<usize>,
+    /// Formats 6-10 (pulse fields in the extended layout).
+    extended: bool,
 }
 
 impl RecordLayout {
@@ -215,7 +255,7 @@ impl RecordLayout {
         let core = if format.is_extended { 22 } else { 20 };
         let time = format.has_gps_time.then_some(core);
         let rgb = format.has_color.then_some(core + if format.has_gps_time { 8 } else { 0 });
-        RecordLayout { len: format.len() as usize, time, rgb }
+        RecordLayout { len: format.len() as usize, time, rgb, extended: format.is_extended }
     }
 
     /// Whether these offsets read the first record of `pd` as the las crate does (a guard for
@@ -252,6 +292,7 @@ struct Columns {
     intensity: Vec<u16>,
     time: Vec<f64>,
     rgb: Vec<[u16; 3]>,
+    pulse: Vec<PulseFields>,
 }
 
 impl Columns {
@@ -281,6 +322,11 @@ impl Columns {
                 .collect_into_vec(&mut self.rgb),
             None => self.rgb.clear(),
         }
+        if layout.extended {
+            records().map(pulse_from_extended).collect_into_vec(&mut self.pulse);
+        } else {
+            records().map(pulse_from_legacy).collect_into_vec(&mut self.pulse);
+        }
     }
 
     /// The same through the las crate's (serial) column iterators.
@@ -291,6 +337,18 @@ impl Columns {
         self.intensity = pd.intensity().collect();
         self.time = pd.gps_time().map(|t| t.collect()).unwrap_or_default();
         self.rgb = pd.rgb().map(|c| c.map(|(r, g, b)| [r, g, b]).collect()).unwrap_or_default();
+        // The crate's columns lack the flags byte: those stay 0 on this (guard) path.
+        self.pulse = pd
+            .return_number()
+            .zip(pd.number_of_returns())
+            .zip(pd.scan_angle_degrees())
+            .zip(pd.user_data().zip(pd.point_source_id()))
+            .map(|(((number, of), degrees), (user, source))| {
+                let a = ((degrees as f64) / 0.006).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16;
+                let (a, s) = (a.to_le_bytes(), source.to_le_bytes());
+                [(number & 0x0F) | ((of & 0x0F) << 4), 0, 0, user, a[0], a[1], s[0], s[1]]
+            })
+            .collect();
     }
 }
 
@@ -320,6 +378,7 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
                 intensity: &cols.intensity,
                 time: &cols.time,
                 rgb: &cols.rgb,
+                pulse: &cols.pulse,
             })?;
             let _ = recycle.send(cols);
         }
@@ -420,7 +479,7 @@ pub fn write_with_vlrs(path: &Path, cloud: &PointCloud, vlrs: Vec<las::Vlr>) -> 
         let mut stream =
             LasStream::create_with(tmp, cloud.origin, cloud.crs.clone(), vlrs, compressed, cloud.has_rgb())?;
         let all: Vec<u32> = (0..cloud.len() as u32).collect();
-        stream.write(cloud, &all, &cloud.classification)?;
+        stream.write(cloud, &all, &cloud.classification, None)?;
         stream.finish()
     })
 }
@@ -505,13 +564,21 @@ impl LasStream {
         })
     }
 
-    /// Appends the points `select` of `cloud` with the classes `classes` (one per selected point).
+    /// Appends the points `select` of `cloud` with the classes `classes` (one per selected point)
+    /// and, when given, the pulse fields `pulse` (one per point of `cloud`, indexed like it);
+    /// without them every point is return 1 of 1 with the other fields 0 ([`DEFAULT_PULSE`]).
     /// In an RGB format, points of a colourless cloud are written black (LAS has no "no colour").
     ///
     /// The point records are encoded in parallel straight into the format's bytes (what
     /// `las::Point::into_raw` + `write_to` give for these fields, byte for byte) and handed to
     /// the writer thread a slab at a time, so the LAZ compressor also works on many chunks at once.
-    pub fn write(&mut self, cloud: &PointCloud, select: &[u32], classes: &[u8]) -> Result<()> {
+    pub fn write(
+        &mut self,
+        cloud: &PointCloud,
+        select: &[u32],
+        classes: &[u8],
+        pulse: Option<&[PulseFields]>,
+    ) -> Result<()> {
         use rayon::prelude::*;
         let has_time = cloud.has_time();
         let format = *self.header.point_format();
@@ -520,6 +587,7 @@ impl LasStream {
         // Formats 6 and 7 without extra bytes: the only layouts `header_for` creates.
         debug_assert_eq!(record, if with_colour { RECORD_6 + 6 } else { RECORD_6 });
         let rgb = cloud.rgb.as_deref().filter(|_| cloud.has_rgb());
+        debug_assert!(pulse.is_none_or(|p| p.len() == cloud.len()), "one pulse entry per point");
         let transforms = *self.header.transforms();
         let to_raw = |v: f64, t: &las::Transform| -> Option<i32> {
             // `las::Transform::inverse`: round((v - offset) / scale), an error outside i32.
@@ -547,11 +615,9 @@ impl LasStream {
                     rec[4..8].copy_from_slice(&y.to_le_bytes());
                     rec[8..12].copy_from_slice(&z.to_le_bytes());
                     rec[12..14].copy_from_slice(&cloud.intensity[i].to_le_bytes());
-                    // Return 1 of 1; scanner channel, flags and scan direction 0.
-                    rec[14] = 0x11;
-                    rec[15] = 0;
+                    // Returns, flags, user data, scan angle, point source id: the survey's.
+                    rec[14..22].copy_from_slice(pulse.map_or(&DEFAULT_PULSE, |p| &p[i]));
                     rec[16] = u8::from(classification(c));
-                    // user data, scan angle (i16) and point source id stay 0.
                     let time = if has_time { cloud.gps_time[i] } else { 0.0 };
                     rec[22..30].copy_from_slice(&time.to_le_bytes());
                     if with_colour {
@@ -721,7 +787,7 @@ mod tests {
             let mut at = 0;
             for len in [1, 70_001, SLAB_POINTS - 3, n] {
                 let end = (at + len).min(n);
-                stream.write(&c, &all[at..end], &c.classification[at..end]).unwrap();
+                stream.write(&c, &all[at..end], &c.classification[at..end], None).unwrap();
                 at = end;
             }
             stream.finish().unwrap();
@@ -764,6 +830,22 @@ mod tests {
         assert!(!always_finite(&huge), "i32::MAX x 1e308 overflows");
         let nan = las::Vector { y: t(0.001, f64::NAN), ..usual };
         assert!(!always_finite(&nan));
+    }
+
+    #[test]
+    fn legacy_pulse_fields_map_to_the_extended_layout() {
+        let mut record = [0u8; 20];
+        record[14] = 2 | (3 << 3) | (1 << 6) | (1 << 7); // return 2 of 3, scan direction, edge
+        record[15] = 5 | (1 << 5) | (1 << 7); // class 5, synthetic, withheld
+        record[16] = (-15i8) as u8; // scan angle rank -15 degrees
+        record[17] = 77;
+        record[18..20].copy_from_slice(&1234u16.to_le_bytes());
+        let a = (-2500i16).to_le_bytes(); // -15 degrees in 0.006 degree steps
+        let s = 1234u16.to_le_bytes();
+        assert_eq!(pulse_from_legacy(&record), [2 | (3 << 4), 1 | 4 | 64 | 128, 0, 77, a[0], a[1], s[0], s[1]]);
+        let mut extended = [0u8; 30];
+        extended[14..22].copy_from_slice(&[0x32, 0x1F, 9, 8, 7, 6, 5, 4]);
+        assert_eq!(pulse_from_extended(&extended), [0x32, 0x1F, 0, 8, 7, 6, 5, 4], "the class byte is not carried");
     }
 
     #[test]

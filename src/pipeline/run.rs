@@ -9,6 +9,7 @@ use super::report::{InputReport, RulesReport, RunReport, StageReport};
 use super::tiles::{self, Tile};
 use crate::classify::{self, Piece, RuleEngine};
 use crate::error::{Error, Result};
+use crate::io::las::PulseFields;
 use crate::model::cloud::class;
 use crate::model::{Candidate, Crs, PointCloud, TrackIndex, Trajectory};
 use crate::steps::intensity::IntensityModel;
@@ -457,8 +458,8 @@ fn run_staged(
             otsu.push(product.model);
             spacings.push(product.line_spacing);
             let t = Instant::now();
-            if let (Some(w), Some((cloud, core_idx, classes))) = (las_out.as_mut(), &product.classified) {
-                w.write(cloud, core_idx, classes)?;
+            if let (Some(w), Some((cloud, core_idx, classes, pulse))) = (las_out.as_mut(), &product.classified) {
+                w.write(cloud, core_idx, classes, Some(pulse))?;
             }
             stats.add("classified_cloud", t.elapsed().as_secs_f64(), 0, 0, None);
             if let (Some(ground_pcd), Some(core)) = (ground_pcd.as_mut(), &product.ground_core) {
@@ -478,9 +479,9 @@ fn run_staged(
     // Far points go to the classified cloud as unclassified.
     if let Some(mut w) = las_out.take() {
         if spill.far > 0 {
-            let (far, _, _) = spill.load(plan.tiles.len())?;
+            let tiles::TileLoad { cloud: far, pulse, .. } = spill.load(plan.tiles.len())?;
             let idx: Vec<u32> = (0..far.len() as u32).collect();
-            w.write(&far, &idx, &vec![class::UNCLASSIFIED; far.len()])?;
+            w.write(&far, &idx, &vec![class::UNCLASSIFIED; far.len()], Some(&pulse))?;
         }
         w.finish()?;
     }
@@ -605,8 +606,9 @@ struct TileProduct {
     stats: StageStats,
     model: IntensityModel,
     line_spacing: f64,
-    /// The tile's points, its core points' indices and their classes (classified cloud).
-    classified: Option<(PointCloud, Vec<u32>, Vec<u8>)>,
+    /// The tile's points, its core points' indices, their classes and the tile's pulse fields
+    /// (classified cloud).
+    classified: Option<(PointCloud, Vec<u32>, Vec<u8>, Vec<PulseFields>)>,
     /// The core's ground voxels (ground PCD).
     ground_core: Option<PointCloud>,
     /// Pieces kept by centroid station in the core; members index `mcloud`.
@@ -618,7 +620,7 @@ struct TileProduct {
 fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     let (profile, cache, track, rules, opts) = (env.profile, env.cache, env.track, env.rules, env.opts);
     let mut stats = StageStats::default();
-    let (mut cloud, core, near) = env.spill.load(tile.index)?;
+    let tiles::TileLoad { mut cloud, core, near, pulse } = env.spill.load(tile.index)?;
     if cloud.is_empty() {
         return Ok(None);
     }
@@ -713,7 +715,7 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     let n_core = core_idx.len();
     let classified = if env.classified_cloud {
         let classes = full_resolution_classes(&cloud, &core_idx, &work, &mcloud, &pieces, env.metas)?;
-        Some((cloud, core_idx, classes))
+        Some((cloud, core_idx, classes, pulse))
     } else {
         None
     };

@@ -87,7 +87,16 @@ pub fn for_each_batch(path: &Path, mut visit: impl FnMut(&Batch<'_>) -> Result<(
         }
         let time = if cloud.gps_time.is_empty() { &[][..] } else { &cloud.gps_time[start..end] };
         let rgb = cloud.rgb.as_ref().map(|c| &c[start..end]).unwrap_or(&[]);
-        visit(&Batch { start: start as u64, x: &x, y: &y, z: &z, intensity: &cloud.intensity[start..end], time, rgb })?;
+        visit(&Batch {
+            start: start as u64,
+            x: &x,
+            y: &y,
+            z: &z,
+            intensity: &cloud.intensity[start..end],
+            time,
+            rgb,
+            pulse: &[],
+        })?;
     }
     Ok(())
 }

@@ -3,6 +3,7 @@
 //! its core station range plus an overlap on both sides. Processing then loads one tile at a
 //! time, so memory follows the tile length, not the survey size.
 use crate::error::{Error, Result};
+use crate::io::las::{DEFAULT_PULSE, PulseFields};
 use crate::model::{PointCloud, TrackIndex};
 use rayon::prelude::*;
 use std::io::{BufWriter, Write};
@@ -11,8 +12,10 @@ use std::path::{Path, PathBuf};
 /// Surveys with fewer points than this are spilled to memory instead of files.
 const IN_MEMORY_POINTS: u64 = 4_000_000;
 /// Bytes per spilled point: x, y, z as i32 in 0.1 mm from the origin, intensity u16, time f64,
-/// a core flag, and the tiling's `[station, offset]` as two f32 (see [`Spill::load`]).
-const RECORD: usize = 4 * 3 + 2 + 8 + 1 + 4 * 2;
+/// a core flag, the tiling's `[station, offset]` as two f32 (see [`Spill::load`]), then the
+/// record's pulse fields (returns, flags, scan angle, ...: [`PulseFields`], at [`PULSE_AT`]).
+const RECORD: usize = PULSE_AT + 8;
+const PULSE_AT: usize = 4 * 3 + 2 + 8 + 1 + 4 * 2;
 /// Extra bytes per point when the survey has colour (three u16 after the core flag); colourless
 /// surveys spill the short record, so colour support costs them nothing.
 const RGB_BYTES: usize = 6;
@@ -157,6 +160,7 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
                     rec[8..12].copy_from_slice(&enc(b.z[i], origin[2]).to_le_bytes());
                     rec[12..14].copy_from_slice(&b.intensity[i].to_le_bytes());
                     rec[14..22].copy_from_slice(&b.time.get(i).copied().unwrap_or(0.0).to_le_bytes());
+                    rec[PULSE_AT..RECORD].copy_from_slice(b.pulse.get(i).unwrap_or(&DEFAULT_PULSE));
                     if has_rgb {
                         for (k, v) in b.rgb[i].iter().enumerate() {
                             rec[RECORD + 2 * k..RECORD + 2 * k + 2].copy_from_slice(&v.to_le_bytes());
@@ -198,14 +202,26 @@ pub fn distribute(path: &Path, track: &TrackIndex, tiles: Vec<Tile>, spill_dir: 
     Ok(Spill { origin, has_time, has_rgb, crs: info.crs, tiles, sinks, counts, far, total, dir })
 }
 
+/// One spilled buffer read back (see [`Spill::load`]); every column has one entry per point.
+pub struct TileLoad {
+    pub cloud: PointCloud,
+    /// Whether the point lies in the tile's core (not only in its overlap).
+    pub core: Vec<bool>,
+    /// The tiling's `[station, offset]`.
+    pub near: Vec<[f32; 2]>,
+    /// The survey's pulse fields, for the classified cloud.
+    pub pulse: Vec<PulseFields>,
+}
+
 impl Spill {
     /// Loads buffer `i` (a tile, or `tiles.len()` for the far points): the cloud (all points
     /// unclassified), which of its points are the tile's core, and every point's `[station,
     /// offset]` as the tiling projected it (from the file's f64 coordinates, stored as f32;
     /// zeros for the far points). That projection is *near* what
     /// [`TrackIndex::project_cloud_point`] gives for the cloud's f32 coordinates (within a
-    /// few mm), not equal: a stage may decide with it only where a few mm cannot matter.
-    pub fn load(&self, i: usize) -> Result<(PointCloud, Vec<bool>, Vec<[f32; 2]>)> {
+    /// few mm), not equal: a stage may decide with it only where a few mm cannot matter; and the
+    /// points' pulse fields.
+    pub fn load(&self, i: usize) -> Result<TileLoad> {
         let bytes: std::borrow::Cow<'_, [u8]> = match &self.sinks[i] {
             Sink::Memory(v) => std::borrow::Cow::Borrowed(v),
             // `fs::read` sizes the buffer from the file's length: no regrowth of a tile's bytes.
@@ -233,8 +249,9 @@ impl Spill {
         cloud.classification = vec![crate::model::cloud::class::UNCLASSIFIED; n];
         let core = bytes.par_chunks_exact(record).map(|r| r[22] == 1).collect();
         let f32_at = |r: &[u8], o: usize| f32::from_le_bytes([r[o], r[o + 1], r[o + 2], r[o + 3]]);
-        let projected = bytes.par_chunks_exact(record).map(|r| [f32_at(r, 23), f32_at(r, 27)]).collect();
-        Ok((cloud, core, projected))
+        let near = bytes.par_chunks_exact(record).map(|r| [f32_at(r, 23), f32_at(r, 27)]).collect();
+        let pulse = bytes.par_chunks_exact(record).map(|r| r[PULSE_AT..RECORD].try_into().unwrap()).collect();
+        Ok(TileLoad { cloud, core, near, pulse })
     }
 }
 
