@@ -16,7 +16,7 @@ const IN_MEMORY_POINTS: u64 = 4_000_000;
 /// record's pulse fields (returns, flags, scan angle, ...: [`PulseFields`], at [`PULSE_AT`]).
 const RECORD: usize = PULSE_AT + 8;
 const PULSE_AT: usize = 4 * 3 + 2 + 8 + 1 + 4 * 2;
-/// Extra bytes per point when the survey has colour (three u16 after the core flag); colourless
+/// Extra bytes per point when the survey has colour (three u16 after the pulse fields); colourless
 /// surveys spill the short record, so colour support costs them nothing.
 const RGB_BYTES: usize = 6;
 const SPILL_SCALE: f64 = 1.0e4;
