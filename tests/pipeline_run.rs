@@ -11,12 +11,17 @@ fn root() -> PathBuf {
 }
 
 fn request(scene: &Path, out: &Path, cache: Option<PathBuf>) -> RunRequest {
+    request_for(&scene.join("cloud.laz"), scene, out, cache)
+}
+
+/// The Taiwan profile's run of `cloud` with the trajectory of `scene`.
+fn request_for(cloud: &Path, scene: &Path, out: &Path, cache: Option<PathBuf>) -> RunRequest {
     RunRequest {
         cache_dir: cache,
         ..RunRequest::new(
-            &scene.join("cloud.laz"),
+            cloud,
             &scene.join("trajectory.csv"),
-            &out,
+            out,
             Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
         )
     }
@@ -156,7 +161,11 @@ fn junction_pipeline_counts_determinism_cache_and_outputs() {
 /// point's time and millimetre position.
 type PulseKey = (u64, i64, i64);
 
-fn pulse_of(p: &las::Point) -> (u8, u8, bool, bool, bool, i32, u8, u16) {
+/// Return number and count, scan direction, edge, synthetic, scan angle (0.006° steps), user
+/// data, point source id.
+type Pulse = (u8, u8, bool, bool, bool, i32, u8, u16);
+
+fn pulse_of(p: &las::Point) -> Pulse {
     (
         p.return_number,
         p.number_of_returns,
@@ -193,7 +202,7 @@ fn classified_cloud_keeps_returns_scan_angle_source_and_user_data_of_legacy_and_
         b.vlrs = source.vlrs().clone();
         let path = dir.path().join(name);
         let mut w = las::Writer::from_path(&path, b.into_header().unwrap()).unwrap();
-        let mut expected: HashMap<PulseKey, (u8, u8, bool, bool, bool, i32, u8, u16)> = HashMap::new();
+        let mut expected: HashMap<PulseKey, Pulse> = HashMap::new();
         for (i, p) in points.iter().enumerate() {
             let mut q = p.clone();
             q.number_of_returns = 3;
@@ -219,16 +228,7 @@ fn classified_cloud_keeps_returns_scan_angle_source_and_user_data_of_legacy_and_
         }
         assert!(expected.values().any(|v| v.0 == 3 && v.7 > 500), "format {format}: the fields vary");
         let out = dir.path().join(format!("run-{format}"));
-        let req = RunRequest {
-            cache_dir: None,
-            ..RunRequest::new(
-                &path,
-                &scene.join("trajectory.csv"),
-                &out,
-                Profile::load(&root().join("profiles/tw-default.toml")).unwrap(),
-            )
-        };
-        pipeline::run(&req, &rules, &identity).unwrap();
+        pipeline::run(&request_for(&path, &scene, &out, None), &rules, &identity).unwrap();
         let mut written = las::Reader::from_path(out.join("cloud.laz")).unwrap();
         let mut checked = 0;
         let mut classes = std::collections::BTreeSet::new();
