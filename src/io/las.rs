@@ -223,6 +223,11 @@ fn pulse_from_extended(record: &[u8]) -> PulseFields {
     p
 }
 
+/// A scan angle in degrees as the extended formats store it: 0.006° steps, an i16.
+fn scan_angle_steps(degrees: f64) -> i16 {
+    (degrees / 0.006).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16
+}
+
 /// Pulse fields of a legacy record (formats 0-5; LAS 1.4 R15 Table 7): byte 14 holds return
 /// number (bits 0-2), number of returns (3-5), scan direction (6) and edge (7); byte 15 the
 /// class (bits 0-4) and the synthetic, key-point and withheld flags (5-7); byte 16 the scan
@@ -233,8 +238,7 @@ pub fn pulse_from_legacy(record: &[u8]) -> PulseFields {
     let number = returns & 0x07;
     let of = (returns >> 3) & 0x07;
     let flags = (class_byte >> 5) | (returns & 0xC0); // synthetic/key-point/withheld; direction, edge
-    let angle = ((record[16] as i8) as f64 / 0.006).round() as i16;
-    let a = angle.to_le_bytes();
+    let a = scan_angle_steps((record[16] as i8) as f64).to_le_bytes();
     [number | (of << 4), flags, 0, record[17], a[0], a[1], record[18], record[19]]
 }
 
@@ -344,8 +348,7 @@ impl Columns {
             .zip(pd.scan_angle_degrees())
             .zip(pd.user_data().zip(pd.point_source_id()))
             .map(|(((number, of), degrees), (user, source))| {
-                let a = ((degrees as f64) / 0.006).round().clamp(i16::MIN as f64, i16::MAX as f64) as i16;
-                let (a, s) = (a.to_le_bytes(), source.to_le_bytes());
+                let (a, s) = (scan_angle_steps(degrees as f64).to_le_bytes(), source.to_le_bytes());
                 [(number & 0x0F) | ((of & 0x0F) << 4), 0, 0, user, a[0], a[1], s[0], s[1]]
             })
             .collect();
