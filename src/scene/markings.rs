@@ -45,6 +45,36 @@ pub struct TruthDraft {
     pub color: Color,
     pub width: f64,
     pub geometry: PlanGeometry,
+    /// Kind of crossing stripe drawn by the `crossings` defect (None otherwise).
+    pub subtype: Option<&'static str>,
+}
+
+/// Crossing styles of the `crossings` defect.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CrossingStyle {
+    /// Taiwan 枕木紋 ladder (Art. 185): bars parallel to traffic, 40 cm, gap `gap`.
+    TwLadder { gap: f64 },
+    /// Italian zebrature (Art. 145): stripes parallel to traffic, 50 cm wide, 50 cm apart.
+    Zebra,
+    /// Stripes parallel to traffic between two transverse border bars (30 cm) at their ends.
+    LadderBorder,
+    /// Taiwan 斑馬紋 mid-block zebra (Art. 186): two 10 cm border lines across the road and
+    /// 40 cm stripes at 45°, 40 cm apart, between them.
+    TwDiagonal,
+}
+
+/// How the defects `crossings` and `paint-sizes` change what a preset lays out.
+#[derive(Clone, Debug)]
+pub struct PlanStyle {
+    pub crossings: bool,
+    pub sizes: bool,
+    /// Draw the sizes and styles per marking (the original presets); false: the preset chooses
+    /// them itself (`mixed`).
+    pub vary: bool,
+    pub line_width: (f64, f64),
+    pub symbol_scale: (f64, f64),
+    pub stripe_length: (f64, f64),
+    rng: SplitMix64,
 }
 
 /// Arrow kinds of Art. 188 (straight, turns, split straight+turn).
@@ -62,6 +92,8 @@ pub struct MarkingPlan {
     pub paints: Vec<Paint>,
     pub truth: Vec<TruthDraft>,
     rng: SplitMix64,
+    /// Defect styles (None: the tidy plan).
+    pub style: Option<PlanStyle>,
 }
 
 /// Largest vertex spacing of a painted line's truth centre line (brief: ≤ 2 m on curves).
@@ -69,7 +101,40 @@ const MAX_VERTEX_SPACING: f64 = 2.0;
 
 impl MarkingPlan {
     pub fn new(seed: u64) -> Self {
-        MarkingPlan { paints: Vec::new(), truth: Vec::new(), rng: SplitMix64::stream(seed, 0xA11CE) }
+        MarkingPlan { paints: Vec::new(), truth: Vec::new(), rng: SplitMix64::stream(seed, 0xA11CE), style: None }
+    }
+
+    /// The plan with the paint defects of `d` (`crossings`, `paint-sizes`) varied per marking.
+    pub fn with_defects(mut self, seed: u64, d: &super::defects::Defects) -> Self {
+        use super::defects::id;
+        if d.is_on(id::CROSSINGS) || d.is_on(id::PAINT_SIZES) {
+            self.style = Some(PlanStyle {
+                crossings: d.is_on(id::CROSSINGS),
+                sizes: d.is_on(id::PAINT_SIZES),
+                vary: true,
+                line_width: d.ranges.line_width,
+                symbol_scale: d.ranges.symbol_scale,
+                stripe_length: d.ranges.stripe_length,
+                rng: super::defects::Defects::rng(seed, id::PAINT_SIZES),
+            });
+        }
+        self
+    }
+
+    /// A drawn lane-line width when sizes vary (else `width`).
+    fn line_width(&mut self, width: f64) -> f64 {
+        match self.style.as_mut() {
+            Some(st) if st.sizes && st.vary && width <= 0.16 => st.rng.range(st.line_width.0, st.line_width.1),
+            _ => width,
+        }
+    }
+
+    /// A drawn arrow/glyph scale when sizes vary (else 1).
+    fn symbol_scale(&mut self) -> f64 {
+        match self.style.as_mut() {
+            Some(st) if st.sizes && st.vary => st.rng.range(st.symbol_scale.0, st.symbol_scale.1),
+            _ => 1.0,
+        }
     }
 
     fn reflectance(&mut self, color: Color) -> f64 {
@@ -121,6 +186,7 @@ impl MarkingPlan {
         color: Color,
         style: &'static str,
     ) {
+        let width = self.line_width(width);
         let line = Self::centre_line(al, offset, s0, s1);
         let shapes = Self::stripes(&line, width);
         self.push(
@@ -130,6 +196,7 @@ impl MarkingPlan {
                 color,
                 width,
                 geometry: PlanGeometry::LineString(line),
+                subtype: None,
             },
             shapes,
         );
@@ -158,6 +225,17 @@ impl MarkingPlan {
         color: Color,
         class: MarkingClass,
     ) {
+        // Other dash standards and widths when sizes vary (lane lines only).
+        let (mut dash, mut gap, mut width) = (dash, gap, width);
+        if class == MarkingClass::LaneLine
+            && let Some(st) = self.style.as_mut()
+            && st.sizes
+            && st.vary
+        {
+            const STANDARDS: [(f64, f64); 3] = [(3.0, 4.5), (4.0, 6.0), (4.5, 7.5)];
+            (dash, gap) = STANDARDS[(st.rng.next_u64() % 3) as usize];
+            width = st.rng.range(st.line_width.0, st.line_width.1);
+        }
         // Dash and gap lengths are measured along the painted line itself, which on a curve
         // differs from the centre-line station by the factor (1 − offset·curvature).
         let mut s = s0;
@@ -174,7 +252,7 @@ impl MarkingPlan {
                 PlanGeometry::Polygon(strip_ring(&line, width))
             };
             let style = class.is_linear().then_some("dashed");
-            self.push(TruthDraft { class, style, color, width, geometry }, shapes);
+            self.push(TruthDraft { class, style, color, width, geometry, subtype: None }, shapes);
             s = station_after(al, offset, end, gap);
         }
     }
@@ -192,6 +270,7 @@ impl MarkingPlan {
                 color: Color::White,
                 width: width.min(span),
                 geometry: PlanGeometry::Polygon(ring),
+                subtype: None,
             },
             shapes,
         );
@@ -210,6 +289,19 @@ impl MarkingPlan {
         centre: f64,
         span: f64,
     ) {
+        let varied = self.style.as_mut().filter(|st| st.crossings && st.vary).map(|st| {
+            let style = match st.rng.next_u64() % 4 {
+                0 => CrossingStyle::TwLadder { gap },
+                1 => CrossingStyle::Zebra,
+                2 => CrossingStyle::LadderBorder,
+                _ => CrossingStyle::TwDiagonal,
+            };
+            (style, st.rng.range(st.stripe_length.0, st.stripe_length.1))
+        });
+        if let Some((style, length)) = varied {
+            let length = if matches!(style, CrossingStyle::TwLadder { .. }) { bar_length } else { length };
+            return self.crossing(al, s_near, length, style, centre, span, None);
+        }
         let pitch = bar_width + gap;
         let n = ((span + gap) / pitch).floor().max(1.0) as usize;
         let first = centre - 0.5 * (n as f64 * pitch - gap) + 0.5 * bar_width;
@@ -225,9 +317,106 @@ impl MarkingPlan {
                     color: Color::White,
                     width: bar_width,
                     geometry: PlanGeometry::Polygon(ring),
+                    subtype: None,
                 },
                 shapes,
             );
+        }
+    }
+
+    fn crossing_piece(&mut self, ring: Vec<[f64; 2]>, width: f64, subtype: &'static str) {
+        let mut open = ring;
+        make_ccw(&mut open);
+        let shapes = vec![PaintShape::Polygon { ring: open.clone() }];
+        open.push(open[0]);
+        self.push(
+            TruthDraft {
+                class: MarkingClass::CrosswalkLine,
+                style: None,
+                color: Color::White,
+                width,
+                geometry: PlanGeometry::Polygon(open),
+                subtype: Some(subtype),
+            },
+            shapes,
+        );
+    }
+
+    /// A crossing of `style` over stations [s_near, s_near + length], centred on `centre` over
+    /// `span` (lateral), leaving out the lateral range `skip` (a refuge island). Every stripe and
+    /// border bar is its own crosswalk_line piece.
+    #[allow(clippy::too_many_arguments)]
+    pub fn crossing(
+        &mut self,
+        al: &Alignment,
+        s_near: f64,
+        length: f64,
+        style: CrossingStyle,
+        centre: f64,
+        span: f64,
+        skip: Option<(f64, f64)>,
+    ) {
+        let (lo, hi) = (centre - 0.5 * span, centre + 0.5 * span);
+        let clear = |a: f64, b: f64| skip.is_none_or(|(s0, s1)| b < s0 || a > s1);
+        let quad = |s0: f64, s1: f64, a0: f64, a1: f64, b0: f64, b1: f64| {
+            // Lateral [a0, a1] at s0 and [b0, b1] at s1.
+            vec![al.offset_point(s0, a0), al.offset_point(s1, b0), al.offset_point(s1, b1), al.offset_point(s0, a1)]
+        };
+        match style {
+            CrossingStyle::TwLadder { .. } | CrossingStyle::Zebra | CrossingStyle::LadderBorder => {
+                let (w, gap, sub) = match style {
+                    CrossingStyle::TwLadder { gap } => (0.4, gap, "ladder"),
+                    CrossingStyle::Zebra => (0.5, 0.5, "zebra"),
+                    _ => (0.5, 0.5, "ladder"),
+                };
+                let border = if style == CrossingStyle::LadderBorder { 0.3 } else { 0.0 };
+                let (s0, s1) = (s_near + border, s_near + length - border);
+                let pitch = w + gap;
+                let n = ((span + gap) / pitch).floor().max(1.0) as usize;
+                let first = centre - 0.5 * (n as f64 * pitch - gap);
+                for k in 0..n {
+                    let a = first + k as f64 * pitch;
+                    if clear(a, a + w) {
+                        self.crossing_piece(quad(s0, s1, a, a + w, a, a + w), w, sub);
+                    }
+                }
+                if border > 0.0 {
+                    for s in [s_near, s_near + length - border] {
+                        self.border_bars(al, s, border, lo, hi, skip);
+                    }
+                }
+            }
+            CrossingStyle::TwDiagonal => {
+                let bw = 0.10;
+                for s in [s_near, s_near + length - bw] {
+                    self.border_bars(al, s, bw, lo, hi, skip);
+                }
+                // 40 cm stripes at 45°, 40 cm apart (measured square to the stripes).
+                let (s0, s1) = (s_near + bw + 0.1, s_near + length - bw - 0.1);
+                let run = s1 - s0;
+                let w = 0.4 * std::f64::consts::SQRT_2;
+                let mut a = lo;
+                while a + w + run <= hi {
+                    if clear(a, a + w + run) {
+                        self.crossing_piece(quad(s0, s1, a, a + w, a + run, a + run + w), 0.4, "diagonal");
+                    }
+                    a += 2.0 * w;
+                }
+            }
+        }
+    }
+
+    /// Transverse border bars at station `s` (`width` along the road) over [lo, hi], split
+    /// around `skip`.
+    fn border_bars(&mut self, al: &Alignment, s: f64, width: f64, lo: f64, hi: f64, skip: Option<(f64, f64)>) {
+        let parts = match skip {
+            Some((a, b)) if a > lo && b < hi => vec![(lo, a - 0.2), (b + 0.2, hi)],
+            _ => vec![(lo, hi)],
+        };
+        for (a, b) in parts {
+            let ring =
+                vec![al.offset_point(s, a), al.offset_point(s + width, a), al.offset_point(s + width, b), al.offset_point(s, b)];
+            self.crossing_piece(ring, width, "border");
         }
     }
 
@@ -242,8 +431,18 @@ impl MarkingPlan {
     /// An arrow (Art. 188; sizes only in figures → UNCONFIRMED: 5 m long, 1 m head, 0.25 m shaft)
     /// whose tail is at station `s` and lane centre `d`.
     pub fn arrow(&mut self, al: &Alignment, s: f64, d: f64, kind: ArrowKind, reversed: bool) {
+        let scale = self.symbol_scale();
+        self.arrow_scaled(al, s, d, kind, reversed, scale);
+    }
+
+    /// [`MarkingPlan::arrow`] scaled by `scale` (length and width).
+    pub fn arrow_scaled(&mut self, al: &Alignment, s: f64, d: f64, kind: ArrowKind, reversed: bool, scale: f64) {
         let (o, ax, cx) = Self::frame(al, s, d, reversed);
-        let local = arrow_outline(kind);
+        let local: Vec<(f64, f64)> = if scale == 1.0 {
+            arrow_outline(kind)
+        } else {
+            arrow_outline(kind).into_iter().map(|(a, c)| (a * scale, c * scale)).collect()
+        };
         let mut ring: Vec<[f64; 2]> =
             local.iter().map(|&(a, c)| [o[0] + a * ax[0] + c * cx[0], o[1] + a * ax[1] + c * cx[1]]).collect();
         make_ccw(&mut ring);
@@ -254,8 +453,9 @@ impl MarkingPlan {
                 class: MarkingClass::Arrow,
                 style: None,
                 color: Color::White,
-                width: 2.0 * ARROW_SHAFT_HALF,
+                width: 2.0 * ARROW_SHAFT_HALF * scale,
                 geometry: PlanGeometry::Polygon(ring),
+                subtype: None,
             },
             shapes,
         );
@@ -275,6 +475,8 @@ impl MarkingPlan {
         color: Color,
         reversed: bool,
     ) {
+        let k = self.symbol_scale();
+        let (cell, spacing) = if k == 1.0 { (cell, spacing) } else { ((cell.0 * k, cell.1 * k), spacing * k) };
         let glyphs: Vec<Vec<Vec<bool>>> = text.chars().map(glyph).collect();
         let widths: Vec<f64> = glyphs.iter().map(|g| g[0].len() as f64 * cell.0).collect();
         let total = widths.iter().sum::<f64>() + spacing * (glyphs.len().saturating_sub(1)) as f64;
@@ -295,6 +497,7 @@ impl MarkingPlan {
                     color,
                     width: cell.0,
                     geometry: PlanGeometry::Polygon(ring),
+                    subtype: None,
                 },
                 vec![shape],
             );
@@ -429,6 +632,14 @@ fn glyph(c: char) -> Vec<Vec<bool>> {
         '1' => &[".##..", "..#..", "..#..", "..#..", "..#..", "..#..", ".###."],
         '5' => &["#####", "#....", "#####", "....#", "....#", "....#", "#####"],
         '6' => &["#####", "#....", "#....", "#####", "#...#", "#...#", "#####"],
+        '3' => &["#####", "....#", "....#", ".####", "....#", "....#", "#####"],
+        '4' => &["#...#", "#...#", "#...#", "#####", "....#", "....#", "....#"],
+        'S' => &["#####", "#....", "#....", "#####", "....#", "....#", "#####"],
+        'T' => &["#####", "..#..", "..#..", "..#..", "..#..", "..#..", "..#.."],
+        'O' => &["#####", "#...#", "#...#", "#...#", "#...#", "#...#", "#####"],
+        'P' => &["#####", "#...#", "#...#", "#####", "#....", "#....", "#...."],
+        'B' => &["####.", "#...#", "#...#", "#####", "#...#", "#...#", "####."],
+        'U' => &["#...#", "#...#", "#...#", "#...#", "#...#", "#...#", "#####"],
         '停' => &[
             ".#...#...",
             ".#.#####.",
@@ -575,7 +786,7 @@ mod tests {
 
     #[test]
     fn glyphs_are_single_regions_and_outlines_cover_them() {
-        for ch in ['0', '1', '5', '6', '停', '慢'] {
+        for ch in ['0', '1', '3', '4', '5', '6', 'S', 'T', 'O', 'P', 'B', 'U', '停', '慢'] {
             let g = glyph(ch);
             assert!(connected(&g), "glyph {ch} is not one connected region");
             let ring = glyph_outline(&g, [0.0, 0.0], [0.0, 1.0], [-1.0, 0.0], (0.2, 0.25));

@@ -10,6 +10,14 @@
 //! `rgb` colours every point as a camera-coloured survey does (RGB written in LAS point format
 //! 7), and `equal-paint` gives yellow paint the laser reflectance of white paint, so intensity
 //! cannot tell them apart and only colour can (the test of colour from RGB).
+//!
+//! World defects (`defects.rs`: noise below and above the surface, kerbs, driveways, islands,
+//! verges, concrete, worn paint, intensity fields, parked cars, crossing styles, paint sizes) are
+//! modifiers too: `+defects`, `+no-defects`, `+NAME`, `+no-NAME`. They are off in `junction`,
+//! `highway` and `curve` (whose files stay as they were) and on in `mixed`. A scene with any
+//! defect on writes the truth class of every point into the LAS `classification` (the codes of
+//! [`defects::truth`]) and the paint instance of every point into `truth_instance.bin`.
+pub mod defects;
 pub mod geom;
 pub mod markings;
 pub mod presets;
@@ -28,7 +36,7 @@ pub struct PresetInfo {
     pub summary: &'static str,
 }
 
-static PRESETS: [PresetInfo; 3] = [
+static PRESETS: [PresetInfo; 4] = [
     PresetInfo {
         name: "junction",
         summary: "urban signalised 4-way junction, ~190 m drive: stop lines, ladder crosswalks on all arms, arrows, text, parked cars (~1.5 M points)",
@@ -40,6 +48,10 @@ static PRESETS: [PresetInfo; 3] = [
     PresetInfo {
         name: "curve",
         summary: "two-way street on a 150 m radius bend, ~360 m: dashed, solid and double lines, stop line and crosswalk at the far end (~2 M points)",
+    },
+    PresetInfo {
+        name: "mixed",
+        summary: "every defect on: straight road with Italian paint (zebra with refuge island, 3/4.5 and 4.5/7.5 dashes) into a junction, Taiwan paint beyond (ladder, diagonal zebra), kerbs, driveways, verges, concrete, parked cars, noise (~2 M points)",
     },
 ];
 
@@ -69,17 +81,22 @@ struct PresetName<'a> {
     name: &'a str,
     rgb: bool,
     equal_paint: bool,
+    /// Defect modifiers, in order.
+    defects: Vec<&'a str>,
 }
 
 fn parse_preset(preset: &str) -> Result<PresetName<'_>> {
     let mut parts = preset.split('+');
-    let mut out = PresetName { name: parts.next().unwrap_or_default(), rgb: false, equal_paint: false };
+    let mut out = PresetName { name: parts.next().unwrap_or_default(), rgb: false, equal_paint: false, defects: vec![] };
     for m in parts {
         match m {
             "rgb" => out.rgb = true,
             "equal-paint" => out.equal_paint = true,
+            d if defects::Defects::none().apply(d) => out.defects.push(d),
             other => {
-                let names: Vec<&str> = MODIFIERS.iter().map(|p| p.name).collect();
+                let mut names: Vec<&str> = MODIFIERS.iter().map(|p| p.name).collect();
+                names.extend(["defects", "no-defects"]);
+                names.extend(defects::DEFECTS.iter().map(|d| d.name));
                 let hint = crate::util::did_you_mean(other, &names)
                     .map(|n| format!(" (did you mean `{n}`?)"))
                     .unwrap_or_default();
@@ -123,6 +140,11 @@ pub struct TruthFeature {
     /// Share of the feature the scan observed: for lines, the 0.5 m steps along it holding at
     /// least one painted point; for footprints, min(1, points / 20).
     pub scanned_fraction: f64,
+    /// Kind of crossing stripe (`zebra`, `ladder`, `border`, `diagonal`), for crossings drawn by
+    /// the `crossings` defect.
+    pub subtype: Option<String>,
+    /// Paint age (0 fresh .. 1 old), when paint wears.
+    pub paint_age: Option<f64>,
 }
 
 /// A generated survey in memory.
@@ -132,6 +154,11 @@ pub struct Scene {
     pub truth: Vec<TruthFeature>,
     /// Per point, in cloud order: 2 ground, 64 + class index paint, 1 object or kerb face, 7 stray.
     pub truth_classes: Vec<u8>,
+    /// Per point, in a defect scene: the truth feature index + 1 of the paint it is on (0: none);
+    /// empty in a tidy scene.
+    pub truth_instances: Vec<u32>,
+    /// The defects the scene was built with.
+    pub defects: defects::Defects,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -158,12 +185,40 @@ fn check_options(opts: &SceneOptions) -> Result<()> {
 
 /// Builds a scene in memory.
 pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
+    build_with_defects(preset, seed, opts, None)
+}
+
+/// The defects a preset name switches on: the preset's default (`base` if given), then its
+/// defect modifiers in order.
+pub fn preset_defects(preset: &str, base: Option<&defects::Defects>) -> Result<defects::Defects> {
+    let parsed = parse_preset(preset)?;
+    let mut d = match base {
+        Some(b) => b.clone(),
+        None if parsed.name == "mixed" => defects::Defects::all(),
+        None => defects::Defects::none(),
+    };
+    for m in &parsed.defects {
+        d.apply(m);
+    }
+    Ok(d)
+}
+
+/// Builds a scene in memory with `defects` (None: the preset's default) and then the preset
+/// name's defect modifiers.
+pub fn build_with_defects(
+    preset: &str,
+    seed: u64,
+    opts: &SceneOptions,
+    defects: Option<&defects::Defects>,
+) -> Result<Scene> {
     check_options(opts)?;
     let parsed = parse_preset(preset)?;
+    let fx = preset_defects(preset, defects)?;
     let mut layout = match parsed.name {
-        "junction" => presets::junction(seed),
-        "curve" => presets::curve(seed),
-        "highway" => presets::highway(seed, opts.length_m.unwrap_or(1000.0)),
+        "junction" => presets::junction(seed, &fx),
+        "curve" => presets::curve(seed, &fx),
+        "highway" => presets::highway(seed, opts.length_m.unwrap_or(1000.0), &fx),
+        "mixed" => presets::mixed(seed, &fx),
         other => {
             let names: Vec<&str> = PRESETS.iter().map(|p| p.name).collect();
             let hint =
@@ -182,6 +237,7 @@ pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
             }
         }
     }
+    defects::apply(&mut layout, &fx, seed);
     let lines = scanner::scan(&layout.world, &layout.drive, &layout.scan, seed);
     let total: usize = lines.iter().map(|l| l.xyz.len()).sum();
     let mut cloud = PointCloud::with_origin(layout.origin);
@@ -193,7 +249,14 @@ pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
         cloud.rgb = Some(Vec::with_capacity(total));
     }
     let mut truth_classes = Vec::with_capacity(total);
+    let (mut las_truth, mut instances) = (Vec::new(), Vec::new());
+    if fx.any() {
+        las_truth.reserve_exact(total);
+        instances.reserve_exact(total);
+    }
     for l in lines {
+        las_truth.extend_from_slice(&l.truth);
+        instances.extend_from_slice(&l.instance);
         cloud.xyz.extend_from_slice(&l.xyz);
         cloud.intensity.extend_from_slice(&l.intensity);
         cloud.gps_time.extend_from_slice(&l.time);
@@ -202,12 +265,14 @@ pub fn build(preset: &str, seed: u64, opts: &SceneOptions) -> Result<Scene> {
             c.extend_from_slice(&l.rgb);
         }
     }
-    // The pipeline must not see truth: every point is written unclassified (0).
-    cloud.classification = vec![0; total];
+    // Tidy scenes: every point is written unclassified (0). Defect scenes carry the truth class
+    // in `classification`, as the independent simulator's surveys do (the pipeline never reads
+    // an input classification).
+    cloud.classification = if fx.any() { las_truth } else { vec![0; total] };
     let trajectory = Trajectory { samples: layout.drive.trajectory(&layout.world, TRAJECTORY_RATE, layout.origin) };
     let mut truth = truth_features(&layout);
     count_scanned(&mut truth, &cloud, &truth_classes);
-    Ok(Scene { cloud, trajectory, truth, truth_classes })
+    Ok(Scene { cloud, trajectory, truth, truth_classes, truth_instances: instances, defects: fx })
 }
 
 fn truth_features(layout: &presets::Layout) -> Vec<TruthFeature> {
@@ -218,7 +283,8 @@ fn truth_features(layout: &presets::Layout) -> Vec<TruthFeature> {
         .plan
         .truth
         .iter()
-        .map(|t| {
+        .enumerate()
+        .map(|(i, t)| {
             let k = t.class.index() as usize;
             per_class[k] += 1;
             let geometry = match &t.geometry {
@@ -234,6 +300,8 @@ fn truth_features(layout: &presets::Layout) -> Vec<TruthFeature> {
                 geometry,
                 scanned_points: 0,
                 scanned_fraction: 0.0,
+                subtype: t.subtype.map(str::to_string),
+                paint_age: layout.world.paint_age(i as u32),
             }
         })
         .collect()
@@ -360,6 +428,12 @@ pub fn truth_geojson(truth: &[TruthFeature]) -> String {
         if let Some(color) = &f.color {
             let _ = write!(s, ",\"color\":{}", json(color));
         }
+        if let Some(sub) = &f.subtype {
+            let _ = write!(s, ",\"subtype\":{}", json(sub));
+        }
+        if let Some(age) = f.paint_age {
+            let _ = write!(s, ",\"paint_age\":{age:.3}");
+        }
         let _ = write!(
             s,
             ",\"width\":{:.3},\"scanned_points\":{},\"scanned_fraction\":{:.3}}},\"geometry\":{}}}",
@@ -374,12 +448,28 @@ pub fn truth_geojson(truth: &[TruthFeature]) -> String {
 /// Builds the scene and writes `cloud.laz`, `trajectory.csv`, `truth.geojson` and
 /// `truth_classes.bin` into `out_dir` (created if missing), each atomically.
 pub fn generate(preset: &str, seed: u64, opts: &SceneOptions, out_dir: &Path) -> Result<SceneSummary> {
-    let scene = build(preset, seed, opts)?;
+    generate_with_defects(preset, seed, opts, None, out_dir)
+}
+
+/// [`generate`] with `defects` (see [`build_with_defects`]); a defect scene also writes
+/// `truth_instance.bin` (u32 little-endian per point).
+pub fn generate_with_defects(
+    preset: &str,
+    seed: u64,
+    opts: &SceneOptions,
+    defects: Option<&defects::Defects>,
+    out_dir: &Path,
+) -> Result<SceneSummary> {
+    let scene = build_with_defects(preset, seed, opts, defects)?;
     std::fs::create_dir_all(out_dir).map_err(|e| Error::io(out_dir, e))?;
     crate::io::las::write(&out_dir.join("cloud.laz"), &scene.cloud)?;
     crate::util::write_atomic(&out_dir.join("trajectory.csv"), scene.trajectory.to_csv().as_bytes())?;
     crate::util::write_atomic(&out_dir.join("truth.geojson"), truth_geojson(&scene.truth).as_bytes())?;
     crate::util::write_atomic(&out_dir.join("truth_classes.bin"), &scene.truth_classes)?;
+    if scene.defects.any() {
+        let bytes: Vec<u8> = scene.truth_instances.iter().flat_map(|i| i.to_le_bytes()).collect();
+        crate::util::write_atomic(&out_dir.join("truth_instance.bin"), &bytes)?;
+    }
     Ok(SceneSummary {
         points: scene.cloud.len(),
         truth_features: scene.truth.len(),

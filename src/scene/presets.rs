@@ -1,8 +1,9 @@
 //! The three street layouts. Dimensions follow the Taiwan MOTC marking rules (articles cited at
 //! each constant; see `/work/shared/docs/standards-facts.md` §1); furniture (cars, trees, poles,
 //! buildings) is placed with the seed so every seed is a different street of the same design.
+use super::defects::{Defects, truth};
 use super::geom::{Alignment, Profile, SplitMix64};
-use super::markings::{ArrowKind, Color, MarkingPlan};
+use super::markings::{ArrowKind, Color, CrossingStyle, MarkingPlan};
 use super::scanner::{Drive, ScanConfig};
 use super::world::{Fillet, GroundParams, Object, RoadSurface, Shape, World};
 use crate::model::MarkingClass;
@@ -56,9 +57,9 @@ impl Furniture {
         Furniture { objects: Vec::new(), rng: SplitMix64::stream(seed, 0xF00D) }
     }
 
-    fn boxed(&mut self, centre: [f64; 2], z0: f64, half: [f64; 3], yaw: f64, reflectance: f64) {
+    fn boxed(&mut self, centre: [f64; 2], z0: f64, half: [f64; 3], yaw: f64, reflectance: f64, code: u8) {
         let shape = Shape::Box { centre: [centre[0], centre[1], z0 + half[2]], half, yaw };
-        self.objects.push(Object::new(shape, reflectance, 0.0));
+        self.objects.push(Object::new(shape, reflectance, 0.0).tagged(code));
     }
 
     /// A parked car: body and cabin boxes; paint colour drawn from dark to white.
@@ -66,8 +67,8 @@ impl Furniture {
         let z = world_z(centre);
         let body = self.rng.range(0.05, 0.6);
         let len = self.rng.range(4.2, 4.9);
-        self.boxed(centre, z + 0.2, [0.5 * len, 0.88, 0.45], yaw, body);
-        self.boxed(centre, z + 1.1, [0.3 * len, 0.78, 0.3], yaw, 0.5 * body + 0.03);
+        self.boxed(centre, z + 0.2, [0.5 * len, 0.88, 0.45], yaw, body, truth::CAR);
+        self.boxed(centre, z + 1.1, [0.3 * len, 0.78, 0.3], yaw, 0.5 * body + 0.03, truth::CAR);
     }
 
     fn tree(&mut self, world_z: &dyn Fn([f64; 2]) -> f64, at: [f64; 2]) {
@@ -78,14 +79,16 @@ impl Furniture {
             Shape::Cylinder { centre: at, radius: r, z0: z - 0.1, z1: z + trunk + 0.5 },
             0.18,
             0.0,
-        ));
+        )
+        .tagged(truth::VEGETATION));
         let cr = self.rng.range(1.6, 2.8);
         let cz = self.rng.range(1.0, 1.8);
         self.objects.push(Object::new(
             Shape::Ellipsoid { centre: [at[0], at[1], z + trunk + cz], radii: [cr, cr, cz] },
             self.rng.range(0.25, 0.45),
             0.35,
-        ));
+        )
+        .tagged(truth::VEGETATION));
     }
 
     /// A street-light pole with its arm reaching over the road towards `towards` (unit vector).
@@ -95,9 +98,10 @@ impl Furniture {
             Shape::Cylinder { centre: at, radius: 0.1, z0: z - 0.1, z1: z + height },
             0.35,
             0.0,
-        ));
+        )
+        .tagged(truth::POLE));
         let arm = [at[0] + towards[0] * 1.2, at[1] + towards[1] * 1.2];
-        self.boxed(arm, z + height - 0.15, [1.2, 0.08, 0.08], towards[1].atan2(towards[0]), 0.35);
+        self.boxed(arm, z + height - 0.15, [1.2, 0.08, 0.08], towards[1].atan2(towards[0]), 0.35, truth::POLE);
     }
 
     /// Buildings along one side of `al` between stations, front face at `front` (signed offset, metres).
@@ -115,7 +119,7 @@ impl Furniture {
             let c = al.offset_point(s + 0.5 * w, front + side * (setback + 0.5 * depth));
             let (_, yaw) = al.eval(s + 0.5 * w);
             let refl = self.rng.range(0.15, 0.55);
-            self.boxed(c, world_z(c) - 0.3, [0.5 * w, 0.5 * depth, 0.5 * h + 0.15], yaw, refl);
+            self.boxed(c, world_z(c) - 0.3, [0.5 * w, 0.5 * depth, 0.5 * h + 0.15], yaw, refl, truth::FACADE);
             s += w + self.rng.range(0.0, 4.0);
         }
     }
@@ -186,7 +190,7 @@ fn ground_only(g: &GroundParams, roads: &[RoadSurface], fillets: &[Fillet]) -> W
 }
 
 /// Urban signalised 4-way junction; the vehicle drives through it in the inner lane.
-pub fn junction(seed: u64) -> Layout {
+pub fn junction(seed: u64, fx: &Defects) -> Layout {
     let mut rng = SplitMix64::stream(seed, 1);
     let heading: f64 = 0.35;
     let (e, n) = ([heading.cos(), heading.sin()], [-heading.sin(), heading.cos()]);
@@ -237,7 +241,7 @@ pub fn junction(seed: u64) -> Layout {
     let gw = ground_only(&g, &roads, &fillets);
     let zf = |p: [f64; 2]| gw.ground_at(p).z;
 
-    let mut plan = MarkingPlan::new(seed);
+    let mut plan = MarkingPlan::new(seed).with_defects(seed, fx);
     let (paint0, paint1) = (40.0, 220.0);
     let cw_near = hw_cross + CROSSWALK_FROM_EDGE;
     let bar_len = 3.0;
@@ -352,9 +356,10 @@ pub fn junction(seed: u64) -> Layout {
                 Shape::Cylinder { centre: at, radius: 0.14, z0: z - 0.1, z1: z + 6.5 },
                 0.4,
                 0.0,
-            ));
+            )
+            .tagged(truth::POLE));
             let arm = [at[0] - sb * 3.5 * n[0], at[1] - sb * 3.5 * n[1]];
-            fur.boxed(arm, z + 5.8, [0.1, 3.5, 0.1], heading, 0.4);
+            fur.boxed(arm, z + 5.8, [0.1, 3.5, 0.1], heading, 0.4, truth::POLE);
         }
     }
     let world = World::new(roads, fillets, g, fur.objects, plan.paints.clone(), seed);
@@ -374,7 +379,7 @@ pub fn junction(seed: u64) -> Layout {
 }
 
 /// Curved two-way street (radius 150 m) with a signalised crosswalk at its far end.
-pub fn curve(seed: u64) -> Layout {
+pub fn curve(seed: u64, fx: &Defects) -> Layout {
     let mut rng = SplitMix64::stream(seed, 2);
     let heading: f64 = -0.5;
     let radius = 150.0;
@@ -396,7 +401,7 @@ pub fn curve(seed: u64) -> Layout {
     let g = ground(35.8, heading, kerb, sidewalk, 0.02);
     let gw = ground_only(&g, &roads, &[]);
     let zf = |p: [f64; 2]| gw.ground_at(p).z;
-    let mut plan = MarkingPlan::new(seed);
+    let mut plan = MarkingPlan::new(seed).with_defects(seed, fx);
     let cw_near = 335.0;
     let bar_len = 3.0;
     let bar_gap = rng.range(0.4, 0.8);
@@ -467,7 +472,7 @@ pub fn curve(seed: u64) -> Layout {
     while s < 390.0 {
         let c = al.offset_point(s + 1.5, -(hw + sidewalk + 0.4));
         let (_, yaw) = al.eval(s + 1.5);
-        fur.boxed(c, zf(c) - 0.2, [1.5, 0.15, 0.8], yaw, 0.3);
+        fur.boxed(c, zf(c) - 0.2, [1.5, 0.15, 0.8], yaw, 0.3, truth::FACADE);
         s += 3.0;
     }
     let world = World::new(roads, fillets_none(), g, fur.objects, plan.paints.clone(), seed);
@@ -492,7 +497,7 @@ fn fillets_none() -> Vec<Fillet> {
 
 /// Divided highway, 3 lanes each way behind a median barrier, with on-ramps joining through an
 /// auxiliary lane; `length` metres long.
-pub fn highway(seed: u64, length: f64) -> Layout {
+pub fn highway(seed: u64, length: f64, fx: &Defects) -> Layout {
     let heading: f64 = 1.1;
     let parts: Vec<(f64, f64)> = if length >= 700.0 {
         let straight = 0.5 * (length - 300.0);
@@ -547,7 +552,7 @@ pub fn highway(seed: u64, length: f64) -> Layout {
     let g = ground(48.0, heading, 0.0, 0.0, 0.0);
     let gw = ground_only(&g, &roads, &[]);
     let zf = |p: [f64; 2]| gw.ground_at(p).z;
-    let mut plan = MarkingPlan::new(seed);
+    let mut plan = MarkingPlan::new(seed).with_defects(seed, fx);
     let (p0, p1) = (10.0, length - 10.0);
     // Opposite carriageway first (mirror), then the scanned one.
     for side in [1.0, -1.0] {
@@ -624,13 +629,13 @@ pub fn highway(seed: u64, length: f64) -> Layout {
     while s < length + 20.0 {
         let c = al.offset_point(s + 2.0, 0.0);
         let (_, yaw) = al.eval(s + 2.0);
-        fur.boxed(c, zf(c) - 0.05, [2.0, 0.3, 0.45], yaw, 0.28);
+        fur.boxed(c, zf(c) - 0.05, [2.0, 0.3, 0.45], yaw, 0.28, truth::FENCE);
         for side in [-1.0, 1.0] {
             let edge_d = if side < 0.0 { roads[0].right.at(s + 2.0) } else { hw };
             let at_ramp = side < 0.0 && ramps.iter().any(|&ra| s > ra - 190.0 && s < ra + 5.0);
             if !at_ramp {
                 let c = al.offset_point(s + 2.0, side * (edge_d + 0.6));
-                fur.boxed(c, zf(c) - 0.05, [2.0, 0.25, 0.45], yaw, 0.28);
+                fur.boxed(c, zf(c) - 0.05, [2.0, 0.25, 0.45], yaw, 0.28, truth::FENCE);
             }
         }
         s += 4.0;
@@ -664,4 +669,234 @@ pub fn highway(seed: u64, length: f64) -> Layout {
         imu_height: 1.85,
     };
     Layout { world, drive, scan: ScanConfig::default(), plan, origin: [298_760.0, 2_773_150.0, 0.0] }
+}
+
+/// Every defect on (by default): a straight street with Italian paint (single white centre
+/// line 4.5/7.5 m, lane lines 3/4.5 m, 12 cm, a zebra with a refuge island, 50 cm stop line,
+/// smaller arrows and `STOP` text) into a signalised junction, Taiwan paint beyond it (double
+/// yellow, 4/6 m dashes, ladder crosswalk, diagonal mid-block zebra, 慢), a cross road with a
+/// bordered ladder and a zebra, kerbs, driveways, verges, concrete, parked cars and noise.
+/// With `paint-sizes` off the Italian stretch takes the Taiwan sizes; with `crossings` off every
+/// crossing is the Taiwan ladder.
+pub fn mixed(seed: u64, fx: &Defects) -> Layout {
+    use super::defects::id;
+    use super::world::Island;
+    let mut rng = SplitMix64::stream(seed, 4);
+    let heading: f64 = 0.2;
+    let (e, n) = ([heading.cos(), heading.sin()], [-heading.sin(), heading.cos()]);
+    let (sj, sjc) = (260.0, 110.0);
+    let main = Alignment::new([-sj * e[0], -sj * e[1]], heading, &[(400.0, 0.0)]);
+    let cross = Alignment::new([-sjc * n[0], -sjc * n[1]], heading + std::f64::consts::FRAC_PI_2, &[(220.0, 0.0)]);
+    let sizes = fx.is_on(id::PAINT_SIZES);
+    let crossings = fx.is_on(id::CROSSINGS);
+    let centre_half = 0.5 * (2.0 * CENTRE_WIDTH + DOUBLE_GAP);
+    let lane_line = centre_half + LANE;
+    let edge = centre_half + 2.0 * LANE + 0.5 * EDGE_WIDTH;
+    let (hw_main, hw_cross) = (8.5, 5.5);
+    let cross_edge = 0.5 * CENTRE_WIDTH + LANE + 0.5 * EDGE_WIDTH;
+    let roads = vec![
+        RoadSurface {
+            align: main.clone(),
+            left: Profile::constant(hw_main),
+            right: Profile::constant(hw_main),
+            s_range: (-40.0, 440.0),
+            crown: true,
+            crown_cap: hw_main,
+        },
+        RoadSurface {
+            align: cross.clone(),
+            left: Profile::constant(hw_cross),
+            right: Profile::constant(hw_cross),
+            s_range: (-40.0, 260.0),
+            crown: true,
+            crown_cap: hw_cross,
+        },
+    ];
+    let radius = 8.0;
+    let mut fillets = Vec::new();
+    for sa in [-1.0, 1.0] {
+        for sb in [-1.0, 1.0] {
+            fillets.push(Fillet {
+                origin: [
+                    sa * hw_cross * e[0] + sb * hw_main * n[0],
+                    sa * hw_cross * e[1] + sb * hw_main * n[1],
+                ],
+                e1: [sa * e[0], sa * e[1]],
+                e2: [sb * n[0], sb * n[1]],
+                radius,
+            });
+        }
+    }
+    let sidewalk = rng.range(2.0, 4.0);
+    let g = ground(27.4, heading, rng.range(0.12, 0.16), sidewalk, 0.02);
+    let gw = ground_only(&g, &roads, &fillets);
+    let zf = |p: [f64; 2]| gw.ground_at(p).z;
+
+    let mut plan = MarkingPlan::new(seed).with_defects(seed, fx);
+    if let Some(st) = plan.style.as_mut() {
+        st.vary = false;
+    }
+    let mut srng = Defects::rng(seed, id::CROSSINGS);
+    let stripe_len = srng.range(fx.ranges.stripe_length.0, fx.ranges.stripe_length.1);
+    // Italian sizes (DPR 495 Art. 138-145) on the west stretch when paint sizes vary.
+    let (it_lane, it_centre, it_width, it_stop, it_scale) = if sizes {
+        ((3.0, 4.5), (4.5, 7.5), 0.12, 0.5, 0.9)
+    } else {
+        ((DASH, GAP), (DASH, GAP), LANE_LINE_WIDTH, STOP_WIDTH, 1.0)
+    };
+    let cw_near = hw_cross + CROSSWALK_FROM_EDGE;
+    let bar_len: f64 = 3.0;
+    let stop_off = cw_near + bar_len.max(stripe_len) + STOP_TO_CROSSWALK + 0.5 * STOP_WIDTH;
+    let line_end = stop_off + 0.5 * STOP_WIDTH;
+    let it_style = if crossings { CrossingStyle::Zebra } else { CrossingStyle::TwLadder { gap: 0.6 } };
+    let it_len = if crossings { stripe_len } else { bar_len };
+    // West (Italian) stretch with a mid-block zebra and refuge island at s_z.
+    let s_z = 120.0;
+    let island = (-0.8, 0.8);
+    let west = (20.0, sj - line_end);
+    let breaks = |pad: f64| [(west.0, s_z - pad), (s_z + it_len + pad, west.1)];
+    for (a, b) in breaks(12.0) {
+        plan.dashed(&main, &Profile::constant(0.0), a, b, it_centre.0, it_centre.1, it_width.max(0.12), Color::White, MarkingClass::LaneLine);
+    }
+    for (a, b) in breaks(3.0) {
+        for d in [-lane_line, lane_line] {
+            plan.dashed(&main, &Profile::constant(d), a, b, it_lane.0, it_lane.1, it_width, Color::White, MarkingClass::LaneLine);
+        }
+    }
+    for (a, b) in breaks(1.0) {
+        for d in [-edge, edge] {
+            plan.solid(&main, &Profile::constant(d), a, b, it_width, Color::White, "solid");
+        }
+    }
+    plan.crossing(&main, s_z, it_len, it_style, 0.0, 2.0 * hw_main - 1.0, Some((island.0 - 0.3, island.1 + 0.3)));
+    let mut islands = vec![Island::new(
+        vec![
+            main.offset_point(s_z - 8.0, island.0),
+            main.offset_point(s_z + it_len + 8.0, island.0),
+            main.offset_point(s_z + it_len + 8.0, island.1),
+            main.offset_point(s_z - 8.0, island.1),
+        ],
+        0.12,
+        false,
+    )];
+    // East (Taiwan) stretch: double yellow, 4/6 dashes, diagonal zebra mid-block at s_d.
+    let s_d = sj + 75.0;
+    let d_len = 5.0;
+    let east_style = if crossings { CrossingStyle::TwDiagonal } else { CrossingStyle::TwLadder { gap: 0.6 } };
+    let east_len = if crossings { d_len } else { bar_len };
+    for (a, b) in [(sj + line_end, s_d - 3.0), (s_d + east_len + 3.0, 385.0)] {
+        plan.double(&main, 0.0, a, b, CENTRE_WIDTH, DOUBLE_GAP, Color::Yellow);
+        for d in [-lane_line, lane_line] {
+            plan.dashed(&main, &Profile::constant(d), a, b, DASH, GAP, LANE_LINE_WIDTH, Color::White, MarkingClass::LaneLine);
+        }
+        for d in [-edge, edge] {
+            plan.solid(&main, &Profile::constant(d), a, b, EDGE_WIDTH, Color::White, "solid");
+        }
+    }
+    plan.crossing(&main, s_d, east_len, east_style, 0.0, 2.0 * hw_main - 1.0, None);
+    // Junction approaches: Italian stop line and zebra west, Taiwan stop line and ladder east.
+    plan.transverse(&main, sj - stop_off, -centre_half - 0.1, -(edge + 0.5 * EDGE_WIDTH), it_stop, MarkingClass::StopLine);
+    plan.transverse(&main, sj + stop_off, centre_half + 0.1, edge + 0.5 * EDGE_WIDTH, STOP_WIDTH, MarkingClass::StopLine);
+    plan.crossing(&main, sj - cw_near - it_len, it_len, it_style, 0.0, 2.0 * hw_main - 1.0, None);
+    plan.crossing(&main, sj + cw_near, bar_len, CrossingStyle::TwLadder { gap: rng.range(0.4, 0.8) }, 0.0, 2.0 * hw_main - 1.0, None);
+    // Cross road: yellow dashed centre, a bordered ladder on one arm and a zebra on the other.
+    let c_near = hw_main + CROSSWALK_FROM_EDGE;
+    let c_stop = c_near + 4.0 + STOP_TO_CROSSWALK + 0.5 * STOP_WIDTH;
+    let c_end = c_stop + 0.5 * STOP_WIDTH;
+    for (a, b) in [(sjc - 45.0, sjc - c_end), (sjc + c_end, sjc + 45.0)] {
+        plan.dashed(&cross, &Profile::constant(0.0), a, b, DASH, GAP, CENTRE_WIDTH, Color::Yellow, MarkingClass::LaneLine);
+        for d in [-cross_edge, cross_edge] {
+            plan.solid(&cross, &Profile::constant(d), a, b, EDGE_WIDTH, Color::White, "solid");
+        }
+    }
+    plan.transverse(&cross, sjc - c_stop, -0.1, -(cross_edge + 0.5 * EDGE_WIDTH), STOP_WIDTH, MarkingClass::StopLine);
+    plan.transverse(&cross, sjc + c_stop, 0.1, cross_edge + 0.5 * EDGE_WIDTH, STOP_WIDTH, MarkingClass::StopLine);
+    let (south, north) = if crossings {
+        (CrossingStyle::LadderBorder, CrossingStyle::Zebra)
+    } else {
+        (CrossingStyle::TwLadder { gap: 0.6 }, CrossingStyle::TwLadder { gap: 0.6 })
+    };
+    plan.crossing(&cross, sjc - c_near - 4.0, 4.0, south, 0.0, 2.0 * hw_cross - 1.0, None);
+    plan.crossing(&cross, sjc + c_near, 4.0, north, 0.0, 2.0 * hw_cross - 1.0, None);
+    // Arrows: Italian (scaled) west, Taiwan east; text of both sizes.
+    let (lane1, lane2) = (centre_half + 0.5 * LANE, centre_half + 1.5 * LANE);
+    for back in [9.0, 36.0] {
+        plan.arrow_scaled(&main, sj - line_end - back - 5.0 * it_scale, -lane1, ArrowKind::StraightLeft, false, it_scale);
+        plan.arrow_scaled(&main, sj - line_end - back - 5.0 * it_scale, -lane2, ArrowKind::StraightRight, false, it_scale);
+        plan.arrow(&main, sj + line_end + back, lane1, ArrowKind::StraightLeft, true);
+        plan.arrow(&main, sj + line_end + back, lane2, ArrowKind::Right, true);
+    }
+    let it_cell = if sizes { (0.1, 0.23) } else { DIGIT_CELL };
+    plan.text(&main, sj - line_end - 3.0 - 7.0 * it_cell.1, -lane1, "STOP", it_cell, 0.12, Color::White, false);
+    plan.text(&main, 60.0, -lane2, "50", it_cell, 0.15, Color::White, false);
+    let big = if sizes { (0.25, 0.28) } else { HANZI_CELL };
+    plan.text(&main, s_d - 40.0, lane2, "慢", big, 0.0, Color::White, true);
+    plan.text(&main, 360.0, lane1, "40", DIGIT_CELL, 0.3, Color::Yellow, true);
+    plan.text(&cross, sjc - c_end - 3.0 - 11.0 * HANZI_CELL.1, -(0.5 * CENTRE_WIDTH + 0.5 * LANE), "停", HANZI_CELL, 0.0, Color::White, false);
+
+    // Furniture: trees, poles with sign panels, buildings, a guard rail, signals with housings.
+    let mut fur = Furniture::new(seed);
+    let junction_zone = [(sj - 24.0, sj + 24.0)];
+    for side in [-1.0, 1.0] {
+        fur.street_side(&zf, &main, 0.0, 400.0, side * (hw_main + 0.3), &junction_zone);
+        fur.street_side(&zf, &cross, 20.0, 200.0, side * (hw_cross + 0.3), &[(sjc - 22.0, sjc + 22.0)]);
+        let front = side * (hw_main + sidewalk + 2.8);
+        fur.buildings(&zf, &main, 0.0, sj - hw_cross - sidewalk - 4.0, front);
+        fur.buildings(&zf, &main, sj + hw_cross + sidewalk + 4.0, 400.0, front);
+        let cfront = side * (hw_cross + sidewalk + 2.8);
+        fur.buildings(&zf, &cross, 0.0, sjc - hw_main - sidewalk - 4.0, cfront);
+        fur.buildings(&zf, &cross, sjc + hw_main + sidewalk + 4.0, 220.0, cfront);
+    }
+    let mut s = 30.0;
+    while s < 200.0 {
+        // Sign panels on their own posts at the kerb, facing the traffic.
+        let at = main.offset_point(s, -(hw_main + 0.6));
+        let z = zf(at);
+        fur.objects.push(
+            Object::new(Shape::Cylinder { centre: at, radius: 0.04, z0: z - 0.1, z1: z + 2.6 }, 0.35, 0.0)
+                .tagged(truth::POLE),
+        );
+        fur.boxed(at, z + 2.0, [0.03, 0.35, 0.35], heading, 0.95, truth::SIGN);
+        s += fur.rng.range(35.0, 60.0);
+    }
+    // A guard rail along the west stretch's left sidewalk edge.
+    let mut s = 140.0;
+    while s < 200.0 {
+        let c = main.offset_point(s + 2.0, hw_main + sidewalk + 0.5);
+        fur.boxed(c, zf(c) + 0.5, [2.0, 0.05, 0.2], heading, 0.5, truth::FENCE);
+        s += 4.0;
+    }
+    for sa in [-1.0f64, 1.0] {
+        for sb in [-1.0f64, 1.0] {
+            let at = [
+                sa * (hw_cross + radius + 1.0) * e[0] + sb * (hw_main + 1.0) * n[0],
+                sa * (hw_cross + radius + 1.0) * e[1] + sb * (hw_main + 1.0) * n[1],
+            ];
+            let z = zf(at);
+            fur.objects.push(
+                Object::new(Shape::Cylinder { centre: at, radius: 0.14, z0: z - 0.1, z1: z + 6.5 }, 0.4, 0.0)
+                    .tagged(truth::POLE),
+            );
+            let arm = [at[0] - sb * 3.5 * n[0], at[1] - sb * 3.5 * n[1]];
+            fur.boxed(arm, z + 5.8, [0.1, 3.5, 0.1], heading, 0.4, truth::POLE);
+            for k in [2.0, 5.0] {
+                let h = [at[0] - sb * k * n[0], at[1] - sb * k * n[1]];
+                fur.boxed(h, z + 4.9, [0.2, 0.18, 0.5], heading, 0.12, truth::TRAFFIC_LIGHT);
+            }
+        }
+    }
+    let mut world = World::new(roads, fillets, g, fur.objects, plan.paints.clone(), seed);
+    world.fx.islands.append(&mut islands);
+    let drive = Drive {
+        path: main,
+        s_start: 15.0,
+        s_end: 385.0,
+        lane_offset: Profile::constant(-lane1),
+        speed: (10.0, 1.0, 19.0),
+        wander: 0.12,
+        t0: 398_110.0 + (seed % 1000) as f64,
+        imu_height: 1.85,
+    };
+    let scan = ScanConfig { angle_step_deg: 0.25, ..ScanConfig::default() };
+    Layout { world, drive, scan, plan, origin: [302_900.0, 2_771_200.0, 0.0] }
 }

@@ -28,6 +28,24 @@ pub struct ScanConfig {
     pub stray_rate: f64,
     /// Colour every echo as a camera-coloured survey does (RGB per point, 16 bits per channel).
     pub rgb: bool,
+    /// Scanner defects (all off by default).
+    pub fx: ScanFx,
+}
+
+/// The scanner's defects (see `super::defects`); each draws from a random stream of its own, so
+/// a scan with all of them off is the tidy scan, echo for echo.
+#[derive(Clone, Debug, Default)]
+pub struct ScanFx {
+    /// Record the truth class and paint instance of every echo.
+    pub truth: bool,
+    /// Multipath below the surface: share of ground echoes and depth range (m).
+    pub below: Option<(f64, (f64, f64))>,
+    /// Isolated echoes in the air: share of pulses.
+    pub air: Option<f64>,
+    /// σ of the per-line gain.
+    pub line_gain_sigma: Option<f64>,
+    /// Range (m) where the intensity halves, and the exponent of cos(incidence).
+    pub falloff: Option<(f64, f64)>,
 }
 
 impl Default for ScanConfig {
@@ -40,6 +58,7 @@ impl Default for ScanConfig {
             range_sigma: (0.01, 0.027, 0.03),
             stray_rate: 0.0005,
             rgb: false,
+            fx: ScanFx::default(),
         }
     }
 }
@@ -158,6 +177,8 @@ struct Echo {
     time: f64,
     class: u8,
     rgb: [u16; 3],
+    truth: u8,
+    instance: u32,
 }
 
 /// The echoes of one scan line (local coordinates); `rgb` is empty unless the scan is coloured.
@@ -168,6 +189,9 @@ pub struct LineEchoes {
     pub time: Vec<f64>,
     pub class: Vec<u8>,
     pub rgb: Vec<[u16; 3]>,
+    /// Truth classes and paint instances (empty unless the scan records them: `ScanFx::truth`).
+    pub truth: Vec<u8>,
+    pub instance: Vec<u32>,
 }
 
 /// Camera colour of a surface of albedo `albedo` under this line's exposure: multiplicative
@@ -208,6 +232,12 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
     // Auto-exposure drifts a little from line to line (own stream: see `camera_colour`).
     let exposure =
         if cfg.rgb { 0.95 + 0.05 * SplitMix64::stream(line_seed ^ 0xC0_10E5, u64::MAX).normal() } else { 1.0 };
+    let fx = &cfg.fx;
+    let line_gain = match fx.line_gain_sigma {
+        Some(sigma) => (1.0 + sigma * SplitMix64::stream(line_seed ^ 0x6A1_0000, u64::MAX).normal()).max(0.5),
+        None => 1.0,
+    };
+    let noisy_scan = fx.below.is_some() || fx.air.is_some();
     let mut echoes: Vec<Option<Echo>> = vec![None; pulses];
     // Two sweeps outward from the nadir (left side then up, right side then up). In a vertical
     // plane a ray above its neighbour first meets a height field farther out, so each pulse's
@@ -227,11 +257,54 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
             let ground_from = ((reached - 0.02) / ct.abs().max(1e-6)).max(0.0);
             let hit = world.cast(o, d, cfg.max_range, ground_from, bins.at(theta), &mut rng);
             reached = hit.map_or(cfg.max_range, |h| h.t) * ct.abs();
+            if noisy_scan {
+                // Defect noise, from a stream of its own: an isolated echo in the air (birds,
+                // dust, rain) or a multipath echo below the surface, instead of the true echo.
+                let mut nrng = SplitMix64::stream(line_seed ^ 0x0015_E000, k as u64);
+                let mut noise: Option<(f64, u8)> = None;
+                if let Some(rate) = fx.air
+                    && nrng.chance(rate)
+                {
+                    let r = match hit {
+                        Some(h) => h.t * nrng.range(0.25, 0.97),
+                        None => nrng.range(1.5, 40.0),
+                    };
+                    noise = Some((r, super::defects::truth::HIGH_NOISE));
+                }
+                if let Some((rate, (d0, d1))) = fx.below
+                    && let Some(h) = hit
+                    && noise.is_none()
+                    && d[2] < -0.08
+                    && matches!(h.truth, 2 | 11 | 67)
+                    && nrng.chance(rate)
+                {
+                    noise = Some((h.t + nrng.range(d0, d1) / -d[2], super::defects::truth::LOW_NOISE));
+                }
+                if let Some((range, truth)) = noise {
+                    let p: [f64; 3] = std::array::from_fn(|i| o[i] + d[i] * range);
+                    echoes[k] = Some(Echo {
+                        xyz: [p[0] as f32, p[1] as f32, p[2] as f32],
+                        intensity: nrng.range(300.0, 9000.0) as u16,
+                        time: drive.t0 + tau + dt,
+                        class: STRAY_CLASS,
+                        rgb: if cfg.rgb { hit.map_or([0; 3], |h| camera_colour(h.rgb, exposure, &mut nrng)) } else { [0; 3] },
+                        truth,
+                        instance: 0,
+                    });
+                    continue;
+                }
+            }
             let Some(hit) = hit else { continue };
             let r = hit.t;
             // Received power ∝ ρ·cos(incidence)/r²; paint with glass beads is retro-reflective, so
             // its return depends far less on the incidence angle.
-            let angular = if hit.retro { hit.cos_incidence.max(1e-3).powf(0.3) } else { hit.cos_incidence };
+            let angular = if hit.retro {
+                hit.cos_incidence.max(1e-3).powf(0.3)
+            } else if let Some((_, exponent)) = fx.falloff {
+                hit.cos_incidence.powf(exponent)
+            } else {
+                hit.cos_incidence
+            };
             let received = hit.reflectance * angular / (r * r).max(1.0);
             let threshold = 1.2e-6;
             let p_detect = 1.0 / (1.0 + (threshold / received.max(1e-12)).powi(3));
@@ -240,17 +313,28 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
             }
             let noisy = if rng.chance(wide_share) { sigma_wide } else { sigma };
             let mut range = r + noisy * rng.normal();
+            if hit.rough > 0.0 {
+                // Rough grass: blades above the soil and a spread of ranges.
+                let mut grng = SplitMix64::stream(line_seed ^ 0x6_2A55, k as u64);
+                range += hit.rough * grng.normal() - grng.uniform().powi(3) * 0.12 / (-d[2]).max(0.1);
+            }
             let mut class = hit.class;
+            let mut truth = hit.truth;
             // Range fall-off after the sensor's near-range compensation: flat near, ~1/r² far.
-            let falloff = 1.0 / (1.0 + (r / 18.0).powi(2));
-            let gain = 62_000.0;
+            let falloff = match fx.falloff {
+                Some((half, _)) => 1.0 / (1.0 + (r / half).powi(2)),
+                None => 1.0 / (1.0 + (r / 18.0).powi(2)),
+            };
+            let gain = 62_000.0 * line_gain;
             let mut intensity =
                 gain * hit.reflectance * angular * falloff * (1.0 + 0.04 * rng.normal()) + 40.0 + 15.0 * rng.normal();
             if rng.chance(cfg.stray_rate) {
                 // Multipath below the surface or an echo from dust in the air.
-                range = if rng.chance(0.5) { r * rng.range(0.15, 0.85) } else { r + rng.range(0.5, 3.0) };
+                let above = rng.chance(0.5);
+                range = if above { r * rng.range(0.15, 0.85) } else { r + rng.range(0.5, 3.0) };
                 intensity = rng.range(30.0, 900.0);
                 class = STRAY_CLASS;
+                truth = if above { super::defects::truth::HIGH_NOISE } else { super::defects::truth::LOW_NOISE };
             }
             let p: [f64; 3] = std::array::from_fn(|i| o[i] + d[i] * range);
             let rgb = if cfg.rgb {
@@ -266,6 +350,8 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
                 time: drive.t0 + tau + dt,
                 class,
                 rgb,
+                truth,
+                instance: hit.instance,
             });
         }
     }
@@ -278,6 +364,10 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
     if cfg.rgb {
         out.rgb.reserve_exact(n);
     }
+    if fx.truth {
+        out.truth.reserve_exact(n);
+        out.instance.reserve_exact(n);
+    }
     // Firing order.
     for e in echoes.into_iter().flatten() {
         out.xyz.push(e.xyz);
@@ -286,6 +376,10 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
         out.class.push(e.class);
         if cfg.rgb {
             out.rgb.push(e.rgb);
+        }
+        if fx.truth {
+            out.truth.push(e.truth);
+            out.instance.push(e.instance);
         }
     }
     out

@@ -11,6 +11,65 @@ pub enum Surface {
     Carriageway,
     Sidewalk,
     Verge,
+    /// A raised traffic island inside the carriageway (defect `islands`).
+    Island,
+    /// A concrete patch of the carriageway, e.g. a bus bay (defect `concrete`).
+    BusBay,
+}
+
+/// A raised area inside the carriageway: a plan ring and its height above the road.
+#[derive(Clone, Debug)]
+pub struct Island {
+    pub ring: Vec<[f64; 2]>,
+    pub height: f64,
+    /// Grass on top (else concrete).
+    pub grass: bool,
+    lo: [f64; 2],
+    hi: [f64; 2],
+}
+
+impl Island {
+    pub fn new(ring: Vec<[f64; 2]>, height: f64, grass: bool) -> Self {
+        let (lo, hi) = ring_bounds(&ring);
+        Island { ring, height, grass, lo, hi }
+    }
+    fn contains(&self, p: [f64; 2]) -> bool {
+        p[0] >= self.lo[0] && p[0] <= self.hi[0] && p[1] >= self.lo[1] && p[1] <= self.hi[1] && point_in_ring(p, &self.ring)
+    }
+}
+
+fn ring_bounds(ring: &[[f64; 2]]) -> ([f64; 2], [f64; 2]) {
+    let mut lo = [f64::INFINITY; 2];
+    let mut hi = [f64::NEG_INFINITY; 2];
+    for p in ring {
+        for k in 0..2 {
+            lo[k] = lo[k].min(p[k]);
+            hi[k] = hi[k].max(p[k]);
+        }
+    }
+    (lo, hi)
+}
+
+/// The world defects (all off by default: the world is then exactly the tidy one).
+#[derive(Clone, Debug, Default)]
+pub struct WorldFx {
+    /// Kerb height overriding the ground's, and the driveways (dropped kerbs) per road side:
+    /// `driveways[2 * road + (left as usize)]` = (centre station, half width).
+    pub kerb: Option<f64>,
+    pub driveways: Vec<Vec<(f64, f64)>>,
+    /// Grass verge strip between kerb and sidewalk: width (m), present where the stretch noise
+    /// along the station exceeds one half.
+    pub verge_strip: Option<f64>,
+    /// Rough verges (extra range noise and grass-blade returns).
+    pub rough_verge: bool,
+    pub islands: Vec<Island>,
+    /// Concrete reflectance for sidewalks and bus bays (None: the tidy sidewalk).
+    pub concrete: Option<f64>,
+    pub bus_bays: Vec<Island>,
+    /// Worn paint: (age range, bare share at age 1, reflectance loss at age 1).
+    pub worn: Option<((f64, f64), f64, f64)>,
+    /// Asphalt batches: (gain range, batch length).
+    pub batches: Option<((f64, f64), f64)>,
 }
 
 /// A paved carriageway along an alignment, between `-right(s)` and `left(s)` (kerb lines).
@@ -108,6 +167,8 @@ pub struct Object {
     /// Bounding sphere.
     pub bound_centre: [f64; 3],
     pub bound_radius: f64,
+    /// Truth class of its returns in a defect scene (see [`super::defects::truth`]).
+    pub truth: u8,
 }
 
 impl Object {
@@ -126,7 +187,13 @@ impl Object {
             }
             Shape::Ellipsoid { centre, radii } => (centre, radii[0].max(radii[1]).max(radii[2])),
         };
-        Object { shape, reflectance, porosity, bound_centre, bound_radius }
+        Object { shape, reflectance, porosity, bound_centre, bound_radius, truth: super::defects::truth::OTHER }
+    }
+
+    /// The object with truth class `code`.
+    pub fn tagged(mut self, code: u8) -> Self {
+        self.truth = code;
+        self
     }
 
     /// Entry distance along the ray and the unit surface normal there.
@@ -386,6 +453,12 @@ pub struct Hit {
     pub retro: bool,
     /// Visible-light albedo (R, G, B) of the surface, for the simulated camera colour.
     pub rgb: [f64; 3],
+    /// Truth class of a defect scene (see [`super::defects::truth`]) and the paint's truth
+    /// feature index + 1 (0: not paint).
+    pub truth: u8,
+    pub instance: u32,
+    /// Extra range noise σ (m) of a rough surface (0 on smooth ones).
+    pub rough: f64,
 }
 
 /// Camera albedo of a grey surface of laser reflectance `r`: asphalt and concrete look lighter in
@@ -402,6 +475,7 @@ pub struct World {
     pub objects: Vec<Object>,
     pub paints: Vec<Paint>,
     pub seed: u64,
+    pub fx: WorldFx,
     grid: PaintGrid,
     lipschitz: f64,
 }
@@ -424,7 +498,7 @@ impl World {
     ) -> Self {
         let grid = PaintGrid::build(&paints);
         let lipschitz = ground.lipschitz();
-        World { roads, fillets, ground, objects, paints, seed, grid, lipschitz }
+        World { roads, fillets, ground, objects, paints, seed, fx: WorldFx::default(), grid, lipschitz }
     }
 
     /// The graded base surface (no camber, no kerbs).
@@ -442,7 +516,9 @@ impl World {
         let mut crown_cap = f64::INFINITY;
         let mut inside = false;
         let mut edge = f64::INFINITY;
-        for r in &self.roads {
+        // The road, station and side of the nearest kerb line (defects only).
+        let mut edge_at = (usize::MAX, 0.0, false);
+        for (ri, r) in self.roads.iter().enumerate() {
             let (s, d) = r.align.project(p);
             if r.crown {
                 crown = crown.min(d.abs().min(r.crown_cap));
@@ -463,6 +539,9 @@ impl World {
                 if out == 0.0 {
                     inside = true;
                 }
+                if out < edge {
+                    edge_at = (ri, s, d > 0.0);
+                }
                 edge = edge.min(out);
             }
         }
@@ -472,6 +551,7 @@ impl World {
                     inside = true;
                 } else {
                     edge = k;
+                    edge_at.0 = usize::MAX;
                 }
             }
         }
@@ -481,14 +561,61 @@ impl World {
         let g = &self.ground;
         let base = self.base_z(p);
         if inside {
-            return GroundSample { z: base - g.camber * crown, surface: Surface::Carriageway };
+            let z = base - g.camber * crown;
+            for isl in &self.fx.islands {
+                if isl.contains(p) {
+                    return GroundSample { z: z + isl.height, surface: Surface::Island };
+                }
+            }
+            if self.fx.bus_bays.iter().any(|b| b.contains(p)) {
+                return GroundSample { z, surface: Surface::BusBay };
+            }
+            return GroundSample { z, surface: Surface::Carriageway };
         }
         // Behind the kerb line: the kerb step, then a sidewalk rising gently away from the road.
         let edge = if edge.is_finite() { edge } else { g.sidewalk_width };
         let edge_crown = if crown_raw.is_finite() { (crown_raw - edge).max(0.0).min(crown_cap) } else { 0.0 };
         let road_edge = base - g.camber * edge_crown;
-        let z = road_edge + g.kerb_height + g.sidewalk_slope * edge.min(g.sidewalk_width);
-        let surface = if edge < g.sidewalk_width { Surface::Sidewalk } else { Surface::Verge };
+        if self.fx.kerb.is_none() && self.fx.verge_strip.is_none() {
+            let z = road_edge + g.kerb_height + g.sidewalk_slope * edge.min(g.sidewalk_width);
+            let surface = if edge < g.sidewalk_width { Surface::Sidewalk } else { Surface::Verge };
+            return GroundSample { z, surface };
+        }
+        let mut kerb = self.fx.kerb.unwrap_or(g.kerb_height);
+        let (ri, s, left) = edge_at;
+        if ri != usize::MAX
+            && let Some(ways) = self.fx.driveways.get(2 * ri + left as usize)
+        {
+            // A dropped kerb (2 cm) across the driveway, ramped over 1 m at both ends, and the
+            // sidewalk falling to it over its first 1.5 m.
+            for &(c, hw) in ways {
+                let u = (s - c).abs();
+                if u < hw + 1.0 {
+                    let drop = ((u - hw).max(0.0)).min(1.0);
+                    let low = 0.02 + (kerb - 0.02) * drop;
+                    let blend = (edge / 1.5).min(1.0);
+                    kerb = low + (kerb - low) * blend;
+                    break;
+                }
+            }
+        }
+        let mut sidewalk = g.sidewalk_width;
+        let mut strip = 0.0;
+        if let Some(w) = self.fx.verge_strip
+            && ri != usize::MAX
+            && value_noise(s, ri as f64 * 37.0 + left as u8 as f64 * 11.0, 40.0, self.seed ^ 0x7E26E) > 0.5
+        {
+            strip = w;
+            sidewalk += w;
+        }
+        let z = road_edge + kerb + g.sidewalk_slope * edge.min(sidewalk);
+        let surface = if edge < strip {
+            Surface::Verge
+        } else if edge < sidewalk {
+            Surface::Sidewalk
+        } else {
+            Surface::Verge
+        };
         GroundSample { z, surface }
     }
 
@@ -571,16 +698,56 @@ impl World {
         self.grid.candidates(p).iter().map(|&i| &self.paints[i as usize]).find(|pt| pt.shape.contains(p))
     }
 
-    /// Ground-surface reflectance at `p` (asphalt texture, concrete, grass) and paint (with wear).
-    fn ground_material(&self, p: [f64; 2], surface: Surface, rng: &mut SplitMix64) -> (u8, f64, bool, [f64; 3]) {
+    /// Paint age (0 fresh .. 1 old) of truth feature `feature`, when paint wears (defect `worn-paint`).
+    pub fn paint_age(&self, feature: u32) -> Option<f64> {
+        self.fx.worn.map(|((lo, hi), _, _)| lo + (hi - lo) * super::geom::hash01(feature as i64, 0, self.seed ^ 0xA6E))
+    }
+
+    /// Asphalt batch gain at `p` (defect `intensity`): patches of one batch, `length` across,
+    /// with sharp joints between them.
+    fn batch(&self, p: [f64; 2]) -> f64 {
+        match self.fx.batches {
+            None => 1.0,
+            Some(((lo, hi), length)) => {
+                let h = super::geom::hash01((p[0] / length).floor() as i64, (p[1] / length).floor() as i64, self.seed ^ 0xBA7C);
+                lo + (hi - lo) * h
+            }
+        }
+    }
+
+    /// Concrete at `p` of base reflectance `r`: slabs (1.5-2 m, each its own shade), dark joints,
+    /// a fine texture.
+    fn concrete(&self, p: [f64; 2], r: f64, rng: &mut SplitMix64) -> f64 {
+        let slab = 1.75;
+        let (fx, fy) = (p[0] / slab, p[1] / slab);
+        let shade = 0.88 + 0.24 * super::geom::hash01(fx.floor() as i64, fy.floor() as i64, self.seed ^ 0xC0C);
+        let joint = (fx - fx.round()).abs() < 0.012 || (fy - fy.round()).abs() < 0.012;
+        let tex = 1.0 + 0.15 * (value_noise(p[0], p[1], 0.06, self.seed ^ 0xC0D) - 0.5);
+        r * shade * tex * if joint { 0.55 } else { 1.0 } * (1.0 + 0.06 * rng.normal())
+    }
+
+    /// Ground-surface reflectance at `p` (asphalt texture, concrete, grass) and paint (with wear):
+    /// (class, reflectance, retro, rgb, truth class, paint instance).
+    fn ground_material(&self, p: [f64; 2], surface: Surface, rng: &mut SplitMix64) -> (u8, f64, bool, [f64; 3], u8, u32) {
+        use super::defects::truth as t;
         let asphalt = || {
             // Aggregate texture (~0.3 m), patch repairs and tyre polish (~4 m).
-            0.115
+            let a = 0.115
                 + 0.05 * (value_noise(p[0], p[1], 0.3, self.seed ^ 11) - 0.5)
-                + 0.04 * (value_noise(p[0], p[1], 4.0, self.seed ^ 12) - 0.5)
+                + 0.04 * (value_noise(p[0], p[1], 4.0, self.seed ^ 12) - 0.5);
+            if self.fx.batches.is_some() { a * self.batch(p) } else { a }
         };
         match surface {
-            Surface::Carriageway => {
+            Surface::Carriageway | Surface::BusBay => {
+                let road = |rng: &mut SplitMix64| {
+                    if surface == Surface::BusBay {
+                        let r = self.concrete(p, self.fx.concrete.unwrap_or(0.3), rng);
+                        (2, r, false, grey(r), t::ROAD, 0)
+                    } else {
+                        let a = asphalt() * (1.0 + 0.1 * rng.normal());
+                        (2, a, false, grey(a), t::ROAD, 0)
+                    }
+                };
                 if let Some(paint) = self.paint_at(p) {
                     let fseed = self.seed ^ ((paint.feature as u64) << 20);
                     // Worn patches (a few % of the area) and small flaked-off bits.
@@ -588,9 +755,19 @@ impl World {
                     let flake = value_noise(p[0], p[1], 0.04, fseed ^ 7);
                     if flake < 0.06 {
                         let a = asphalt();
-                        return (2, a, false, grey(a));
+                        return (2, a, false, grey(a), t::ROAD, 0);
                     }
-                    let factor = if wear < 0.15 { 0.45 + 2.0 * wear } else { 1.0 };
+                    let mut factor = if wear < 0.15 { 0.45 + 2.0 * wear } else { 1.0 };
+                    if let Some(((lo, hi), bare_max, dim_max)) = self.fx.worn {
+                        // This marking's age: bare patches grow and the paint dims with it.
+                        let _ = (lo, hi);
+                        let age = self.paint_age(paint.feature).unwrap_or(0.0);
+                        let bare = value_noise(p[0], p[1], 0.22, fseed ^ 0xBA2E);
+                        if bare < bare_max * age {
+                            return road(rng);
+                        }
+                        factor *= 1.0 - dim_max * age;
+                    }
                     // Worn paint shows the asphalt through it, in colour as in reflectance.
                     let under = grey(asphalt());
                     let rgb = std::array::from_fn(|k| factor * paint.rgb[k] + (1.0 - factor) * under[k]);
@@ -599,19 +776,28 @@ impl World {
                         paint.reflectance * factor,
                         true,
                         rgb,
+                        t::PAINT,
+                        paint.feature + 1,
                     );
                 }
-                let a = asphalt() * (1.0 + 0.1 * rng.normal());
-                (2, a, false, grey(a))
+                road(rng)
             }
             Surface::Sidewalk => {
                 let r = 0.25 + 0.04 * (value_noise(p[0], p[1], 0.5, self.seed ^ 13) - 0.5);
-                (2, r, false, grey(r))
+                let r = match self.fx.concrete {
+                    Some(c) => self.concrete(p, c * r / 0.25, rng),
+                    None => r,
+                };
+                (2, r, false, grey(r), t::GROUND, 0)
+            }
+            Surface::Island => {
+                let r = self.concrete(p, self.fx.concrete.unwrap_or(0.3), rng);
+                (2, r, false, grey(r), t::GROUND, 0)
             }
             Surface::Verge => {
                 let r = 0.3 + 0.15 * (value_noise(p[0], p[1], 0.8, self.seed ^ 14) - 0.5);
                 // Grass: green in the camera, whatever its near-infrared return.
-                (2, r, false, [0.6 * r, r, 0.4 * r])
+                (2, r, false, [0.6 * r, r, 0.4 * r], t::GROUND, 0)
             }
         }
     }
@@ -652,16 +838,37 @@ impl World {
             if face {
                 // Kerb face: vertical, facing the road; concrete.
                 let cos = (1.0 - d[2] * d[2]).sqrt() * 0.8;
-                return Some(Hit { t, class: 1, reflectance: 0.3, cos_incidence: cos, retro: false, rgb: grey(0.3) });
+                return Some(Hit {
+                    t,
+                    class: 1,
+                    reflectance: 0.3,
+                    cos_incidence: cos,
+                    retro: false,
+                    rgb: grey(0.3),
+                    truth: super::defects::truth::GROUND,
+                    instance: 0,
+                    rough: 0.0,
+                });
             }
-            let (class, reflectance, retro, rgb) = self.ground_material(p, g.surface, rng);
-            return Some(Hit { t, class, reflectance, cos_incidence: -d[2], retro, rgb });
+            let (class, reflectance, retro, rgb, truth, instance) = self.ground_material(p, g.surface, rng);
+            let rough = if self.fx.rough_verge && g.surface == Surface::Verge { 0.025 } else { 0.0 };
+            return Some(Hit { t, class, reflectance, cos_incidence: -d[2], retro, rgb, truth, instance, rough });
         }
         best.map(|(t, n, obj)| {
             let cos = (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]).abs();
             let tex = 1.0 + 0.15 * (hash_noise(o, d, t) - 0.5);
             let reflectance = obj.reflectance * tex;
-            Hit { t, class: 1, reflectance, cos_incidence: cos.max(0.05), retro: false, rgb: grey(reflectance) }
+            Hit {
+                t,
+                class: 1,
+                reflectance,
+                cos_incidence: cos.max(0.05),
+                retro: false,
+                rgb: grey(reflectance),
+                truth: obj.truth,
+                instance: 0,
+                rough: 0.0,
+            }
         })
     }
 }
