@@ -1,5 +1,8 @@
 //! `roadcode::eval` on files: GeoJSON reading, errors that name the file and the place, CRS
-//! checks, and the real Argoverse 2 map (read from `../shared/data`, never copied into the repo).
+//! checks, and the real Argoverse 2 map (read from the data folder, `../shared/data` or
+//! `$ROADCODE_DATA`; non-commercial, never copied into the repo).
+mod common;
+
 use roadcode::eval::{EvalOptions, EvalReport, Role, evaluate_files, evaluate_truth_files, read_collection};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
@@ -184,13 +187,17 @@ fn multi_geometries_and_holes_are_read() {
     assert!((text.mean_iou.unwrap() - 0.75).abs() < 1e-9);
 }
 
-fn av2() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/av2-sensor-log-7fab2350/derived")
+/// The Argoverse 2 map's derived GeoJSON (CC BY-NC-SA: read from the data folder, never vendored),
+/// `None` (test left out) only when the data folder is missing and
+/// `ROADCODE_ALLOW_MISSING_DATA=1` (`tests/common/data.rs`).
+fn av2() -> Option<PathBuf> {
+    common::data::require("av2-sensor-log-7fab2350/derived")
 }
 
 #[test]
 fn argoverse_map_lines_read_as_truth() {
-    let lines = av2().join("painted_lines.geojson");
+    let Some(av2) = av2() else { return };
+    let lines = av2.join("painted_lines.geojson");
     let c = read_collection(&lines, Role::Truth, &EvalOptions::default()).unwrap();
     assert_eq!(c.features.len(), 58);
     assert_eq!(c.crs.as_deref(), Some("AV2 city frame PIT (local metres)"));
@@ -227,8 +234,9 @@ fn argoverse_mark_types_are_mapped_when_class_and_style_are_absent() {
 
 #[test]
 fn argoverse_crossings_need_the_area_option() {
-    let lines = av2().join("painted_lines.geojson");
-    let crossings = av2().join("crosswalks.geojson");
+    let Some(av2) = av2() else { return };
+    let lines = av2.join("painted_lines.geojson");
+    let crossings = av2.join("crosswalks.geojson");
     let e = err_text(evaluate_truth_files(&[&lines, &crossings], &lines, &EvalOptions::default()));
     assert!(e.contains("crosswalks.geojson") && e.contains("feature 0") && e.contains("crosswalk-area"), "{e}");
 

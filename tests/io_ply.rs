@@ -1,6 +1,9 @@
 //! PLY input: ascii and both binary byte orders built here, our writer's round trip, the real
-//! NPM3D Lille street crop (read from `../shared/data`, never copied into the repo) through the
-//! library and through `roadcode step`, and bad files through the binary (exit 2, one line).
+//! NPM3D Lille street crop (read from the data folder, `../shared/data` or `$ROADCODE_DATA`; no
+//! licence to redistribute it, so never copied into the repo) through the library and through
+//! `roadcode step`, and bad files through the binary (exit 2, one line).
+mod common;
+
 use roadcode::io::{ply, read_cloud, write_cloud};
 use roadcode::model::PointCloud;
 use std::path::{Path, PathBuf};
@@ -12,8 +15,27 @@ fn bin() -> Command {
     c
 }
 
-fn lille() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../shared/data/npm3d-lille-street-small/Lille_street_small.ply")
+/// The Lille crop for the calling test, `None` (test left out) only when the data folder is
+/// missing and `ROADCODE_ALLOW_MISSING_DATA=1` (`tests/common/data.rs`).
+fn lille() -> Option<PathBuf> {
+    common::data::require("npm3d-lille-street-small/Lille_street_small.ply")
+}
+
+/// A binary little-endian xyz PLY shaped like the Lille crop's (CloudCompare) header: two
+/// comment lines, so the vertex element is declared on header line 5; `n` float points.
+fn cloudcompare_like(n: usize) -> Vec<u8> {
+    let mut out = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment Author: this test\nobj_info Generated here\n\
+         element vertex {n}\nproperty float x\nproperty float y\nproperty float z\nend_header\n"
+    )
+    .into_bytes();
+    for i in 0..n {
+        let f = i as f32;
+        for v in [0.01 * (f % 2500.0), 0.015 * (f / 2500.0).floor(), 0.001 * (f % 97.0)] {
+            out.extend(v.to_le_bytes());
+        }
+    }
+    out
 }
 
 /// A projected-coordinate cloud with intensity and colour (8-bit colours, what PLY uchar holds).
@@ -102,7 +124,7 @@ fn writer_round_trips_through_read_cloud_and_keeps_the_ground_class() {
 
 #[test]
 fn lille_crop_reads_every_declared_vertex() {
-    let path = lille();
+    let Some(path) = lille() else { return };
     let head = std::fs::read(&path).unwrap();
     let text = String::from_utf8_lossy(&head[..400]);
     let declared: usize = text
@@ -128,9 +150,10 @@ fn lille_crop_reads_every_declared_vertex() {
 
 #[test]
 fn lille_ground_through_the_binary() {
+    let Some(lille) = lille() else { return };
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("ground.las");
-    let o = bin().args(["step", "ground", "--format", "json", "-i"]).arg(lille()).arg("-o").arg(&out).output().unwrap();
+    let o = bin().args(["step", "ground", "--format", "json", "-i"]).arg(&lille).arg("-o").arg(&out).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let figures = v["report"]["figures"].as_array().unwrap();
@@ -142,7 +165,7 @@ fn lille_ground_through_the_binary() {
     assert_eq!(back.len(), 170_610);
     assert_eq!(back.classification.iter().filter(|c| **c == 2).count() as f64, ground);
     // `info` on the PLY prints its points and fields.
-    let o = bin().arg("info").arg(lille()).output().unwrap();
+    let o = bin().arg("info").arg(&lille).output().unwrap();
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success() && text.contains("points 170610") && text.contains("float x"), "{text}");
 }
@@ -160,7 +183,10 @@ fn assert_one_line_error(args: &[&std::ffi::OsStr], file: &Path, must_contain: &
 #[test]
 fn bad_ply_files_exit_2_with_one_line() {
     let dir = tempfile::tempdir().unwrap();
-    let bytes = std::fs::read(lille()).unwrap();
+    // 100,000 points (1.2 MB of body), cut at 1 MB below: the element line is named.
+    let bytes = cloudcompare_like(100_000);
+    let good = dir.path().join("good.ply");
+    std::fs::write(&good, &bytes).unwrap();
     let out = dir.path().join("out.las");
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
         ("truncated.ply", bytes[..1_000_000].to_vec(), "header line 5"),
@@ -197,7 +223,7 @@ fn bad_ply_files_exit_2_with_one_line() {
     assert!(!out.exists());
     // `run` reads a PLY whole: a missing trajectory is named, and a broken PLY is named (with
     // its place) whether the trajectory is a file or estimated from the cloud (`auto`).
-    let p = lille();
+    let p = good;
     let traj = dir.path().join("missing.csv");
     let run_out = dir.path().join("run");
     let run = |cloud: &Path, traj: &Path| -> Vec<std::ffi::OsString> {

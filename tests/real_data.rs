@@ -1,6 +1,11 @@
-//! The pipeline on real third-party surveys from `../shared/data` (beside the checkout, as in CI;
-//! never copied into the repository): the Argoverse 2 sweep scored against its HD map, and the
-//! vendor MLS slice and the Lille street crop run without a trajectory file.
+//! The pipeline on real third-party surveys: the Argoverse 2 sweep scored against its HD map and
+//! the Lille street crop, both from the data folder (`../shared/data` beside the checkout, as in
+//! CI, or `$ROADCODE_DATA`; never copied into the repository: `tests/common/data.rs`), and the
+//! vendor MLS slice (BSD, vendored in `tests/fixtures/jakarto-mls-slice/`), the last two run
+//! without a trajectory file.
+mod common;
+
+use common::data::{fixture, require};
 use roadcode::eval::{EvalOptions, evaluate_truth_files};
 use roadcode::pipeline::{self, Profile, RulesIdentity, RunRequest};
 use roadcode::rules::RuleSet;
@@ -10,18 +15,15 @@ fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
 
-fn data(rel: &str) -> PathBuf {
-    let p = root().join("../shared/data").join(rel);
-    assert!(p.exists(), "{} is missing: the real-data tests need ../shared/data beside the checkout", p.display());
-    p
-}
-
 fn rules() -> (RuleSet, RulesIdentity) {
     let path = root().join("rules/tw-motc.rules");
     let r = RuleSet::load(&path).unwrap();
     let id = RulesIdentity::of(&path, &r);
     (r, id)
 }
+
+/// The Argoverse 2 log (CC BY-NC-SA: read from the data folder, never vendored).
+const AV2: &str = "av2-sensor-log-7fab2350";
 
 /// The part of the map the sweep reaches: ±25 m around the vehicle at the sweep's time (the map
 /// holds 801 m of painted lines over the whole 16 s log; one sweep sees 69 m of them).
@@ -30,8 +32,7 @@ const AV2_REGION: &str = "5198.8,2360.4,5248.8,2410.4";
 /// Runs the sparse profile on one AV2 sweep (only options differ from the default) and scores
 /// it against the map inside [`AV2_REGION`]; checks that the split kept a thin tail, not the
 /// ground (Otsu on this unimodal histogram, the old behaviour, kept 28 % of it and covered 0.004).
-fn av2_lanes(sweep: &str) -> roadcode::eval::LaneScore {
-    let av2 = data("av2-sensor-log-7fab2350");
+fn av2_lanes(av2: &Path, sweep: &str) -> roadcode::eval::LaneScore {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let profile = Profile::load(&root().join("profiles/av2-sparse.toml")).unwrap();
@@ -65,7 +66,8 @@ fn av2_lanes(sweep: &str) -> roadcode::eval::LaneScore {
 /// First sweep. Measured (session 8): coverage 0.117, length precision 0.368, lateral RMSE 0.080 m.
 #[test]
 fn av2_first_sweep_finds_painted_lane_lines() {
-    let lanes = av2_lanes("315966265259836000");
+    let Some(av2) = require(AV2) else { return };
+    let lanes = av2_lanes(&av2, "315966265259836000");
     let (coverage, precision) = (lanes.coverage.unwrap(), lanes.precision.unwrap());
     assert!(coverage >= 0.08, "lane-line coverage {coverage:.3} (measured 0.117)");
     assert!(precision >= 0.18, "lane-line precision {precision:.3} (measured 0.368)");
@@ -74,7 +76,8 @@ fn av2_first_sweep_finds_painted_lane_lines() {
 /// Second sweep, 0.1 s later. Measured (session 8): coverage 0.186, precision 0.338, RMSE 0.132 m.
 #[test]
 fn av2_second_sweep_finds_painted_lane_lines() {
-    let lanes = av2_lanes("315966265360032000");
+    let Some(av2) = require(AV2) else { return };
+    let lanes = av2_lanes(&av2, "315966265360032000");
     let (coverage, precision) = (lanes.coverage.unwrap(), lanes.precision.unwrap());
     assert!(coverage >= 0.12, "lane-line coverage {coverage:.3} (measured 0.186)");
     assert!(precision >= 0.28, "lane-line precision {precision:.3} (measured 0.338)");
@@ -124,9 +127,11 @@ fn assert_estimated_run(out: &Path, report: &serde_json::Value, stderr: &str) {
 /// point is paint, so no feature (the honest answer).
 #[test]
 fn lille_ply_runs_without_a_trajectory() {
+    // No licence to redistribute (NPM3D research data): read from the data folder, never vendored.
+    let Some(lille) = require("npm3d-lille-street-small/Lille_street_small.ply") else { return };
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let (report, stderr) = run_auto(&data("npm3d-lille-street-small/Lille_street_small.ply"), &out);
+    let (report, stderr) = run_auto(&lille, &out);
     assert_estimated_run(&out, &report, &stderr);
     assert_eq!(report["cloud"]["points"], 170_610);
     assert_eq!(report["far_points"], 0, "the estimated line reaches the whole crop");
@@ -152,7 +157,7 @@ fn lille_ply_runs_without_a_trajectory() {
 fn jakarto_slice_runs_without_a_trajectory() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
-    let (report, stderr) = run_auto(&data("jakarto-mls-slice/test_0.02_seconde.las"), &out);
+    let (report, stderr) = run_auto(&fixture("jakarto-mls-slice/test_0.02_seconde.las"), &out);
     assert_estimated_run(&out, &report, &stderr);
     assert!(stderr.contains("heading across the scan lines"), "{stderr}");
     assert_eq!(report["cloud"]["points"], 10_310);
