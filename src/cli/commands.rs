@@ -350,6 +350,19 @@ fn scene(a: SceneArgs) -> Result<i32> {
 }
 
 fn eval(a: EvalArgs) -> Result<i32> {
+    if a.points {
+        use roadcode::eval::points;
+        let pred_map = if a.map.is_empty() { points::default_pred_map() } else { points::parse_map(&a.map)? };
+        let truth_map =
+            if a.truth_map.is_empty() { points::default_truth_map() } else { points::parse_map(&a.truth_map)? };
+        let truth = a.truth_cloud.as_deref().ok_or_else(|| Error::usage("eval --points needs --truth-cloud"))?;
+        let report = points::evaluate_points(truth, &a.pred, a.stages.as_deref(), &pred_map, &truth_map)?;
+        match a.format {
+            Format::Json => println!("{}", report.to_json()),
+            Format::Text => println!("{}", report.to_table()),
+        }
+        return Ok(0);
+    }
     let mut opts = roadcode::eval::EvalOptions::default();
     for s in &a.set {
         let (k, v) = s.split_once('=').ok_or_else(|| Error::usage(format!("--set `{s}`: expected key=value")))?;

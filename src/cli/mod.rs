@@ -193,11 +193,28 @@ pub struct SceneArgs {
 #[derive(Args, Debug)]
 pub struct EvalArgs {
     /// Truth GeoJSON (repeatable: e.g. lines and crosswalk areas of a map).
-    #[arg(long, required = true)]
+    #[arg(long, required_unless_present = "points")]
     pub truth: Vec<PathBuf>,
-    /// Predicted features.geojson.
+    /// Predicted features.geojson (with --points: the run's classified cloud.las|laz).
     #[arg(long)]
     pub pred: PathBuf,
+    /// Per-point evaluation: --truth-cloud (per-point truth classes) against --pred (a run's
+    /// classified cloud; per-stage survival from the cloud.stage sidecar beside it).
+    #[arg(long, requires = "truth_cloud", conflicts_with = "truth")]
+    pub points: bool,
+    /// With --points: the truth cloud (LAS/LAZ, `classification` = per-point truth).
+    #[arg(long, requires = "points")]
+    pub truth_cloud: Option<PathBuf>,
+    /// With --points: predicted class code → category (CODE=NAME or FROM..TO=NAME, comma-separated,
+    /// repeatable). Default 2=ground,11=road,64..69=paint.
+    #[arg(long, requires = "points", value_name = "CODE=NAME,...")]
+    pub map: Vec<String>,
+    /// With --points: truth class code → category, as --map. Default 2=ground,11=road,67=paint.
+    #[arg(long, requires = "points", value_name = "CODE=NAME,...")]
+    pub truth_map: Vec<String>,
+    /// With --points: the stage sidecar (default: cloud.stage beside --pred, when present).
+    #[arg(long, requires = "points")]
+    pub stages: Option<PathBuf>,
     /// Exit 1 when a class's F1 is below this (stop, crosswalk, guiding line, arrow).
     #[arg(long)]
     pub min_f1: Option<f64>,

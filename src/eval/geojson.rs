@@ -4,6 +4,7 @@
 //! converted to GeoJSON (the Argoverse 2 files: lane boundaries with `av2_type`/`lane_mark_type`
 //! such as `SOLID_WHITE`, crossings with class `crosswalk`). Map-specific meanings are mapped
 //! explicitly, and a crossing *area* is only accepted when the caller asked for area scoring.
+use super::geometry::{P2, polygon_centerline};
 use super::{AREA_CLASS, EvalFeature, EvalGeometry, EvalOptions};
 use crate::error::{Error, Result};
 use crate::model::feature::MarkingClass;
@@ -27,6 +28,18 @@ pub struct Collection {
     /// Truth the survey observed too little of to score (`min_truth_points`,
     /// `min_scanned_fraction`): real markings, so predictions on them are neither right nor wrong.
     pub unscored: Vec<EvalFeature>,
+    /// Per entry of `features`: the centre line of a lane line given as its painted polygon
+    /// (its `centerline` property, else derived from the outline when scored); `None` otherwise.
+    pub centerlines: Vec<Option<Vec<Vec<P2>>>>,
+    /// Likewise per entry of `unscored`.
+    pub unscored_centerlines: Vec<Option<Vec<Vec<P2>>>>,
+    /// Truth flagged `difficult: true` (in `unscored`: don't-care).
+    pub difficult: usize,
+    /// Per entry of `unscored`: flagged `difficult` (else observed too little by the options).
+    pub unscored_difficult: Vec<bool>,
+    /// The collection-level foreign member `eval_region` (Polygon or MultiPolygon): only what
+    /// lies inside is scored.
+    pub eval_region: Option<Vec<Vec<Vec<P2>>>>,
 }
 
 pub fn read_collection(path: &Path, role: Role, opts: &EvalOptions) -> Result<Collection> {
@@ -49,17 +62,48 @@ pub fn parse_collection(text: &str, path: &Path, role: Role, opts: &EvalOptions)
         .get("features")
         .and_then(Value::as_array)
         .ok_or_else(|| Error::input(path, "features", "missing `features` array"))?;
+    let eval_region = match root.get("eval_region") {
+        None | Some(Value::Null) => None,
+        Some(g) => match parse_geometry(g).map_err(|m| Error::input(path, "eval_region", m))? {
+            EvalGeometry::Polygons(p) => Some(p),
+            EvalGeometry::Lines(_) => {
+                return Err(Error::input(path, "eval_region", "must be a Polygon or MultiPolygon"));
+            }
+        },
+    };
     let mut features = Vec::with_capacity(list.len());
+    let mut centerlines = Vec::with_capacity(list.len());
     let mut skipped = 0;
+    let mut difficult = 0;
     let mut unscored = Vec::new();
+    let mut unscored_centerlines = Vec::new();
+    let mut unscored_difficult = Vec::new();
     for (index, f) in list.iter().enumerate() {
         match parse_feature(f, index, role, opts).map_err(|msg| Error::input(path, format!("feature {index}"), msg))? {
-            Some((feat, Scored::Yes)) => features.push(feat),
-            Some((feat, Scored::No)) => unscored.push(feat),
+            Some(p) if p.scored == Scored::Yes => {
+                features.push(p.feature);
+                centerlines.push(p.centerline);
+            }
+            Some(p) => {
+                difficult += usize::from(p.difficult);
+                unscored.push(p.feature);
+                unscored_difficult.push(p.difficult);
+                unscored_centerlines.push(p.centerline);
+            }
             None => skipped += 1,
         }
     }
-    Ok(Collection { features, crs, skipped, unscored })
+    Ok(Collection {
+        features,
+        crs,
+        skipped,
+        unscored,
+        centerlines,
+        unscored_centerlines,
+        difficult,
+        unscored_difficult,
+        eval_region,
+    })
 }
 
 /// `{"type":"name","properties":{"name":"EPSG:3826"}}`, URN forms and `{"type":"EPSG",...code}`
@@ -92,12 +136,17 @@ enum Scored {
     No,
 }
 
-fn parse_feature(
-    f: &Value,
-    index: usize,
-    role: Role,
-    opts: &EvalOptions,
-) -> Result<Option<(EvalFeature, Scored)>, String> {
+/// One parsed feature with what the evaluator needs beside it.
+struct Parsed {
+    feature: EvalFeature,
+    scored: Scored,
+    /// Flagged `difficult` (truth): don't-care.
+    difficult: bool,
+    /// Centre line of a lane line given as a polygon.
+    centerline: Option<Vec<Vec<P2>>>,
+}
+
+fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Result<Option<Parsed>, String> {
     let props = match f.get("properties") {
         Some(Value::Object(m)) => m.clone(),
         None | Some(Value::Null) => serde_json::Map::new(),
@@ -114,10 +163,17 @@ fn parse_feature(
     let id = text_prop("id")?.unwrap_or_else(|| index.to_string());
     let mut style = text_prop("style")?.map(|s| s.to_ascii_lowercase());
     let mut color = text_prop("color")?.map(|s| s.to_ascii_lowercase());
-    let width = match props.get("width") {
+    let width = match props.get("width").or_else(|| props.get("width_m")) {
         None | Some(Value::Null) => None,
         Some(v) => Some(v.as_f64().filter(|w| w.is_finite()).ok_or("property `width` is not a number")?),
     };
+    // Benchmark truth: `difficult: true` (too few returns, mostly unobserved) is don't-care.
+    let difficult = role == Role::Truth
+        && match props.get("difficult") {
+            None | Some(Value::Null) => false,
+            Some(Value::Bool(b)) => *b,
+            Some(_) => return Err("property `difficult` is not true or false".into()),
+        };
 
     // Barely scanned (outside what the survey can show) or mostly unobserved (occluded, at the
     // edge of the swath): not scored, but still a marking.
@@ -125,7 +181,7 @@ fn parse_feature(
         && props.get("scanned_points").and_then(Value::as_f64).is_some_and(|n| n < opts.min_truth_points);
     let little_seen = opts.min_scanned_fraction > 0.0
         && props.get("scanned_fraction").and_then(Value::as_f64).is_some_and(|f| f < opts.min_scanned_fraction);
-    let scored = if role == Role::Truth && (few_points || little_seen) { Scored::No } else { Scored::Yes };
+    let scored = if role == Role::Truth && (few_points || little_seen || difficult) { Scored::No } else { Scored::Yes };
 
     // Map vocabularies (Argoverse 2 `lane_mark_type`) give style and colour in one word.
     let mark_type = text_prop("lane_mark_type")?.or(text_prop("av2_type")?);
@@ -169,19 +225,31 @@ fn parse_feature(
 
     let geometry = parse_geometry(f.get("geometry").ok_or("missing `geometry`")?)?;
     let linear = class == MarkingClass::LaneLine.as_str();
+    let mut centerline = None;
     match (&geometry, linear) {
         (EvalGeometry::Lines(_), true) | (EvalGeometry::Polygons(_), false) => {}
         (EvalGeometry::Lines(_), false) => {
             return Err(format!("class `{class}` needs a Polygon geometry, found a line"));
         }
-        (EvalGeometry::Polygons(_), true) => {
+        // A lane line given as its painted outline (each dash, each solid run): matched by that
+        // outline, measured along its `centerline` property or, without one, a derived centre line.
+        (EvalGeometry::Polygons(_), true) if role == Role::Prediction => {
             return Err("class `lane_line` needs a LineString centre line, found a polygon".into());
+        }
+        (EvalGeometry::Polygons(polys), true) => {
+            centerline = Some(match props.get("centerline") {
+                None | Some(Value::Null) => polys.iter().map(|rings| polygon_centerline(&rings[0])).collect(),
+                Some(g) => match parse_geometry(g).map_err(|m| format!("property `centerline`: {m}"))? {
+                    EvalGeometry::Lines(l) => l,
+                    EvalGeometry::Polygons(_) => return Err("property `centerline` is not a LineString".into()),
+                },
+            });
         }
     }
     if !linear {
         style = None;
     }
-    Ok(Some((EvalFeature { id, class, style, color, width, geometry }, scored)))
+    Ok(Some(Parsed { feature: EvalFeature { id, class, style, color, width, geometry }, scored, difficult, centerline }))
 }
 
 fn is_area_class(c: &str) -> bool {

@@ -495,3 +495,131 @@ mod tests {
         assert!(g.nearest([50.0, 3.0], 0.5).is_none());
     }
 }
+
+/// Whether `p` lies inside a polygon `[outer, holes...]` (even-odd over all rings; on an edge
+/// counts as inside only by the crossing rule's chance — callers add a distance test).
+pub fn point_in_polygon(p: P2, rings: &[Vec<P2>]) -> bool {
+    let mut inside = false;
+    for ring in rings {
+        let ring = open_ring(ring);
+        let n = ring.len();
+        if n < 3 {
+            continue;
+        }
+        let mut j = n - 1;
+        for i in 0..n {
+            let (a, b) = (ring[i], ring[j]);
+            if (a[1] > p[1]) != (b[1] > p[1]) && p[0] < (b[0] - a[0]) * (p[1] - a[1]) / (b[1] - a[1]) + a[0] {
+                inside = !inside;
+            }
+            j = i;
+        }
+    }
+    inside
+}
+
+/// Distance from `p` to a polygon `[outer, holes...]`: 0 inside, else to the nearest edge.
+pub fn distance_to_polygon(p: P2, rings: &[Vec<P2>]) -> f64 {
+    if point_in_polygon(p, rings) {
+        return 0.0;
+    }
+    let mut best = f64::INFINITY;
+    for ring in rings {
+        let ring = open_ring(ring);
+        for i in 0..ring.len() {
+            best = best.min(point_segment_distance(p, ring[i], ring[(i + 1) % ring.len()]));
+        }
+    }
+    best
+}
+
+/// Distance from `p` to a polyline.
+pub fn distance_to_line(p: P2, line: &[P2]) -> f64 {
+    match line.len() {
+        0 => f64::INFINITY,
+        1 => (p[0] - line[0][0]).hypot(p[1] - line[0][1]),
+        _ => line.windows(2).map(|w| point_segment_distance(p, w[0], w[1])).fold(f64::INFINITY, f64::min),
+    }
+}
+
+/// Share of its minimum-area rectangle a piece must fill to be taken as straight: its centre
+/// line is then the rectangle's long axis; below it (a curved run) the medial line is used.
+const STRAIGHT_FILL: f64 = 0.85;
+
+/// The centre line of a painted piece given only as its outline (the outer ring): the long axis
+/// of the minimum-area rectangle for straight pieces (dashes, bars), else a medial line — the
+/// ring is split at its two mutually farthest vertices into two sides, both resampled by arc
+/// length, and the midpoints of corresponding samples joined.
+pub fn polygon_centerline(outer: &[P2]) -> Vec<P2> {
+    let ring = dedup_points(open_ring(outer));
+    if ring.len() < 3 {
+        return ring;
+    }
+    let rect = min_area_rectangle(&ring);
+    if rect.len() == 4 {
+        let rect_area = ring_signed_area(&rect).abs();
+        let area = ring_signed_area(&ring).abs();
+        if rect_area > 0.0 && area >= STRAIGHT_FILL * rect_area {
+            let mid = |a: P2, b: P2| [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0];
+            let len = |a: P2, b: P2| (a[0] - b[0]).hypot(a[1] - b[1]);
+            return if len(rect[0], rect[1]) >= len(rect[1], rect[2]) {
+                vec![mid(rect[3], rect[0]), mid(rect[1], rect[2])]
+            } else {
+                vec![mid(rect[0], rect[1]), mid(rect[2], rect[3])]
+            };
+        }
+    }
+    medial_line(&ring)
+}
+
+fn medial_line(ring: &[P2]) -> Vec<P2> {
+    let n = ring.len();
+    let d2 = |a: P2, b: P2| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
+    let far = |from: P2| (0..n).fold(0, |best, i| if d2(ring[i], from) > d2(ring[best], from) { i } else { best });
+    let a = far(ring[0]);
+    let b = far(ring[a]);
+    if a == b {
+        return vec![ring[a]];
+    }
+    let chain = |from: usize, to: usize| -> Vec<P2> {
+        let mut out = vec![ring[from]];
+        let mut i = from;
+        while i != to {
+            i = (i + 1) % n;
+            out.push(ring[i]);
+        }
+        out
+    };
+    let side1 = chain(a, b);
+    let mut side2 = chain(b, a);
+    side2.reverse();
+    let steps = ((line_length(&side1).max(line_length(&side2)) / 0.1).ceil() as usize).clamp(2, 10_000);
+    let r1 = resample(&side1, steps);
+    let r2 = resample(&side2, steps);
+    let mid: Vec<P2> = r1.iter().zip(&r2).map(|(p, q)| [(p[0] + q[0]) / 2.0, (p[1] + q[1]) / 2.0]).collect();
+    dedup_points(&mid)
+}
+
+/// `count + 1` points at equal arc-length fractions along a polyline (ends included).
+fn resample(line: &[P2], count: usize) -> Vec<P2> {
+    let total = line_length(line);
+    let mut out = Vec::with_capacity(count + 1);
+    let mut seg = 0;
+    let mut acc = 0.0;
+    for k in 0..=count {
+        let target = total * k as f64 / count as f64;
+        while seg + 1 < line.len() - 1 {
+            let l = (line[seg + 1][0] - line[seg][0]).hypot(line[seg + 1][1] - line[seg][1]);
+            if acc + l >= target {
+                break;
+            }
+            acc += l;
+            seg += 1;
+        }
+        let (p, q) = (line[seg], line[(seg + 1).min(line.len() - 1)]);
+        let l = (q[0] - p[0]).hypot(q[1] - p[1]);
+        let t = if l > 0.0 { ((target - acc) / l).clamp(0.0, 1.0) } else { 0.0 };
+        out.push(lerp(p, q, t));
+    }
+    out
+}

@@ -1,9 +1,9 @@
 //! Lane-line scores by length rather than by count, because a predicted solid run may span many
 //! truth pieces and the reverse: coverage of the truth centre lines within a lateral tolerance,
 //! lateral RMSE over the covered part, style and colour agreement, and prediction precision.
-use super::geometry::{Bbox, P2, SegmentGrid, sample_line};
+use super::geometry::{P2, SegmentGrid, sample_line};
 use super::matching::shift;
-use super::{EvalFeature, EvalGeometry, EvalOptions, LaneScore, StyleCoverage};
+use super::{EvalFeature, EvalOptions, LaneScore, Region, StyleCoverage};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
 
@@ -14,29 +14,26 @@ struct Sample {
     line: usize,
 }
 
-fn lines_of<'a>(features: &[&'a EvalFeature]) -> Vec<(usize, &'a [P2])> {
+/// A lane-line feature with its centre lines (file coordinates).
+pub type LaneLines<'a> = (&'a EvalFeature, Vec<Vec<P2>>);
+
+fn lines_of<'a>(features: &'a [LaneLines<'_>]) -> Vec<(usize, &'a [P2])> {
     let mut out = Vec::new();
-    for (i, f) in features.iter().enumerate() {
-        if let EvalGeometry::Lines(lines) = &f.geometry {
-            for l in lines {
-                out.push((i, l.as_slice()));
-            }
+    for (i, (_, lines)) in features.iter().enumerate() {
+        for l in lines {
+            out.push((i, l.as_slice()));
         }
     }
     out
 }
 
-fn inside(region: &Option<Bbox>, p: P2) -> bool {
-    region.is_none_or(|r| p[0] >= r[0] && p[0] <= r[2] && p[1] >= r[1] && p[1] <= r[3])
-}
-
-fn samples(lines: &[(usize, Vec<P2>)], opts: &EvalOptions, region: &Option<Bbox>) -> Vec<Sample> {
+fn samples(lines: &[(usize, Vec<P2>)], opts: &EvalOptions, region: &Region) -> Vec<Sample> {
     let mut out = Vec::new();
     let mut buf = Vec::new();
     for (k, (_, line)) in lines.iter().enumerate() {
         buf.clear();
         sample_line(line, opts.lane_sample_step_m, &mut buf);
-        out.extend(buf.iter().filter(|(p, _)| inside(region, *p)).map(|&(point, length)| Sample {
+        out.extend(buf.iter().filter(|(p, _)| region.contains(*p)).map(|&(point, length)| Sample {
             point,
             length,
             line: k,
@@ -48,22 +45,23 @@ fn samples(lines: &[(usize, Vec<P2>)], opts: &EvalOptions, region: &Option<Bbox>
 /// Scores predicted lane lines against true ones (both: features of class `lane_line`).
 /// `unscored`: truth lines observed too little to score; predicted length along them (and
 /// along no scored line) is left out of the precision.
+/// `region`: only samples inside count (truth and prediction alike).
 pub fn score_lanes(
-    truth: &[&EvalFeature],
-    unscored: &[&EvalFeature],
-    pred: &[&EvalFeature],
+    truth: &[LaneLines<'_>],
+    unscored: &[LaneLines<'_>],
+    pred: &[LaneLines<'_>],
     origin: P2,
     opts: &EvalOptions,
+    region: &Region,
 ) -> LaneScore {
     let tol = opts.lane_tolerance_m;
     let cell = (2.0 * tol).max(1.0);
-    let region = opts.region.map(|r| [r[0] - origin[0], r[1] - origin[1], r[2] - origin[0], r[3] - origin[1]]);
     let truth_lines: Vec<(usize, Vec<P2>)> = lines_of(truth).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
     let pred_lines: Vec<(usize, Vec<P2>)> = lines_of(pred).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
     let pred_grid = SegmentGrid::new(&pred_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
     let truth_grid = SegmentGrid::new(&truth_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
 
-    let truth_samples = samples(&truth_lines, opts, &region);
+    let truth_samples = samples(&truth_lines, opts, region);
     let nearest: Vec<Option<(f64, u32)>> = truth_samples.par_iter().map(|s| pred_grid.nearest(s.point, tol)).collect();
     let covered_raw: Vec<bool> = nearest.iter().map(Option::is_some).collect();
     let covered = bridge_dash_gaps(&truth_samples, &covered_raw, truth, &truth_lines, opts.dashed_gap_bridge_m);
@@ -73,7 +71,7 @@ pub fn score_lanes(
     let (mut sq, mut abs, mut max, mut measured) = (0.0, 0.0, 0.0f64, 0.0);
     let (mut style_ok, mut color_ok, mut color_seen) = (0.0, 0.0, 0.0);
     for (k, s) in truth_samples.iter().enumerate() {
-        let tf = truth[truth_lines[s.line].0];
+        let tf = truth[truth_lines[s.line].0].0;
         let style = tf.style.clone().unwrap_or_else(|| "unknown".into());
         let entry =
             by_style.entry(style.clone()).or_insert_with(|| StyleCoverage { style, ..StyleCoverage::default() });
@@ -85,7 +83,7 @@ pub fn score_lanes(
         }
         // Accuracy figures use only samples with a real nearest prediction (not bridged gaps).
         if let Some((d, owner)) = nearest[k] {
-            let pf = pred[pred_lines[owner as usize].0];
+            let pf = pred[pred_lines[owner as usize].0].0;
             measured += s.length;
             sq += d * d * s.length;
             abs += d * s.length;
@@ -116,7 +114,7 @@ pub fn score_lanes(
     score.by_style = by_style.into_values().collect();
 
     // Precision: predicted length lying within the tolerance of some truth line.
-    let pred_samples = samples(&pred_lines, opts, &region);
+    let pred_samples = samples(&pred_lines, opts, region);
     let near_truth: Vec<bool> = pred_samples.par_iter().map(|s| truth_grid.nearest(s.point, tol).is_some()).collect();
     let unscored_lines: Vec<(usize, Vec<P2>)> =
         lines_of(unscored).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
@@ -146,7 +144,7 @@ pub fn score_lanes(
 fn bridge_dash_gaps(
     samples: &[Sample],
     covered: &[bool],
-    truth: &[&EvalFeature],
+    truth: &[LaneLines<'_>],
     lines: &[(usize, Vec<P2>)],
     bridge_m: f64,
 ) -> Vec<bool> {
@@ -161,7 +159,7 @@ fn bridge_dash_gaps(
         while end < samples.len() && samples[end].line == line {
             end += 1;
         }
-        let dashed = truth[lines[line].0].style.as_deref() == Some("dashed");
+        let dashed = truth[lines[line].0].0.style.as_deref() == Some("dashed");
         if dashed {
             let mut k = start;
             while k < end {

@@ -1,6 +1,6 @@
 //! One-to-one matching of predicted to true features by footprint overlap (IoU), per class,
 //! and the scoring of whole-crossing truth areas by the predicted bars inside them.
-use super::geometry::{Footprint, P2, min_area_rectangle};
+use super::geometry::{Footprint, P2, distance_to_line, distance_to_polygon, min_area_rectangle};
 use super::{EvalFeature, EvalGeometry, EvalOptions};
 use rayon::prelude::*;
 
@@ -19,6 +19,21 @@ pub fn footprint_of(f: &EvalFeature, origin: P2, opts: &EvalOptions) -> Footprin
             // Parts of a MultiLineString are disjoint stripes (e.g. the two lines of a double).
             Footprint::concat(parts)
         }
+    }
+}
+
+/// Distance from a local point to a truth feature's outline (0 inside); lines: to their
+/// tolerance corridor.
+fn distance_to_outline(f: &EvalFeature, p: P2, origin: P2, opts: &EvalOptions) -> f64 {
+    let q = [p[0] + origin[0], p[1] + origin[1]];
+    match &f.geometry {
+        EvalGeometry::Polygons(polys) => {
+            polys.iter().map(|rings| distance_to_polygon(q, rings)).fold(f64::INFINITY, f64::min)
+        }
+        EvalGeometry::Lines(lines) => lines
+            .iter()
+            .map(|l| (distance_to_line(q, l) - opts.lane_tolerance_m).max(0.0))
+            .fold(f64::INFINITY, f64::min),
     }
 }
 
@@ -47,8 +62,25 @@ pub struct Pair {
 /// truth's minimum-area rectangle rather than its outline: the pipeline publishes boxes, and a
 /// perfect box around a non-convex arrow or glyph overlaps the outline by only its fill ratio
 /// (often 0.3–0.5), which would turn correct detections into misses.
-pub fn match_features(truth: &[&EvalFeature], pred: &[&EvalFeature], origin: P2, opts: &EvalOptions) -> Vec<Pair> {
+///
+/// With `centroid_m > 0` a pair also counts when the prediction's footprint centroid lies within
+/// `centroid_m` of the truth outline (lines: of their tolerance corridor), whatever the IoU;
+/// such pairs rank by IoU like the others, ties by centroid distance.
+///
+/// Lane lines given as painted polygons are compared with the painted footprint of predicted
+/// centre lines: a corridor of half their `width` (else of `lane_tolerance_m`).
+pub fn match_features(
+    truth: &[&EvalFeature],
+    pred: &[&EvalFeature],
+    origin: P2,
+    opts: &EvalOptions,
+    centroid_m: f64,
+) -> Vec<Pair> {
     let truth_fp: Vec<Footprint> = truth.par_iter().map(|f| footprint_of(f, origin, opts)).collect();
+    let painted_lanes = truth.iter().any(|f| {
+        f.class == crate::model::feature::MarkingClass::LaneLine.as_str()
+            && matches!(f.geometry, EvalGeometry::Polygons(_))
+    });
     let truth_box: Vec<Option<Footprint>> = truth
         .par_iter()
         .zip(&truth_fp)
@@ -60,7 +92,16 @@ pub fn match_features(truth: &[&EvalFeature], pred: &[&EvalFeature], origin: P2,
             (rect.len() == 4).then(|| Footprint::polygon(&[rect]))
         })
         .collect();
-    let pred_fp: Vec<Footprint> = pred.par_iter().map(|f| footprint_of(f, origin, opts)).collect();
+    let pred_fp: Vec<Footprint> = pred
+        .par_iter()
+        .map(|f| match (&f.geometry, painted_lanes) {
+            (EvalGeometry::Lines(lines), true) => {
+                let half = f.width.filter(|w| *w > 0.0).map_or(opts.lane_tolerance_m, |w| w / 2.0);
+                Footprint::concat(lines.iter().map(|l| Footprint::corridor(&shift(l, origin), half)).collect())
+            }
+            _ => footprint_of(f, origin, opts),
+        })
+        .collect();
     let pred_is_box: Vec<bool> = pred.iter().map(|f| is_box(f)).collect();
 
     let boxes: Vec<super::geometry::Bbox> = pred_fp.iter().map(|f| f.bbox).collect();
@@ -74,17 +115,20 @@ pub fn match_features(truth: &[&EvalFeature], pred: &[&EvalFeature], origin: P2,
                 Some(b) => b.bbox,
                 None => truth_fp[ti].bbox,
             };
+            let query = [query[0] - centroid_m, query[1] - centroid_m, query[2] + centroid_m, query[3] + centroid_m];
             for pi in index.overlapping(&query) {
                 let pfp = &pred_fp[pi];
                 let tfp = match (&truth_box[ti], pred_is_box[pi]) {
                     (Some(b), true) => b,
                     _ => &truth_fp[ti],
                 };
-                if !super::geometry::bbox_overlaps(&tfp.bbox, &pfp.bbox) {
+                let near = centroid_m > 0.0
+                    && distance_to_outline(truth[ti], pfp.centroid, origin, opts) <= centroid_m;
+                if !near && !super::geometry::bbox_overlaps(&tfp.bbox, &pfp.bbox) {
                     continue;
                 }
                 let iou = tfp.iou(pfp);
-                if iou >= opts.match_iou && iou > 0.0 {
+                if (iou >= opts.match_iou && iou > 0.0) || near {
                     let d = (tfp.centroid[0] - pfp.centroid[0]).hypot(tfp.centroid[1] - pfp.centroid[1]);
                     found.push(Pair { truth: ti, pred: pi, iou, centroid_distance: d });
                 }
@@ -92,7 +136,11 @@ pub fn match_features(truth: &[&EvalFeature], pred: &[&EvalFeature], origin: P2,
             found
         })
         .collect();
-    candidates.sort_by(|a, b| b.iou.total_cmp(&a.iou).then(a.truth.cmp(&b.truth)).then(a.pred.cmp(&b.pred)));
+    candidates.sort_by(|a, b| {
+        let by_distance =
+            if centroid_m > 0.0 { a.centroid_distance.total_cmp(&b.centroid_distance) } else { std::cmp::Ordering::Equal };
+        b.iou.total_cmp(&a.iou).then(by_distance).then(a.truth.cmp(&b.truth)).then(a.pred.cmp(&b.pred))
+    });
     let mut truth_used = vec![false; truth.len()];
     let mut pred_used = vec![false; pred.len()];
     let mut pairs = Vec::new();

@@ -17,6 +17,7 @@ mod geojson;
 pub mod geometry;
 mod lanes;
 mod matching;
+pub mod points;
 
 pub use geojson::{Collection, Role, map_mark_type, parse_collection, read_collection};
 
@@ -66,6 +67,11 @@ pub struct EvalOptions {
     pub min_truth_points: f64,
     /// Likewise for the `scanned_fraction` property (share of the feature the scan observed).
     pub min_scanned_fraction: f64,
+    /// A pair also matches when the predicted footprint's centroid lies within this distance (m)
+    /// of the truth outline, whatever the IoU (thin markings: a slightly offset thin piece has a
+    /// low IoU but is the same marking). `None` (`auto`): 0.25 m when the truth declares an
+    /// `eval_region` (the benchmark protocol of such files), else off.
+    pub centroid_match_m: Option<f64>,
 }
 
 impl Default for EvalOptions {
@@ -81,13 +87,14 @@ impl Default for EvalOptions {
             region: None,
             min_truth_points: 0.0,
             min_scanned_fraction: 0.0,
+            centroid_match_m: None,
         }
     }
 }
 
 impl EvalOptions {
     /// The option names, as `set` and the JSON report spell them.
-    pub const KEYS: [&'static str; 10] = [
+    pub const KEYS: [&'static str; 11] = [
         "match_iou",
         "lane_tolerance_m",
         "lane_sample_step_m",
@@ -98,6 +105,7 @@ impl EvalOptions {
         "region",
         "min_truth_points",
         "min_scanned_fraction",
+        "centroid_match_m",
     ];
 
     /// Sets one option from text (`--set key=value`): numbers, `true`/`false`, and for `region`
@@ -131,6 +139,8 @@ impl EvalOptions {
                 self.min_truth_points =
                     v.parse::<f64>().map_err(|_| Error::option("eval", key, format!("`{v}` is not a number")))?
             }
+            "centroid_match_m" if v.eq_ignore_ascii_case("auto") => self.centroid_match_m = None,
+            "centroid_match_m" => self.centroid_match_m = Some(num()?),
             "region" if v.eq_ignore_ascii_case("none") => self.region = None,
             "region" => {
                 let parts: Vec<f64> = v
@@ -170,6 +180,11 @@ impl EvalOptions {
         }
         if !(self.dashed_gap_bridge_m >= 0.0 && self.dashed_gap_bridge_m.is_finite()) {
             return bad("dashed_gap_bridge_m", "must be a length ≥ 0");
+        }
+        if let Some(c) = self.centroid_match_m
+            && !(c >= 0.0 && c.is_finite())
+        {
+            return bad("centroid_match_m", "must be a distance ≥ 0 (or auto)");
         }
         if let Some(r) = self.region
             && !(r.iter().all(|v| v.is_finite()) && r[0] < r[2] && r[1] < r[3])
@@ -338,7 +353,47 @@ pub struct EvalReport {
     pub crosswalk_areas: Option<AreaScore>,
     /// Truth features left out on purpose (map boundaries marked `NONE`).
     pub truth_skipped: usize,
+    /// Truth flagged `difficult` (don't-care: neither found nor missed).
+    pub truth_difficult: usize,
+    /// The centroid distance (m) that also makes a pair (0: IoU only); see
+    /// [`EvalOptions::centroid_match_m`].
+    pub centroid_match_m: f64,
+    /// Whether the truth's `eval_region` polygon bounded the scoring.
+    pub eval_region: bool,
+    /// Micro-averaged detection over the marking classes present in the truth.
+    pub overall: OverallScore,
     pub notes: Vec<String>,
+}
+
+/// TP/FP/FN summed over the marking classes present in the truth (scored or don't-care truth
+/// of the class inside the region); lane lines count per piece (each dash).
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct OverallScore {
+    pub classes: Vec<String>,
+    pub tp: usize,
+    pub fp: usize,
+    #[serde(rename = "fn")]
+    pub fn_: usize,
+    pub precision: Option<f64>,
+    pub recall: Option<f64>,
+    pub f1: Option<f64>,
+}
+
+/// What richer truth files carry beside their features (benchmark truth): centre lines of lane
+/// lines given as painted polygons and the polygon bounding what is scored. Vectors run parallel
+/// to the feature slices passed to [`evaluate_in`]; missing entries are `None` (lane-line
+/// polygons without one get a derived centre line).
+#[derive(Debug, Clone, Default)]
+pub struct EvalContext {
+    pub truth_centerlines: Vec<Option<Vec<Vec<[f64; 2]>>>>,
+    pub unscored_centerlines: Vec<Option<Vec<Vec<[f64; 2]>>>>,
+    /// Per unscored truth feature: flagged `difficult` (benchmark don't-care: a prediction
+    /// matching it by the matching rule is not counted). Missing entries: not difficult.
+    pub unscored_difficult: Vec<bool>,
+    pub pred_centerlines: Vec<Option<Vec<Vec<[f64; 2]>>>>,
+    /// Polygons `[outer, holes...]`: features by their footprint centroid, lane-line lengths
+    /// sample by sample.
+    pub eval_region: Option<Vec<Vec<Vec<[f64; 2]>>>>,
 }
 
 /// Reads both files and evaluates. A `crs` declared by both files must agree.
@@ -378,19 +433,35 @@ pub fn evaluate_truth_files(truths: &[&Path], pred: &Path, opts: &EvalOptions) -
     }
     let crs = crs.map(|(c, _)| c.clone());
     let skipped: usize = truth_sets.iter().map(|(_, c)| c.skipped).sum();
+    let difficult: usize = truth_sets.iter().map(|(_, c)| c.difficult).sum();
     let unscored: Vec<EvalFeature> = truth_sets.iter().flat_map(|(_, c)| c.unscored.iter().cloned()).collect();
+    let regions: Vec<Vec<Vec<[f64; 2]>>> =
+        truth_sets.iter().filter_map(|(_, c)| c.eval_region.clone()).flatten().collect();
+    let ctx = EvalContext {
+        truth_centerlines: truth_sets.iter().flat_map(|(_, c)| c.centerlines.iter().cloned()).collect(),
+        unscored_centerlines: truth_sets.iter().flat_map(|(_, c)| c.unscored_centerlines.iter().cloned()).collect(),
+        unscored_difficult: truth_sets.iter().flat_map(|(_, c)| c.unscored_difficult.iter().copied()).collect(),
+        pred_centerlines: p.centerlines.clone(),
+        eval_region: (!regions.is_empty()).then_some(regions),
+    };
     let features: Vec<EvalFeature> = truth_sets.into_iter().flat_map(|(_, c)| c.features).collect();
-    let mut report = evaluate_with_unscored(&features, &unscored, &p.features, opts);
+    let mut report = evaluate_in(&features, &unscored, &p.features, opts, &ctx);
+    report.truth_difficult = difficult;
     report.truth_file = Some(truths.iter().map(|t| t.display().to_string()).collect::<Vec<_>>().join(", "));
     report.pred_file = Some(pred.display().to_string());
     report.truth_skipped = skipped;
     if skipped > 0 {
         report.notes.push(format!("{skipped} truth features skipped (unpainted map boundaries, type NONE)"));
     }
-    if !unscored.is_empty() {
+    if difficult > 0 {
+        report.notes.push(format!(
+            "{difficult} truth features flagged difficult: don't-care (a prediction on one is not counted)"
+        ));
+    }
+    if unscored.len() > difficult {
         report.notes.push(format!(
             "{} truth features observed too little to score (min_truth_points, min_scanned_fraction): predictions on them are not counted",
-            unscored.len()
+            unscored.len() - difficult
         ));
     }
     if crs.is_some() && !undeclared.is_empty() {
@@ -416,13 +487,47 @@ pub fn evaluate_with_unscored(
     pred: &[EvalFeature],
     opts: &EvalOptions,
 ) -> EvalReport {
+    evaluate_in(truth, unscored, pred, opts, &EvalContext::default())
+}
+
+/// The region scored, in local coordinates: the `region` box and the truth's `eval_region`.
+pub(crate) struct Region {
+    bbox: Option<geometry::Bbox>,
+    polygons: Vec<Vec<Vec<geometry::P2>>>,
+}
+
+impl Region {
+    pub(crate) fn contains(&self, p: geometry::P2) -> bool {
+        self.bbox.is_none_or(|r| p[0] >= r[0] && p[0] <= r[2] && p[1] >= r[1] && p[1] <= r[3])
+            && (self.polygons.is_empty() || self.polygons.iter().any(|rings| geometry::point_in_polygon(p, rings)))
+    }
+}
+
+/// Like [`evaluate_with_unscored`], with the extras of richer truth files ([`EvalContext`]).
+pub fn evaluate_in(
+    truth: &[EvalFeature],
+    unscored: &[EvalFeature],
+    pred: &[EvalFeature],
+    opts: &EvalOptions,
+    ctx: &EvalContext,
+) -> EvalReport {
     let opts = sanitised(opts);
     let origin = local_origin(truth.iter().chain(pred));
+    let region = Region {
+        bbox: opts.region.map(|r| [r[0] - origin[0], r[1] - origin[1], r[2] - origin[0], r[3] - origin[1]]),
+        polygons: ctx
+            .eval_region
+            .iter()
+            .flatten()
+            .map(|rings| rings.iter().map(|r| matching::shift(r, origin)).collect())
+            .collect(),
+    };
+    let centroid_m = opts.centroid_match_m.unwrap_or(if ctx.eval_region.is_some() { 0.25 } else { 0.0 });
     let in_region = |f: &EvalFeature| -> bool {
-        let Some(r) = opts.region else { return true };
-        let c = matching::footprint_of(f, origin, &opts).centroid;
-        let (x, y) = (c[0] + origin[0], c[1] + origin[1]);
-        x >= r[0] && x <= r[2] && y >= r[1] && y <= r[3]
+        if opts.region.is_none() && region.polygons.is_empty() {
+            return true;
+        }
+        region.contains(matching::footprint_of(f, origin, &opts).centroid)
     };
     // Counting keeps features whose footprint centroid is in the region; lane-line lengths are
     // clipped sample by sample, so they take every line.
@@ -435,6 +540,8 @@ pub fn evaluate_with_unscored(
     };
 
     let mut notes = Vec::new();
+    // Rows of the marking classes present in the truth (for the overall figure).
+    let mut present: Vec<usize> = Vec::new();
     let areas: Vec<&EvalFeature> = of_class(&truth, AREA_CLASS).into_iter().map(|i| truth[i]).collect();
     let score_areas = opts.crosswalk_areas && !areas.is_empty();
     let mut classes = Vec::new();
@@ -449,15 +556,32 @@ pub fn evaluate_with_unscored(
             );
             continue;
         }
-        let pairs = matching::match_features(&t, &p, origin, &opts);
+        let pairs = matching::match_features(&t, &p, origin, &opts, centroid_m);
         // Unmatched predictions lying mostly on an unscored marking of the class are not
         // counted: the marking is neither right nor wrong to find, and what the survey shows of
         // it (a few scan lines) is often a piece whose IoU with the whole outline is low.
         let matched: std::collections::BTreeSet<usize> = pairs.iter().map(|x| x.pred).collect();
         let rest: Vec<&EvalFeature> = (0..p.len()).filter(|i| !matched.contains(i)).map(|i| p[i]).collect();
         let dont_care: Vec<&EvalFeature> = unscored.iter().filter(|f| f.class == name && in_region(f)).collect();
-        let ignored = matching::mostly_on(&dont_care, &rest, origin, &opts, DONT_CARE_INSIDE_FRACTION);
+        // Difficult truth takes the predictions left over that match it by the same rule (as
+        // crowd/ignore truth in detection benchmarks: scored truth is matched first); then any
+        // unscored truth those lying mostly on one.
+        let difficult: Vec<&EvalFeature> = unscored
+            .iter()
+            .enumerate()
+            .filter(|(i, f)| ctx.unscored_difficult.get(*i).copied().unwrap_or(false) && f.class == name && in_region(f))
+            .map(|(_, f)| f)
+            .collect();
+        let on_dont_care: std::collections::BTreeSet<usize> =
+            matching::match_features(&difficult, &rest, origin, &opts, centroid_m).iter().map(|x| x.pred).collect();
+        let rest: Vec<&EvalFeature> =
+            (0..rest.len()).filter(|i| !on_dont_care.contains(i)).map(|i| rest[i]).collect();
+        let ignored =
+            on_dont_care.len() + matching::mostly_on(&dont_care, &rest, origin, &opts, DONT_CARE_INSIDE_FRACTION);
         let counted = p.len() - ignored;
+        if !t.is_empty() || !dont_care.is_empty() {
+            present.push(classes.len());
+        }
         let mut row =
             ClassScore::new(name, t.len(), counted, pairs.len(), counted - pairs.len(), t.len() - pairs.len());
         if !pairs.is_empty() {
@@ -498,11 +622,43 @@ pub fn evaluate_with_unscored(
         }
     });
 
-    let lane = MarkingClass::LaneLine.as_str();
-    let t_lanes: Vec<&EvalFeature> = of_class(&all_truth, lane).into_iter().map(|i| all_truth[i]).collect();
-    let p_lanes: Vec<&EvalFeature> = of_class(&all_pred, lane).into_iter().map(|i| all_pred[i]).collect();
-    let u_lanes: Vec<&EvalFeature> = unscored.iter().filter(|f| f.class == lane).collect();
-    let lanes = lanes::score_lanes(&t_lanes, &u_lanes, &p_lanes, origin, &opts);
+    // Lane lines with their centre lines: line geometry as given, painted polygons by their
+    // `centerline` (from the context) or one derived from the outline.
+    fn with_lines<'a>(set: &[&'a EvalFeature], extra: &[Option<Vec<Vec<[f64; 2]>>>]) -> Vec<lanes::LaneLines<'a>> {
+        let lane = MarkingClass::LaneLine.as_str();
+        set.iter()
+            .enumerate()
+            .filter(|(_, f)| f.class == lane)
+            .map(|(i, f)| {
+                let lines = match (&f.geometry, extra.get(i).and_then(Option::as_ref)) {
+                    (EvalGeometry::Lines(l), _) => l.clone(),
+                    (EvalGeometry::Polygons(_), Some(c)) => c.clone(),
+                    (EvalGeometry::Polygons(p), None) => {
+                        p.iter().map(|rings| geometry::polygon_centerline(&rings[0])).collect()
+                    }
+                };
+                (*f, lines)
+            })
+            .collect()
+    }
+    let all_unscored: Vec<&EvalFeature> = unscored.iter().collect();
+    let t_lanes = with_lines(&all_truth, &ctx.truth_centerlines);
+    let p_lanes = with_lines(&all_pred, &ctx.pred_centerlines);
+    let u_lanes = with_lines(&all_unscored, &ctx.unscored_centerlines);
+    let lanes = lanes::score_lanes(&t_lanes, &u_lanes, &p_lanes, origin, &opts, &region);
+
+    let mut overall = OverallScore::default();
+    for &i in &present {
+        let c = &classes[i];
+        overall.classes.push(c.class.clone());
+        overall.tp += c.tp;
+        overall.fp += c.fp;
+        overall.fn_ += c.fn_;
+    }
+    let div = |a: usize, b: usize| (b > 0).then(|| a as f64 / b as f64);
+    overall.precision = div(overall.tp, overall.tp + overall.fp);
+    overall.recall = div(overall.tp, overall.tp + overall.fn_);
+    overall.f1 = div(2 * overall.tp, 2 * overall.tp + overall.fp + overall.fn_);
 
     EvalReport {
         truth_file: None,
@@ -513,6 +669,10 @@ pub fn evaluate_with_unscored(
         lanes,
         crosswalk_areas,
         truth_skipped: 0,
+        truth_difficult: 0,
+        centroid_match_m: centroid_m,
+        eval_region: !region.polygons.is_empty(),
+        overall,
         notes,
     }
 }
@@ -536,6 +696,9 @@ fn sanitised(opts: &EvalOptions) -> EvalOptions {
     }
     if !(o.dashed_gap_bridge_m >= 0.0 && o.dashed_gap_bridge_m.is_finite()) {
         o.dashed_gap_bridge_m = d.dashed_gap_bridge_m;
+    }
+    if o.centroid_match_m.is_some_and(|c| !(c >= 0.0 && c.is_finite())) {
+        o.centroid_match_m = None;
     }
     if o.validate().is_err() {
         o.region = None; // the only check left is the region's
@@ -595,6 +758,24 @@ impl EvalReport {
                 r,
                 x
             );
+        }
+        let o = &self.overall;
+        if !o.classes.is_empty() {
+            let _ = writeln!(
+                s,
+                "{:<15} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6}   (micro over {}; lane lines per piece)",
+                "overall",
+                o.tp + o.fn_,
+                o.tp + o.fp,
+                o.tp,
+                o.fp,
+                o.fn_,
+                fmt_opt(o.precision),
+                fmt_opt(o.recall),
+                fmt_opt(o.f1),
+                o.classes.join(", ")
+            );
+            let _ = writeln!(s, "overall F1 {}", fmt_opt(o.f1));
         }
         let l = &self.lanes;
         let _ = writeln!(

@@ -100,6 +100,94 @@ pub fn read_class_lookup(path: &Path) -> Result<Vec<(u8, String)>> {
     Ok(out)
 }
 
+/// Per point of the classified cloud, the last pipeline stage it survived (`cloud.stage`, a
+/// sidecar beside `cloud.las|laz`, one byte per point in the cloud's point order). A sidecar and
+/// not an extra-bytes dimension: the classified cloud stays the same LAS 1.4 file, byte for byte,
+/// for every reader and for the tuned writer. Codes follow the chain; a stage the profile skips
+/// is passed by every point that reaches it.
+pub mod stage {
+    /// Not ground (the ground filter removed it) or outside every tile (beyond the corridor reach).
+    pub const NONE: u8 = 0;
+    /// Ground; outside the corridor.
+    pub const GROUND: u8 = 1;
+    /// In the corridor (only without a voxel stage: the voxel stage drops no point).
+    pub const CORRIDOR: u8 = 2;
+    /// In a voxel; removed as an outlier.
+    pub const VOXEL: u8 = 3;
+    /// Kept by the outlier filter; not road surface for the kerb stage.
+    pub const OUTLIERS: u8 = 4;
+    /// Road surface (after the kerb stage); not paint by intensity.
+    pub const KERB: u8 = 5;
+    /// Paint by intensity; in no piece.
+    pub const INTENSITY: u8 = 6;
+    /// In a piece (a cluster or a sparse line group); the rules gave it no class.
+    pub const CLUSTER: u8 = 7;
+    /// In a classified piece.
+    pub const CLASSIFY: u8 = 8;
+    /// Stage names by code.
+    pub const NAMES: [&str; 9] =
+        ["none", "ground", "corridor", "voxel", "outliers", "kerb", "intensity", "cluster", "classify"];
+    /// The sidecar's first bytes (then the point count, u64 little-endian, then one byte a point).
+    pub const MAGIC: &[u8; 8] = b"RCSTAGE1";
+}
+
+/// The stage sidecar's path for a classified cloud (`cloud.laz` → `cloud.stage`).
+pub fn stage_path(cloud: &Path) -> std::path::PathBuf {
+    cloud.with_extension("stage")
+}
+
+/// Writes the stage sidecar in pieces (tile by tile, in the classified cloud's order); the
+/// point count in the header is filled in by [`StageStream::finish`].
+pub struct StageStream {
+    path: std::path::PathBuf,
+    out: std::io::BufWriter<std::fs::File>,
+    count: u64,
+}
+
+impl StageStream {
+    pub fn create(path: &Path) -> Result<Self> {
+        use std::io::Write as _;
+        let file = std::fs::File::create(path).map_err(|e| Error::io(path, e))?;
+        let mut out = std::io::BufWriter::new(file);
+        out.write_all(stage::MAGIC).and_then(|_| out.write_all(&0u64.to_le_bytes())).map_err(|e| Error::io(path, e))?;
+        Ok(StageStream { path: path.to_path_buf(), out, count: 0 })
+    }
+
+    pub fn write(&mut self, stages: &[u8]) -> Result<()> {
+        use std::io::Write as _;
+        self.out.write_all(stages).map_err(|e| Error::io(&self.path, e))?;
+        self.count += stages.len() as u64;
+        Ok(())
+    }
+
+    pub fn finish(self) -> Result<()> {
+        use std::io::{Seek as _, SeekFrom, Write as _};
+        let path = self.path;
+        let mut file = self.out.into_inner().map_err(|e| Error::io(&path, e.into_error()))?;
+        file.seek(SeekFrom::Start(stage::MAGIC.len() as u64))
+            .and_then(|_| file.write_all(&self.count.to_le_bytes()))
+            .map_err(|e| Error::io(&path, e))
+    }
+}
+
+/// Reads a stage sidecar: one code per point of its classified cloud.
+pub fn read_stages(path: &Path) -> Result<Vec<u8>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let head = stage::MAGIC.len() + 8;
+    if bytes.len() < head || &bytes[..stage::MAGIC.len()] != stage::MAGIC {
+        return Err(Error::input(path, "header", "not a roadcode stage file"));
+    }
+    let n = u64::from_le_bytes(bytes[stage::MAGIC.len()..head].try_into().expect("8 bytes"));
+    if bytes.len() - head != n as usize {
+        return Err(Error::input(
+            path,
+            "points",
+            format!("header declares {n} points, the file holds {}", bytes.len() - head),
+        ));
+    }
+    Ok(bytes[head..].to_vec())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -242,6 +242,9 @@ struct TileWork {
     model: IntensityModel,
     /// `[station, offset]` of `work`'s points when the chain computed them (not cached).
     projected: Option<Vec<[f64; 2]>>,
+    /// Voxel keys of the points the outlier and kerb stages removed, with the last stage they
+    /// survived (`export::las::stage`), sorted: for the classified cloud's stage sidecar.
+    dropped: Vec<(u64, u8)>,
 }
 
 impl TileWork {
@@ -254,6 +257,12 @@ impl TileWork {
         e.u64(u64::from(self.work.rgb.is_some())).u16s(&rgb);
         e.u32s(&self.marking).u32s(&self.labels).u64(self.clusters as u64).f64(self.line_spacing);
         e.bytes(&serde_json::to_vec(&self.model).expect("model serialises"));
+        let (keys, codes): (Vec<u64>, Vec<u8>) = self.dropped.iter().copied().unzip();
+        e.u64(keys.len() as u64);
+        for k in keys {
+            e.u64(k);
+        }
+        e.bytes(&codes);
         e.0
     }
     fn decode(bytes: &[u8], origin: [f64; 3], crs: Option<Crs>) -> Option<Self> {
@@ -275,13 +284,31 @@ impl TileWork {
         let clusters = d.u64()? as usize;
         let line_spacing = d.f64()?;
         let model: IntensityModel = serde_json::from_slice(&d.bytes()?).ok()?;
+        let n_dropped = d.u64()? as usize;
+        let keys = (0..n_dropped).map(|_| d.u64()).collect::<Option<Vec<u64>>>()?;
+        let codes = d.bytes()?;
+        if codes.len() != n_dropped {
+            return None;
+        }
+        let dropped = keys.into_iter().zip(codes).collect();
         let n = work.xyz.len();
         (work.intensity.len() == n
             && work.classification.len() == n
             && (!has_rgb || work.has_rgb())
             && marking.len() == labels.len()
             && marking.iter().all(|m| (*m as usize) < n))
-        .then_some(TileWork { anchor, edge, work, marking, labels, clusters, line_spacing, model, projected: None })
+        .then_some(TileWork {
+            anchor,
+            edge,
+            work,
+            marking,
+            labels,
+            clusters,
+            line_spacing,
+            model,
+            projected: None,
+            dropped,
+        })
     }
 }
 
@@ -412,6 +439,11 @@ fn run_staged(
             )?)
         }
     };
+    // Per point of the classified cloud, the last stage it survived (`cloud.stage`).
+    let mut stage_out = las_out
+        .as_ref()
+        .map(|_| crate::export::las::StageStream::create(&staging.join("cloud.stage")))
+        .transpose()?;
     let metas: Vec<_> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
     let mut all_pieces: Vec<Piece> = Vec::new();
     let mut markings = PointCloud::with_origin(spill.origin);
@@ -458,8 +490,12 @@ fn run_staged(
             otsu.push(product.model);
             spacings.push(product.line_spacing);
             let t = Instant::now();
-            if let (Some(w), Some((cloud, core_idx, classes, pulse))) = (las_out.as_mut(), &product.classified) {
+            if let (Some(w), Some((cloud, core_idx, classes, pulse, stages))) = (las_out.as_mut(), &product.classified)
+            {
                 w.write(cloud, core_idx, classes, Some(pulse))?;
+                if let Some(s) = stage_out.as_mut() {
+                    s.write(stages)?;
+                }
             }
             stats.add("classified_cloud", t.elapsed().as_secs_f64(), 0, 0, None);
             if let (Some(ground_pcd), Some(core)) = (ground_pcd.as_mut(), &product.ground_core) {
@@ -482,8 +518,14 @@ fn run_staged(
             let tiles::TileLoad { cloud: far, pulse, .. } = spill.load(plan.tiles.len())?;
             let idx: Vec<u32> = (0..far.len() as u32).collect();
             w.write(&far, &idx, &vec![class::UNCLASSIFIED; far.len()], Some(&pulse))?;
+            if let Some(s) = stage_out.as_mut() {
+                s.write(&vec![crate::export::las::stage::NONE; far.len()])?;
+            }
         }
         w.finish()?;
+        if let Some(s) = stage_out.take() {
+            s.finish()?;
+        }
     }
 
     // Survey-wide assembly: chains across tile borders.
@@ -608,7 +650,8 @@ struct TileProduct {
     line_spacing: f64,
     /// The tile's points, its core points' indices, their classes and the tile's pulse fields
     /// (classified cloud).
-    classified: Option<(PointCloud, Vec<u32>, Vec<u8>, Vec<PulseFields>)>,
+    /// The last element: each core point's last stage survived (stage sidecar).
+    classified: Option<(PointCloud, Vec<u32>, Vec<u8>, Vec<PulseFields>, Vec<u8>)>,
     /// The core's ground voxels (ground PCD).
     ground_core: Option<PointCloud>,
     /// Pieces kept by centroid station in the core; members index `mcloud`.
@@ -715,7 +758,8 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     let n_core = core_idx.len();
     let classified = if env.classified_cloud {
         let classes = full_resolution_classes(&cloud, &core_idx, &work, &mcloud, &pieces, env.metas)?;
-        Some((cloud, core_idx, classes, pulse))
+        let stages = full_resolution_stages(&cloud, &core_idx, &work, &mcloud, &pieces, profile.has("kerb"));
+        Some((cloud, core_idx, classes, pulse, stages))
     } else {
         None
     };
@@ -789,6 +833,16 @@ fn point_stages(
     // after a stage that makes new points (voxel). Each stage projected every point itself
     // before: the same formula (`TrackIndex::project_cloud_point`), so the same values.
     let mut projected: Option<Vec<[f64; 2]>> = None;
+    // Voxel keys of removed points with the last stage they survived (stage sidecar).
+    use crate::export::las::stage;
+    let mut dropped: Vec<(u64, u8)> = Vec::new();
+    let mut last_stage = stage::GROUND;
+    let mut drop_keys = |work: &PointCloud, keep: &[bool], code: u8| {
+        dropped.extend(keep.iter().zip(&work.xyz).filter(|(k, _)| !**k).filter_map(|(_, p)| {
+            (p[0] >= anchor[0] && p[1] >= anchor[1] && p[2] >= anchor[2])
+                .then(|| (voxel::key_of(p, anchor, edge), code))
+        }));
+    };
     let project = |work: &PointCloud, projected: &mut Option<Vec<[f64; 2]>>| {
         if projected.is_none() {
             *projected = Some(track.project_cloud(&work.xyz, work.origin));
@@ -846,6 +900,7 @@ fn point_stages(
                     options.f64("std_mult") as f32,
                     options.f64("max_search") as f32,
                 );
+                drop_keys(&work, &keep, last_stage);
                 work = work.filtered(&keep);
                 projected = Some(filter_by(p, &keep));
             }
@@ -862,13 +917,21 @@ fn point_stages(
                     .0;
                 if options.bool("drop_outside") {
                     let keep: Vec<bool> = work.classification.par_iter().map(|c| *c == class::ROAD_SURFACE).collect();
+                    drop_keys(&work, &keep, last_stage);
                     work = work.filtered(&keep);
                     projected = Some(filter_by(p, &keep));
                 }
             }
         }
         stats.add(name, t.elapsed().as_secs_f64(), n, work.len(), None);
+        last_stage = match name {
+            "corridor" => stage::CORRIDOR,
+            "voxel" => stage::VOXEL,
+            "outliers" => stage::OUTLIERS,
+            _ => stage::KERB,
+        };
     }
+    dropped.par_sort_unstable();
     let t = Instant::now();
     project(&work, &mut projected);
     let signed: Vec<f64> = projected.as_deref().expect("projected").iter().map(|p| p[1]).collect();
@@ -887,7 +950,18 @@ fn point_stages(
     // Every paint point is kept: the loose ones (label NOISE) may still be a sparse line.
     let clustered = labels.iter().filter(|l| **l != crate::steps::cluster::NOISE).count();
     stats.add("cluster", t.elapsed().as_secs_f64(), pts.len(), clustered, Some(false));
-    Ok(TileWork { anchor, edge, work, marking, labels, clusters, line_spacing: spacing as f64, model, projected })
+    Ok(TileWork {
+        anchor,
+        edge,
+        work,
+        marking,
+        labels,
+        clusters,
+        line_spacing: spacing as f64,
+        model,
+        projected,
+        dropped,
+    })
 }
 
 /// The entries of `values` whose `keep` is set, in order (a column filtered like the cloud).
@@ -955,6 +1029,58 @@ fn full_resolution_classes(
         }
     });
     Ok(out)
+}
+
+/// The last stage each core point survived (`export::las::stage` codes), found like its class
+/// through its voxel: removed by the outlier or kerb stage (`work.dropped`), kept to the end
+/// (road surface, else kept by the outliers), paint by intensity, member of a piece, of a
+/// classified piece; a ground point in no voxel was outside the corridor.
+fn full_resolution_stages(
+    cloud: &PointCloud,
+    core: &[u32],
+    work: &TileWork,
+    mcloud: &PointCloud,
+    pieces: &[Piece],
+    has_kerb: bool,
+) -> Vec<u8> {
+    use crate::export::las::stage;
+    let key = |p: &[f32; 3]| -> Option<u64> {
+        (p[0] >= work.anchor[0] && p[1] >= work.anchor[1] && p[2] >= work.anchor[2])
+            .then(|| voxel::key_of(p, work.anchor, work.edge))
+    };
+    let mut codes: Vec<(u64, u8)> = work.dropped.clone();
+    codes.extend(work.work.xyz.iter().zip(&work.work.classification).filter_map(|(p, c)| {
+        let code = if !has_kerb || *c == class::ROAD_SURFACE { stage::KERB } else { stage::OUTLIERS };
+        key(p).map(|k| (k, code))
+    }));
+    codes.extend(work.marking.iter().filter_map(|m| key(&work.work.xyz[*m as usize]).map(|k| (k, stage::INTENSITY))));
+    for p in pieces {
+        let code = if p.decision.is_some() { stage::CLASSIFY } else { stage::CLUSTER };
+        codes.extend(p.members.iter().filter_map(|m| key(&mcloud.xyz[*m as usize]).map(|k| (k, code))));
+    }
+    // The furthest stage per voxel: sorted by key, the highest code last.
+    codes.par_sort_unstable();
+    let mut best: Vec<(u64, u8)> = Vec::with_capacity(codes.len());
+    for (k, c) in codes {
+        match best.last_mut() {
+            Some(last) if last.0 == k => last.1 = last.1.max(c),
+            _ => best.push((k, c)),
+        }
+    }
+    let mut out = vec![stage::NONE; core.len()];
+    out.par_chunks_mut(4096).zip(core.par_chunks(4096)).for_each(|(out, core)| {
+        for (o, &i) in out.iter_mut().zip(core) {
+            let i = i as usize;
+            if cloud.classification[i] != class::GROUND {
+                continue; // removed by the ground filter
+            }
+            *o = match key(&cloud.xyz[i]).and_then(|k| best.binary_search_by(|e| e.0.cmp(&k)).ok()) {
+                Some(pos) => best[pos].1,
+                None => stage::GROUND,
+            };
+        }
+    });
+    out
 }
 
 /// One classified piece as `clusters.json` stores it: what `rules explain --run` and
