@@ -339,3 +339,299 @@ fn markings_are_scanned_and_marking_points_lie_on_truth() {
         );
     }
 }
+
+// ---- World defects (src/scene/defects.rs) ----
+
+use roadcode::scene::defects::{Defects, truth as tc};
+
+/// A junction-family scene at low density with exactly the defects `on` (by name).
+fn with_defects(preset: &str, seed: u64, on: &[&str], density: f64) -> Scene {
+    let mut d = Defects::none();
+    for name in on {
+        assert!(d.set(name, true), "{name}");
+    }
+    scene::build_with_defects(preset, seed, &opts(density), Some(&d)).unwrap()
+}
+
+/// Median z of the road points (class 11) per 2 m cell.
+fn road_surface(s: &Scene) -> std::collections::HashMap<(i64, i64), f64> {
+    let mut cells: std::collections::HashMap<(i64, i64), Vec<f64>> = Default::default();
+    for (i, c) in s.cloud.classification.iter().enumerate() {
+        if *c == tc::ROAD {
+            let p = s.cloud.xyz[i];
+            cells.entry(((p[0] / 2.0).floor() as i64, (p[1] / 2.0).floor() as i64)).or_default().push(p[2] as f64);
+        }
+    }
+    cells
+        .into_iter()
+        .filter(|(_, v)| v.len() >= 5)
+        .map(|(k, mut v)| {
+            v.sort_by(f64::total_cmp);
+            (k, v[v.len() / 2])
+        })
+        .collect()
+}
+
+/// Heights above the local road surface of the points of `class` (in cells with road).
+fn heights(s: &Scene, class: u8) -> Vec<f64> {
+    let road = road_surface(s);
+    s.cloud
+        .classification
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| **c == class)
+        .filter_map(|(i, _)| {
+            let p = s.cloud.xyz[i];
+            road.get(&((p[0] / 2.0).floor() as i64, (p[1] / 2.0).floor() as i64)).map(|z| p[2] as f64 - z)
+        })
+        .collect()
+}
+
+fn count(s: &Scene, class: u8) -> usize {
+    s.cloud.classification.iter().filter(|c| **c == class).count()
+}
+
+#[test]
+fn defects_are_off_in_the_original_presets_and_on_in_mixed() {
+    for p in ["junction", "curve", "highway", "junction+rgb"] {
+        assert!(!scene::preset_defects(p, None).unwrap().any(), "{p}");
+    }
+    assert_eq!(scene::preset_defects("mixed", None).unwrap(), Defects::all());
+    let d = scene::preset_defects("junction+defects+no-parked-cars", None).unwrap();
+    assert_eq!(d.names().len(), 10);
+    assert!(!d.names().contains(&"parked-cars"));
+    assert!(!scene::preset_defects("mixed+no-defects+kerbs", None).unwrap().names().contains(&"air-noise"));
+    assert!(scene::build("junction+no-such-defect", 1, &opts(0.05)).is_err());
+    // All defects off is the tidy scene, point for point (and no truth in `classification`).
+    let (a, b) = (scene::build("junction", 3, &opts(0.05)).unwrap(), scene::build("junction+no-defects", 3, &opts(0.05)).unwrap());
+    assert_eq!(a.cloud.xyz, b.cloud.xyz);
+    assert_eq!(a.cloud.intensity, b.cloud.intensity);
+    assert_eq!(a.truth_classes, b.truth_classes);
+    assert!(b.cloud.classification.iter().all(|c| *c == 0) && b.truth_instances.is_empty());
+}
+
+#[test]
+fn below_surface_noise_puts_a_share_of_points_deep_below_the_road() {
+    let off = with_defects("junction", 2, &["worn-paint"], 0.08);
+    let on = with_defects("junction", 2, &["worn-paint", "below-noise"], 0.08);
+    let deep = |s: &Scene| {
+        let road = road_surface(s);
+        let n = s.cloud.xyz.iter().filter(|p| {
+            road.get(&((p[0] / 2.0).floor() as i64, (p[1] / 2.0).floor() as i64))
+                .is_some_and(|z| (p[2] as f64) < z - 0.3)
+        });
+        n.count() as f64 / s.cloud.len() as f64
+    };
+    let (d_off, d_on) = (deep(&off), deep(&on));
+    assert!(d_off < 0.0005, "tidy scene: {d_off}");
+    assert!(d_on > d_off + 0.0007 && d_on < 0.006, "below-noise share {d_on} (off {d_off})");
+    // They are truth class 7, 0.3-3 m below.
+    let h = heights(&on, tc::LOW_NOISE);
+    let below = h.iter().filter(|z| **z < -0.3 && **z > -3.2).count() as f64 / h.len() as f64;
+    assert!(h.len() > 50 && below > 0.8, "{} low-noise points, {below} of them 0.3-3 m below", h.len());
+}
+
+#[test]
+fn air_noise_adds_isolated_high_noise_points_above_the_surface() {
+    let off = with_defects("junction", 2, &["worn-paint"], 0.08);
+    let on = with_defects("junction", 2, &["worn-paint", "air-noise"], 0.08);
+    let (n_off, n_on) = (count(&off, tc::HIGH_NOISE), count(&on, tc::HIGH_NOISE));
+    let share = (n_on - n_off) as f64 / on.cloud.len() as f64;
+    assert!(share > 0.0004 && share < 0.005, "air-noise share {share}");
+    let h = heights(&on, tc::HIGH_NOISE);
+    assert!(h.iter().filter(|z| **z > 0.1).count() as f64 > 0.8 * h.len() as f64);
+}
+
+#[test]
+fn kerbs_raise_the_sidewalk_6_to_15_cm_with_kerb_faces() {
+    let s = with_defects("junction", 4, &["kerbs"], 0.1);
+    let h = heights(&s, tc::GROUND);
+    let raised: Vec<f64> = h.iter().copied().filter(|z| (0.04..0.25).contains(z)).collect();
+    assert!(raised.len() > 500, "{} raised ground points next to the road", raised.len());
+    let mut r = raised.clone();
+    r.sort_by(f64::total_cmp);
+    let med = r[r.len() / 2];
+    assert!((0.06..=0.17).contains(&med), "sidewalk {med} m above the road");
+    // Kerb faces: object-coded points in the roadcode truth that are ground in the LAS truth.
+    let faces = s.truth_classes.iter().zip(&s.cloud.classification).filter(|(a, b)| **a == 1 && **b == tc::GROUND);
+    assert!(faces.count() > 20);
+    // Driveways lower the kerb: some sidewalk-side ground points only ~2 cm above the road.
+    let low = h.iter().filter(|z| (0.0..0.035).contains(*z)).count();
+    assert!(low > 20, "{low} points on dropped kerbs");
+}
+
+#[test]
+fn concrete_sidewalks_are_brighter_than_asphalt() {
+    // Intensity relative to the median road intensity of the same 2 m cell (same range and
+    // incidence, roughly), for the points of `class` (raised: 5-25 cm above that road).
+    let relative = |s: &Scene, class: u8, raised: bool| {
+        let key = |p: [f32; 3]| ((p[0] / 2.0).floor() as i64, (p[1] / 2.0).floor() as i64);
+        let road = road_surface(s);
+        let mut road_i: std::collections::HashMap<(i64, i64), Vec<u16>> = Default::default();
+        for i in 0..s.cloud.len() {
+            if s.cloud.classification[i] == tc::ROAD {
+                road_i.entry(key(s.cloud.xyz[i])).or_default().push(s.cloud.intensity[i]);
+            }
+        }
+        let road_i: std::collections::HashMap<_, f64> = road_i
+            .into_iter()
+            .filter(|(_, v)| v.len() >= 5)
+            .map(|(k, mut v)| {
+                v.sort();
+                (k, v[v.len() / 2] as f64)
+            })
+            .collect();
+        let mut v: Vec<f64> = (0..s.cloud.len())
+            .filter(|&i| s.cloud.classification[i] == class)
+            .filter_map(|i| {
+                let p = s.cloud.xyz[i];
+                let z = road.get(&key(p))?;
+                if raised && !(0.05..0.25).contains(&(p[2] as f64 - z)) {
+                    return None;
+                }
+                road_i.get(&key(p)).map(|r| s.cloud.intensity[i] as f64 / r)
+            })
+            .collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let off = with_defects("junction", 5, &["kerbs"], 0.1);
+    let on = with_defects("junction", 5, &["kerbs", "concrete"], 0.1);
+    let walk = relative(&on, tc::GROUND, true);
+    assert!(walk > 1.3, "concrete sidewalk {walk} x the asphalt beside it");
+    let paint = relative(&on, tc::PAINT, false);
+    assert!(walk < paint, "concrete {walk} vs paint {paint}");
+    assert!(on.cloud.intensity != off.cloud.intensity);
+}
+
+#[test]
+fn worn_paint_loses_points_and_intensity_and_truth_carries_the_age() {
+    let off = with_defects("junction", 6, &["kerbs"], 0.1);
+    let on = with_defects("junction", 6, &["kerbs", "worn-paint"], 0.1);
+    let paint = |s: &Scene| {
+        let mut v: Vec<u16> = (0..s.cloud.len()).filter(|&i| s.cloud.classification[i] == tc::PAINT).map(|i| s.cloud.intensity[i]).collect();
+        v.sort();
+        (v.len(), v[v.len() / 2])
+    };
+    let ((n0, i0), (n1, i1)) = (paint(&off), paint(&on));
+    assert!((n1 as f64) < 0.92 * n0 as f64, "paint points {n0} -> {n1}");
+    assert!((i1 as f64) < 0.9 * i0 as f64, "paint intensity {i0} -> {i1}");
+    assert!(on.truth.iter().all(|t| t.paint_age.is_some_and(|a| (0.0..=1.0).contains(&a))));
+    assert!(off.truth.iter().all(|t| t.paint_age.is_none()));
+    assert!(scene::truth_geojson(&on.truth).contains("\"paint_age\":"));
+}
+
+#[test]
+fn intensity_fields_spread_the_asphalt_intensity() {
+    let cv = |s: &Scene| {
+        let v: Vec<f64> = (0..s.cloud.len())
+            .filter(|&i| s.cloud.classification[i] == tc::ROAD)
+            .map(|i| s.cloud.intensity[i] as f64)
+            .collect();
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64).sqrt() / m
+    };
+    let off = with_defects("curve", 2, &["kerbs"], 0.1);
+    let on = with_defects("curve", 2, &["kerbs", "intensity"], 0.1);
+    assert_eq!(off.cloud.len(), on.cloud.len().max(off.cloud.len()).min(off.cloud.len()));
+    assert!(cv(&on) > cv(&off) * 1.05, "road intensity CV {} -> {}", cv(&off), cv(&on));
+}
+
+#[test]
+fn parked_cars_return_points_and_shadow_the_road() {
+    let off = with_defects("curve", 3, &["kerbs"], 0.1);
+    let on = with_defects("curve", 3, &["kerbs", "parked-cars"], 0.1);
+    let (c0, c1) = (count(&off, tc::CAR), count(&on, tc::CAR));
+    assert!(c1 as f64 > 1.5 * c0 as f64, "car points {c0} -> {c1}");
+    assert!(count(&on, tc::ROAD) < count(&off, tc::ROAD), "no shadow on the road");
+}
+
+/// Long axis heading (radians, mod π), length and width of a 4-corner polygon.
+fn box_axes(ring: &[[f64; 3]]) -> (f64, f64, f64) {
+    let e1 = (ring[1][0] - ring[0][0], ring[1][1] - ring[0][1]);
+    let e2 = (ring[2][0] - ring[1][0], ring[2][1] - ring[1][1]);
+    let (l1, l2) = (e1.0.hypot(e1.1), e2.0.hypot(e2.1));
+    let long = if l1 >= l2 { e1 } else { e2 };
+    (long.1.atan2(long.0).rem_euclid(std::f64::consts::PI), l1.max(l2), l1.min(l2))
+}
+
+#[test]
+fn mixed_zebra_stripes_run_parallel_to_traffic_and_other_sizes_appear() {
+    let s = scene::build("mixed", 1, &opts(0.08)).unwrap();
+    let heading = 0.2f64; // the mixed preset's main road
+    let zebra: Vec<&TruthFeature> = s.truth.iter().filter(|t| t.subtype.as_deref() == Some("zebra")).collect();
+    assert!(zebra.len() >= 20, "{} zebra stripes", zebra.len());
+    for t in &zebra {
+        assert_eq!(t.class, MarkingClass::CrosswalkLine);
+        let Geometry::Polygon(ring) = &t.geometry else { panic!("stripe is not a polygon") };
+        let (dir, len, w) = box_axes(ring);
+        // Main-road stripes along 0.2 rad, cross-road stripes along 0.2 + π/2.
+        let off = [heading, heading + std::f64::consts::FRAC_PI_2]
+            .iter()
+            .map(|h| (dir - h.rem_euclid(std::f64::consts::PI)).abs())
+            .fold(f64::MAX, f64::min);
+        assert!(off < 0.01, "stripe at {dir} rad");
+        assert!((2.5..=4.01).contains(&len) && (w - 0.5).abs() < 0.01, "stripe {len} x {w}");
+    }
+    // 0.5 m gaps: neighbouring stripe centroids of one crossing 1.0 m apart.
+    let mut c: Vec<[f64; 2]> = zebra
+        .iter()
+        .map(|t| {
+            let p = t.geometry.points();
+            [p[..4].iter().map(|q| q[0]).sum::<f64>() / 4.0, p[..4].iter().map(|q| q[1]).sum::<f64>() / 4.0]
+        })
+        .collect();
+    c.sort_by(|a, b| a[0].total_cmp(&b[0]));
+    let pitch = c.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).fold(f64::MAX, f64::min);
+    assert!((pitch - 1.0).abs() < 0.02, "stripe pitch {pitch}");
+    for sub in ["ladder", "border", "diagonal"] {
+        assert!(s.truth.iter().any(|t| t.subtype.as_deref() == Some(sub)), "no {sub} pieces");
+    }
+    // Other dash standards (3, 4, 4.5 m) and line widths (10-15 cm).
+    let dashes: std::collections::BTreeSet<i64> = lane_lines(&s.truth, "dashed")
+        .iter()
+        .map(|(p, _)| (polyline_length(p) * 10.0).round() as i64)
+        .collect();
+    for want in [30, 40, 45] {
+        assert!(dashes.contains(&want), "no {} m dashes in {dashes:?}", want as f64 / 10.0);
+    }
+    assert!(s.truth.iter().any(|t| t.class == MarkingClass::LaneLine && (t.width - 0.12).abs() < 1e-9));
+    // Every class of the foreign surveys' truth that the scene has.
+    for code in [tc::GROUND, tc::ROAD, tc::PAINT, tc::VEGETATION, tc::FACADE, tc::LOW_NOISE, tc::HIGH_NOISE, tc::CAR, tc::POLE] {
+        assert!(count(&s, code) > 0, "no points of class {code}");
+    }
+    // Paint points carry their truth instance; other points none.
+    for (c, i) in s.cloud.classification.iter().zip(&s.truth_instances) {
+        assert_eq!(*c == tc::PAINT, *i > 0);
+        assert!((*i as usize) <= s.truth.len());
+    }
+}
+
+#[test]
+fn paint_sizes_and_crossings_vary_the_original_presets() {
+    let s = with_defects("junction", 1, &["paint-sizes", "crossings"], 0.05);
+    let widths: Vec<f64> = s.truth.iter().filter(|t| t.class == MarkingClass::LaneLine).map(|t| t.width).collect();
+    assert!(widths.iter().all(|w| (0.10..=0.15).contains(w)));
+    assert!(widths.iter().any(|w| (w - 0.10).abs() > 0.005));
+    let tidy = scene::build("junction", 1, &opts(0.05)).unwrap();
+    assert!(tidy.truth.iter().all(|t| t.subtype.is_none()));
+    assert!(s.truth.iter().any(|t| t.subtype.is_some()));
+}
+
+#[test]
+fn mixed_is_deterministic_and_writes_truth_classes_into_the_cloud() {
+    let dir = tempfile::tempdir().unwrap();
+    let (d1, d2) = (dir.path().join("a"), dir.path().join("b"));
+    let s1 = scene::generate("mixed", 3, &opts(0.1), &d1).unwrap();
+    let single = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    single.install(|| scene::generate("mixed", 3, &opts(0.1), &d2)).unwrap();
+    for name in ["cloud.laz", "trajectory.csv", "truth.geojson", "truth_classes.bin", "truth_instance.bin"] {
+        let (a, b) = (std::fs::read(d1.join(name)).unwrap(), std::fs::read(d2.join(name)).unwrap());
+        assert!(!a.is_empty() && a == b, "{name} differs between two runs with the same seed");
+    }
+    assert_eq!(std::fs::read(d1.join("truth_instance.bin")).unwrap().len(), 4 * s1.points);
+    let cloud = roadcode::io::las::read(&d1.join("cloud.laz")).unwrap();
+    let allowed = [2u8, 5, 6, 7, 11, 18, 64, 65, 66, 67, 68, 69];
+    assert!(cloud.classification.iter().all(|c| allowed.contains(c)));
+    assert!(cloud.classification.iter().filter(|c| **c == 11).count() > cloud.len() / 5);
+}

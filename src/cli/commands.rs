@@ -330,9 +330,21 @@ fn scene(a: SceneArgs) -> Result<i32> {
         for m in roadcode::scene::modifiers() {
             println!("+{:<9} {} (append to a preset, e.g. curve+{})", m.name, m.summary, m.name);
         }
+        println!("defects (--defects all,no-NAME,... or +NAME / +no-NAME; off by default except in mixed):");
+        for d in roadcode::scene::defects::DEFECTS.iter() {
+            println!("  {:<12} {}", d.name, d.summary);
+        }
         return Ok(0);
     }
-    let (preset, out) = (a.preset.unwrap(), a.out.unwrap());
+    let (mut preset, out) = (a.preset.unwrap(), a.out.unwrap());
+    for item in a.defects.as_deref().unwrap_or("").split(',').map(str::trim).filter(|s| !s.is_empty()) {
+        preset.push('+');
+        preset.push_str(match item {
+            "all" => "defects",
+            "none" => "no-defects",
+            other => other,
+        });
+    }
     let opts = roadcode::scene::SceneOptions { density_scale: a.density_scale, length_m: a.length };
     let s = roadcode::scene::generate(&preset, a.seed, &opts, &out)?;
     match a.format {

@@ -183,6 +183,10 @@ pub struct SceneArgs {
     /// Highway length in metres.
     #[arg(long)]
     pub length: Option<f64>,
+    /// World defects over the preset's default, comma-separated, applied in order: `all`,
+    /// `none`, NAME or no-NAME (names in `--list`), e.g. `all,no-parked-cars`.
+    #[arg(long, value_name = "LIST")]
+    pub defects: Option<String>,
     /// List the presets.
     #[arg(long)]
     pub list: bool,

@@ -51,7 +51,7 @@ static PRESETS: [PresetInfo; 4] = [
     },
     PresetInfo {
         name: "mixed",
-        summary: "every defect on: straight road with Italian paint (zebra with refuge island, 3/4.5 and 4.5/7.5 dashes) into a junction, Taiwan paint beyond (ladder, diagonal zebra), kerbs, driveways, verges, concrete, parked cars, noise (~2 M points)",
+        summary: "every defect on: straight road with Italian paint (zebra with refuge island, 3/4.5 and 4.5/7.5 dashes) into a junction, Taiwan paint beyond (ladder, diagonal zebra), kerbs, driveways, verges, concrete, parked cars, noise (~4 M points)",
     },
 ];
 

@@ -320,6 +320,7 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
             }
             let mut class = hit.class;
             let mut truth = hit.truth;
+            let mut instance = hit.instance;
             // Range fall-off after the sensor's near-range compensation: flat near, ~1/r² far.
             let falloff = match fx.falloff {
                 Some((half, _)) => 1.0 / (1.0 + (r / half).powi(2)),
@@ -335,6 +336,7 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
                 intensity = rng.range(30.0, 900.0);
                 class = STRAY_CLASS;
                 truth = if above { super::defects::truth::HIGH_NOISE } else { super::defects::truth::LOW_NOISE };
+                instance = 0;
             }
             let p: [f64; 3] = std::array::from_fn(|i| o[i] + d[i] * range);
             let rgb = if cfg.rgb {
@@ -351,7 +353,7 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
                 class,
                 rgb,
                 truth,
-                instance: hit.instance,
+                instance,
             });
         }
     }
