@@ -119,6 +119,7 @@ fn output_names(p: &Profile) -> Vec<String> {
     let mut v = vec!["features.geojson".to_string(), "project.gpkg".to_string(), "report.json".to_string()];
     if p.outputs.classified_cloud != "none" {
         v.push(format!("cloud.{}", p.outputs.classified_cloud));
+        v.push("cloud.stage".into()); // last stage survived per point (export::las::stage)
     }
     if p.outputs.pcd {
         v.push("ground.pcd".into());
