@@ -186,3 +186,48 @@ fn ground_stage_keeps_every_point_and_is_deterministic() {
     assert!(fig("cloth_cells") > 0.0 && fig("iterations") >= 1.0);
     assert!(report.figures.iter().all(|f| f.1.is_finite()));
 }
+
+/// A dense road (300 returns/m², as a mobile profiler gives) with `share` of its points as
+/// multipath echoes 0.3-3 m below the surface: the ground recall on the road and how many of
+/// the echoes were called ground, with the given params.
+fn road_with_echoes_below(share: f64, params: &CsfParams) -> (f64, usize) {
+    let mut rng = Rng(99);
+    let (w, h, density) = (30.0, 12.0, 300.0);
+    let mut cloud = PointCloud::with_origin([250_000.0, 2_650_000.0, 30.0]);
+    let mut below = Vec::new();
+    let n = (w * h * density) as usize;
+    for i in 0..n {
+        let (x, y) = (rng.uniform(0.0, w), rng.uniform(0.0, h));
+        // 2 % crossfall and a 1 % grade.
+        let mut z = 0.01 * x + 0.02 * (y - h / 2.0).abs() + rng.normal(0.01);
+        let echo = (i as f64 * share).floor() != ((i + 1) as f64 * share).floor();
+        if echo {
+            z -= rng.uniform(0.3, 3.0);
+        }
+        below.push(echo);
+        cloud.xyz.push([x as f32, y as f32, z as f32]);
+        cloud.intensity.push(100);
+        cloud.classification.push(0);
+    }
+    let mut classes = vec![0u8; cloud.len()];
+    classify_ground(&cloud.xyz, params, &mut classes).unwrap();
+    let road = below.iter().filter(|b| !**b).count();
+    let found = (0..classes.len()).filter(|i| !below[*i] && classes[*i] == class::GROUND).count();
+    let echoes_ground = (0..classes.len()).filter(|i| below[*i] && classes[*i] == class::GROUND).count();
+    (found as f64 / road as f64, echoes_ground)
+}
+
+#[test]
+fn echoes_below_the_road_do_not_pull_the_cloth_down() {
+    // 0.3 % of the points below the surface: about one echo per cloth cell in three, so
+    // neighbouring cells often both hold one and the despike alone cannot lift them.
+    let (recall, echoes) = road_with_echoes_below(0.003, &CsfParams::default());
+    eprintln!("supported floor: road recall {recall:.4}, echoes called ground {echoes}");
+    assert!(recall >= 0.99, "road recall {recall:.4} with 0.3 % echoes below");
+    assert_eq!(echoes, 0);
+    // The plain lowest point per cell (the paper's IHV) is pinned by them.
+    let plain = CsfParams { floor_support: 0, ..CsfParams::default() };
+    let (recall_plain, _) = road_with_echoes_below(0.003, &plain);
+    eprintln!("lowest point: road recall {recall_plain:.4}");
+    assert!(recall_plain < 0.97, "without supported floors the echoes pull the cloth down ({recall_plain:.4})");
+}

@@ -130,6 +130,15 @@ static OPTIONS: &[OptionSpec] = &[
         doc: "Despike: a cloth cell lower than all 8 neighbours by more than this (stray points below the surface) is lifted to its lowest neighbour before the simulation; 0 disables.",
     },
     OptionSpec {
+        name: "floor_support",
+        kind: OptKind::Int,
+        unit: "points",
+        default: OptValue::Int(2),
+        min: 0.0,
+        max: 64.0,
+        doc: "A cell's floor (IHV) is its lowest point with at least this many other points of the cell within class_threshold above it: a stray return below the road (multipath, in every real survey) has none and cannot pin the cloth. Cells with fewer points than this + 1 keep their lowest point; 0 = the plain lowest point.",
+    },
+    OptionSpec {
         name: "ihv_nearest",
         kind: OptKind::Bool,
         unit: "",
@@ -159,6 +168,7 @@ pub struct CsfParams {
     pub slope_step: f64,
     pub convergence: f64,
     pub pit_depth: f64,
+    pub floor_support: usize,
     pub ihv_nearest: bool,
 }
 
@@ -180,6 +190,7 @@ impl CsfParams {
             slope_step: o.f64("slope_step"),
             convergence: o.f64("convergence"),
             pit_depth: o.f64("pit_depth"),
+            floor_support: o.usize("floor_support"),
             ihv_nearest: o.bool("ihv_nearest"),
         }
     }
@@ -337,6 +348,41 @@ fn rasterize(grid: &Grid, xyz: &[[f32; 3]], nearest: bool) -> Vec<f32> {
             })
             .collect()
     }
+}
+
+/// Intersection height values from supported floors: per cell the lowest point that has at
+/// least `support` other points of the cell within `reach` above it (inverted: the highest such
+/// inverted point). A return from below the road (multipath) is isolated in height, so it does
+/// not hold the cloth down however deep it lies; a cell of the real surface always has a few
+/// returns within the ground tolerance of each other. Cells with at most `support` points keep
+/// their lowest point (sparse data; the despike still guards them); cells whose points are all
+/// unsupported (a handful of scattered returns) stay empty and are filled from their
+/// neighbours like a gap.
+fn supported_floor(grid: &Grid, xyz: &[[f32; 3]], support: usize, reach: f32) -> Vec<f32> {
+    // (cell, height) keys sorted: each cell's heights ascending, cells in order.
+    let mut keys: Vec<u64> = xyz
+        .par_iter()
+        .filter(|p| is_finite3(p))
+        .map(|p| ((grid.nearest(p).0 as u64) << 32) | ordered_key(p[2]) as u64)
+        .collect();
+    keys.par_sort_unstable();
+    let floors: Vec<(usize, f32)> = keys
+        .par_chunk_by(|a, b| a >> 32 == b >> 32)
+        .map(|run| {
+            let cell = (run[0] >> 32) as usize;
+            let z = |i: usize| from_ordered_key(run[i] as u32);
+            if run.len() <= support {
+                return (cell, -z(0));
+            }
+            let floor = (0..run.len() - support).find(|&i| z(i + support) - z(i) <= reach);
+            (cell, floor.map_or(f32::NAN, |i| -z(i)))
+        })
+        .collect();
+    let mut ihv = vec![f32::NAN; grid.cells()];
+    for (cell, h) in floors {
+        ihv[cell] = h;
+    }
+    ihv
 }
 
 /// Lifts isolated pits (spikes in the inverted frame): a filled cell higher (inverted) than all
@@ -625,7 +671,11 @@ pub fn simulate_cloth(xyz: &[[f32; 3]], params: &CsfParams) -> Result<Option<(Cl
     };
     let grid = Grid::new(bounds, params.cloth_resolution)?;
     let (cols, rows) = (grid.cols, grid.rows);
-    let mut ihv = rasterize(&grid, xyz, params.ihv_nearest);
+    let mut ihv = if params.floor_support > 0 && !params.ihv_nearest {
+        supported_floor(&grid, xyz, params.floor_support, params.class_threshold as f32)
+    } else {
+        rasterize(&grid, xyz, params.ihv_nearest)
+    };
     if params.pit_depth > 0.0 {
         despike(&mut ihv, cols, rows, params.pit_depth as f32);
     }

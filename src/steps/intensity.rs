@@ -66,6 +66,15 @@ static OPTIONS: &[OptionSpec] = &[
         doc: "Background of each point = median intensity of the ground points within this plan radius (local contrast, for sparse sweeps whose range is not the lateral offset); 0 = the range band's median.",
     },
     OptionSpec {
+        name: "speckle_radius",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.075),
+        min: 0.0,
+        max: 1.0,
+        doc: "Each point is judged by the median of the analysed value (ln ratio when normalised) over the ground points within this plan radius, itself included: single returns scatter several-fold around their surface's reflectance (speckle), so point by point a tenth of the asphalt reads as paint; a median over a disc narrower than the narrowest line (10 cm lines, radius 7.5 cm: most of the disc lies on the line) keeps the paint and removes the speckle. A point is paint when both its own value and its median pass the threshold (the gap of a double line stays dark). 0 = point by point.",
+    },
+    OptionSpec {
         name: "min_separability",
         kind: OptKind::Float,
         unit: "",
@@ -256,6 +265,34 @@ fn local_background(cloud: &PointCloud, radius: f64) -> Vec<f64> {
     out
 }
 
+/// Median of `values` (NaN: not analysed) over the analysed points within `radius` (plan
+/// distance) of every analysed point, the point itself included; NaN stays NaN.
+fn speckle_median(cloud: &PointCloud, values: &[f64], radius: f64) -> Vec<f64> {
+    let members: Vec<u32> = (0..values.len() as u32).filter(|i| !values[*i as usize].is_nan()).collect();
+    let flat: Vec<[f32; 3]> = members
+        .iter()
+        .map(|i| {
+            let p = cloud.xyz[*i as usize];
+            [p[0], p[1], 0.0]
+        })
+        .collect();
+    let grid = super::grid::Grid2::new(&flat, radius as f32);
+    let smoothed: Vec<f64> = (0..flat.len())
+        .into_par_iter()
+        .map_init(Vec::new, |near: &mut Vec<f64>, k| {
+            near.clear();
+            grid.for_each_within(&flat, flat[k], radius as f32, |j, _| near.push(values[members[j as usize] as usize]));
+            let mid = near.len() / 2;
+            *near.select_nth_unstable_by(mid, f64::total_cmp).1
+        })
+        .collect();
+    let mut out = vec![f64::NAN; values.len()];
+    for (k, i) in members.iter().enumerate() {
+        out[*i as usize] = smoothed[k];
+    }
+    out
+}
+
 fn median(values: &mut [u16]) -> f64 {
     if values.is_empty() {
         return f64::NAN;
@@ -311,6 +348,7 @@ pub fn analyse_with_offsets(
     let min_separability = options.f64("min_separability");
     let tail_mads = options.f64("tail_mads");
     let max_raise = options.f64("max_raise");
+    let speckle_radius = options.f64("speckle_radius");
     let signed = signed.unwrap_or_else(|| vec![0.0; cloud.len()]);
     let offsets: Vec<f64> = signed.iter().map(|d| d.abs()).collect();
     let band_of = |off: f64| {
@@ -387,8 +425,14 @@ pub fn analyse_with_offsets(
         let v = cloud.intensity[i] as f64;
         if normalized { (v.max(1.0) / background_of(i)).ln() } else { v }
     };
-    let ground_values: Vec<f64> =
-        (0..cloud.len()).into_par_iter().filter(|i| is_ground(cloud.classification[*i])).map(value).collect();
+    // The analysed value of every ground point (NaN elsewhere), then its speckle median.
+    let raw: Vec<f64> = (0..cloud.len())
+        .into_par_iter()
+        .map(|i| if is_ground(cloud.classification[i]) { value(i) } else { f64::NAN })
+        .collect();
+    let smoothed = (speckle_radius > 0.0).then(|| speckle_median(cloud, &raw, speckle_radius));
+    let judged = smoothed.as_deref().unwrap_or(&raw);
+    let ground_values: Vec<f64> = judged.iter().copied().filter(|v| !v.is_nan()).collect();
     let mut hist = vec![0u64; bins];
     for v in &ground_values {
         let b = (((v - lo_v) / (hi_v - lo_v)).clamp(0.0, 1.0) * bins as f64) as usize;
@@ -418,16 +462,22 @@ pub fn analyse_with_offsets(
     let mut mask: Vec<bool> = (0..cloud.len())
         .into_par_iter()
         .map(|i| {
-            if !is_ground(cloud.classification[i]) {
+            // Paint both by itself and by its neighbourhood: the median removes lone bright
+            // returns on asphalt, the point's own value keeps the dark gap between the two
+            // lines of a double line (whose neighbourhood median is paint).
+            let v = judged[i].min(raw[i]);
+            if v.is_nan() {
                 return false;
             }
-            let v = cloud.intensity[i] as f64;
-            match (&local, normalized) {
-                // Local contrast: the threshold follows the point's own background.
-                (Some(_), true) => v > applied * background_of(i),
-                (Some(_), false) => v > applied.max(min_ratio * background_of(i)),
-                (None, true) => v > applied * side_background[band_side(i)],
-                (None, false) => v > applied.max(min_ratio * side_background[band_side(i)]),
+            if normalized {
+                v > applied.ln()
+            } else {
+                // Raw intensity: the threshold, floored at min_ratio times the background.
+                let background = match &local {
+                    Some(l) if l[i].is_finite() => l[i],
+                    _ => side_background[band_side(i)],
+                };
+                v > applied.max(min_ratio * background)
             }
         })
         .collect();
@@ -654,7 +704,10 @@ mod tests {
                 }
             }
         }
-        let opts = Options::defaults("intensity", OPTIONS);
+        // Point by point (the sill's edge rows share their speckle discs with the road under
+        // them, which would dim them before the raise check sees them).
+        let mut opts = Options::defaults("intensity", OPTIONS);
+        opts.set(OPTIONS, "speckle_radius", crate::steps::options::RawValue::Float(0.0), "test").unwrap();
         let (model, mask) = analyse(&c, None, &opts);
         assert!(paint.iter().all(|i| mask[*i]), "paint on the grade is kept");
         assert!(sill.iter().all(|i| !mask[*i]), "the raised sill is dropped");
@@ -664,6 +717,42 @@ mod tests {
         off.set(OPTIONS, "max_raise", crate::steps::options::RawValue::Float(0.0), "test").unwrap();
         let (_, mask) = analyse(&c, None, &off);
         assert!(sill.iter().all(|i| mask[*i]));
+    }
+
+    #[test]
+    fn speckle_on_asphalt_is_no_paint_but_a_line_and_a_double_lines_gap_are_kept() {
+        // A 20 x 4 m road at 5 cm spacing: asphalt 100 with every 7th point a bright speckle
+        // (400, as bright as paint), a 10 cm line at y 1.0-1.1 and a double line (10 cm lines
+        // at y 2.0-2.1 and 2.2-2.3 with a 10 cm dark gap) of paint 400.
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        let (mut speckle, mut line, mut gap) = (Vec::new(), Vec::new(), Vec::new());
+        let paint_rows = [20, 21, 40, 41, 44, 45];
+        for ix in 0..400 {
+            for iy in 0..80 {
+                let i = c.len();
+                let painted = paint_rows.contains(&iy);
+                let bright = painted || (ix * 80 + iy) % 7 == 0;
+                if painted && iy < 30 {
+                    line.push(i);
+                } else if iy == 42 || iy == 43 {
+                    gap.push(i);
+                } else if bright && !painted && (iy < 15 || iy > 55) {
+                    speckle.push(i);
+                }
+                let (x, y) = (ix as f64 * 0.05, iy as f64 * 0.05);
+                c.push_world([x, y, 0.0], if bright { 400 } else { 100 }, None, class::GROUND);
+            }
+        }
+        let opts = Options::defaults("intensity", OPTIONS);
+        let (_, mask) = analyse(&c, None, &opts);
+        assert!(speckle.iter().all(|i| !mask[*i]), "lone bright returns on asphalt are no paint");
+        assert!(line.iter().all(|i| mask[*i]), "a 10 cm line keeps all its points");
+        assert!(gap.iter().filter(|i| mask[**i]).count() * 7 <= gap.len(), "the double line's gap stays dark");
+        // Point by point the speckle passes as paint.
+        let mut off = opts.clone();
+        off.set(OPTIONS, "speckle_radius", crate::steps::options::RawValue::Float(0.0), "test").unwrap();
+        let (_, mask) = analyse(&c, None, &off);
+        assert!(speckle.iter().all(|i| mask[*i]));
     }
 
     #[test]
