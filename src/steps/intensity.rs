@@ -72,7 +72,7 @@ static OPTIONS: &[OptionSpec] = &[
         default: OptValue::Float(0.075),
         min: 0.0,
         max: 1.0,
-        doc: "Each point is judged by the median of the analysed value (ln ratio when normalised) over the ground points within this plan radius, itself included: single returns scatter several-fold around their surface's reflectance (speckle), so point by point a tenth of the asphalt reads as paint; a median over a disc narrower than the narrowest line (10 cm lines, radius 7.5 cm: most of the disc lies on the line) keeps the paint and removes the speckle. A point is paint when both its own value and its median pass the threshold (the gap of a double line stays dark). 0 = point by point.",
+        doc: "Each point is judged by the median of the analysed value (ln ratio when normalised) over the ground points within this plan radius, itself included: single returns scatter several-fold around their surface's reflectance (speckle), so point by point a tenth of the asphalt reads as paint; a median over a disc narrower than the narrowest line (10 cm lines, radius 7.5 cm: most of the disc lies on the line) keeps the paint and removes the speckle. A point is paint when both its own value and its median pass the threshold (the gap of a double line stays dark); a disc with fewer than 5 points (sparse data) leaves the point's own value. 0 = point by point.",
     },
     OptionSpec {
         name: "min_separability",
@@ -265,6 +265,9 @@ fn local_background(cloud: &PointCloud, radius: f64) -> Vec<f64> {
     out
 }
 
+/// Fewest points (itself included) in a speckle disc for its median to replace a point's value.
+const MIN_SPECKLE_NEIGHBOURS: usize = 5;
+
 /// Median of `values` (NaN: not analysed) over the analysed points within `radius` (plan
 /// distance) of every analysed point, the point itself included; NaN stays NaN.
 fn speckle_median(cloud: &PointCloud, values: &[f64], radius: f64) -> Vec<f64> {
@@ -282,6 +285,10 @@ fn speckle_median(cloud: &PointCloud, values: &[f64], radius: f64) -> Vec<f64> {
         .map_init(Vec::new, |near: &mut Vec<f64>, k| {
             near.clear();
             grid.for_each_within(&flat, flat[k], radius as f32, |j, _| near.push(values[members[j as usize] as usize]));
+            // Too few neighbours for a median to say anything (sparse data): the point alone.
+            if near.len() < MIN_SPECKLE_NEIGHBOURS {
+                return values[members[k] as usize];
+            }
             let mid = near.len() / 2;
             *near.select_nth_unstable_by(mid, f64::total_cmp).1
         })
