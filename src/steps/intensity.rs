@@ -234,44 +234,16 @@ pub fn robust_tail(values: &[f64], mads: f64) -> f64 {
     med + mads * 1.4826 * mad
 }
 
-/// Median intensity of the ground points within `radius` (plan distance) of every point (NaN
-/// for non-ground points and for ground points with fewer than 8 neighbours, which then fall
-/// back to their band). The point itself counts, so a lone bright point is not its own
-/// background only when it has company.
-fn local_background(cloud: &PointCloud, radius: f64) -> Vec<f64> {
-    let ground: Vec<u32> = (0..cloud.len() as u32).filter(|i| is_ground(cloud.classification[*i as usize])).collect();
-    let flat: Vec<[f32; 3]> = ground
-        .iter()
-        .map(|i| {
-            let p = cloud.xyz[*i as usize];
-            [p[0], p[1], 0.0]
-        })
-        .collect();
-    let grid = super::grid::Grid2::new(&flat, radius as f32);
-    let per_ground: Vec<f64> = (0..flat.len())
-        .into_par_iter()
-        .map_init(Vec::new, |near: &mut Vec<u16>, k| {
-            near.clear();
-            grid.for_each_within(&flat, flat[k], radius as f32, |j, _| {
-                near.push(cloud.intensity[ground[j as usize] as usize])
-            });
-            if near.len() < 8 { f64::NAN } else { median(near).max(1.0) }
-        })
-        .collect();
-    let mut out = vec![f64::NAN; cloud.len()];
-    for (k, i) in ground.iter().enumerate() {
-        out[*i as usize] = per_ground[k];
-    }
-    out
-}
-
-/// Fewest points (itself included) in a speckle disc for its median to replace a point's value.
-const MIN_SPECKLE_NEIGHBOURS: usize = 5;
-
-/// Median of `values` (NaN: not analysed) over the analysed points within `radius` (plan
-/// distance) of every analysed point, the point itself included; NaN stays NaN.
-fn speckle_median(cloud: &PointCloud, values: &[f64], radius: f64) -> Vec<f64> {
-    let members: Vec<u32> = (0..values.len() as u32).filter(|i| !values[*i as usize].is_nan()).collect();
+/// `judge(point, neighbours)` for every point that `member` accepts, given the accepted points
+/// within `radius` (plan distance) of it, the point itself included; NaN for the others. In
+/// parallel, in point order.
+fn over_plan_neighbours(
+    cloud: &PointCloud,
+    member: impl Fn(usize) -> bool,
+    radius: f64,
+    judge: impl Fn(usize, &[u32]) -> f64 + Sync,
+) -> Vec<f64> {
+    let members: Vec<u32> = (0..cloud.len() as u32).filter(|i| member(*i as usize)).collect();
     let flat: Vec<[f32; 3]> = members
         .iter()
         .map(|i| {
@@ -280,24 +252,50 @@ fn speckle_median(cloud: &PointCloud, values: &[f64], radius: f64) -> Vec<f64> {
         })
         .collect();
     let grid = super::grid::Grid2::new(&flat, radius as f32);
-    let smoothed: Vec<f64> = (0..flat.len())
+    let judged: Vec<f64> = (0..flat.len())
         .into_par_iter()
-        .map_init(Vec::new, |near: &mut Vec<f64>, k| {
+        .map_init(Vec::new, |near: &mut Vec<u32>, k| {
             near.clear();
-            grid.for_each_within(&flat, flat[k], radius as f32, |j, _| near.push(values[members[j as usize] as usize]));
-            // Too few neighbours for a median to say anything (sparse data): the point alone.
-            if near.len() < MIN_SPECKLE_NEIGHBOURS {
-                return values[members[k] as usize];
-            }
-            let mid = near.len() / 2;
-            *near.select_nth_unstable_by(mid, f64::total_cmp).1
+            grid.for_each_within(&flat, flat[k], radius as f32, |j, _| near.push(members[j as usize]));
+            judge(members[k] as usize, near)
         })
         .collect();
-    let mut out = vec![f64::NAN; values.len()];
+    let mut out = vec![f64::NAN; cloud.len()];
     for (k, i) in members.iter().enumerate() {
-        out[*i as usize] = smoothed[k];
+        out[*i as usize] = judged[k];
     }
     out
+}
+
+/// Median intensity of the ground points within `radius` (plan distance) of every point (NaN
+/// for non-ground points and for ground points with fewer than 8 neighbours, which then fall
+/// back to their band). The point itself counts, so a lone bright point is not its own
+/// background only when it has company.
+fn local_background(cloud: &PointCloud, radius: f64) -> Vec<f64> {
+    over_plan_neighbours(cloud, |i| is_ground(cloud.classification[i]), radius, |_, near| {
+        if near.len() < 8 {
+            return f64::NAN;
+        }
+        let mut values: Vec<u16> = near.iter().map(|j| cloud.intensity[*j as usize]).collect();
+        median(&mut values).max(1.0)
+    })
+}
+
+/// Fewest points (itself included) in a speckle disc for its median to replace a point's value.
+const MIN_SPECKLE_NEIGHBOURS: usize = 5;
+
+/// Median of `values` (NaN: not analysed) over the analysed points within `radius` (plan
+/// distance) of every analysed point, the point itself included; NaN stays NaN.
+fn speckle_median(cloud: &PointCloud, values: &[f64], radius: f64) -> Vec<f64> {
+    over_plan_neighbours(cloud, |i| !values[i].is_nan(), radius, |i, near| {
+        // Too few neighbours for a median to say anything (sparse data): the point alone.
+        if near.len() < MIN_SPECKLE_NEIGHBOURS {
+            return values[i];
+        }
+        let mut around: Vec<f64> = near.iter().map(|j| values[*j as usize]).collect();
+        let mid = around.len() / 2;
+        *around.select_nth_unstable_by(mid, f64::total_cmp).1
+    })
 }
 
 fn median(values: &mut [u16]) -> f64 {
@@ -743,7 +741,8 @@ mod tests {
                     line.push(i);
                 } else if iy == 42 || iy == 43 {
                     gap.push(i);
-                } else if bright && !painted && (iy < 15 || iy > 55) {
+                } else if bright && !painted && (1..15).contains(&iy) && (1..399).contains(&ix) {
+                    // (not on the border, where a disc holds too few points for a median)
                     speckle.push(i);
                 }
                 let (x, y) = (ix as f64 * 0.05, iy as f64 * 0.05);
