@@ -45,7 +45,8 @@ fn big_region() -> Value {
 fn a_centroid_within_a_quarter_metre_matches_although_iou_is_below_0_3() {
     // Truth stop line 3 m × 0.30 m; the prediction is the same bar 0.25 m to the side: the
     // overlap is 0.05 m wide (IoU 0.15 / 1.65 = 0.09) but its centroid lies 0.10 m from the truth.
-    let truth = collection(vec![feature("stop_line", rect(1000.0, 1000.0, 1003.0, 1000.3), json!({}))], Some(big_region()));
+    let truth =
+        collection(vec![feature("stop_line", rect(1000.0, 1000.0, 1003.0, 1000.3), json!({}))], Some(big_region()));
     let pred = collection(vec![feature("stop_line", rect(1000.0, 1000.25, 1003.0, 1000.55), json!({}))], None);
     let r = score(&truth, &pred, &EvalOptions::default());
     let s = row(&r, "stop_line");
@@ -265,7 +266,8 @@ fn independent_counts(truth: &Path, pred: &Path) -> (BTreeMap<u8, BTreeMap<u8, u
     let mut table: BTreeMap<u8, BTreeMap<u8, usize>> = BTreeMap::new();
     let mut stages = Vec::new();
     for (tc, time, xyz) in &t {
-        let twin = by_key.get_mut(&(*time, *xyz)).and_then(|v| v.pop()).expect("every truth point is in the run's cloud");
+        let twin =
+            by_key.get_mut(&(*time, *xyz)).and_then(|v| v.pop()).expect("every truth point is in the run's cloud");
         *table.entry(*tc).or_default().entry(p[twin].0).or_default() += 1;
         stages.push((*tc, codes[twin]));
     }
@@ -316,7 +318,8 @@ fn per_point_confusion_and_stage_survival_on_a_generated_scene() {
     run_pipeline(&scene.join("cloud.laz"), &scene.join("trajectory.csv"), &out, "profiles/tw-default.toml", "tw-motc");
     let (truth, pred) = (scene.join("cloud.laz"), out.join("cloud.laz"));
     let report =
-        points::evaluate_points(&truth, &pred, None, &points::default_pred_map(), &points::default_truth_map()).unwrap();
+        points::evaluate_points(&truth, &pred, None, &points::default_pred_map(), &points::default_truth_map())
+            .unwrap();
     assert!(report.truth_paint > 0, "{}", report.to_table());
     check_against_independent(&report, &truth, &pred);
     // The category table sums the class table.
@@ -363,7 +366,8 @@ fn foreign_survey_features_and_points() {
     // Points: every truth point found in the run's cloud, counts as computed here.
     let (truth, pred) = (dir.join("cloud.laz"), out.join("cloud.laz"));
     let report =
-        points::evaluate_points(&truth, &pred, None, &points::default_pred_map(), &points::default_truth_map()).unwrap();
+        points::evaluate_points(&truth, &pred, None, &points::default_pred_map(), &points::default_truth_map())
+            .unwrap();
     check_against_independent(&report, &truth, &pred);
     println!("{}\n{}", r.to_table(), report.to_table());
 }

@@ -403,7 +403,10 @@ fn defects_are_off_in_the_original_presets_and_on_in_mixed() {
     assert!(!scene::preset_defects("mixed+no-defects+kerbs", None).unwrap().names().contains(&"air-noise"));
     assert!(scene::build("junction+no-such-defect", 1, &opts(0.05)).is_err());
     // All defects off is the tidy scene, point for point (and no truth in `classification`).
-    let (a, b) = (scene::build("junction", 3, &opts(0.05)).unwrap(), scene::build("junction+no-defects", 3, &opts(0.05)).unwrap());
+    let (a, b) = (
+        scene::build("junction", 3, &opts(0.05)).unwrap(),
+        scene::build("junction+no-defects", 3, &opts(0.05)).unwrap(),
+    );
     assert_eq!(a.cloud.xyz, b.cloud.xyz);
     assert_eq!(a.cloud.intensity, b.cloud.intensity);
     assert_eq!(a.truth_classes, b.truth_classes);
@@ -509,7 +512,10 @@ fn worn_paint_loses_points_and_intensity_and_truth_carries_the_age() {
     let off = with_defects("junction", 6, &["kerbs"], 0.1);
     let on = with_defects("junction", 6, &["kerbs", "worn-paint"], 0.1);
     let paint = |s: &Scene| {
-        let mut v: Vec<u16> = (0..s.cloud.len()).filter(|&i| s.cloud.classification[i] == tc::PAINT).map(|i| s.cloud.intensity[i]).collect();
+        let mut v: Vec<u16> = (0..s.cloud.len())
+            .filter(|&i| s.cloud.classification[i] == tc::PAINT)
+            .map(|i| s.cloud.intensity[i])
+            .collect();
         v.sort();
         (v.len(), v[v.len() / 2])
     };
@@ -588,16 +594,16 @@ fn mixed_zebra_stripes_run_parallel_to_traffic_and_other_sizes_appear() {
         assert!(s.truth.iter().any(|t| t.subtype.as_deref() == Some(sub)), "no {sub} pieces");
     }
     // Other dash standards (3, 4, 4.5 m) and line widths (10-15 cm).
-    let dashes: std::collections::BTreeSet<i64> = lane_lines(&s.truth, "dashed")
-        .iter()
-        .map(|(p, _)| (polyline_length(p) * 10.0).round() as i64)
-        .collect();
+    let dashes: std::collections::BTreeSet<i64> =
+        lane_lines(&s.truth, "dashed").iter().map(|(p, _)| (polyline_length(p) * 10.0).round() as i64).collect();
     for want in [30, 40, 45] {
         assert!(dashes.contains(&want), "no {} m dashes in {dashes:?}", want as f64 / 10.0);
     }
     assert!(s.truth.iter().any(|t| t.class == MarkingClass::LaneLine && (t.width - 0.12).abs() < 1e-9));
     // Every class of the foreign surveys' truth that the scene has.
-    for code in [tc::GROUND, tc::ROAD, tc::PAINT, tc::VEGETATION, tc::FACADE, tc::LOW_NOISE, tc::HIGH_NOISE, tc::CAR, tc::POLE] {
+    for code in
+        [tc::GROUND, tc::ROAD, tc::PAINT, tc::VEGETATION, tc::FACADE, tc::LOW_NOISE, tc::HIGH_NOISE, tc::CAR, tc::POLE]
+    {
         assert!(count(&s, code) > 0, "no points of class {code}");
     }
     // Paint points carry their truth instance; other points none.

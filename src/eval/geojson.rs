@@ -249,7 +249,12 @@ fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Res
     if !linear {
         style = None;
     }
-    Ok(Some(Parsed { feature: EvalFeature { id, class, style, color, width, geometry }, scored, difficult, centerline }))
+    Ok(Some(Parsed {
+        feature: EvalFeature { id, class, style, color, width, geometry },
+        scored,
+        difficult,
+        centerline,
+    }))
 }
 
 fn is_area_class(c: &str) -> bool {

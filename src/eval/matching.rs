@@ -122,8 +122,7 @@ pub fn match_features(
                     (Some(b), true) => b,
                     _ => &truth_fp[ti],
                 };
-                let near = centroid_m > 0.0
-                    && distance_to_outline(truth[ti], pfp.centroid, origin, opts) <= centroid_m;
+                let near = centroid_m > 0.0 && distance_to_outline(truth[ti], pfp.centroid, origin, opts) <= centroid_m;
                 if !near && !super::geometry::bbox_overlaps(&tfp.bbox, &pfp.bbox) {
                     continue;
                 }
@@ -137,8 +136,11 @@ pub fn match_features(
         })
         .collect();
     candidates.sort_by(|a, b| {
-        let by_distance =
-            if centroid_m > 0.0 { a.centroid_distance.total_cmp(&b.centroid_distance) } else { std::cmp::Ordering::Equal };
+        let by_distance = if centroid_m > 0.0 {
+            a.centroid_distance.total_cmp(&b.centroid_distance)
+        } else {
+            std::cmp::Ordering::Equal
+        };
         b.iou.total_cmp(&a.iou).then(by_distance).then(a.truth.cmp(&b.truth)).then(a.pred.cmp(&b.pred))
     });
     let mut truth_used = vec![false; truth.len()];

@@ -569,13 +569,14 @@ pub fn evaluate_in(
         let difficult: Vec<&EvalFeature> = unscored
             .iter()
             .enumerate()
-            .filter(|(i, f)| ctx.unscored_difficult.get(*i).copied().unwrap_or(false) && f.class == name && in_region(f))
+            .filter(|(i, f)| {
+                ctx.unscored_difficult.get(*i).copied().unwrap_or(false) && f.class == name && in_region(f)
+            })
             .map(|(_, f)| f)
             .collect();
         let on_dont_care: std::collections::BTreeSet<usize> =
             matching::match_features(&difficult, &rest, origin, &opts, centroid_m).iter().map(|x| x.pred).collect();
-        let rest: Vec<&EvalFeature> =
-            (0..rest.len()).filter(|i| !on_dont_care.contains(i)).map(|i| rest[i]).collect();
+        let rest: Vec<&EvalFeature> = (0..rest.len()).filter(|i| !on_dont_care.contains(i)).map(|i| rest[i]).collect();
         let ignored =
             on_dont_care.len() + matching::mostly_on(&dont_care, &rest, origin, &opts, DONT_CARE_INSIDE_FRACTION);
         let counted = p.len() - ignored;

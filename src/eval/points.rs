@@ -283,10 +283,8 @@ pub fn count(
         *table.entry(tc).or_default().entry(pc).or_default() += 1;
         pred_codes.insert(pc);
     }
-    let pred_classes: Vec<(u8, String)> = pred_codes
-        .iter()
-        .map(|c| (*c, lookup.get(c).cloned().unwrap_or_else(|| format!("class {c}"))))
-        .collect();
+    let pred_classes: Vec<(u8, String)> =
+        pred_codes.iter().map(|c| (*c, lookup.get(c).cloned().unwrap_or_else(|| format!("class {c}")))).collect();
     let rows: Vec<ConfusionRow> = table
         .iter()
         .map(|(tc, preds)| ConfusionRow {
@@ -336,7 +334,11 @@ pub fn count(
         })
         .collect();
     let of_category = |name: &str| -> Vec<u32> {
-        pairs.iter().filter(|(ti, _)| category(truth_map, t.classification[*ti as usize]) == name).map(|x| x.1).collect()
+        pairs
+            .iter()
+            .filter(|(ti, _)| category(truth_map, t.classification[*ti as usize]) == name)
+            .map(|x| x.1)
+            .collect()
     };
     let paint = of_category("paint");
     let road = of_category("road");
@@ -429,7 +431,11 @@ impl PointReport {
             }
             let _ = writeln!(s);
         }
-        let _ = writeln!(s, "\n{:<10} {:>9} {:>9} {:>9} {:>6} {:>6} {:>6}", "category", "truth", "pred", "TP", "P", "R", "IoU");
+        let _ = writeln!(
+            s,
+            "\n{:<10} {:>9} {:>9} {:>9} {:>6} {:>6} {:>6}",
+            "category", "truth", "pred", "TP", "P", "R", "IoU"
+        );
         for c in &self.scores {
             let _ = writeln!(
                 s,
@@ -454,7 +460,10 @@ impl PointReport {
                     }
                 }
                 None if what == "paint" => {
-                    let _ = writeln!(s, "\nno stage sidecar (cloud.stage) beside the predicted cloud: no per-stage survival");
+                    let _ = writeln!(
+                        s,
+                        "\nno stage sidecar (cloud.stage) beside the predicted cloud: no per-stage survival"
+                    );
                 }
                 None => {}
             }

@@ -441,10 +441,8 @@ fn run_staged(
         }
     };
     // Per point of the classified cloud, the last stage it survived (`cloud.stage`).
-    let mut stage_out = las_out
-        .as_ref()
-        .map(|_| crate::export::las::StageStream::create(&staging.join("cloud.stage")))
-        .transpose()?;
+    let mut stage_out =
+        las_out.as_ref().map(|_| crate::export::las::StageStream::create(&staging.join("cloud.stage"))).transpose()?;
     let metas: Vec<_> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
     let mut all_pieces: Vec<Piece> = Vec::new();
     let mut markings = PointCloud::with_origin(spill.origin);

@@ -16,17 +16,50 @@ pub struct DefectInfo {
 }
 
 pub static DEFECTS: [DefectInfo; 11] = [
-    DefectInfo { name: "below-noise", summary: "multipath echoes 0.3-3 m below the surface, 0.1-0.5 % of the points (truth class 7)" },
-    DefectInfo { name: "air-noise", summary: "isolated echoes in the air (birds, dust, rain), 0.05-0.3 % of the points (truth class 18)" },
-    DefectInfo { name: "kerbs", summary: "kerbs 6-15 cm high with kerb-face returns, dropped-kerb driveways every 20-70 m" },
-    DefectInfo { name: "verges", summary: "rough grass verge strips 0.8-2.5 m wide between kerb and sidewalk on some stretches" },
-    DefectInfo { name: "islands", summary: "raised traffic islands in the carriageway (where the preset has one: mixed)" },
-    DefectInfo { name: "concrete", summary: "concrete sidewalks (slabs, joints) and concrete bus bays in the carriageway: brighter than asphalt, nearer paint" },
-    DefectInfo { name: "worn-paint", summary: "a paint age per marking: bare patches (up to 45 % missing) and dimmer paint (up to -50 %)" },
-    DefectInfo { name: "intensity", summary: "asphalt batches along the road (±25 %), per-scan-line gain noise, stronger range and incidence fall-off" },
-    DefectInfo { name: "parked-cars", summary: "rows of parked cars along the kerbs (body and cabin returns, shadows on the road behind them)" },
-    DefectInfo { name: "crossings", summary: "other crossing styles: Italian zebra (0.5 m stripes parallel to traffic), ladder with border bars, TW diagonal zebra" },
-    DefectInfo { name: "paint-sizes", summary: "other paint sizes: lane lines 10-15 cm, dash standards 3/4.5, 4/6, 4.5/7.5 m, arrows and glyphs scaled 0.7-1.3" },
+    DefectInfo {
+        name: "below-noise",
+        summary: "multipath echoes 0.3-3 m below the surface, 0.1-0.5 % of the points (truth class 7)",
+    },
+    DefectInfo {
+        name: "air-noise",
+        summary: "isolated echoes in the air (birds, dust, rain), 0.05-0.3 % of the points (truth class 18)",
+    },
+    DefectInfo {
+        name: "kerbs",
+        summary: "kerbs 6-15 cm high with kerb-face returns, dropped-kerb driveways every 20-70 m",
+    },
+    DefectInfo {
+        name: "verges",
+        summary: "rough grass verge strips 0.8-2.5 m wide between kerb and sidewalk on some stretches",
+    },
+    DefectInfo {
+        name: "islands",
+        summary: "raised traffic islands in the carriageway (where the preset has one: mixed)",
+    },
+    DefectInfo {
+        name: "concrete",
+        summary: "concrete sidewalks (slabs, joints) and concrete bus bays in the carriageway: brighter than asphalt, nearer paint",
+    },
+    DefectInfo {
+        name: "worn-paint",
+        summary: "a paint age per marking: bare patches (up to 45 % missing) and dimmer paint (up to -50 %)",
+    },
+    DefectInfo {
+        name: "intensity",
+        summary: "asphalt batches along the road (±25 %), per-scan-line gain noise, stronger range and incidence fall-off",
+    },
+    DefectInfo {
+        name: "parked-cars",
+        summary: "rows of parked cars along the kerbs (body and cabin returns, shadows on the road behind them)",
+    },
+    DefectInfo {
+        name: "crossings",
+        summary: "other crossing styles: Italian zebra (0.5 m stripes parallel to traffic), ladder with border bars, TW diagonal zebra",
+    },
+    DefectInfo {
+        name: "paint-sizes",
+        summary: "other paint sizes: lane lines 10-15 cm, dash standards 3/4.5, 4/6, 4.5/7.5 m, arrows and glyphs scaled 0.7-1.3",
+    },
 ];
 
 /// Which defects are on, and the ranges their values are drawn from.
@@ -288,8 +321,12 @@ pub fn apply(layout: &mut super::presets::Layout, d: &Defects, seed: u64) {
     if d.is_on(id::PARKED_CARS) {
         let mut g = Defects::rng(seed, id::PARKED_CARS);
         let share = g.range(r.park_share.0, r.park_share.1);
-        let mut cars: Vec<[f64; 2]> =
-            world.objects.iter().filter(|o| o.truth == truth::CAR).map(|o| [o.bound_centre[0], o.bound_centre[1]]).collect();
+        let mut cars: Vec<[f64; 2]> = world
+            .objects
+            .iter()
+            .filter(|o| o.truth == truth::CAR)
+            .map(|o| [o.bound_centre[0], o.bound_centre[1]])
+            .collect();
         let mut new = Vec::new();
         for (i, road) in world.roads.iter().enumerate() {
             for side in [-1.0f64, 1.0] {
@@ -321,9 +358,11 @@ pub fn apply(layout: &mut super::presets::Layout, d: &Defects, seed: u64) {
                         let (s2, d2) = o.align.project(c);
                         s2 >= o.s_range.0 && s2 <= o.s_range.1 && d2.abs() < o.left.at(s2).max(o.right.at(s2)) + 4.0
                     });
-                    let driveway = world.fx.driveways.get(2 * i + (side > 0.0) as usize).is_some_and(|w| {
-                        w.iter().any(|&(wc, whw)| (sc - wc).abs() < whw + 0.5 * len + 1.0)
-                    });
+                    let driveway = world
+                        .fx
+                        .driveways
+                        .get(2 * i + (side > 0.0) as usize)
+                        .is_some_and(|w| w.iter().any(|&(wc, whw)| (sc - wc).abs() < whw + 0.5 * len + 1.0));
                     let free = cars.iter().all(|q| (q[0] - c[0]).hypot(q[1] - c[1]) > 5.2);
                     if !on_road || other_road || driveway || !free || !clear_of(c, 5.0) || !off_track(c, 2.8) {
                         continue;
@@ -335,7 +374,9 @@ pub fn apply(layout: &mut super::presets::Layout, d: &Defects, seed: u64) {
         }
         for (c, yaw, len, body) in new {
             let z = world.ground_at(c).z;
-            for (z0, half, refl) in [(0.2, [0.5 * len, 0.88, 0.45], body), (1.1, [0.3 * len, 0.78, 0.3], 0.5 * body + 0.03)] {
+            for (z0, half, refl) in
+                [(0.2, [0.5 * len, 0.88, 0.45], body), (1.1, [0.3 * len, 0.78, 0.3], 0.5 * body + 0.03)]
+            {
                 let shape = super::world::Shape::Box { centre: [c[0], c[1], z + z0 + half[2]], half, yaw };
                 world.objects.push(super::world::Object::new(shape, refl, 0.0).tagged(truth::CAR));
             }

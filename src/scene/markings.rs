@@ -414,8 +414,12 @@ impl MarkingPlan {
             _ => vec![(lo, hi)],
         };
         for (a, b) in parts {
-            let ring =
-                vec![al.offset_point(s, a), al.offset_point(s + width, a), al.offset_point(s + width, b), al.offset_point(s, b)];
+            let ring = vec![
+                al.offset_point(s, a),
+                al.offset_point(s + width, a),
+                al.offset_point(s + width, b),
+                al.offset_point(s, b),
+            ];
             self.crossing_piece(ring, width, "border");
         }
     }

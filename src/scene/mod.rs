@@ -87,7 +87,8 @@ struct PresetName<'a> {
 
 fn parse_preset(preset: &str) -> Result<PresetName<'_>> {
     let mut parts = preset.split('+');
-    let mut out = PresetName { name: parts.next().unwrap_or_default(), rgb: false, equal_paint: false, defects: vec![] };
+    let mut out =
+        PresetName { name: parts.next().unwrap_or_default(), rgb: false, equal_paint: false, defects: vec![] };
     for m in parts {
         match m {
             "rgb" => out.rgb = true,

@@ -75,31 +75,29 @@ impl Furniture {
         let z = world_z(at);
         let trunk = self.rng.range(2.2, 3.2);
         let r = self.rng.range(0.12, 0.22);
-        self.objects.push(Object::new(
-            Shape::Cylinder { centre: at, radius: r, z0: z - 0.1, z1: z + trunk + 0.5 },
-            0.18,
-            0.0,
-        )
-        .tagged(truth::VEGETATION));
+        self.objects.push(
+            Object::new(Shape::Cylinder { centre: at, radius: r, z0: z - 0.1, z1: z + trunk + 0.5 }, 0.18, 0.0)
+                .tagged(truth::VEGETATION),
+        );
         let cr = self.rng.range(1.6, 2.8);
         let cz = self.rng.range(1.0, 1.8);
-        self.objects.push(Object::new(
-            Shape::Ellipsoid { centre: [at[0], at[1], z + trunk + cz], radii: [cr, cr, cz] },
-            self.rng.range(0.25, 0.45),
-            0.35,
-        )
-        .tagged(truth::VEGETATION));
+        self.objects.push(
+            Object::new(
+                Shape::Ellipsoid { centre: [at[0], at[1], z + trunk + cz], radii: [cr, cr, cz] },
+                self.rng.range(0.25, 0.45),
+                0.35,
+            )
+            .tagged(truth::VEGETATION),
+        );
     }
 
     /// A street-light pole with its arm reaching over the road towards `towards` (unit vector).
     fn pole(&mut self, world_z: &dyn Fn([f64; 2]) -> f64, at: [f64; 2], height: f64, towards: [f64; 2]) {
         let z = world_z(at);
-        self.objects.push(Object::new(
-            Shape::Cylinder { centre: at, radius: 0.1, z0: z - 0.1, z1: z + height },
-            0.35,
-            0.0,
-        )
-        .tagged(truth::POLE));
+        self.objects.push(
+            Object::new(Shape::Cylinder { centre: at, radius: 0.1, z0: z - 0.1, z1: z + height }, 0.35, 0.0)
+                .tagged(truth::POLE),
+        );
         let arm = [at[0] + towards[0] * 1.2, at[1] + towards[1] * 1.2];
         self.boxed(arm, z + height - 0.15, [1.2, 0.08, 0.08], towards[1].atan2(towards[0]), 0.35, truth::POLE);
     }
@@ -352,12 +350,10 @@ pub fn junction(seed: u64, fx: &Defects) -> Layout {
                 sa * (hw_cross + radius + 1.0) * e[1] + sb * (hw_main + 1.0) * n[1],
             ];
             let z = zf(at);
-            fur.objects.push(Object::new(
-                Shape::Cylinder { centre: at, radius: 0.14, z0: z - 0.1, z1: z + 6.5 },
-                0.4,
-                0.0,
-            )
-            .tagged(truth::POLE));
+            fur.objects.push(
+                Object::new(Shape::Cylinder { centre: at, radius: 0.14, z0: z - 0.1, z1: z + 6.5 }, 0.4, 0.0)
+                    .tagged(truth::POLE),
+            );
             let arm = [at[0] - sb * 3.5 * n[0], at[1] - sb * 3.5 * n[1]];
             fur.boxed(arm, z + 5.8, [0.1, 3.5, 0.1], heading, 0.4, truth::POLE);
         }
@@ -717,10 +713,7 @@ pub fn mixed(seed: u64, fx: &Defects) -> Layout {
     for sa in [-1.0, 1.0] {
         for sb in [-1.0, 1.0] {
             fillets.push(Fillet {
-                origin: [
-                    sa * hw_cross * e[0] + sb * hw_main * n[0],
-                    sa * hw_cross * e[1] + sb * hw_main * n[1],
-                ],
+                origin: [sa * hw_cross * e[0] + sb * hw_main * n[0], sa * hw_cross * e[1] + sb * hw_main * n[1]],
                 e1: [sa * e[0], sa * e[1]],
                 e2: [sb * n[0], sb * n[1]],
                 radius,
@@ -756,11 +749,31 @@ pub fn mixed(seed: u64, fx: &Defects) -> Layout {
     let west = (20.0, sj - line_end);
     let breaks = |pad: f64| [(west.0, s_z - pad), (s_z + it_len + pad, west.1)];
     for (a, b) in breaks(12.0) {
-        plan.dashed(&main, &Profile::constant(0.0), a, b, it_centre.0, it_centre.1, it_width.max(0.12), Color::White, MarkingClass::LaneLine);
+        plan.dashed(
+            &main,
+            &Profile::constant(0.0),
+            a,
+            b,
+            it_centre.0,
+            it_centre.1,
+            it_width.max(0.12),
+            Color::White,
+            MarkingClass::LaneLine,
+        );
     }
     for (a, b) in breaks(3.0) {
         for d in [-lane_line, lane_line] {
-            plan.dashed(&main, &Profile::constant(d), a, b, it_lane.0, it_lane.1, it_width, Color::White, MarkingClass::LaneLine);
+            plan.dashed(
+                &main,
+                &Profile::constant(d),
+                a,
+                b,
+                it_lane.0,
+                it_lane.1,
+                it_width,
+                Color::White,
+                MarkingClass::LaneLine,
+            );
         }
     }
     for (a, b) in breaks(1.0) {
@@ -787,7 +800,17 @@ pub fn mixed(seed: u64, fx: &Defects) -> Layout {
     for (a, b) in [(sj + line_end, s_d - 3.0), (s_d + east_len + 3.0, 385.0)] {
         plan.double(&main, 0.0, a, b, CENTRE_WIDTH, DOUBLE_GAP, Color::Yellow);
         for d in [-lane_line, lane_line] {
-            plan.dashed(&main, &Profile::constant(d), a, b, DASH, GAP, LANE_LINE_WIDTH, Color::White, MarkingClass::LaneLine);
+            plan.dashed(
+                &main,
+                &Profile::constant(d),
+                a,
+                b,
+                DASH,
+                GAP,
+                LANE_LINE_WIDTH,
+                Color::White,
+                MarkingClass::LaneLine,
+            );
         }
         for d in [-edge, edge] {
             plan.solid(&main, &Profile::constant(d), a, b, EDGE_WIDTH, Color::White, "solid");
@@ -795,16 +818,48 @@ pub fn mixed(seed: u64, fx: &Defects) -> Layout {
     }
     plan.crossing(&main, s_d, east_len, east_style, 0.0, 2.0 * hw_main - 1.0, None);
     // Junction approaches: Italian stop line and zebra west, Taiwan stop line and ladder east.
-    plan.transverse(&main, sj - stop_off, -centre_half - 0.1, -(edge + 0.5 * EDGE_WIDTH), it_stop, MarkingClass::StopLine);
-    plan.transverse(&main, sj + stop_off, centre_half + 0.1, edge + 0.5 * EDGE_WIDTH, STOP_WIDTH, MarkingClass::StopLine);
+    plan.transverse(
+        &main,
+        sj - stop_off,
+        -centre_half - 0.1,
+        -(edge + 0.5 * EDGE_WIDTH),
+        it_stop,
+        MarkingClass::StopLine,
+    );
+    plan.transverse(
+        &main,
+        sj + stop_off,
+        centre_half + 0.1,
+        edge + 0.5 * EDGE_WIDTH,
+        STOP_WIDTH,
+        MarkingClass::StopLine,
+    );
     plan.crossing(&main, sj - cw_near - it_len, it_len, it_style, 0.0, 2.0 * hw_main - 1.0, None);
-    plan.crossing(&main, sj + cw_near, bar_len, CrossingStyle::TwLadder { gap: rng.range(0.4, 0.8) }, 0.0, 2.0 * hw_main - 1.0, None);
+    plan.crossing(
+        &main,
+        sj + cw_near,
+        bar_len,
+        CrossingStyle::TwLadder { gap: rng.range(0.4, 0.8) },
+        0.0,
+        2.0 * hw_main - 1.0,
+        None,
+    );
     // Cross road: yellow dashed centre, a bordered ladder on one arm and a zebra on the other.
     let c_near = hw_main + CROSSWALK_FROM_EDGE;
     let c_stop = c_near + 4.0 + STOP_TO_CROSSWALK + 0.5 * STOP_WIDTH;
     let c_end = c_stop + 0.5 * STOP_WIDTH;
     for (a, b) in [(sjc - 45.0, sjc - c_end), (sjc + c_end, sjc + 45.0)] {
-        plan.dashed(&cross, &Profile::constant(0.0), a, b, DASH, GAP, CENTRE_WIDTH, Color::Yellow, MarkingClass::LaneLine);
+        plan.dashed(
+            &cross,
+            &Profile::constant(0.0),
+            a,
+            b,
+            DASH,
+            GAP,
+            CENTRE_WIDTH,
+            Color::Yellow,
+            MarkingClass::LaneLine,
+        );
         for d in [-cross_edge, cross_edge] {
             plan.solid(&cross, &Profile::constant(d), a, b, EDGE_WIDTH, Color::White, "solid");
         }
@@ -821,8 +876,22 @@ pub fn mixed(seed: u64, fx: &Defects) -> Layout {
     // Arrows: Italian (scaled) west, Taiwan east; text of both sizes.
     let (lane1, lane2) = (centre_half + 0.5 * LANE, centre_half + 1.5 * LANE);
     for back in [9.0, 36.0] {
-        plan.arrow_scaled(&main, sj - line_end - back - 5.0 * it_scale, -lane1, ArrowKind::StraightLeft, false, it_scale);
-        plan.arrow_scaled(&main, sj - line_end - back - 5.0 * it_scale, -lane2, ArrowKind::StraightRight, false, it_scale);
+        plan.arrow_scaled(
+            &main,
+            sj - line_end - back - 5.0 * it_scale,
+            -lane1,
+            ArrowKind::StraightLeft,
+            false,
+            it_scale,
+        );
+        plan.arrow_scaled(
+            &main,
+            sj - line_end - back - 5.0 * it_scale,
+            -lane2,
+            ArrowKind::StraightRight,
+            false,
+            it_scale,
+        );
         plan.arrow(&main, sj + line_end + back, lane1, ArrowKind::StraightLeft, true);
         plan.arrow(&main, sj + line_end + back, lane2, ArrowKind::Right, true);
     }
@@ -832,7 +901,16 @@ pub fn mixed(seed: u64, fx: &Defects) -> Layout {
     let big = if sizes { (0.25, 0.28) } else { HANZI_CELL };
     plan.text(&main, s_d - 40.0, lane2, "慢", big, 0.0, Color::White, true);
     plan.text(&main, 360.0, lane1, "40", DIGIT_CELL, 0.3, Color::Yellow, true);
-    plan.text(&cross, sjc - c_end - 3.0 - 11.0 * HANZI_CELL.1, -(0.5 * CENTRE_WIDTH + 0.5 * LANE), "停", HANZI_CELL, 0.0, Color::White, false);
+    plan.text(
+        &cross,
+        sjc - c_end - 3.0 - 11.0 * HANZI_CELL.1,
+        -(0.5 * CENTRE_WIDTH + 0.5 * LANE),
+        "停",
+        HANZI_CELL,
+        0.0,
+        Color::White,
+        false,
+    );
 
     // Furniture: trees, poles with sign panels, buildings, a guard rail, signals with housings.
     let mut fur = Furniture::new(seed);

@@ -287,7 +287,11 @@ fn scan_line(world: &World, drive: &Drive, cfg: &ScanConfig, seed: u64, line: us
                         intensity: nrng.range(300.0, 9000.0) as u16,
                         time: drive.t0 + tau + dt,
                         class: STRAY_CLASS,
-                        rgb: if cfg.rgb { hit.map_or([0; 3], |h| camera_colour(h.rgb, exposure, &mut nrng)) } else { [0; 3] },
+                        rgb: if cfg.rgb {
+                            hit.map_or([0; 3], |h| camera_colour(h.rgb, exposure, &mut nrng))
+                        } else {
+                            [0; 3]
+                        },
                         truth,
                         instance: 0,
                     });

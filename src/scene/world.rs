@@ -34,7 +34,11 @@ impl Island {
         Island { ring, height, grass, lo, hi }
     }
     fn contains(&self, p: [f64; 2]) -> bool {
-        p[0] >= self.lo[0] && p[0] <= self.hi[0] && p[1] >= self.lo[1] && p[1] <= self.hi[1] && point_in_ring(p, &self.ring)
+        p[0] >= self.lo[0]
+            && p[0] <= self.hi[0]
+            && p[1] >= self.lo[1]
+            && p[1] <= self.hi[1]
+            && point_in_ring(p, &self.ring)
     }
 }
 
@@ -709,7 +713,11 @@ impl World {
         match self.fx.batches {
             None => 1.0,
             Some(((lo, hi), length)) => {
-                let h = super::geom::hash01((p[0] / length).floor() as i64, (p[1] / length).floor() as i64, self.seed ^ 0xBA7C);
+                let h = super::geom::hash01(
+                    (p[0] / length).floor() as i64,
+                    (p[1] / length).floor() as i64,
+                    self.seed ^ 0xBA7C,
+                );
                 lo + (hi - lo) * h
             }
         }
@@ -728,7 +736,12 @@ impl World {
 
     /// Ground-surface reflectance at `p` (asphalt texture, concrete, grass) and paint (with wear):
     /// (class, reflectance, retro, rgb, truth class, paint instance).
-    fn ground_material(&self, p: [f64; 2], surface: Surface, rng: &mut SplitMix64) -> (u8, f64, bool, [f64; 3], u8, u32) {
+    fn ground_material(
+        &self,
+        p: [f64; 2],
+        surface: Surface,
+        rng: &mut SplitMix64,
+    ) -> (u8, f64, bool, [f64; 3], u8, u32) {
         use super::defects::truth as t;
         let asphalt = || {
             // Aggregate texture (~0.3 m), patch repairs and tyre polish (~4 m).

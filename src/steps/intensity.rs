@@ -272,13 +272,18 @@ fn over_plan_neighbours(
 /// back to their band). The point itself counts, so a lone bright point is not its own
 /// background only when it has company.
 fn local_background(cloud: &PointCloud, radius: f64) -> Vec<f64> {
-    over_plan_neighbours(cloud, |i| is_ground(cloud.classification[i]), radius, |_, near| {
-        if near.len() < 8 {
-            return f64::NAN;
-        }
-        let mut values: Vec<u16> = near.iter().map(|j| cloud.intensity[*j as usize]).collect();
-        median(&mut values).max(1.0)
-    })
+    over_plan_neighbours(
+        cloud,
+        |i| is_ground(cloud.classification[i]),
+        radius,
+        |_, near| {
+            if near.len() < 8 {
+                return f64::NAN;
+            }
+            let mut values: Vec<u16> = near.iter().map(|j| cloud.intensity[*j as usize]).collect();
+            median(&mut values).max(1.0)
+        },
+    )
 }
 
 /// Fewest points (itself included) in a speckle disc for its median to replace a point's value.
@@ -287,15 +292,20 @@ const MIN_SPECKLE_NEIGHBOURS: usize = 5;
 /// Median of `values` (NaN: not analysed) over the analysed points within `radius` (plan
 /// distance) of every analysed point, the point itself included; NaN stays NaN.
 fn speckle_median(cloud: &PointCloud, values: &[f64], radius: f64) -> Vec<f64> {
-    over_plan_neighbours(cloud, |i| !values[i].is_nan(), radius, |i, near| {
-        // Too few neighbours for a median to say anything (sparse data): the point alone.
-        if near.len() < MIN_SPECKLE_NEIGHBOURS {
-            return values[i];
-        }
-        let mut around: Vec<f64> = near.iter().map(|j| values[*j as usize]).collect();
-        let mid = around.len() / 2;
-        *around.select_nth_unstable_by(mid, f64::total_cmp).1
-    })
+    over_plan_neighbours(
+        cloud,
+        |i| !values[i].is_nan(),
+        radius,
+        |i, near| {
+            // Too few neighbours for a median to say anything (sparse data): the point alone.
+            if near.len() < MIN_SPECKLE_NEIGHBOURS {
+                return values[i];
+            }
+            let mut around: Vec<f64> = near.iter().map(|j| values[*j as usize]).collect();
+            let mid = around.len() / 2;
+            *around.select_nth_unstable_by(mid, f64::total_cmp).1
+        },
+    )
 }
 
 fn median(values: &mut [u16]) -> f64 {
