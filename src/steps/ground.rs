@@ -136,7 +136,7 @@ static OPTIONS: &[OptionSpec] = &[
         default: OptValue::Int(2),
         min: 0.0,
         max: 64.0,
-        doc: "A cell's floor (IHV) is its lowest point with at least this many other points of the cell within class_threshold above it: a stray return below the road (multipath, in every real survey) has none and cannot pin the cloth. Cells with fewer points than this + 1 keep their lowest point; 0 = the plain lowest point.",
+        doc: "A cell's floor (IHV) is its lowest point with at least this many other points within class_threshold of its height in the cell and the 8 around it: a stray return below the road (multipath, in every real survey) has none and cannot pin the cloth. Cells whose neighbourhood holds this many points or fewer keep their lowest point; 0 = the plain lowest point.",
     },
     OptionSpec {
         name: "ihv_nearest",
@@ -350,14 +350,20 @@ fn rasterize(grid: &Grid, xyz: &[[f32; 3]], nearest: bool) -> Vec<f32> {
     }
 }
 
+/// Share of the returns of a 3 x 3 cell block that a floor's level (within `class_threshold`)
+/// must hold besides the `floor_support` count: a few chance echoes among hundreds of returns
+/// are no surface; ground seen beside a car or under a tree still holds more.
+const MIN_LEVEL_SHARE: f64 = 0.05;
+
 /// Intersection height values from supported floors: per cell the lowest point that has at
-/// least `support` other points of the cell within `reach` above it (inverted: the highest such
-/// inverted point). A return from below the road (multipath) is isolated in height, so it does
-/// not hold the cloth down however deep it lies; a cell of the real surface always has a few
-/// returns within the ground tolerance of each other. Cells with at most `support` points keep
-/// their lowest point (sparse data; the despike still guards them); cells whose points are all
-/// unsupported (a handful of scattered returns) stay empty and are filled from their
-/// neighbours like a gap.
+/// least `support` other points within `reach` of its height in its own and the eight
+/// neighbouring cells (inverted: the highest such inverted point). A return from below the road
+/// (multipath) is isolated in height, so it does not hold the cloth down however deep it lies,
+/// while the real surface always has returns around it at its own level — also a lone ground
+/// return at the foot of a wall or a car, whose neighbours lie in the cells beside it. A cell
+/// whose neighbourhood holds at most `support` points keeps its lowest point (sparse data; the
+/// despike still guards it); a cell whose points are all unsupported stays empty and is filled
+/// from its neighbours like a gap.
 fn supported_floor(grid: &Grid, xyz: &[[f32; 3]], support: usize, reach: f32) -> Vec<f32> {
     // (cell, height) keys sorted: each cell's heights ascending, cells in order.
     let mut keys: Vec<u64> = xyz
@@ -366,23 +372,47 @@ fn supported_floor(grid: &Grid, xyz: &[[f32; 3]], support: usize, reach: f32) ->
         .map(|p| ((grid.nearest(p).0 as u64) << 32) | ordered_key(p[2]) as u64)
         .collect();
     keys.par_sort_unstable();
-    let floors: Vec<(usize, f32)> = keys
-        .par_chunk_by(|a, b| a >> 32 == b >> 32)
-        .map(|run| {
-            let cell = (run[0] >> 32) as usize;
-            let z = |i: usize| from_ordered_key(run[i] as u32);
-            if run.len() <= support {
-                return (cell, -z(0));
-            }
-            let floor = (0..run.len() - support).find(|&i| z(i + support) - z(i) <= reach);
-            (cell, floor.map_or(f32::NAN, |i| -z(i)))
-        })
-        .collect();
-    let mut ihv = vec![f32::NAN; grid.cells()];
-    for (cell, h) in floors {
-        ihv[cell] = h;
+    // start[c]..start[c + 1]: the keys of cell c.
+    let cells = grid.cells();
+    let mut start = vec![0usize; cells + 1];
+    for k in &keys {
+        start[(k >> 32) as usize + 1] += 1;
     }
-    ihv
+    for c in 0..cells {
+        start[c + 1] += start[c];
+    }
+    let (cols, rows) = (grid.cols, grid.rows);
+    let heights: Vec<f32> = keys.iter().map(|k| from_ordered_key(*k as u32)).collect();
+    let run = |c: usize| &heights[start[c]..start[c + 1]];
+    (0..cells)
+        .into_par_iter()
+        .map(|cell| {
+            let own = run(cell);
+            if own.is_empty() {
+                return f32::NAN;
+            }
+            let (r, c) = (cell / cols, cell % cols);
+            let around: Vec<&[f32]> = (r.saturating_sub(1)..=(r + 1).min(rows - 1))
+                .flat_map(|rr| (c.saturating_sub(1)..=(c + 1).min(cols - 1)).map(move |cc| rr * cols + cc))
+                .map(run)
+                .collect();
+            let total: usize = around.iter().map(|h| h.len()).sum();
+            if total <= support {
+                return -own[0];
+            }
+            // Echoes below the road can meet one another by chance in a dense survey; a real
+            // surface holds a share of the returns around it, they hold a few of hundreds.
+            let needed = (support + 1).max((total as f64 * MIN_LEVEL_SHARE).ceil() as usize);
+            // Points of the neighbourhood within `reach` of height z (z itself included).
+            let near = |z: f32| -> usize {
+                around
+                    .iter()
+                    .map(|h| h.partition_point(|v| *v <= z + reach) - h.partition_point(|v| *v < z - reach))
+                    .sum()
+            };
+            own.iter().find(|z| near(**z) >= needed).map_or(f32::NAN, |z| -*z)
+        })
+        .collect()
 }
 
 /// Lifts isolated pits (spikes in the inverted frame): a filled cell higher (inverted) than all
