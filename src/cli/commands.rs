@@ -362,13 +362,17 @@ fn scene(a: SceneArgs) -> Result<i32> {
 }
 
 fn eval(a: EvalArgs) -> Result<i32> {
+    if !a.pool.is_empty() {
+        return eval_pool(&a);
+    }
+    let pred = a.pred.as_deref().ok_or_else(|| Error::usage("eval needs --pred"))?;
     if a.points {
         use roadcode::eval::points;
         let pred_map = if a.map.is_empty() { points::default_pred_map() } else { points::parse_map(&a.map)? };
         let truth_map =
             if a.truth_map.is_empty() { points::default_truth_map() } else { points::parse_map(&a.truth_map)? };
         let truth = a.truth_cloud.as_deref().ok_or_else(|| Error::usage("eval --points needs --truth-cloud"))?;
-        let report = points::evaluate_points(truth, &a.pred, a.stages.as_deref(), &pred_map, &truth_map)?;
+        let report = points::evaluate_points(truth, pred, a.stages.as_deref(), &pred_map, &truth_map)?;
         match a.format {
             Format::Json => println!("{}", report.to_json()),
             Format::Text => println!("{}", report.to_table()),
@@ -381,7 +385,7 @@ fn eval(a: EvalArgs) -> Result<i32> {
         opts.set(k.trim(), v.trim())?;
     }
     let truths: Vec<&Path> = a.truth.iter().map(|p| p.as_path()).collect();
-    let report = roadcode::eval::evaluate_truth_files(&truths, &a.pred, &opts)?;
+    let report = roadcode::eval::evaluate_truth_files(&truths, pred, &opts)?;
     let mut failures = Vec::new();
     if let Some(min) = a.min_f1 {
         failures.extend(report.min_f1_failures(&["stop_line", "crosswalk_line", "guiding_line", "arrow"], min));
@@ -397,6 +401,32 @@ fn eval(a: EvalArgs) -> Result<i32> {
         eprintln!("roadcode: eval: {f}");
     }
     Ok(if failures.is_empty() { 0 } else { 1 })
+}
+
+/// `eval --pool`: one reliability table over several `eval --format json` reports.
+fn eval_pool(a: &EvalArgs) -> Result<i32> {
+    use roadcode::eval::reliability::Reliability;
+    let mut opts = roadcode::eval::EvalOptions::default();
+    for s in &a.set {
+        let (k, v) = s.split_once('=').ok_or_else(|| Error::usage(format!("--set `{s}`: expected key=value")))?;
+        opts.set(k.trim(), v.trim())?;
+    }
+    let mut parts = Vec::new();
+    for path in &a.pool {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| Error::input(path, format!("line {}, column {}", e.line(), e.column()), e.to_string()))?;
+        let r = Reliability::from_report_json(&v).ok_or_else(|| {
+            Error::input(path, "reliability", "no reliability table (write it with `roadcode eval --format json`)")
+        })?;
+        parts.push((path.display().to_string(), r));
+    }
+    let pooled = Reliability::pool(&parts, opts.reliability_min_count);
+    match a.format {
+        Format::Json => print_json(&serde_json::json!({ "reliability": pooled })),
+        Format::Text => print!("{}", pooled.to_table()),
+    }
+    Ok(0)
 }
 
 fn info(a: InfoArgs) -> Result<i32> {

@@ -197,11 +197,15 @@ pub struct SceneArgs {
 #[derive(Args, Debug)]
 pub struct EvalArgs {
     /// Truth GeoJSON (repeatable: e.g. lines and crosswalk areas of a map).
-    #[arg(long, required_unless_present = "points")]
+    #[arg(long, required_unless_present_any = ["points", "pool"])]
     pub truth: Vec<PathBuf>,
     /// Predicted features.geojson (with --points: the run's classified cloud.las|laz).
-    #[arg(long)]
-    pub pred: PathBuf,
+    #[arg(long, required_unless_present = "pool")]
+    pub pred: Option<PathBuf>,
+    /// Pool the reliability tables of several `eval --format json` reports (one per survey)
+    /// into one table: counts added bin by bin.
+    #[arg(long, num_args = 1.., value_name = "REPORT.json", conflicts_with_all = ["truth", "pred", "points"])]
+    pub pool: Vec<PathBuf>,
     /// Per-point evaluation: --truth-cloud (per-point truth classes) against --pred (a run's
     /// classified cloud; per-stage survival from the cloud.stage sidecar beside it).
     #[arg(long, requires = "truth_cloud", conflicts_with = "truth")]

@@ -40,6 +40,9 @@ pub struct Collection {
     /// The collection-level foreign member `eval_region` (Polygon or MultiPolygon): only what
     /// lies inside is scored.
     pub eval_region: Option<Vec<Vec<Vec<P2>>>>,
+    /// Per entry of `features`: the `confidence` property of a prediction (`None` when absent,
+    /// and always for truth).
+    pub confidences: Vec<Option<f64>>,
 }
 
 pub fn read_collection(path: &Path, role: Role, opts: &EvalOptions) -> Result<Collection> {
@@ -73,6 +76,7 @@ pub fn parse_collection(text: &str, path: &Path, role: Role, opts: &EvalOptions)
     };
     let mut features = Vec::with_capacity(list.len());
     let mut centerlines = Vec::with_capacity(list.len());
+    let mut confidences = Vec::with_capacity(list.len());
     let mut skipped = 0;
     let mut difficult = 0;
     let mut unscored = Vec::new();
@@ -83,6 +87,7 @@ pub fn parse_collection(text: &str, path: &Path, role: Role, opts: &EvalOptions)
             Some(p) if p.scored == Scored::Yes => {
                 features.push(p.feature);
                 centerlines.push(p.centerline);
+                confidences.push(p.confidence);
             }
             Some(p) => {
                 difficult += usize::from(p.difficult);
@@ -103,6 +108,7 @@ pub fn parse_collection(text: &str, path: &Path, role: Role, opts: &EvalOptions)
         difficult,
         unscored_difficult,
         eval_region,
+        confidences,
     })
 }
 
@@ -144,6 +150,8 @@ struct Parsed {
     difficult: bool,
     /// Centre line of a lane line given as a polygon.
     centerline: Option<Vec<Vec<P2>>>,
+    /// A prediction's `confidence` property.
+    confidence: Option<f64>,
 }
 
 fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Result<Option<Parsed>, String> {
@@ -166,6 +174,12 @@ fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Res
     let width = match props.get("width").or_else(|| props.get("width_m")) {
         None | Some(Value::Null) => None,
         Some(v) => Some(v.as_f64().filter(|w| w.is_finite()).ok_or("property `width` is not a number")?),
+    };
+    // Only for the reliability table: a prediction without a numeric one is left out of it
+    // (and counted there), not rejected.
+    let confidence = match role {
+        Role::Truth => None,
+        Role::Prediction => props.get("confidence").and_then(Value::as_f64).filter(|c| c.is_finite()),
     };
     // Benchmark truth: `difficult: true` (too few returns, mostly unobserved) is don't-care.
     let difficult = role == Role::Truth
@@ -254,6 +268,7 @@ fn parse_feature(f: &Value, index: usize, role: Role, opts: &EvalOptions) -> Res
         scored,
         difficult,
         centerline,
+        confidence,
     }))
 }
 

@@ -138,6 +138,58 @@ pub fn score_lanes(
     score
 }
 
+/// Where one predicted lane-line feature's length lies (samples inside the region only).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PieceLength {
+    /// Within the tolerance of a scored truth line.
+    pub matched_m: f64,
+    /// Near no scored truth line but near an unscored one: neither right nor wrong.
+    pub unscored_m: f64,
+    /// Every sample inside the region.
+    pub total_m: f64,
+}
+
+/// Per entry of `pred`: where its length lies, by the same samples, tolerance and grids as the
+/// length precision of [`score_lanes`] (summed over the pieces, `matched_m` is
+/// `pred_matched_length_m` and `total_m − unscored_m` is `pred_length_m`).
+pub fn piece_lengths(
+    truth: &[LaneLines<'_>],
+    unscored: &[LaneLines<'_>],
+    pred: &[LaneLines<'_>],
+    origin: P2,
+    opts: &EvalOptions,
+    region: &Region,
+) -> Vec<PieceLength> {
+    let tol = opts.lane_tolerance_m;
+    let cell = (2.0 * tol).max(1.0);
+    let truth_lines: Vec<(usize, Vec<P2>)> = lines_of(truth).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
+    let unscored_lines: Vec<(usize, Vec<P2>)> =
+        lines_of(unscored).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
+    let truth_grid = SegmentGrid::new(&truth_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
+    let unscored_grid = SegmentGrid::new(&unscored_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
+    let pred_lines: Vec<(usize, Vec<P2>)> = lines_of(pred).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
+    let pred_samples = samples(&pred_lines, opts, region);
+    let flags: Vec<(bool, bool)> = pred_samples
+        .par_iter()
+        .map(|s| {
+            let near = truth_grid.nearest(s.point, tol).is_some();
+            let on_unscored = !near && !unscored_lines.is_empty() && unscored_grid.nearest(s.point, tol).is_some();
+            (near, on_unscored)
+        })
+        .collect();
+    let mut out = vec![PieceLength::default(); pred.len()];
+    for (s, (near, on_unscored)) in pred_samples.iter().zip(flags) {
+        let piece = &mut out[pred_lines[s.line].0];
+        piece.total_m += s.length;
+        if near {
+            piece.matched_m += s.length;
+        } else if on_unscored {
+            piece.unscored_m += s.length;
+        }
+    }
+    out
+}
+
 /// HD maps draw a dashed boundary as one continuous line; predicted dashes then cover only the
 /// paint. With `bridge_m > 0`, uncovered runs of a dashed truth line no longer than `bridge_m`
 /// that lie between covered samples count as covered (the gaps between detected dashes).

@@ -157,26 +157,26 @@ pub fn match_features(
     pairs
 }
 
-/// How many of `pred` lie mostly on one of `markings`: at least `min_fraction` of the
-/// prediction's own footprint inside the marking's outline (lines: their tolerance corridor).
+/// Per entry of `pred`: whether it lies mostly on one of `markings`: at least `min_fraction` of
+/// the prediction's own footprint inside the marking's outline (lines: their tolerance corridor).
 /// Used for markings the survey observed too little to score, which are neither right nor
 /// wrong to find: a piece of one (an arrow's shaft without its head, seen by a few scan lines)
 /// is about that marking even when its IoU with the whole outline is below `match_iou`.
-pub fn mostly_on(
+pub fn mostly_on_flags(
     markings: &[&EvalFeature],
     pred: &[&EvalFeature],
     origin: P2,
     opts: &EvalOptions,
     min_fraction: f64,
-) -> usize {
+) -> Vec<bool> {
     if markings.is_empty() || pred.is_empty() {
-        return 0;
+        return vec![false; pred.len()];
     }
     let marking_fp: Vec<Footprint> = markings.par_iter().map(|f| footprint_of(f, origin, opts)).collect();
     let boxes: Vec<super::geometry::Bbox> = marking_fp.iter().map(|f| f.bbox).collect();
     let index = BboxIndex::new(&boxes);
     pred.par_iter()
-        .filter(|f| {
+        .map(|f| {
             let fp = footprint_of(f, origin, opts);
             fp.area > 0.0
                 && index.overlapping(&fp.bbox).into_iter().any(|m| {
@@ -184,7 +184,7 @@ pub fn mostly_on(
                         && marking_fp[m].intersection_area(&fp) >= min_fraction * fp.area
                 })
         })
-        .count()
+        .collect()
 }
 
 /// Candidate lookup by bounding box: a uniform grid of cells holding the boxes that touch them;

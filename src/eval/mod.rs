@@ -11,6 +11,7 @@
 //!   class/style/colour; whole crossings are scored as areas (by the predicted bars inside them)
 //!   only when [`EvalOptions::crosswalk_areas`] asks for it, never silently.
 //! * [`ground_errors`]: type I / type II / total error of a ground filter.
+//! * [`reliability`]: observed precision per confidence bin of every scored prediction, ECE.
 //!
 //! Everything is deterministic: sorted matching with index tie-breaks, ordered reductions.
 mod geojson;
@@ -18,6 +19,7 @@ pub mod geometry;
 mod lanes;
 mod matching;
 pub mod points;
+pub mod reliability;
 
 pub use geojson::{Collection, Role, map_mark_type, parse_collection, read_collection};
 
@@ -72,6 +74,8 @@ pub struct EvalOptions {
     /// low IoU but is the same marking). `None` (`auto`): 0.25 m when the truth declares an
     /// `eval_region` (the benchmark protocol of such files), else off.
     pub centroid_match_m: Option<f64>,
+    /// Reliability table: bins with fewer predictions are left out of its largest gap.
+    pub reliability_min_count: usize,
 }
 
 impl Default for EvalOptions {
@@ -88,13 +92,14 @@ impl Default for EvalOptions {
             min_truth_points: 0.0,
             min_scanned_fraction: 0.0,
             centroid_match_m: None,
+            reliability_min_count: reliability::DEFAULT_MIN_COUNT,
         }
     }
 }
 
 impl EvalOptions {
     /// The option names, as `set` and the JSON report spell them.
-    pub const KEYS: [&'static str; 11] = [
+    pub const KEYS: [&'static str; 12] = [
         "match_iou",
         "lane_tolerance_m",
         "lane_sample_step_m",
@@ -106,6 +111,7 @@ impl EvalOptions {
         "min_truth_points",
         "min_scanned_fraction",
         "centroid_match_m",
+        "reliability_min_count",
     ];
 
     /// Sets one option from text (`--set key=value`): numbers, `true`/`false`, and for `region`
@@ -141,6 +147,11 @@ impl EvalOptions {
             }
             "centroid_match_m" if v.eq_ignore_ascii_case("auto") => self.centroid_match_m = None,
             "centroid_match_m" => self.centroid_match_m = Some(num()?),
+            "reliability_min_count" => {
+                self.reliability_min_count = v
+                    .parse::<usize>()
+                    .map_err(|_| Error::option("eval", key, format!("`{v}` is not a whole number")))?
+            }
             "region" if v.eq_ignore_ascii_case("none") => self.region = None,
             "region" => {
                 let parts: Vec<f64> = v
@@ -362,6 +373,8 @@ pub struct EvalReport {
     pub eval_region: bool,
     /// Micro-averaged detection over the marking classes present in the truth.
     pub overall: OverallScore,
+    /// Observed precision per confidence bin (every scored prediction; see [`reliability`]).
+    pub reliability: reliability::Reliability,
     pub notes: Vec<String>,
 }
 
@@ -391,6 +404,8 @@ pub struct EvalContext {
     /// matching it by the matching rule is not counted). Missing entries: not difficult.
     pub unscored_difficult: Vec<bool>,
     pub pred_centerlines: Vec<Option<Vec<Vec<[f64; 2]>>>>,
+    /// Per prediction: its `confidence` (for the reliability table; missing entries: none).
+    pub pred_confidence: Vec<Option<f64>>,
     /// Polygons `[outer, holes...]`: features by their footprint centroid, lane-line lengths
     /// sample by sample.
     pub eval_region: Option<Vec<Vec<Vec<[f64; 2]>>>>,
@@ -442,6 +457,7 @@ pub fn evaluate_truth_files(truths: &[&Path], pred: &Path, opts: &EvalOptions) -
         unscored_centerlines: truth_sets.iter().flat_map(|(_, c)| c.unscored_centerlines.iter().cloned()).collect(),
         unscored_difficult: truth_sets.iter().flat_map(|(_, c)| c.unscored_difficult.iter().copied()).collect(),
         pred_centerlines: p.centerlines.clone(),
+        pred_confidence: p.confidences.clone(),
         eval_region: (!regions.is_empty()).then_some(regions),
     };
     let features: Vec<EvalFeature> = truth_sets.into_iter().flat_map(|(_, c)| c.features).collect();
@@ -534,7 +550,12 @@ pub fn evaluate_in(
     let all_truth: Vec<&EvalFeature> = truth.iter().collect();
     let all_pred: Vec<&EvalFeature> = pred.iter().collect();
     let truth: Vec<&EvalFeature> = truth.iter().filter(|f| in_region(f)).collect();
-    let pred: Vec<&EvalFeature> = pred.iter().filter(|f| in_region(f)).collect();
+    let confidence_of = |i: usize| ctx.pred_confidence.get(i).copied().flatten();
+    let (pred, pred_conf): (Vec<&EvalFeature>, Vec<Option<f64>>) =
+        pred.iter().enumerate().filter(|(_, f)| in_region(f)).map(|(i, f)| (f, confidence_of(i))).unzip();
+    // Every scored prediction with its confidence and whether it is correct (reliability table).
+    let mut outcomes: Vec<(String, Option<f64>, bool)> = Vec::new();
+    let lane_name = MarkingClass::LaneLine.as_str();
     let of_class = |set: &[&EvalFeature], class: &str| -> Vec<usize> {
         set.iter().enumerate().filter(|(_, f)| f.class == class).map(|(i, _)| i).collect()
     };
@@ -548,7 +569,8 @@ pub fn evaluate_in(
     for class in MarkingClass::ALL {
         let name = class.as_str();
         let t: Vec<&EvalFeature> = of_class(&truth, name).into_iter().map(|i| truth[i]).collect();
-        let p: Vec<&EvalFeature> = of_class(&pred, name).into_iter().map(|i| pred[i]).collect();
+        let p_idx = of_class(&pred, name);
+        let p: Vec<&EvalFeature> = p_idx.iter().map(|&i| pred[i]).collect();
         if class == MarkingClass::CrosswalkLine && score_areas && t.is_empty() {
             notes.push(
                 "truth has crossing areas, not bars: crosswalk_line predictions are scored in row crosswalk_area"
@@ -561,7 +583,8 @@ pub fn evaluate_in(
         // counted: the marking is neither right nor wrong to find, and what the survey shows of
         // it (a few scan lines) is often a piece whose IoU with the whole outline is low.
         let matched: std::collections::BTreeSet<usize> = pairs.iter().map(|x| x.pred).collect();
-        let rest: Vec<&EvalFeature> = (0..p.len()).filter(|i| !matched.contains(i)).map(|i| p[i]).collect();
+        let rest_idx: Vec<usize> = (0..p.len()).filter(|i| !matched.contains(i)).collect();
+        let rest: Vec<&EvalFeature> = rest_idx.iter().map(|&i| p[i]).collect();
         let dont_care: Vec<&EvalFeature> = unscored.iter().filter(|f| f.class == name && in_region(f)).collect();
         // Difficult truth takes the predictions left over that match it by the same rule (as
         // crowd/ignore truth in detection benchmarks: scored truth is matched first); then any
@@ -576,9 +599,24 @@ pub fn evaluate_in(
             .collect();
         let on_dont_care: std::collections::BTreeSet<usize> =
             matching::match_features(&difficult, &rest, origin, &opts, centroid_m).iter().map(|x| x.pred).collect();
-        let rest: Vec<&EvalFeature> = (0..rest.len()).filter(|i| !on_dont_care.contains(i)).map(|i| rest[i]).collect();
-        let ignored =
-            on_dont_care.len() + matching::mostly_on(&dont_care, &rest, origin, &opts, DONT_CARE_INSIDE_FRACTION);
+        let rest_idx: Vec<usize> = (0..rest.len()).filter(|i| !on_dont_care.contains(i)).map(|i| rest_idx[i]).collect();
+        let rest: Vec<&EvalFeature> = rest_idx.iter().map(|&i| p[i]).collect();
+        let on_unscored = matching::mostly_on_flags(&dont_care, &rest, origin, &opts, DONT_CARE_INSIDE_FRACTION);
+        let ignored = on_dont_care.len() + on_unscored.iter().filter(|f| **f).count();
+        // Lane lines are judged by length below; the rest: matched = correct, and the false
+        // positives are what is left once don't-care predictions are taken out.
+        if name != lane_name {
+            for (k, &pi) in p_idx.iter().enumerate() {
+                if matched.contains(&k) {
+                    outcomes.push((name.to_string(), pred_conf[pi], true));
+                }
+            }
+            for (k, &r) in rest_idx.iter().enumerate() {
+                if !on_unscored[k] {
+                    outcomes.push((name.to_string(), pred_conf[p_idx[r]], false));
+                }
+            }
+        }
         let counted = p.len() - ignored;
         if !t.is_empty() || !dont_care.is_empty() {
             present.push(classes.len());
@@ -593,9 +631,12 @@ pub fn evaluate_in(
     }
 
     let crosswalk_areas = score_areas.then(|| {
-        let bars: Vec<&EvalFeature> =
-            of_class(&pred, MarkingClass::CrosswalkLine.as_str()).into_iter().map(|i| pred[i]).collect();
+        let bar_idx = of_class(&pred, MarkingClass::CrosswalkLine.as_str());
+        let bars: Vec<&EvalFeature> = bar_idx.iter().map(|&i| pred[i]).collect();
         let a = matching::assign_bars(&areas, &bars, origin, &opts);
+        for (&i, inside) in bar_idx.iter().zip(&a.bar_inside) {
+            outcomes.push((MarkingClass::CrosswalkLine.as_str().to_string(), pred_conf[i], *inside));
+        }
         let detected = a.area_hit.iter().filter(|h| **h).count();
         let inside = a.bar_inside.iter().filter(|h| **h).count();
         let recall = (!areas.is_empty()).then(|| detected as f64 / areas.len() as f64);
@@ -647,6 +688,20 @@ pub fn evaluate_in(
     let p_lanes = with_lines(&all_pred, &ctx.pred_centerlines);
     let u_lanes = with_lines(&all_unscored, &ctx.unscored_centerlines);
     let lanes = lanes::score_lanes(&t_lanes, &u_lanes, &p_lanes, origin, &opts, &region);
+    // Lane-line pieces by length (reliability::LANE_RULE): correct when at least half of the
+    // length counted for precision lies along scored truth.
+    let lane_pred_idx: Vec<usize> = (0..all_pred.len()).filter(|&i| all_pred[i].class == lane_name).collect();
+    for (&i, piece) in
+        lane_pred_idx.iter().zip(lanes::piece_lengths(&t_lanes, &u_lanes, &p_lanes, origin, &opts, &region))
+    {
+        let counted = piece.total_m - piece.unscored_m;
+        if piece.total_m <= 0.0 || piece.unscored_m > 0.5 * piece.total_m {
+            continue; // outside the region, or mostly along unscored truth: not scored
+        }
+        outcomes.push((lane_name.to_string(), confidence_of(i), piece.matched_m >= 0.5 * counted));
+    }
+    let class_order: Vec<&str> = MarkingClass::ALL.iter().map(|c| c.as_str()).collect();
+    let reliability = reliability::Reliability::build(&outcomes, &class_order, opts.reliability_min_count);
 
     let mut overall = OverallScore::default();
     for &i in &present {
@@ -674,6 +729,7 @@ pub fn evaluate_in(
         centroid_match_m: centroid_m,
         eval_region: !region.polygons.is_empty(),
         overall,
+        reliability,
         notes,
     }
 }
@@ -836,6 +892,7 @@ impl EvalReport {
                 fmt_opt(a.mean_paint_fill)
             );
         }
+        let _ = write!(s, "\n{}", self.reliability.to_table());
         for n in &self.notes {
             let _ = writeln!(s, "note: {n}");
         }
