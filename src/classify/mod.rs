@@ -100,7 +100,36 @@ fn piece(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>) -> Piece {
     let (mut features, shape) = compute(ctx.cloud, &members, ctx.track, ctx.model, ctx.fill_cell, ctx.line_spacing);
     features.set(idx::LINE_SPACING, ctx.line_spacing);
     features.set(idx::SPARSE_LINE, if cluster >= ctx.sparse_from { 1.0 } else { 0.0 });
+    features.set(idx::BAR_WIDTH, bar_width(ctx.cloud, &members, &shape));
     Piece { cluster, features, shape, members, decision: None }
+}
+
+/// Fewest points a bar's width is estimated from (`bar_width`).
+const BAR_WIDTH_MIN_POINTS: usize = 5;
+
+/// The paint's width from the spread of its points across the box (feature `bar_width`): n
+/// points sampling a width w uniformly span (n - 1) / (n + 1) of it on average, and the
+/// trimmed range between the k-th points from each end spans (n - 1 - 2k) / (n + 1); the
+/// measured range is scaled back by that. 5 % are trimmed on each side from 20 points on
+/// (one bled-over return must not widen a 50 cm stripe past its standard's band).
+fn bar_width(cloud: &PointCloud, members: &[u32], shape: &Shape) -> f64 {
+    let n = members.len();
+    if n < BAR_WIDTH_MIN_POINTS {
+        return f64::NAN;
+    }
+    let [umin, umax, vmin, vmax] = shape.extent;
+    let axis = shape.axis;
+    let across = if umax - umin >= vmax - vmin { [-axis[1], axis[0]] } else { axis };
+    let mut v: Vec<f64> = members
+        .iter()
+        .map(|&i| {
+            let q = cloud.xyz[i as usize];
+            (q[0] as f64 - shape.centroid[0]) * across[0] + (q[1] as f64 - shape.centroid[1]) * across[1]
+        })
+        .collect();
+    v.sort_by(f64::total_cmp);
+    let k = if n >= 20 { n / 20 } else { 0 };
+    (v[n - 1 - k] - v[k]) * (n + 1) as f64 / (n - 1 - 2 * k) as f64
 }
 
 fn split_cluster(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>, opts: &AssembleOptions) -> Vec<Piece> {
@@ -193,8 +222,12 @@ fn split_cluster_part(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>, o
 }
 
 /// A narrow piece whose cross profile shows two stripes (a double line merged by clustering)
-/// becomes two pieces, one per stripe.
+/// becomes two pieces, one per stripe; a piece that is a row of long bars joined by a few
+/// returns in their gaps (a crossing's stripes, see [`split_row`]) becomes one piece per bar.
 fn split_stripes(ctx: &PieceContext<'_>, p: Piece) -> Vec<Piece> {
+    if let Some(bars) = split_row(ctx, &p) {
+        return bars;
+    }
     let Some(valley) = p.shape.stripe_split else {
         return vec![p];
     };
@@ -226,6 +259,90 @@ fn split_stripes(ctx: &PieceContext<'_>, p: Piece) -> Vec<Piece> {
         return vec![p];
     }
     vec![piece(ctx, p.cluster, a), piece(ctx, p.cluster, b)]
+}
+
+/// Shortest bar of a row that [`split_row`] separates (m): a crossing's bars are 2 m and
+/// longer (TW Art. 185: 2-8 m; IT Art. 145 c.4: at least 2.5 m); a glyph's strokes side by side
+/// are shorter and stay one glyph.
+const ROW_BAR_MIN_LENGTH: f64 = 2.0;
+/// Narrowest clear gap between two bars of a row (m): the ladder's gaps are 0.4-0.8 m (TW
+/// Art. 185) or 0.5 m (IT Art. 145); a double line's 10 cm gap is split by the stripe test.
+const ROW_GAP_MIN: f64 = 0.2;
+/// Bin of the cross profile that finds a row's gaps (m).
+const ROW_BIN: f64 = 0.025;
+/// A gap's bins hold less than this share of the typical occupied bin (a few returns bled or
+/// speckled into the gap join the bars into one cluster, but do not fill it).
+const ROW_GAP_FLOOR: f64 = 0.15;
+
+/// A piece that is a row of parallel bars, each at least [`ROW_BAR_MIN_LENGTH`] long and
+/// [`ELONGATED`] times as long as wide, joined into one cluster by returns in their gaps, split
+/// into its bars (cut at every gap of the cross profile at least [`ROW_GAP_MIN`] wide; the
+/// returns in the gaps are left out). Across
+/// the track the profile runs along it, where a missed scan line is a gap of one line step: the
+/// gap must then also exceed 2.5 line steps. `None` when the piece is no such row.
+fn split_row(ctx: &PieceContext<'_>, p: &Piece) -> Option<Vec<Piece>> {
+    let f = &p.features;
+    if f.get(idx::LENGTH) < ROW_BAR_MIN_LENGTH || f.get(idx::WIDTH) < 2.0 * ROW_GAP_MIN || p.members.len() < 20 {
+        return None;
+    }
+    let [umin, umax, vmin, vmax] = p.shape.extent;
+    let axis = p.shape.axis;
+    let (along, across) =
+        if umax - umin >= vmax - vmin { (axis, [-axis[1], axis[0]]) } else { ([-axis[1], axis[0]], axis) };
+    let coord = |i: u32, d: [f64; 2]| {
+        let q = ctx.cloud.xyz[i as usize];
+        (q[0] as f64 - p.shape.centroid[0]) * d[0] + (q[1] as f64 - p.shape.centroid[1]) * d[1]
+    };
+    let cross: Vec<f64> = p.members.iter().map(|&i| coord(i, across)).collect();
+    let mut min_gap = ROW_GAP_MIN;
+    if f.get(idx::ANGLE_TO_TRACK) >= 45.0 && ctx.line_spacing.is_finite() {
+        min_gap = min_gap.max(2.5 * ctx.line_spacing);
+    }
+    let lo = cross.iter().cloned().fold(f64::MAX, f64::min);
+    let nb = ((cross.iter().cloned().fold(f64::MIN, f64::max) - lo) / ROW_BIN) as usize + 1;
+    let mut hist = vec![0u32; nb];
+    for v in &cross {
+        hist[((v - lo) / ROW_BIN) as usize] += 1;
+    }
+    let occupied: Vec<u32> = hist.iter().copied().filter(|h| *h > 0).collect();
+    let floor = ROW_GAP_FLOOR * occupied.iter().map(|h| *h as f64).sum::<f64>() / occupied.len() as f64;
+    // The low runs wide enough to be gaps (never at the profile's ends, which are occupied),
+    // as [start, end) in the cross coordinate.
+    let min_bins = (min_gap / ROW_BIN).ceil() as usize;
+    let mut gaps: Vec<(f64, f64)> = Vec::new();
+    let mut run_start: Option<usize> = None;
+    for (b, h) in hist.iter().enumerate() {
+        if (*h as f64) <= floor {
+            run_start.get_or_insert(b);
+        } else if let Some(a) = run_start.take()
+            && b - a >= min_bins
+        {
+            gaps.push((lo + a as f64 * ROW_BIN, lo + b as f64 * ROW_BIN));
+        }
+    }
+    if gaps.is_empty() {
+        return None;
+    }
+    // Bar k lies before gap k; the returns in a gap (those that joined the bars) belong to none.
+    let mut bars: Vec<Vec<u32>> = vec![Vec::new(); gaps.len() + 1];
+    for (&i, v) in p.members.iter().zip(&cross) {
+        let k = gaps.partition_point(|g| g.1 <= *v);
+        if k == gaps.len() || *v < gaps[k].0 {
+            bars[k].push(i);
+        }
+    }
+    let min_points = (p.members.len() / (10 * bars.len())).max(3);
+    bars.retain(|b| b.len() >= min_points);
+    let all_bars = bars.len() >= 2
+        && bars.iter().all(|b| {
+            let (mut a0, mut a1, mut c0, mut c1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+            for &i in b {
+                let (a, c) = (coord(i, along), coord(i, across));
+                (a0, a1, c0, c1) = (a0.min(a), a1.max(a), c0.min(c), c1.max(c));
+            }
+            a1 - a0 >= ROW_BAR_MIN_LENGTH && a1 - a0 >= ELONGATED * (c1 - c0)
+        });
+    all_bars.then(|| bars.into_iter().map(|b| piece(ctx, p.cluster, b)).collect())
 }
 
 /// Radius of the neighbourhood that gives a point its local stroke direction (m).
@@ -645,5 +762,83 @@ fn short_class(c: MarkingClass) -> &'static str {
         MarkingClass::GuidingLine => "gl",
         MarkingClass::Arrow => "ar",
         MarkingClass::Text => "tx",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points on a 2 cm grid over rectangles `(x0, y0, x1, y1)`, plus single points.
+    fn cloud_of(rects: &[(f64, f64, f64, f64)], singles: &[(f64, f64)]) -> PointCloud {
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        for &(x0, y0, x1, y1) in rects {
+            let (nx, ny) = (((x1 - x0) / 0.02) as usize, ((y1 - y0) / 0.02) as usize);
+            for i in 0..=nx {
+                for j in 0..=ny {
+                    c.push_world([x0 + i as f64 * 0.02, y0 + j as f64 * 0.02, 0.0], 100, None, 2);
+                }
+            }
+        }
+        for &(x, y) in singles {
+            c.push_world([x, y, 0.0], 100, None, 2);
+        }
+        c
+    }
+
+    fn context(cloud: &PointCloud) -> PieceContext<'_> {
+        PieceContext {
+            cloud,
+            track: None,
+            model: None,
+            fill_cell: crate::features::compute::FILL_CELL,
+            line_spacing: f64::NAN,
+            sparse_from: u32::MAX,
+        }
+    }
+
+    #[test]
+    fn bar_width_is_the_paints_width_despite_a_stray_return() {
+        // A 4 m x 0.5 m stripe and one return bled 8 cm beside it: the box widens, the bar does not.
+        let c = cloud_of(&[(0.0, 0.0, 4.0, 0.5)], &[(2.0, 0.58)]);
+        let ctx = context(&c);
+        let p = piece(&ctx, 0, (0..c.len() as u32).collect());
+        assert!(p.features.get(idx::WIDTH) > 0.57, "{}", p.features.get(idx::WIDTH));
+        let w = p.features.get(idx::BAR_WIDTH);
+        assert!((w - 0.5).abs() < 0.02, "bar_width {w}");
+        // The plain trimmed range falls short of the paint by the trimmed share.
+        assert!(p.features.get(idx::TRIMMED_WIDTH) < 0.47, "{}", p.features.get(idx::TRIMMED_WIDTH));
+    }
+
+    #[test]
+    fn a_row_of_stripes_joined_by_returns_in_its_gap_is_split_into_its_stripes() {
+        // Two 4.5 m x 0.4 m crossing stripes 0.4 m apart, bridged by three speckle returns.
+        let c = cloud_of(&[(0.0, 0.0, 4.5, 0.4), (0.0, 0.8, 4.5, 1.2)], &[(1.0, 0.5), (1.0, 0.6), (1.0, 0.7)]);
+        let ctx = context(&c);
+        let p = piece(&ctx, 0, (0..c.len() as u32).collect());
+        let bars = split_row(&ctx, &p).expect("a row of two stripes");
+        assert_eq!(bars.len(), 2);
+        for b in &bars {
+            assert!((b.features.get(idx::WIDTH) - 0.4).abs() < 0.03, "{}", b.features.get(idx::WIDTH));
+            assert!((b.features.get(idx::LENGTH) - 4.5).abs() < 0.03);
+        }
+        // Without the gap's returns the stripes are two clusters anyway; with them, one piece that
+        // `split_stripes` now returns as two.
+        assert_eq!(split_stripes(&ctx, p).len(), 2);
+    }
+
+    #[test]
+    fn short_strokes_side_by_side_and_a_solid_block_are_no_row() {
+        // Three 1.2 m strokes 0.3 m apart (a glyph): shorter than any crossing bar.
+        let c =
+            cloud_of(&[(0.0, 0.0, 1.2, 0.1), (0.0, 0.4, 1.2, 0.5), (0.0, 0.8, 1.2, 0.9), (0.0, 0.0, 0.1, 0.9)], &[]);
+        let ctx = context(&c);
+        let p = piece(&ctx, 0, (0..c.len() as u32).collect());
+        assert!(split_row(&ctx, &p).is_none());
+        // A solid 4 m x 1 m block has no gap.
+        let c = cloud_of(&[(0.0, 0.0, 4.0, 1.0)], &[]);
+        let ctx = context(&c);
+        let p = piece(&ctx, 0, (0..c.len() as u32).collect());
+        assert!(split_row(&ctx, &p).is_none());
     }
 }
