@@ -382,8 +382,10 @@ fn supported_floor(grid: &Grid, xyz: &[[f32; 3]], support: usize, reach: f32) ->
         start[c + 1] += start[c];
     }
     let (cols, rows) = (grid.cols, grid.rows);
-    let heights: Vec<f32> = keys.iter().map(|k| from_ordered_key(*k as u32)).collect();
-    let run = |c: usize| &heights[start[c]..start[c + 1]];
+    // The keys are read in place (the low half decodes to the height): no copy of the heights,
+    // no allocation per cell.
+    let height = |k: &u64| from_ordered_key(*k as u32);
+    let run = |c: usize| &keys[start[c]..start[c + 1]];
     (0..cells)
         .into_par_iter()
         .map(|cell| {
@@ -392,13 +394,19 @@ fn supported_floor(grid: &Grid, xyz: &[[f32; 3]], support: usize, reach: f32) ->
                 return f32::NAN;
             }
             let (r, c) = (cell / cols, cell % cols);
-            let around: Vec<&[f32]> = (r.saturating_sub(1)..=(r + 1).min(rows - 1))
-                .flat_map(|rr| (c.saturating_sub(1)..=(c + 1).min(cols - 1)).map(move |cc| rr * cols + cc))
-                .map(run)
-                .collect();
+            // The 3 x 3 block (fewer at the grid's edge), row by row.
+            let mut around: [&[u64]; 9] = [&[]; 9];
+            let mut n_around = 0;
+            for rr in r.saturating_sub(1)..=(r + 1).min(rows - 1) {
+                for cc in c.saturating_sub(1)..=(c + 1).min(cols - 1) {
+                    around[n_around] = run(rr * cols + cc);
+                    n_around += 1;
+                }
+            }
+            let around = &around[..n_around];
             let total: usize = around.iter().map(|h| h.len()).sum();
             if total <= support {
-                return -own[0];
+                return -height(&own[0]);
             }
             // Echoes below the road can meet one another by chance in a dense survey; a real
             // surface holds a share of the returns around it, they hold a few of hundreds.
@@ -407,10 +415,12 @@ fn supported_floor(grid: &Grid, xyz: &[[f32; 3]], support: usize, reach: f32) ->
             let near = |z: f32| -> usize {
                 around
                     .iter()
-                    .map(|h| h.partition_point(|v| *v <= z + reach) - h.partition_point(|v| *v < z - reach))
+                    .map(|h| {
+                        h.partition_point(|k| height(k) <= z + reach) - h.partition_point(|k| height(k) < z - reach)
+                    })
                     .sum()
             };
-            own.iter().find(|z| near(**z) >= needed).map_or(f32::NAN, |z| -*z)
+            own.iter().map(height).find(|z| near(*z) >= needed).map_or(f32::NAN, |z| -z)
         })
         .collect()
 }

@@ -234,14 +234,15 @@ pub fn robust_tail(values: &[f64], mads: f64) -> f64 {
     med + mads * 1.4826 * mad
 }
 
-/// `judge(point, neighbours)` for every point that `member` accepts, given the accepted points
-/// within `radius` (plan distance) of it, the point itself included; NaN for the others. In
-/// parallel, in point order.
+/// `judge(point, neighbours, scratch)` for every point that `member` accepts, given the
+/// accepted points within `radius` (plan distance) of it, the point itself included; NaN for
+/// the others. In parallel, in point order. `scratch` is an empty buffer the judge may fill
+/// (one per worker, reused from point to point: no allocation per point).
 fn over_plan_neighbours(
     cloud: &PointCloud,
     member: impl Fn(usize) -> bool,
     radius: f64,
-    judge: impl Fn(usize, &[u32]) -> f64 + Sync,
+    judge: impl Fn(usize, &[u32], &mut Vec<f64>) -> f64 + Sync,
 ) -> Vec<f64> {
     let members: Vec<u32> = (0..cloud.len() as u32).filter(|i| member(*i as usize)).collect();
     let flat: Vec<[f32; 3]> = members
@@ -254,11 +255,15 @@ fn over_plan_neighbours(
     let grid = super::grid::Grid2::new(&flat, radius as f32);
     let judged: Vec<f64> = (0..flat.len())
         .into_par_iter()
-        .map_init(Vec::new, |near: &mut Vec<u32>, k| {
-            near.clear();
-            grid.for_each_within(&flat, flat[k], radius as f32, |j, _| near.push(members[j as usize]));
-            judge(members[k] as usize, near)
-        })
+        .map_init(
+            || (Vec::new(), Vec::new()),
+            |(near, scratch): &mut (Vec<u32>, Vec<f64>), k| {
+                near.clear();
+                scratch.clear();
+                grid.for_each_within(&flat, flat[k], radius as f32, |j, _| near.push(members[j as usize]));
+                judge(members[k] as usize, near, scratch)
+            },
+        )
         .collect();
     let mut out = vec![f64::NAN; cloud.len()];
     for (k, i) in members.iter().enumerate() {
@@ -276,12 +281,14 @@ fn local_background(cloud: &PointCloud, radius: f64) -> Vec<f64> {
         cloud,
         |i| is_ground(cloud.classification[i]),
         radius,
-        |_, near| {
+        |_, near, values| {
             if near.len() < 8 {
                 return f64::NAN;
             }
-            let mut values: Vec<u16> = near.iter().map(|j| cloud.intensity[*j as usize]).collect();
-            median(&mut values).max(1.0)
+            // As f64 (exact for u16, same order): the median is the same value.
+            values.extend(near.iter().map(|j| cloud.intensity[*j as usize] as f64));
+            let mid = values.len() / 2;
+            values.select_nth_unstable_by(mid, f64::total_cmp).1.max(1.0)
         },
     )
 }
@@ -296,12 +303,12 @@ fn speckle_median(cloud: &PointCloud, values: &[f64], radius: f64) -> Vec<f64> {
         cloud,
         |i| !values[i].is_nan(),
         radius,
-        |i, near| {
+        |i, near, around| {
             // Too few neighbours for a median to say anything (sparse data): the point alone.
             if near.len() < MIN_SPECKLE_NEIGHBOURS {
                 return values[i];
             }
-            let mut around: Vec<f64> = near.iter().map(|j| values[*j as usize]).collect();
+            around.extend(near.iter().map(|j| values[*j as usize]));
             let mid = around.len() / 2;
             *around.select_nth_unstable_by(mid, f64::total_cmp).1
         },
