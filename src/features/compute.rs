@@ -33,6 +33,29 @@ pub struct Shape {
     pub split_by_offset: bool,
 }
 
+/// Buffers `compute` reuses from cluster to cluster (one set per thread).
+#[derive(Default)]
+struct Scratch {
+    /// The cluster's points, in member order.
+    pts: Vec<[f32; 3]>,
+    /// (station, offset) of every point, when there is a trajectory.
+    track: Vec<(f64, f64)>,
+    /// Occupied fill cells.
+    cells: Vec<u64>,
+    /// Coordinates of one kind or another (trimmed width, cross profile, spacing).
+    values: Vec<f64>,
+    /// Sorted track coordinates and line offsets for the in-line spacing.
+    sorted: Vec<(f64, f64)>,
+    line: Vec<f64>,
+    /// Spacing grid: (cell key, point) sorted, and the nearest distances.
+    keyed: Vec<(u64, u32)>,
+    nearest: Vec<f32>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::new(Scratch::default());
+}
+
 /// Computes features and shape of the cluster `members` (indices into `cloud`).
 pub fn compute(
     cloud: &PointCloud,
@@ -42,11 +65,30 @@ pub fn compute(
     fill_cell: f64,
     line_spacing: f64,
 ) -> (FeatureVector, Shape) {
+    SCRATCH.with(|s| match s.try_borrow_mut() {
+        Ok(mut s) => compute_with(cloud, members, track, model, fill_cell, line_spacing, &mut s),
+        // Only if a caller ever nests `compute` (not today): fresh buffers.
+        Err(_) => compute_with(cloud, members, track, model, fill_cell, line_spacing, &mut Scratch::default()),
+    })
+}
+
+fn compute_with(
+    cloud: &PointCloud,
+    members: &[u32],
+    track: Option<&TrackIndex>,
+    model: Option<&IntensityModel>,
+    fill_cell: f64,
+    line_spacing: f64,
+    scratch: &mut Scratch,
+) -> (FeatureVector, Shape) {
     let mut f = FeatureVector::default();
     let n = members.len().max(1) as f64;
-    let pts = || members.iter().map(|&i| cloud.xyz[i as usize]);
+    let Scratch { pts, track: coords, cells, values, sorted, line, keyed, nearest } = scratch;
+    pts.clear();
+    pts.extend(members.iter().map(|&i| cloud.xyz[i as usize]));
+    let pts = &pts[..];
     let (mut cx, mut cy, mut cz) = (0f64, 0f64, 0f64);
-    for p in pts() {
+    for p in pts {
         cx += p[0] as f64;
         cy += p[1] as f64;
         cz += p[2] as f64;
@@ -55,7 +97,7 @@ pub fn compute(
     // Covariance of the plan projection (eq. 4) and its principal axis (closed form for 2 x 2).
     let (mut sxx, mut syy, mut sxy) = (0f64, 0f64, 0f64);
     let (mut zmin, mut zmax) = (f64::MAX, f64::MIN);
-    for p in pts() {
+    for p in pts {
         let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
         sxx += dx * dx;
         syy += dy * dy;
@@ -68,7 +110,7 @@ pub fn compute(
     let perp = [-axis[1], axis[0]];
     // Extents along the axes (eq. 5).
     let (mut umin, mut umax, mut vmin, mut vmax) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-    for p in pts() {
+    for p in pts {
         let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
         let (u, v) = (dx * axis[0] + dy * axis[1], dx * perp[0] + dy * perp[1]);
         umin = umin.min(u);
@@ -84,14 +126,13 @@ pub fn compute(
     let corners = [corner(umin, vmin), corner(umax, vmin), corner(umax, vmax), corner(umin, vmax)];
     f.set(idx::LENGTH, length);
     f.set(idx::WIDTH, width);
-    f.set(
-        idx::TRIMMED_WIDTH,
-        trimmed_width(pts().map(|p| {
-            let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
-            // Across the short side of the box.
-            if umax - umin >= vmax - vmin { dx * perp[0] + dy * perp[1] } else { dx * axis[0] + dy * axis[1] }
-        })),
-    );
+    values.clear();
+    values.extend(pts.iter().map(|p| {
+        let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
+        // Across the short side of the box.
+        if umax - umin >= vmax - vmin { dx * perp[0] + dy * perp[1] } else { dx * axis[0] + dy * axis[1] }
+    }));
+    f.set(idx::TRIMMED_WIDTH, trimmed_width(values));
     f.set(idx::ASPECT, if width > 0.0 { length / width } else { f64::INFINITY });
     // Heading of the long axis, clockwise from north, folded to [0, 180).
     let long = if umax - umin >= vmax - vmin { axis } else { perp };
@@ -101,11 +142,22 @@ pub fn compute(
     f.set(idx::POINTS, members.len() as f64);
     f.set(idx::HEIGHT_RANGE, zmax - zmin);
 
+    // Track coordinates of every point, once (the fill lattice and the extents along and
+    // across the track both use them).
+    coords.clear();
+    if let Some(t) = track {
+        let (o, to) = (cloud.origin, t.origin());
+        coords.extend(pts.iter().map(|p| {
+            let q = t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]);
+            (q.station, q.offset)
+        }));
+    }
+
     // Occupied plan cells in the box frame: fill ratio and density.
     // The cell must not be finer than the points are apart, or a sparsely sampled bar (far
     // from the scanner, where one scan line's points spread at grazing incidence) looks
     // half empty: the cluster's own typical spacing sets a floor.
-    let cell = fill_cell.max(FILL_CELL).max(SPACING_CELL_FACTOR * typical_spacing(cloud, members));
+    let cell = fill_cell.max(FILL_CELL).max(SPACING_CELL_FACTOR * typical_spacing(pts, keyed, nearest));
     // A profiler samples a lattice: scan lines `line_spacing` apart along the track, points
     // within a line apart by a spacing that grows with range. Far out, the nearest neighbour
     // is the next line's point while one line's points lie decimetres apart across the
@@ -114,39 +166,24 @@ pub fn compute(
     let (cell_u, cell_v) = match track {
         Some(t) if line_spacing > 0.0 => {
             let (o, to) = (cloud.origin, t.origin());
-            let coords: Vec<(f64, f64)> = pts()
-                .map(|p| {
-                    let q = t.project_local([p[0] as f64 + o[0] - to[0], p[1] as f64 + o[1] - to[1]]);
-                    (q.station, q.offset)
-                })
-                .collect();
-            let across = SPACING_CELL_FACTOR * in_line_spacing(&coords, line_spacing);
+            let across = SPACING_CELL_FACTOR * in_line_spacing(coords, line_spacing, sorted, line, values);
             let direction = t.project_local([cx + o[0] - to[0], cy + o[1] - to[1]]).direction;
             let phi = theta - direction;
             lattice_cells(cell, cell.max(across), phi)
         }
         _ => (cell, cell),
     };
-    let mut cells: Vec<u64> = pts()
-        .map(|p| {
-            let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
-            let u = ((dx * axis[0] + dy * axis[1] - umin) / cell_u) as u64;
-            let v = ((dx * perp[0] + dy * perp[1] - vmin) / cell_v) as u64;
-            (u << 32) | v
-        })
-        .collect();
+    cells.clear();
+    cells.extend(pts.iter().map(|p| {
+        let (dx, dy) = (p[0] as f64 - cx, p[1] as f64 - cy);
+        let u = ((dx * axis[0] + dy * axis[1] - umin) / cell_u) as u64;
+        let v = ((dx * perp[0] + dy * perp[1] - vmin) / cell_v) as u64;
+        (u << 32) | v
+    }));
     cells.sort_unstable();
     cells.dedup();
     let occupied = cells.len() as f64 * cell_u * cell_v;
-    shape_profile(
-        &pts().collect::<Vec<_>>(),
-        [cx, cy],
-        axis,
-        [umin, umax, vmin, vmax],
-        (cell_u, cell_v),
-        &cells,
-        &mut f,
-    );
+    shape_profile(pts, [cx, cy], axis, [umin, umax, vmin, vmax], (cell_u, cell_v), cells, &mut f);
     let box_area = ((umax - umin).max(cell_u)) * ((vmax - vmin).max(cell_v));
     f.set(idx::FILL, (occupied / box_area).min(1.0));
     f.set(idx::DENSITY, members.len() as f64 / occupied.max(cell_u * cell_v));
@@ -163,20 +200,16 @@ pub fn compute(
     let mut shape_station = (f64::NAN, f64::NAN);
     let mut offset_c = f64::NAN;
     let mut split_by_offset = false;
-    let mut offsets: Vec<f64> = Vec::new();
     if let Some(t) = track {
         let (o, to) = (cloud.origin, t.origin());
         let local = |x: f64, y: f64| [x + o[0] - to[0], y + o[1] - to[1]];
         let c = t.project_local(local(cx, cy));
         let (mut smin, mut smax, mut dmin, mut dmax) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-        offsets.reserve(members.len());
-        for p in pts() {
-            let q = t.project_local(local(p[0] as f64, p[1] as f64));
-            smin = smin.min(q.station);
-            smax = smax.max(q.station);
-            dmin = dmin.min(q.offset);
-            dmax = dmax.max(q.offset);
-            offsets.push(q.offset);
+        for &(station, offset) in coords.iter() {
+            smin = smin.min(station);
+            smax = smax.max(station);
+            dmin = dmin.min(offset);
+            dmax = dmax.max(offset);
         }
         f.set(idx::ALONG, smax - smin);
         f.set(idx::ACROSS, dmax - dmin);
@@ -203,12 +236,13 @@ pub fn compute(
 
     // Cross profile: across the track for lines along it (curves stay straight there), else
     // across the box.
-    let cross: Vec<f64> = if split_by_offset {
-        offsets.iter().map(|d| d - offset_c).collect()
+    values.clear();
+    if split_by_offset {
+        values.extend(coords.iter().map(|(_, d)| d - offset_c));
     } else {
-        pts().map(|p| (p[0] as f64 - cx) * perp[0] + (p[1] as f64 - cy) * perp[1]).collect()
-    };
-    let (stripes, split) = stripe_count(&cross);
+        values.extend(pts.iter().map(|p| (p[0] as f64 - cx) * perp[0] + (p[1] as f64 - cy) * perp[1]));
+    }
+    let (stripes, split) = stripe_count(values);
     f.set(idx::STRIPES, stripes as f64);
 
     let shape = Shape {
@@ -239,29 +273,41 @@ fn lattice_cells(along: f64, across: f64, phi: f64) -> (f64, f64) {
 const TRIM_MIN_POINTS: usize = 20;
 
 /// Range of the across-box coordinates `v` without the outermost 5 % (at least one) on each
-/// side, from `TRIM_MIN_POINTS` points on; the plain range below.
-fn trimmed_width(v: impl Iterator<Item = f64>) -> f64 {
-    let mut v: Vec<f64> = v.collect();
+/// side, from `TRIM_MIN_POINTS` points on; the plain range below. Reorders `v`.
+fn trimmed_width(v: &mut [f64]) -> f64 {
     if v.is_empty() {
         return 0.0;
     }
-    v.sort_by(f64::total_cmp);
     let k = if v.len() >= TRIM_MIN_POINTS { (v.len() / 20).max(1) } else { 0 };
-    v[v.len() - 1 - k] - v[k]
+    // The k-th smallest and k-th largest: two selections, not a sort.
+    let n = v.len();
+    let hi = *v.select_nth_unstable_by(n - 1 - k, f64::total_cmp).1;
+    let lo = *v[..n - k].select_nth_unstable_by(k, f64::total_cmp).1;
+    hi - lo
 }
 
 /// Median spacing between consecutive points of one scan line across the track, from the
 /// points' (station, offset): a line's points share a station, and a station jump of more than
 /// half a line step starts the next line. 0 with fewer than 3 such gaps (too few to tell).
-fn in_line_spacing(coords: &[(f64, f64)], line_spacing: f64) -> f64 {
-    let mut sorted = coords.to_vec();
-    sorted.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
-    let mut gaps: Vec<f64> = Vec::new();
+/// `sorted`, `line` and `gaps` are buffers.
+fn in_line_spacing(
+    coords: &[(f64, f64)],
+    line_spacing: f64,
+    sorted: &mut Vec<(f64, f64)>,
+    line: &mut Vec<f64>,
+    gaps: &mut Vec<f64>,
+) -> f64 {
+    sorted.clear();
+    sorted.extend_from_slice(coords);
+    // Unstable is the stable order here: pairs equal under the total order are the same bits.
+    sorted.sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+    gaps.clear();
     let mut start = 0;
     for k in 1..=sorted.len() {
         if k == sorted.len() || sorted[k].0 - sorted[k - 1].0 > 0.5 * line_spacing {
-            let mut line: Vec<f64> = sorted[start..k].iter().map(|c| c.1).collect();
-            line.sort_by(f64::total_cmp);
+            line.clear();
+            line.extend(sorted[start..k].iter().map(|c| c.1));
+            line.sort_unstable_by(f64::total_cmp);
             // Coincident points (voxel centroids never are) say nothing about the spacing.
             gaps.extend(line.windows(2).map(|w| w[1] - w[0]).filter(|g| *g > 0.005));
             start = k;
@@ -276,29 +322,82 @@ fn in_line_spacing(coords: &[(f64, f64)], line_spacing: f64) -> f64 {
 
 /// Points sampled for the typical spacing (evenly through the cluster).
 const SPACING_SAMPLES: usize = 256;
+/// Neighbours farther than this (plan, m) do not count for the typical spacing.
+const SPACING_REACH: f32 = 1.0;
 
 /// Median plan distance from a point of the cluster to its nearest neighbour in the cluster
-/// (over an even sample of its points); 0 for fewer than 3 points.
-fn typical_spacing(cloud: &PointCloud, members: &[u32]) -> f64 {
-    if members.len() < 3 {
+/// (over an even sample of its points; coincident points and those beyond `SPACING_REACH`
+/// left out); 0 for fewer than 3 points. `keyed` and `nearest` are buffers.
+///
+/// The search walks square rings of cells outwards from the point's cell and stops once the
+/// ring's inner edge lies beyond the nearest distance found, so a dense cluster looks at a
+/// few cells, not at everything within the reach.
+fn typical_spacing(pts: &[[f32; 3]], keyed: &mut Vec<(u64, u32)>, nearest: &mut Vec<f32>) -> f64 {
+    if pts.len() < 3 {
         return 0.0;
     }
-    let pts = cloud.plan_points(members);
-    const REACH: f32 = 1.0;
-    let grid = crate::steps::grid::Grid2::new(&pts, REACH / 4.0);
+    let (lo, hi) = pts.iter().fold(([f32::MAX; 2], [f32::MIN; 2]), |(lo, hi), p| {
+        ([lo[0].min(p[0]), lo[1].min(p[1])], [hi[0].max(p[0]), hi[1].max(p[1])])
+    });
+    // About two points' spacing per cell (from the box, which overstates it for a diagonal
+    // line: then the cell is coarser, the search as exact).
+    let area = ((hi[0] - lo[0]) as f64).max(1e-3) * ((hi[1] - lo[1]) as f64).max(1e-3);
+    let cell = (2.0 * (area / pts.len() as f64).sqrt()).clamp(0.05, SPACING_REACH as f64 / 4.0);
+    let cell_of = |p: &[f32; 3]| {
+        let cx = ((p[0] as f64 - lo[0] as f64) / cell).floor() as i64;
+        let cy = ((p[1] as f64 - lo[1] as f64) / cell).floor() as i64;
+        (cx, cy)
+    };
+    let key = |cx: i64, cy: i64| ((cy as u64) << 32) | cx as u64;
+    keyed.clear();
+    keyed.extend(pts.iter().enumerate().map(|(i, p)| {
+        let (cx, cy) = cell_of(p);
+        (key(cx, cy), i as u32)
+    }));
+    keyed.sort_unstable();
+    let cell_points = |cx: i64, cy: i64| -> &[(u64, u32)] {
+        if cx < 0 || cy < 0 {
+            return &[];
+        }
+        let k = key(cx, cy);
+        let a = keyed.partition_point(|e| e.0 < k);
+        let b = a + keyed[a..].partition_point(|e| e.0 == k);
+        &keyed[a..b]
+    };
+    let rings = (SPACING_REACH as f64 / cell).ceil() as i64 + 1;
+    let r2 = SPACING_REACH * SPACING_REACH;
     let step = (pts.len() / SPACING_SAMPLES).max(1);
-    let mut nearest: Vec<f32> = (0..pts.len())
-        .step_by(step)
-        .filter_map(|i| {
-            let mut best = f32::MAX;
-            grid.for_each_within(&pts, pts[i], REACH, |j, d2| {
-                if j as usize != i && d2 > 0.0 && d2 < best {
-                    best = d2;
+    nearest.clear();
+    for i in (0..pts.len()).step_by(step) {
+        let p = pts[i];
+        let (px, py) = cell_of(&p);
+        let mut best = f32::MAX;
+        for r in 0..=rings {
+            for cy in py - r..=py + r {
+                // The ring only: its top and bottom rows whole, the columns between at its ends.
+                let edge = cy == py - r || cy == py + r;
+                let mut cx = px - r;
+                while cx <= px + r {
+                    for &(_, j) in cell_points(cx, cy) {
+                        let q = pts[j as usize];
+                        // As the grid search measured it (the plan points have z = 0).
+                        let d2 = (q[0] - p[0]).powi(2) + (q[1] - p[1]).powi(2) + (0f32 - 0f32).powi(2);
+                        if d2 <= r2 && j as usize != i && d2 > 0.0 && d2 < best {
+                            best = d2;
+                        }
+                    }
+                    cx += if edge || r == 0 { 1 } else { 2 * r };
                 }
-            });
-            (best < f32::MAX).then(|| best.sqrt())
-        })
-        .collect();
+            }
+            // Points of farther rings lie more than r cells from p (a margin for rounding).
+            if best < f32::MAX && (best as f64).sqrt() < r as f64 * cell * (1.0 - 1e-4) {
+                break;
+            }
+        }
+        if best < f32::MAX {
+            nearest.push(best.sqrt());
+        }
+    }
     if nearest.is_empty() {
         return 0.0;
     }
@@ -474,13 +573,14 @@ mod tests {
         // 30 hits spread over a 0.4 m line's width and one bled return 0.12 m beside it.
         let mut v: Vec<f64> = (0..30).map(|k| -0.2 + 0.4 * ((k * 7) % 30) as f64 / 29.0).collect();
         v.push(-0.32);
-        assert!((trimmed_width(v.iter().copied()) - 0.4).abs() < 0.03, "{}", trimmed_width(v.iter().copied()));
+        let tw = trimmed_width(&mut v.clone());
+        assert!((tw - 0.4).abs() < 0.03, "{tw}");
         // Below 20 points nothing is trimmed: the range.
         assert!(
-            (trimmed_width(v[20..].iter().copied()) - (v[20..].iter().cloned().fold(f64::MIN, f64::max) + 0.32)).abs()
+            (trimmed_width(&mut v[20..].to_vec()) - (v[20..].iter().cloned().fold(f64::MIN, f64::max) + 0.32)).abs()
                 < 1e-12
         );
-        assert_eq!(trimmed_width(std::iter::empty()), 0.0);
+        assert_eq!(trimmed_width(&mut []), 0.0);
     }
 
     #[test]
@@ -582,9 +682,10 @@ mod tests {
         // Three scan lines 0.12 m apart, 0.45 m between a line's points: the in-line spacing.
         let coords: Vec<(f64, f64)> =
             (0..3).flat_map(|l| (0..7).map(move |k| (100.0 + l as f64 * 0.12, 13.0 + k as f64 * 0.45))).collect();
-        assert!((in_line_spacing(&coords, 0.12) - 0.45).abs() < 1e-9);
+        let mut b = (Vec::new(), Vec::new(), Vec::new());
+        assert!((in_line_spacing(&coords, 0.12, &mut b.0, &mut b.1, &mut b.2) - 0.45).abs() < 1e-9);
         // One point per line: nothing to measure.
-        assert_eq!(in_line_spacing(&coords[..1], 0.12), 0.0);
+        assert_eq!(in_line_spacing(&coords[..1], 0.12, &mut b.0, &mut b.1, &mut b.2), 0.0);
         // A box along the track keeps the along step on u; across it (90°), the axes swap.
         let (u, v) = lattice_cells(0.15, 0.56, 0.0);
         assert!((u - 0.15).abs() < 1e-9 && (v - 0.56).abs() < 1e-9);
