@@ -146,6 +146,12 @@ fn each_scored_prediction_lands_in_its_bin_with_the_matching_verdict() {
     let ece = gaps.iter().map(|(n, g)| n * g).sum::<f64>() / 10.0;
     assert!((rel.overall.ece.unwrap() - ece).abs() < 1e-9, "{table}");
     assert_eq!(rel.overall.count, 10);
+    // Every scored prediction is listed with its verdict (11: the arrow without confidence too).
+    assert_eq!(rel.predictions.len(), 11);
+    assert_eq!(rel.predictions.iter().filter(|v| v.correct).count(), 6);
+    let wrong_confident: Vec<f64> =
+        rel.predictions.iter().filter(|v| !v.correct).filter_map(|v| v.confidence).filter(|c| *c > 0.9).collect();
+    assert_eq!(wrong_confident, [0.97]);
     assert_eq!(rel.overall.correct, 5);
     // Default min_count 10: no bin is large enough for the largest gap.
     assert_eq!(rel.overall.max_gap, None);

@@ -555,6 +555,7 @@ pub fn evaluate_in(
         pred.iter().enumerate().filter(|(_, f)| in_region(f)).map(|(i, f)| (f, confidence_of(i))).unzip();
     // Every scored prediction with its confidence and whether it is correct (reliability table).
     let mut outcomes: Vec<(String, Option<f64>, bool)> = Vec::new();
+    let mut outcome_ids: Vec<String> = Vec::new();
     let lane_name = MarkingClass::LaneLine.as_str();
     let of_class = |set: &[&EvalFeature], class: &str| -> Vec<usize> {
         set.iter().enumerate().filter(|(_, f)| f.class == class).map(|(i, _)| i).collect()
@@ -609,11 +610,13 @@ pub fn evaluate_in(
             for (k, &pi) in p_idx.iter().enumerate() {
                 if matched.contains(&k) {
                     outcomes.push((name.to_string(), pred_conf[pi], true));
+                    outcome_ids.push(pred[pi].id.clone());
                 }
             }
             for (k, &r) in rest_idx.iter().enumerate() {
                 if !on_unscored[k] {
                     outcomes.push((name.to_string(), pred_conf[p_idx[r]], false));
+                    outcome_ids.push(pred[p_idx[r]].id.clone());
                 }
             }
         }
@@ -636,6 +639,7 @@ pub fn evaluate_in(
         let a = matching::assign_bars(&areas, &bars, origin, &opts);
         for (&i, inside) in bar_idx.iter().zip(&a.bar_inside) {
             outcomes.push((MarkingClass::CrosswalkLine.as_str().to_string(), pred_conf[i], *inside));
+            outcome_ids.push(pred[i].id.clone());
         }
         let detected = a.area_hit.iter().filter(|h| **h).count();
         let inside = a.bar_inside.iter().filter(|h| **h).count();
@@ -699,9 +703,15 @@ pub fn evaluate_in(
             continue; // outside the region, or mostly along unscored truth: not scored
         }
         outcomes.push((lane_name.to_string(), confidence_of(i), piece.matched_m >= 0.5 * counted));
+        outcome_ids.push(all_pred[i].id.clone());
     }
     let class_order: Vec<&str> = MarkingClass::ALL.iter().map(|c| c.as_str()).collect();
-    let reliability = reliability::Reliability::build(&outcomes, &class_order, opts.reliability_min_count);
+    let mut reliability = reliability::Reliability::build(&outcomes, &class_order, opts.reliability_min_count);
+    reliability.predictions = outcome_ids
+        .into_iter()
+        .zip(outcomes)
+        .map(|(id, (class, confidence, correct))| reliability::Verdict { id, class, confidence, correct })
+        .collect();
 
     let mut overall = OverallScore::default();
     for &i in &present {

@@ -203,6 +203,20 @@ pub struct Reliability {
     /// Pooled tables: the reports they were pooled from (empty for one evaluation).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub sources: Vec<String>,
+    /// One evaluation: every scored prediction with its verdict (JSON only, e.g. to list the
+    /// confident mistakes); pooled tables leave them out.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub predictions: Vec<Verdict>,
+}
+
+/// One scored prediction: its `id` property (else its index in the file), class, confidence
+/// and whether it is correct.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Verdict {
+    pub id: String,
+    pub class: String,
+    pub confidence: Option<f64>,
+    pub correct: bool,
 }
 
 impl Reliability {
@@ -238,6 +252,7 @@ impl Reliability {
             overall: Table::of(&all, min_count),
             classes,
             sources: Vec::new(),
+            predictions: Vec::new(),
         }
     }
 
@@ -280,6 +295,7 @@ impl Reliability {
                 })
                 .collect(),
             sources: parts.iter().map(|(s, _)| s.clone()).collect(),
+            predictions: Vec::new(),
         }
     }
 
@@ -479,7 +495,7 @@ mod tests {
         assert_eq!(arrow.max_gap_bin, Some(5)); // bin 9 has 1 < 2
         // Pooling one part is the identity (but for the sources).
         let same = Reliability::pool(&[("a".into(), a.clone())], 1);
-        assert_eq!(Reliability { sources: vec![], ..same }, a);
+        assert_eq!(Reliability { sources: vec![], ..same }, a); // `build` lists no predictions
         // Through JSON and back.
         let json = serde_json::json!({ "reliability": serde_json::to_value(&b).unwrap() });
         assert_eq!(Reliability::from_report_json(&json), Some(b));
