@@ -193,12 +193,56 @@ fn search_window(window: i64, pts: &[(u32, f64, f64)], p: &SparseLineParams, slo
 fn best_alignment(pts: &[(u32, f64, f64)], mid: f64, band: f64, slopes: Slopes) -> Option<(f64, f64, usize)> {
     let mut best: Option<(f64, f64, usize)> = None;
     let mut ds: Vec<f64> = Vec::with_capacity(pts.len());
+    let (mut counts, mut sorted): (Vec<u32>, Vec<f64>) = (Vec::new(), Vec::with_capacity(pts.len()));
     let order = (0..=slopes.steps).flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] });
     for k in order {
         let slope = slopes.max * k as f64 / slopes.steps as f64;
         ds.clear();
         ds.extend(pts.iter().map(|&(_, s, d)| d - slope * (s - mid)));
-        ds.sort_unstable_by(f64::total_cmp);
+        // Residuals in buckets of a quarter band (the bucket index never decreases with the
+        // value, so buckets in order, each sorted, are the sorted residuals). A run spans at
+        // most 2 band, i.e. at most ten consecutive buckets (one more for rounding): when no
+        // ten hold more points than the best run so far, this slope cannot win (a win needs
+        // strictly more) and is skipped.
+        let w = 0.25 * band;
+        let (lo, hi) = ds.iter().fold((f64::MAX, f64::MIN), |(lo, hi), d| (lo.min(*d), hi.max(*d)));
+        let nb = if w > 0.0 && hi >= lo { ((hi - lo) / w) as usize + 1 } else { usize::MAX };
+        if nb <= 4 * ds.len() + 4096 {
+            let bucket = |d: f64| (((d - lo) / w) as usize).min(nb - 1);
+            counts.clear();
+            counts.resize(nb + 1, 0);
+            for d in &ds {
+                counts[bucket(*d) + 1] += 1;
+            }
+            if let Some(b) = best {
+                let mut window: u32 = counts[1..].iter().take(10).sum();
+                let mut most = window;
+                for i in 10..nb {
+                    window = window + counts[i + 1] - counts[i + 1 - 10];
+                    most = most.max(window);
+                }
+                if most as usize <= b.2 {
+                    continue;
+                }
+            }
+            for i in 1..=nb {
+                counts[i] += counts[i - 1];
+            }
+            sorted.clear();
+            sorted.resize(ds.len(), 0.0);
+            let mut next = counts.clone();
+            for d in &ds {
+                let b = bucket(*d);
+                sorted[next[b] as usize] = *d;
+                next[b] += 1;
+            }
+            for i in 0..nb {
+                sorted[counts[i] as usize..counts[i + 1] as usize].sort_unstable_by(f64::total_cmp);
+            }
+            std::mem::swap(&mut ds, &mut sorted);
+        } else {
+            ds.sort_unstable_by(f64::total_cmp);
+        }
         let mut j = 0;
         for i in 0..ds.len() {
             while ds[i] - ds[j] > 2.0 * band {
