@@ -32,6 +32,14 @@ const MIN_POINT_NOISE: f64 = 0.005;
 /// Narrowest median (raised part plus the road hidden behind it) searched past: a barrier's
 /// foot (New Jersey profile ~0.6 m) or a kerbed island is wider, a lip is not.
 const MIN_MEDIAN_WIDTH: f64 = 0.5;
+/// Width beyond a candidate edge over which the surface must be rough: sidewalks, verges and
+/// islands are at least a metre wide; a rough joint, a gully or a lip is not.
+const ROUGH_LENGTH: f64 = 1.0;
+/// Fewest cells with a height spread on each side of a roughness comparison.
+const MIN_ROUGH_CELLS: usize = 3;
+/// A cell's log-variance is winsorised to this many of its standard errors about the window's
+/// median before averaging (Huber's k of about 3 standard errors).
+const WINSOR_SE: f64 = 3.0;
 /// Heights are summed in fixed point (0.1 mm) so the parallel sums are order-free.
 const Z_UNITS: f64 = 1e4;
 
@@ -136,6 +144,15 @@ static OPTIONS: &[OptionSpec] = &[
         doc: "As median_left, on the right of the driven path (left-hand traffic).",
     },
     OptionSpec {
+        name: "rough_ratio",
+        kind: OptKind::Float,
+        unit: "",
+        default: OptValue::Float(1.4),
+        min: 0.0,
+        max: 10.0,
+        doc: "A surface whose point-height spread (about each cell's along-track line) is at least this many times the road's just inside it, over a metre and beyond chance, ends the carriageway even without a rise: sidewalks, verges and islands flush with the road or behind kerbs lower than min_step are rougher than asphalt. The road's own spread only falls outward (range noise turns horizontal as incidence grows), so a rise of the spread is another surface; 0 turns the test off.",
+    },
+    OptionSpec {
         name: "drop_outside",
         kind: OptKind::Bool,
         unit: "",
@@ -167,6 +184,7 @@ pub struct KerbParams {
     pub max_median_width: f64,
     pub median_left: bool,
     pub median_right: bool,
+    pub rough_ratio: f64,
     pub drop_outside: bool,
 }
 
@@ -190,6 +208,7 @@ impl KerbParams {
             max_median_width: o.f64("max_median_width"),
             median_left: o.bool("median_left"),
             median_right: o.bool("median_right"),
+            rough_ratio: o.f64("rough_ratio"),
             drop_outside: o.bool("drop_outside"),
         }
     }
@@ -273,17 +292,30 @@ struct Detection {
 /// With `cross_medians`, an edge whose raised part is no wider than `max_median_width` with
 /// road-level surface behind it is a median ([`far_side`]): the search goes on from the
 /// surface behind it, and a profile that finds no edge past a median ends at its far end.
-fn first_edge(z: &[f64], n: &[u32], p: &KerbParams, cross_medians: bool) -> Detection {
+fn first_edge(prof: &Profile, p: &KerbParams, cross_medians: bool) -> Detection {
+    let (z, n) = (&prof.z[..], &prof.n[..]);
     let mut start = 0;
     let mut median = None;
     loop {
-        let Some(edge) = edge_from(z, n, p, start) else {
-            // Past a median the road goes on to the end of the search.
-            let end = median.map(|_| (z.len() as f64 * p.cell, false));
-            return Detection { edge: end, median };
+        let step = edge_from(z, n, p, start);
+        // A rough surface before any rise ends the road; a rise within step_width of where the
+        // surface turns rough is the same edge, located (and searched past) by its rise.
+        let gap = ((p.step_width / p.cell).round() as usize).max(1);
+        let limit = step.as_ref().map_or(z.len(), |e| e.face.saturating_sub(gap));
+        let edge = match texture_edge(prof, p, start, limit) {
+            Some(t) => t,
+            None => match step {
+                Some(e) => e,
+                None => {
+                    // Past a median the road goes on to the end of the search.
+                    let end = median.map(|_| (z.len() as f64 * p.cell, false));
+                    return Detection { edge: end, median };
+                }
+            },
         };
         let here = Detection { edge: Some((edge.distance, edge.kerb)), median };
-        if p.max_median_width <= 0.0 {
+        // A rough surface at road level has no raised part to search past.
+        if p.max_median_width <= 0.0 || edge.texture {
             return here;
         }
         match far_side(z, n, p, edge.face, edge.level) {
@@ -302,6 +334,134 @@ fn first_edge(z: &[f64], n: &[u32], p: &KerbParams, cross_medians: bool) -> Dete
     }
 }
 
+/// One cross-section profile: per lateral cell the number of ground points, their mean height
+/// (NaN when empty), and the spread of their heights about the cell's along-track line as a
+/// log-variance with its sampling variance (NaN / 0 without degrees of freedom).
+struct Profile {
+    z: Vec<f64>,
+    n: Vec<u32>,
+    /// Unbiased estimate of ln(σ²) of the cell's heights, floored at [`MIN_POINT_NOISE`]².
+    log_var: Vec<f64>,
+    /// Sampling variance of `log_var`.
+    log_var_var: Vec<f64>,
+}
+
+impl Profile {
+    fn empty(cells: usize) -> Self {
+        Profile {
+            z: vec![f64::NAN; cells],
+            n: vec![0; cells],
+            log_var: vec![f64::NAN; cells],
+            log_var_var: vec![0.0; cells],
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.z.len()
+    }
+
+    /// Cell `k` from its point count, mean height and (residual sum of squares, degrees of
+    /// freedom) as [`cell_spread`] gives them.
+    fn set(&mut self, k: usize, n: u32, z: f64, (rss, dof): (f64, f64)) {
+        self.n[k] = n;
+        self.z[k] = if n == 0 { f64::NAN } else { z };
+        if dof > 0.0 {
+            // E[ln(χ²_d / d)] = ψ(d/2) − ln(d/2) ≈ −1/d − 1/(3d²); Var = ψ'(d/2) ≈ 2/d + 2/d².
+            let floor = MIN_POINT_NOISE * MIN_POINT_NOISE;
+            self.log_var[k] = (rss / dof).max(floor).ln() + 1.0 / dof + 1.0 / (3.0 * dof * dof);
+            self.log_var_var[k] = 2.0 / dof + 2.0 / (dof * dof);
+        } else {
+            self.log_var[k] = f64::NAN;
+            self.log_var_var[k] = 0.0;
+        }
+    }
+
+    /// The roughness of cells `range`: a weighted mean of their log-variances, each winsorised
+    /// to [`WINSOR_SE`] of its own standard error about the window's median (one cell holding a
+    /// stray return, a kerb face or a pole's foot does not make a metre rough), and the
+    /// variance of that mean. `None` with fewer than [`MIN_ROUGH_CELLS`] cells with spread.
+    fn roughness(&self, range: std::ops::Range<usize>, buf: &mut Vec<f64>) -> Option<(f64, f64)> {
+        buf.clear();
+        buf.extend(range.clone().map(|k| self.log_var[k]).filter(|v| !v.is_nan()));
+        if buf.len() < MIN_ROUGH_CELLS {
+            return None;
+        }
+        let mid = median(buf)?;
+        let (mut sum, mut weight) = (0.0, 0.0);
+        for k in range.filter(|&k| !self.log_var[k].is_nan()) {
+            let (v, var) = (self.log_var[k], self.log_var_var[k]);
+            let lim = WINSOR_SE * var.sqrt();
+            let w = 1.0 / var;
+            sum += w * v.clamp(mid - lim, mid + lim);
+            weight += w;
+        }
+        Some((sum / weight, 1.0 / weight))
+    }
+}
+
+/// The first place outward from cell `start` (and before cell `limit`) where the surface turns
+/// rougher: the roughness of the [`ROUGH_LENGTH`] beyond a cell boundary exceeds that of the
+/// [`REFERENCE_LENGTH`] of road inside it by `rough_ratio` (in σ) and by four standard errors.
+/// Where several boundaries pass, the edge is the one with the largest contrast (the change
+/// point), searched over the next [`ROUGH_LENGTH`].
+fn texture_edge(prof: &Profile, p: &KerbParams, start: usize, limit: usize) -> Option<Edge> {
+    if p.rough_ratio <= 0.0 {
+        return None;
+    }
+    let cell = p.cell;
+    let reference = ((REFERENCE_LENGTH / cell).round() as usize).max(3);
+    let outer = ((ROUGH_LENGTH / cell).round() as usize).max(3);
+    let min_contrast = 2.0 * p.rough_ratio.max(1.0).ln();
+    let mut buf = Vec::with_capacity(reference.max(outer));
+    let mut contrast = |j: usize| -> Option<(f64, f64)> {
+        let (inside, vi) = prof.roughness(j - reference..j, &mut buf)?;
+        let (outside, vo) = prof.roughness(j..j + outer, &mut buf)?;
+        Some((outside - inside, (vi + vo).sqrt()))
+    };
+    let end = limit.min(prof.len().saturating_sub(outer));
+    for j in (start + reference)..end {
+        if prof.n[j] == 0 {
+            continue;
+        }
+        let Some((c, se)) = contrast(j) else { continue };
+        if c < min_contrast || c < 4.0 * se {
+            continue;
+        }
+        let (mut best, mut best_c) = (j, c);
+        for jj in j + 1..(j + outer).min(end) {
+            if prof.n[jj] == 0 {
+                continue;
+            }
+            if let Some((c2, _)) = contrast(jj)
+                && c2 > best_c
+            {
+                (best, best_c) = (jj, c2);
+            }
+        }
+        let inside: Vec<f64> = (best - reference..best).map(|k| prof.z[k]).filter(|v| !v.is_nan()).collect();
+        let level = inside.iter().sum::<f64>() / inside.len().max(1) as f64;
+        return Some(Edge { distance: best as f64 * cell, kerb: true, face: best, level, texture: true });
+    }
+    None
+}
+
+/// Residual sum of squares (m²) and degrees of freedom of one cell's heights about a line along
+/// track, from its point count and the fixed-point moments `[Σu, Σu², Σu·r, Σr²]` (u: station
+/// about the bin centre, r: height about the cell mean, both in 1/`Z_UNITS` m): the grade of
+/// the road along one station bin is no roughness.
+fn cell_spread(n: u32, m: [f64; 4]) -> (f64, f64) {
+    let s = Z_UNITS * Z_UNITS;
+    let (su, suu, sur, srr) = (m[0] / Z_UNITS, m[1] / s, m[2] / s, m[3] / s);
+    let n = n as f64;
+    if n < 2.0 {
+        return (0.0, 0.0);
+    }
+    let spread_u = suu - su * su / n;
+    // Points spread along the bin by at least 1 cm (rms) fix the line; otherwise a mean only.
+    // (Σ(u−ū)·r = Σu·r, since Σr = 0 about the cell mean.)
+    if n >= 3.0 && spread_u > 1e-4 * n { ((srr - sur * sur / spread_u).max(0.0), n - 2.0) } else { (srr, n - 1.0) }
+}
+
 /// One edge found by [`edge_from`].
 struct Edge {
     /// Distance of the face from the trajectory.
@@ -312,6 +472,8 @@ struct Edge {
     face: usize,
     /// Plain mean height of the road cells just inside the face.
     level: f64,
+    /// Found by its roughness ([`texture_edge`]), not by a rise.
+    texture: bool,
 }
 
 /// Where the road surface resumes behind the wall whose face is cell `face`, when the wall is
@@ -430,6 +592,7 @@ fn edge_from(z: &[f64], n: &[u32], p: &KerbParams, start: usize) -> Option<Edge>
             kerb: rise <= p.max_step,
             face: first,
             level: sy / w,
+            texture: false,
         });
     }
     None
@@ -541,41 +704,64 @@ pub fn find_edges(cloud: &PointCloud, coords: &[[f32; 2]], p: &KerbParams) -> Re
         ));
     }
     let (bins, ncell) = (bins_f as usize, ncell as usize);
-    let sums: Vec<AtomicI64> = (0..bins * 2 * ncell).map(|_| AtomicI64::new(0)).collect();
-    let counts: Vec<AtomicU32> = (0..bins * 2 * ncell).map(|_| AtomicU32::new(0)).collect();
-    coords.par_iter().zip(cloud.xyz.par_iter()).for_each(|(c, xyz)| {
+    let cell_of = |c: &[f32; 2]| -> Option<(usize, usize)> {
         if c[0].is_nan() {
-            return;
+            return None;
         }
         let k = (c[1].abs() as f64 / p.cell) as usize;
         if k >= ncell {
-            return;
+            return None;
         }
         let b = (((c[0] as f64 - lo) / p.station_bin) as usize).min(bins - 1);
         let side = usize::from(c[1] < 0.0);
-        let i = (b * 2 + side) * ncell + k;
-        sums[i].fetch_add((xyz[2] as f64 * Z_UNITS).round() as i64, Ordering::Relaxed);
-        counts[i].fetch_add(1, Ordering::Relaxed);
+        Some((b, (b * 2 + side) * ncell + k))
+    };
+    let sums: Vec<AtomicI64> = (0..bins * 2 * ncell).map(|_| AtomicI64::new(0)).collect();
+    let counts: Vec<AtomicU32> = (0..bins * 2 * ncell).map(|_| AtomicU32::new(0)).collect();
+    coords.par_iter().zip(cloud.xyz.par_iter()).for_each(|(c, xyz)| {
+        if let Some((_, i)) = cell_of(c) {
+            sums[i].fetch_add((xyz[2] as f64 * Z_UNITS).round() as i64, Ordering::Relaxed);
+            counts[i].fetch_add(1, Ordering::Relaxed);
+        }
+    });
+    let means: Vec<f64> = (0..bins * 2 * ncell)
+        .into_par_iter()
+        .map(|i| {
+            let n = counts[i].load(Ordering::Relaxed);
+            if n == 0 { f64::NAN } else { sums[i].load(Ordering::Relaxed) as f64 / Z_UNITS / n as f64 }
+        })
+        .collect();
+    drop(sums);
+    // Second pass: each point's height about its cell mean (r) against its station about the
+    // bin centre (u), for the cell's spread of heights after removing the along-track grade.
+    let moments: Vec<[AtomicI64; 4]> = (0..bins * 2 * ncell).map(|_| Default::default()).collect();
+    coords.par_iter().zip(cloud.xyz.par_iter()).for_each(|(c, xyz)| {
+        if let Some((b, i)) = cell_of(c) {
+            let u = ((c[0] as f64 - lo - (b as f64 + 0.5) * p.station_bin) * Z_UNITS).round() as i64;
+            let r = ((xyz[2] as f64 - means[i]) * Z_UNITS).round() as i64;
+            let m = &moments[i];
+            m[0].fetch_add(u, Ordering::Relaxed);
+            m[1].fetch_add(u * u, Ordering::Relaxed);
+            m[2].fetch_add(u * r, Ordering::Relaxed);
+            m[3].fetch_add(r * r, Ordering::Relaxed);
+        }
     });
     // Detect per (bin, side) in parallel; side 0 is the left (positive offsets).
     let detections: Vec<(bool, Detection)> = (0..bins * 2)
         .into_par_iter()
         .map_init(
-            || (vec![f64::NAN; ncell], vec![0u32; ncell]),
-            |(profile, points), bs| {
+            || Profile::empty(ncell),
+            |prof, bs| {
                 let mut any = false;
                 for k in 0..ncell {
-                    let n = counts[bs * ncell + k].load(Ordering::Relaxed);
-                    points[k] = n;
-                    profile[k] = if n == 0 {
-                        f64::NAN
-                    } else {
-                        any = true;
-                        sums[bs * ncell + k].load(Ordering::Relaxed) as f64 / Z_UNITS / n as f64
-                    };
+                    let i = bs * ncell + k;
+                    let n = counts[i].load(Ordering::Relaxed);
+                    any |= n > 0;
+                    let m = moments[i].each_ref().map(|a| a.load(Ordering::Relaxed) as f64);
+                    prof.set(k, n, means[i], cell_spread(n, m));
                 }
                 let cross = if bs % 2 == 0 { p.median_left } else { p.median_right };
-                (any, if any { first_edge(profile, points, p, cross) } else { Detection::default() })
+                (any, if any { first_edge(prof, p, cross) } else { Detection::default() })
             },
         )
         .collect();
@@ -708,16 +894,24 @@ impl Kerb {
 mod tests {
     use super::*;
 
-    /// A cross-section profile from a height function over 0..20 m (NaN: no ground point).
-    fn profile(height: impl Fn(f64) -> f64) -> (Vec<f64>, Vec<u32>) {
+    /// A cross-section profile from a height function over 0..20 m (NaN: no ground point),
+    /// 8 points a cell with 1 cm of height spread.
+    fn profile(height: impl Fn(f64) -> f64) -> Profile {
+        rough_profile(height, |_| 0.01, 8)
+    }
+
+    /// [`profile`] with the height spread (σ, m) a function of the distance too, `points` a cell.
+    fn rough_profile(height: impl Fn(f64) -> f64, sigma: impl Fn(f64) -> f64, points: u32) -> Profile {
         let cell = 0.1;
-        let (mut z, mut n) = (Vec::new(), Vec::new());
+        let mut prof = Profile::empty(200);
         for k in 0..200 {
-            let h = height((k as f64 + 0.5) * cell);
-            z.push(h);
-            n.push(if h.is_nan() { 0 } else { 8 });
+            let d = (k as f64 + 0.5) * cell;
+            let h = height(d);
+            let n = if h.is_nan() { 0 } else { points };
+            let dof = (n as f64 - 2.0).max(0.0);
+            prof.set(k, n, h, (sigma(d).powi(2) * dof, dof));
         }
-        (z, n)
+        prof
     }
 
     fn params(cross: bool) -> KerbParams {
@@ -737,12 +931,12 @@ mod tests {
 
     #[test]
     fn a_median_barrier_is_searched_past_and_is_not_road() {
-        let (z, n) = profile(divided);
-        let stop = first_edge(&z, &n, &params(false), false);
+        let prof = profile(divided);
+        let stop = first_edge(&prof, &params(false), false);
         let (edge, _) = stop.edge.expect("barrier found");
         assert!((edge - 6.2).abs() < 0.15, "edge {edge}");
         assert_eq!(stop.median, None);
-        let past = first_edge(&z, &n, &params(true), true);
+        let past = first_edge(&prof, &params(true), true);
         // No edge beyond the other carriageway: the road runs to the end of the search.
         assert_eq!(past.edge.map(|e| e.0), Some(20.0));
         let (inner, outer) = past.median.expect("median");
@@ -752,24 +946,67 @@ mod tests {
     #[test]
     fn a_kerb_with_a_sidewalk_or_a_lip_is_not_a_median() {
         // Kerb at 7 m, sidewalk 15 cm up beyond it: the sidewalk is no road level.
-        let (z, n) = profile(|d| if d < 7.0 { -0.02 * d } else { -0.14 + 0.15 });
-        let e = first_edge(&z, &n, &params(true), true);
+        let prof = profile(|d| if d < 7.0 { -0.02 * d } else { -0.14 + 0.15 });
+        let e = first_edge(&prof, &params(true), true);
         assert!((e.edge.unwrap().0 - 7.0).abs() < 0.15 && e.median.is_none(), "{e:?}");
         // A 20 cm lip at 8.2 m (the foot of a parked car kept as ground) with road right behind
         // it is no edge on either side, and no median; the kerb at 12 m is.
-        let (z, n) = profile(|d| match d {
+        let prof = profile(|d| match d {
             d if (8.2..8.4).contains(&d) => 0.2,
             d if d >= 12.0 => 0.15,
             _ => 0.0,
         });
         for cross in [false, true] {
-            let e = first_edge(&z, &n, &params(cross), cross);
+            let e = first_edge(&prof, &params(cross), cross);
             assert!(e.median.is_none() && (e.edge.unwrap().0 - 12.0).abs() < 0.15, "{e:?}");
         }
         // A wall wider than max_median_width (a 3 m raised island) ends the road.
-        let (z, n) = profile(|d| if (6.0..9.0).contains(&d) { 0.5 } else { 0.0 });
-        let e = first_edge(&z, &n, &params(true), true);
+        let prof = profile(|d| if (6.0..9.0).contains(&d) { 0.5 } else { 0.0 });
+        let e = first_edge(&prof, &params(true), true);
         assert!(e.median.is_none() && (e.edge.unwrap().0 - 6.0).abs() < 0.15, "{e:?}");
+    }
+
+    /// Road height spread falling outward as range noise turns horizontal (1.5 cm under the
+    /// scanner, 0.4 cm at 8 m and beyond).
+    fn road_sigma(d: f64) -> f64 {
+        (0.015 - 0.0014 * d).max(0.004)
+    }
+
+    #[test]
+    fn a_rough_surface_flush_with_the_road_ends_it() {
+        // Sidewalk at 7 m, 1 cm above the road (no kerb), 2 cm of spread against the road's
+        // 0.6 cm there; 12 points a cell.
+        let height = |d: f64| if d < 7.0 { -0.02 * d } else { -0.13 };
+        let sigma = |d: f64| if d < 7.0 { road_sigma(d) } else { 0.02 };
+        let prof = rough_profile(height, sigma, 12);
+        let e = first_edge(&prof, &params(true), true);
+        let (edge, kerb) = e.edge.expect("edge");
+        assert!((edge - 7.0).abs() <= 0.15 && kerb && e.median.is_none(), "{e:?}");
+        // Near the scanner the contrast is smaller (1.3 cm against 2 cm) and still found.
+        // 40 points a cell there, as under a survey scanner.
+        let prof = rough_profile(|d| if d < 1.5 { 0.0 } else { 0.01 }, |d| if d < 1.5 { 0.013 } else { 0.02 }, 40);
+        let e = first_edge(&prof, &params(false), false);
+        assert!((e.edge.unwrap().0 - 1.5).abs() <= 0.15, "{e:?}");
+        // Off, the same profile has no edge.
+        let off = KerbParams { rough_ratio: 0.0, ..params(false) };
+        assert_eq!(first_edge(&prof, &off, false).edge, None);
+    }
+
+    #[test]
+    fn road_spread_falling_outward_spikes_and_narrow_strips_are_no_edge() {
+        // Spread falling outward, one cell with a stray return (8 cm) at 4 m, a 30 cm rough
+        // gully at 6 m; the kerb at 10 m is the edge.
+        let sigma = |d: f64| match d {
+            d if (4.0..4.1).contains(&d) => 0.08,
+            d if (6.0..6.3).contains(&d) => 0.02,
+            d => road_sigma(d),
+        };
+        let prof = rough_profile(|d| if d < 10.0 { -0.02 * d } else { -0.05 }, sigma, 12);
+        let e = first_edge(&prof, &params(false), false);
+        assert!((e.edge.unwrap().0 - 10.0).abs() <= 0.15, "{e:?}");
+        // Without the kerb there is no edge at all.
+        let prof = rough_profile(|d| -0.02 * d, sigma, 12);
+        assert_eq!(first_edge(&prof, &params(false), false).edge, None);
     }
 
     #[test]
