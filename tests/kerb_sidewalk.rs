@@ -10,29 +10,11 @@
 use roadcode::model::TrackIndex;
 use roadcode::model::cloud::class;
 use roadcode::scene::defects::{Defects, truth as tc};
+use roadcode::scene::geom::SplitMix64;
 use roadcode::scene::{self, Scene, SceneOptions};
 use roadcode::steps::kerb::Kerb;
 use roadcode::steps::options::RawValue;
 use roadcode::steps::{Options, Step, StepInput};
-
-/// Deterministic SplitMix64 with a Box-Muller normal.
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    fn uniform(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
-    }
-    fn normal(&mut self, sigma: f64) -> f64 {
-        let u = self.uniform().max(1e-12);
-        sigma * (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * self.uniform()).cos()
-    }
-}
 
 /// Height spread of the sidewalk paving added to the scene (m).
 const PAVING_SIGMA: f64 = 0.02;
@@ -47,14 +29,14 @@ fn street(seed: u64) -> (Scene, Vec<u8>) {
     d.ranges.kerb_height = (0.02, 0.045);
     let opts = SceneOptions { density_scale: 1.0, length_m: None };
     let mut s = scene::build_with_defects("junction", seed, &opts, Some(&d)).unwrap();
-    let mut rng = Rng(seed ^ 0x51DE_3A1C);
+    let mut rng = SplitMix64::new(seed ^ 0x51DE_3A1C);
     let keep: Vec<bool> =
         s.cloud.classification.iter().map(|c| matches!(*c, tc::GROUND | tc::ROAD | tc::PAINT)).collect();
     let mut truth = Vec::new();
     let mut cloud = s.cloud.filtered(&keep);
     for (p, c) in cloud.xyz.iter_mut().zip(cloud.classification.iter_mut()) {
         if *c == tc::GROUND {
-            p[2] += rng.normal(PAVING_SIGMA) as f32;
+            p[2] += (PAVING_SIGMA * rng.normal()) as f32;
         }
         truth.push(*c);
         *c = class::GROUND;

@@ -59,7 +59,6 @@ pub fn score_lanes(
     let truth_lines: Vec<(usize, Vec<P2>)> = lines_of(truth).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
     let pred_lines: Vec<(usize, Vec<P2>)> = lines_of(pred).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
     let pred_grid = SegmentGrid::new(&pred_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
-    let truth_grid = SegmentGrid::new(&truth_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
 
     let truth_samples = samples(&truth_lines, opts, region);
     let nearest: Vec<Option<(f64, u32)>> = truth_samples.par_iter().map(|s| pred_grid.nearest(s.point, tol)).collect();
@@ -114,18 +113,13 @@ pub fn score_lanes(
     score.by_style = by_style.into_values().collect();
 
     // Precision: predicted length lying within the tolerance of some truth line.
-    let pred_samples = samples(&pred_lines, opts, region);
-    let near_truth: Vec<bool> = pred_samples.par_iter().map(|s| truth_grid.nearest(s.point, tol).is_some()).collect();
-    let unscored_lines: Vec<(usize, Vec<P2>)> =
-        lines_of(unscored).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
-    let unscored_grid = SegmentGrid::new(&unscored_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
-    for (s, near) in pred_samples.iter().zip(&near_truth) {
-        if !*near && !unscored_lines.is_empty() && unscored_grid.nearest(s.point, tol).is_some() {
+    for (s, (near, on_unscored)) in pred_sample_flags(&truth_lines, unscored, &pred_lines, origin, opts, region) {
+        if on_unscored {
             score.pred_unscored_length_m += s.length;
             continue;
         }
         score.pred_length_m += s.length;
-        if *near {
+        if near {
             score.pred_matched_length_m += s.length;
         }
     }
@@ -160,25 +154,10 @@ pub fn piece_lengths(
     opts: &EvalOptions,
     region: &Region,
 ) -> Vec<PieceLength> {
-    let tol = opts.lane_tolerance_m;
-    let cell = (2.0 * tol).max(1.0);
     let truth_lines: Vec<(usize, Vec<P2>)> = lines_of(truth).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
-    let unscored_lines: Vec<(usize, Vec<P2>)> =
-        lines_of(unscored).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
-    let truth_grid = SegmentGrid::new(&truth_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
-    let unscored_grid = SegmentGrid::new(&unscored_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
     let pred_lines: Vec<(usize, Vec<P2>)> = lines_of(pred).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
-    let pred_samples = samples(&pred_lines, opts, region);
-    let flags: Vec<(bool, bool)> = pred_samples
-        .par_iter()
-        .map(|s| {
-            let near = truth_grid.nearest(s.point, tol).is_some();
-            let on_unscored = !near && !unscored_lines.is_empty() && unscored_grid.nearest(s.point, tol).is_some();
-            (near, on_unscored)
-        })
-        .collect();
     let mut out = vec![PieceLength::default(); pred.len()];
-    for (s, (near, on_unscored)) in pred_samples.iter().zip(flags) {
+    for (s, (near, on_unscored)) in pred_sample_flags(&truth_lines, unscored, &pred_lines, origin, opts, region) {
         let piece = &mut out[pred_lines[s.line].0];
         piece.total_m += s.length;
         if near {
@@ -188,6 +167,35 @@ pub fn piece_lengths(
         }
     }
     out
+}
+
+/// The predicted lines' samples inside the region, each with (within the tolerance of a scored
+/// truth line, else near an unscored one): the evidence of the length precision, shared by
+/// [`score_lanes`] and [`piece_lengths`] so their figures agree by construction.
+fn pred_sample_flags(
+    truth_lines: &[(usize, Vec<P2>)],
+    unscored: &[LaneLines<'_>],
+    pred_lines: &[(usize, Vec<P2>)],
+    origin: P2,
+    opts: &EvalOptions,
+    region: &Region,
+) -> Vec<(Sample, (bool, bool))> {
+    let tol = opts.lane_tolerance_m;
+    let cell = (2.0 * tol).max(1.0);
+    let unscored_lines: Vec<(usize, Vec<P2>)> =
+        lines_of(unscored).into_iter().map(|(i, l)| (i, shift(l, origin))).collect();
+    let truth_grid = SegmentGrid::new(&truth_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
+    let unscored_grid = SegmentGrid::new(&unscored_lines.iter().map(|(_, l)| l.as_slice()).collect::<Vec<_>>(), cell);
+    let pred_samples = samples(pred_lines, opts, region);
+    let flags: Vec<(bool, bool)> = pred_samples
+        .par_iter()
+        .map(|s| {
+            let near = truth_grid.nearest(s.point, tol).is_some();
+            let on_unscored = !near && !unscored_lines.is_empty() && unscored_grid.nearest(s.point, tol).is_some();
+            (near, on_unscored)
+        })
+        .collect();
+    pred_samples.into_iter().zip(flags).collect()
 }
 
 /// HD maps draw a dashed boundary as one continuous line; predicted dashes then cover only the
