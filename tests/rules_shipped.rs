@@ -126,8 +126,11 @@ fn tw_crosswalk_is_a_row_of_bars_at_any_angle() {
     let r = load("tw-motc.rules");
     // A side road's ladder seen from the main road: bars across our track, in a row.
     assert_eq!(class_of(&r, &in_row(bar(3.0, 0.40, 89.0), 10.0)).as_deref(), Some("crosswalk_line"));
-    // Two bars are no ladder; a lone 3 m x 0.4 m bar along the track is nothing the standard draws.
-    assert_eq!(class_of(&r, &in_row(bar(3.0, 0.40, 1.0), 2.0)), None);
+    // Two bars side by side are a ladder whose other bars are worn or unseen (a stop line stands
+    // alone, Art. 170); a lone 3 m x 0.4 m bar along the track is nothing the standard draws.
+    assert_eq!(class_of(&r, &in_row(bar(3.0, 0.40, 1.0), 2.0)).as_deref(), Some("crosswalk_line"));
+    assert_eq!(class_of(&r, &bar(3.0, 0.40, 1.0)), None);
+    assert_ne!(class_of(&r, &in_row(bar(3.0, 0.40, 89.0), 2.0)).as_deref(), Some("stop_line"));
     // A lone bar across the track is a stop line (Art. 170), one of a row is not.
     assert_eq!(class_of(&r, &bar(3.0, 0.40, 89.0)).as_deref(), Some("stop_line"));
     assert_ne!(class_of(&r, &in_row(bar(3.0, 0.40, 89.0), 3.0)).as_deref(), Some("stop_line"));
@@ -164,6 +167,7 @@ fn tw_derive_style_and_colour() {
     let lane = r.class_index("lane_line").unwrap();
     let mut f = bar(4.0, 0.12, 0.0);
     f.values[idx::CHAIN_LENGTH] = 100.0;
+    f.values[idx::CHAIN_PIECES] = 10.0;
     f.values[idx::PAINTED_FRACTION] = 0.4; // Art. 182 4 m / 6 m
     f.values[idx::GAP_CV] = 0.05; // a regular module
     f.values[idx::DASH_MEAN] = 4.0;
@@ -374,4 +378,30 @@ fn explain_shows_the_colour_derivation() {
     );
     // Classes that do not match carry no derive explanation.
     assert!(e.classes.iter().filter(|c| !c.matched).all(|c| c.derives.is_empty()));
+}
+
+#[test]
+fn side_road_lane_lines_across_the_track() {
+    // A side road's 4 m dash at the junction mouth, 76° to our track: its width measured along
+    // the track reads 19 cm with a bled return (trimmed 11 cm), its box half filled by scan lines.
+    for (name, trimmed) in [("tw-motc.rules", 0.11), ("it-cds.rules", 0.13)] {
+        let r = load(name);
+        let mut dash = bar(3.9, 0.19, 76.0);
+        dash.values[idx::TRIMMED_WIDTH] = trimmed;
+        dash.values[idx::FILL] = 0.55;
+        dash.values[idx::LINE_SPACING] = 0.08;
+        assert_eq!(class_of(&r, &dash).as_deref(), Some("lane_line"), "{name}");
+        // A 2 m-wide glyph box or a 45 cm bar across the track is no lane line.
+        let mut wide = dash.clone();
+        wide.values[idx::TRIMMED_WIDTH] = 0.4;
+        assert_ne!(class_of(&r, &wide).as_deref(), Some("lane_line"), "{name}");
+        // Nor is a bar in a row (a crossing's bar, Art. 185 / Art. 145).
+        assert_ne!(class_of(&r, &in_row(dash.clone(), 3.0)).as_deref(), Some("lane_line"), "{name}");
+        // Alone in its chain and shorter than a dash module: dashed.
+        let lane = r.class_index("lane_line").unwrap();
+        dash.values[idx::CHAIN_PIECES] = 1.0;
+        dash.values[idx::CHAIN_LENGTH] = 1.7;
+        dash.values[idx::PAINTED_FRACTION] = 1.0;
+        assert!(r.derive(lane, &dash).contains(&("style".into(), "dashed".into())), "{name}");
+    }
 }
