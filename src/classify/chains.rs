@@ -115,6 +115,32 @@ pub fn runs(pieces: &[Piece], chain: &[usize], merge_gap: f64) -> Vec<Vec<usize>
 /// modules of the longest common dash pattern (Art. 182: 4 m dash + 6 m gap).
 pub const STYLE_WINDOW: f64 = 40.0;
 
+/// Coefficient of variation of a chain's gaps (`mean` their mean). From three gaps on it is the
+/// robust one, 1.4826 MAD / median: a dash seen only in part (worn, half occluded) lengthens
+/// the two gaps beside it, and with the plain CV those two would make a regular painted module
+/// read as the irregular gaps of an occluded solid line. Below three gaps a median says nothing.
+fn gap_variation(gaps: &[f64], mean: f64) -> f64 {
+    if gaps.len() < 2 || mean <= 0.0 {
+        return 0.0;
+    }
+    if gaps.len() < 3 {
+        return (gaps.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / gaps.len() as f64).sqrt() / mean;
+    }
+    let mut sorted = gaps.to_vec();
+    sorted.sort_by(f64::total_cmp);
+    let median = |v: &[f64]| {
+        let n = v.len();
+        if n % 2 == 1 { v[n / 2] } else { (v[n / 2 - 1] + v[n / 2]) / 2.0 }
+    };
+    let m = median(&sorted);
+    if m <= 0.0 {
+        return 0.0;
+    }
+    let mut dev: Vec<f64> = sorted.iter().map(|g| (g - m).abs()).collect();
+    dev.sort_by(f64::total_cmp);
+    1.4826 * median(&dev) / m
+}
+
 /// Fills the chain-scope features of every piece in every chain.
 pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>], join_gap: f64) {
     // Dash statistics over the chain's contiguous runs (pieces closer than `join_gap` are one
@@ -142,11 +168,7 @@ pub fn fill_chain_features(pieces: &mut [Piece], chains: &[Vec<usize>], join_gap
             let painted: f64 = local.iter().map(|(a, b)| b - a).sum();
             let gaps: Vec<f64> = local.windows(2).map(|w| (w[1].0 - w[0].1).max(0.0)).collect();
             let gap_mean = if gaps.is_empty() { 0.0 } else { gaps.iter().sum::<f64>() / gaps.len() as f64 };
-            let gap_cv = if gaps.len() < 2 || gap_mean <= 0.0 {
-                0.0
-            } else {
-                (gaps.iter().map(|g| (g - gap_mean).powi(2)).sum::<f64>() / gaps.len() as f64).sqrt() / gap_mean
-            };
+            let gap_cv = gap_variation(&gaps, gap_mean);
             for &i in run {
                 let f = &mut pieces[i].features;
                 f.set(idx::CHAIN_LENGTH, chain_length);
@@ -272,4 +294,23 @@ pub fn centre_line(
             }
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::gap_variation;
+
+    #[test]
+    fn one_partly_seen_dash_keeps_a_module_regular() {
+        // Art. 182 module 4 m / 6 m; the fourth dash seen only 0.7 m of its 4 m, mid-slot.
+        let gaps = [6.0, 6.0, 6.0, 7.6, 7.7, 6.0, 6.0];
+        let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+        assert!(gap_variation(&gaps, mean) < 0.05, "{}", gap_variation(&gaps, mean));
+        // Occlusion gaps in a solid line are irregular whatever the statistic.
+        let gaps = [0.5, 3.0, 1.0, 8.0, 0.3];
+        let mean = gaps.iter().sum::<f64>() / gaps.len() as f64;
+        assert!(gap_variation(&gaps, mean) > 0.5);
+        // Two gaps: the plain CV.
+        assert!((gap_variation(&[2.0, 4.0], 3.0) - 1.0 / 3.0).abs() < 1e-12);
+    }
 }

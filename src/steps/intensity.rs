@@ -93,6 +93,42 @@ static OPTIONS: &[OptionSpec] = &[
         doc: "Paint lies on the road: a bright ground point more than this above the local road surface (the median over the 3 x 3 surrounding 0.5 m cells of each cell's lower-quartile ground height) is no paint — a parked car's sill or a kerb top that the ground filter kept; 0 = no check.",
     },
     OptionSpec {
+        name: "worn_paint",
+        kind: OptKind::Bool,
+        unit: "",
+        default: OptValue::Bool(true),
+        min: 0.0,
+        max: 1.0,
+        doc: "Recover worn paint as whole regions: at levels stepping down from the applied threshold to `worn_ratio`, the points above the level join into connected regions (with the paint they touch), and a region that is mostly below the paint threshold is paint as a whole when it is shaped like a marking: a bar at most `worn_max_width` wide and `worn_max_length` long, 2.5 times as long as wide, filling its box. Point by point these returns are indistinguishable from bright asphalt; as a region they are not. false = the threshold alone.",
+    },
+    OptionSpec {
+        name: "worn_ratio",
+        kind: OptKind::Float,
+        unit: "",
+        default: OptValue::Float(0.0),
+        min: 0.0,
+        max: 100.0,
+        doc: "Lowest level of the worn-paint regions as a ratio to the background (levels step down by 7 % from the applied threshold to it); 0 = `min_ratio`, the floor below which asphalt texture is not split.",
+    },
+    OptionSpec {
+        name: "worn_max_width",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(0.8),
+        min: 0.0,
+        max: 10.0,
+        doc: "Widest worn region taken as paint (its uniform-width estimate, sqrt(12) x the spread across it): the widest bars of the standards (crossing stripes, stop lines: 0.4-0.6 m) with room for bleed.",
+    },
+    OptionSpec {
+        name: "worn_max_length",
+        kind: OptKind::Float,
+        unit: "m",
+        default: OptValue::Float(10.0),
+        min: 0.0,
+        max: 1000.0,
+        doc: "Longest worn region taken as paint: wear is patchy, so worn paint comes back piece by piece (a dash, a stripe, a bar, up to the 8 m crossing bars); a long uniform strip in the weak band is surface material (a concrete gutter, a kerb's foot), not worn paint.",
+    },
+    OptionSpec {
         name: "tail_mads",
         kind: OptKind::Float,
         unit: "",
@@ -151,6 +187,19 @@ pub struct IntensityModel {
     /// Bright points dropped because they stand more than `max_raise` above the road surface.
     #[serde(default)]
     pub raised_points: usize,
+    /// Lowest level of the worn-paint regions (same units as `applied_threshold`); NaN when
+    /// the worn-paint pass did not run.
+    #[serde(default = "nan")]
+    pub worn_threshold: f64,
+    /// Worn regions taken as paint, and the weak points they added.
+    #[serde(default)]
+    pub worn_regions: usize,
+    #[serde(default)]
+    pub worn_points: usize,
+}
+
+fn nan() -> f64 {
+    f64::NAN
 }
 
 fn otsu_method() -> String {
@@ -503,6 +552,33 @@ pub fn analyse_with_offsets(
             }
         })
         .collect();
+    // Worn paint: regions of weak points shaped like a marking (see the `worn_paint` option),
+    // sought at levels from just below the applied threshold down to the floor, so a worn mark
+    // is taken at the highest level where it stands apart as a bar (at lower levels it may join
+    // asphalt grains around it) — a component tree, as MSER takes stable regions of an image.
+    let worn_floor = {
+        let r = options.f64("worn_ratio");
+        if r > 0.0 { r } else { min_ratio }
+    };
+    let worn_on = normalized && options.bool("worn_paint") && worn_floor < applied;
+    let (mut worn_regions, mut worn_points) = (0usize, 0usize);
+    if worn_on {
+        let value_of = |i: usize| judged[i].min(raw[i]);
+        let shape = WornShape { max_width: options.f64("worn_max_width"), max_length: options.f64("worn_max_length") };
+        let veto = long_weak_strips(cloud, value_of, worn_floor.ln(), &mask, shape.max_length);
+        let mut level = applied * WORN_LEVEL_STEP;
+        loop {
+            let low = level.max(worn_floor);
+            let (r, p) = accept_worn_regions(cloud, value_of, low.ln(), &veto, &mut mask, &shape);
+            worn_regions += r;
+            worn_points += p;
+            if low <= worn_floor {
+                break;
+            }
+            level *= WORN_LEVEL_STEP;
+        }
+    }
+    let worn_low = worn_on.then(|| worn_floor.ln());
     let raised_points = if max_raise > 0.0 { drop_raised(cloud, &mut mask, max_raise) } else { 0 };
     // Paint level per band and side, for telling paints apart (white vs yellow) whatever the
     // range. The reference of a band is the brightest median among its side's and the other
@@ -540,6 +616,9 @@ pub fn analyse_with_offsets(
         band_width,
         bands,
         raised_points,
+        worn_threshold: worn_low.map_or(f64::NAN, f64::exp),
+        worn_regions,
+        worn_points,
     };
     (model, mask)
 }
@@ -635,6 +714,211 @@ fn drop_raised(cloud: &PointCloud, mask: &mut [bool], max_raise: f64) -> usize {
     raised.len()
 }
 
+/// Shape limits of a worn region taken as paint (options `worn_max_width`, `worn_max_length`).
+struct WornShape {
+    max_width: f64,
+    max_length: f64,
+}
+
+/// Plan distance within which weak and paint points join one region (m): less than the
+/// narrowest gap between two markings (a double line's 10 cm), so lines stay apart, and more
+/// than the point spacing on a worn line (a few cm at mobile-mapping density).
+const WORN_LINK: f32 = 0.08;
+/// Ratio between successive worn-paint levels: fine enough that a worn mark is seen at a level
+/// near its own reflectance, coarse enough that a few passes cover applied threshold to floor.
+const WORN_LEVEL_STEP: f64 = 0.93;
+/// A region with at least this share of points above the applied threshold is healthy paint
+/// and its halo of weak points (returns bled over its edges) is left out: only regions that are
+/// mostly weak are worn paint, and they are taken whole.
+const WORN_STRONG_MAX: f64 = 0.5;
+/// Fewest points of a worn region: a shape needs a few dozen returns to be measured.
+const WORN_MIN_POINTS: usize = 20;
+/// Shortest worn region (m): half a guiding dash (1 m) — below it a speckle patch and a worn
+/// fragment look alike.
+const WORN_MIN_LENGTH: f64 = 0.5;
+/// Narrowest worn region (m): below half the narrowest line (10 cm) the points are one row of
+/// returns (a scan line across bright asphalt), not a painted width.
+const WORN_MIN_WIDTH: f64 = 0.05;
+/// A marking is a bar: length at least this multiple of its width (arrows and glyphs, which
+/// are not, come back through their strong parts only).
+const WORN_MIN_ASPECT: f64 = 2.5;
+/// Share of its box's cells a worn region must cover (cells sized to hold four of its points
+/// on average): a bar fills its box; a meandering chain of bright asphalt grains does not.
+const WORN_MIN_FILL: f64 = 0.6;
+
+/// The connected regions (plan distance `WORN_LINK`) of the points `member` accepts: the
+/// points' plan coordinates, their cloud indices, and each region as indices into both, in a
+/// deterministic order (regions by their first point).
+fn plan_regions(cloud: &PointCloud, member: impl Fn(usize) -> bool + Sync) -> (Vec<[f32; 3]>, Vec<u32>, Vec<Vec<u32>>) {
+    let points: Vec<u32> = (0..cloud.len() as u32).into_par_iter().filter(|&i| member(i as usize)).collect();
+    let flat: Vec<[f32; 3]> = points
+        .iter()
+        .map(|&i| {
+            let p = cloud.xyz[i as usize];
+            [p[0], p[1], 0.0]
+        })
+        .collect();
+    let grid = super::grid::Grid2::new(&flat, WORN_LINK);
+    // Neighbour lists in parallel, then a sequential union-find in index order (deterministic).
+    let links: Vec<Vec<u32>> = (0..flat.len())
+        .into_par_iter()
+        .map(|k| {
+            let mut near = Vec::new();
+            grid.for_each_within(&flat, flat[k], WORN_LINK, |j, _| {
+                if (j as usize) > k {
+                    near.push(j);
+                }
+            });
+            near
+        })
+        .collect();
+    let mut parent: Vec<u32> = (0..flat.len() as u32).collect();
+    fn root(parent: &mut [u32], mut a: u32) -> u32 {
+        while parent[a as usize] != a {
+            parent[a as usize] = parent[parent[a as usize] as usize];
+            a = parent[a as usize];
+        }
+        a
+    }
+    for (k, near) in links.iter().enumerate() {
+        for &j in near {
+            let (a, b) = (root(&mut parent, k as u32), root(&mut parent, j));
+            if a != b {
+                parent[a.max(b) as usize] = a.min(b);
+            }
+        }
+    }
+    drop(links);
+    let roots: Vec<u32> = (0..flat.len() as u32).map(|k| root(&mut parent, k)).collect();
+    let mut order: Vec<u32> = (0..flat.len() as u32).collect();
+    order.sort_unstable_by_key(|&k| (roots[k as usize], k));
+    let regions = order.chunk_by(|a, b| roots[*a as usize] == roots[*b as usize]).map(<[u32]>::to_vec).collect();
+    (flat, points, regions)
+}
+
+/// The points of the regions above `floor` that are mostly below the paint threshold and
+/// longer than `max_length`: long uniform strips (a gutter, a concrete band). At higher levels
+/// such a strip breaks into bar-shaped patches, which must not be taken for worn paint.
+fn long_weak_strips(
+    cloud: &PointCloud,
+    value_of: impl Fn(usize) -> f64 + Sync,
+    floor: f64,
+    mask: &[bool],
+    max_length: f64,
+) -> Vec<bool> {
+    let (flat, points, regions) = plan_regions(cloud, |i| mask[i] || value_of(i) > floor);
+    let mut veto = vec![false; cloud.len()];
+    for members in &regions {
+        let strong = members.iter().filter(|&&k| mask[points[k as usize] as usize]).count();
+        if members.len() >= WORN_MIN_POINTS
+            && (strong as f64) < WORN_STRONG_MAX * members.len() as f64
+            && principal_extents(&flat, members).0 > max_length
+        {
+            for &k in members {
+                veto[points[k as usize] as usize] = true;
+            }
+        }
+    }
+    veto
+}
+
+/// Joins the points whose value (ln ratio) exceeds `low` into connected regions (plan distance
+/// `WORN_LINK`), and marks every point of each region that is mostly below the paint threshold
+/// (`mask` false) and shaped like a marking. Points under `veto` take no part. Returns
+/// (regions accepted, points added).
+fn accept_worn_regions(
+    cloud: &PointCloud,
+    value_of: impl Fn(usize) -> f64 + Sync,
+    low: f64,
+    veto: &[bool],
+    mask: &mut [bool],
+    shape: &WornShape,
+) -> (usize, usize) {
+    let (flat, points, regions) = plan_regions(cloud, |i| !veto[i] && (mask[i] || value_of(i) > low));
+    let accepted: Vec<&Vec<u32>> = regions
+        .par_iter()
+        .filter(|members| {
+            if members.len() < WORN_MIN_POINTS {
+                return false;
+            }
+            let strong = members.iter().filter(|&&k| mask[points[k as usize] as usize]).count();
+            if strong as f64 >= WORN_STRONG_MAX * members.len() as f64 {
+                return false;
+            }
+            worn_region_is_marking(&flat, members, shape)
+        })
+        .collect();
+    let mut added = 0usize;
+    for members in &accepted {
+        for &k in members.iter() {
+            let i = points[k as usize] as usize;
+            if !mask[i] {
+                mask[i] = true;
+                added += 1;
+            }
+        }
+    }
+    (accepted.len(), added)
+}
+
+/// Uniform-width length and width of a region (sqrt(12) x the standard deviation along its
+/// principal axes), its axis angle and its mean (relative to its first point).
+fn principal_extents(flat: &[[f32; 3]], members: &[u32]) -> (f64, f64, f64, [f64; 2]) {
+    let n = members.len() as f64;
+    let o = flat[members[0] as usize];
+    let (mut sx, mut sy, mut sxx, mut syy, mut sxy) = (0f64, 0f64, 0f64, 0f64, 0f64);
+    for &k in members {
+        let (x, y) = ((flat[k as usize][0] - o[0]) as f64, (flat[k as usize][1] - o[1]) as f64);
+        sx += x;
+        sy += y;
+        sxx += x * x;
+        syy += y * y;
+        sxy += x * y;
+    }
+    let (mx, my) = (sx / n, sy / n);
+    let (cxx, cyy, cxy) = (sxx / n - mx * mx, syy / n - my * my, sxy / n - mx * my);
+    let half_trace = (cxx + cyy) / 2.0;
+    let disc = (((cxx - cyy) / 2.0).powi(2) + cxy * cxy).sqrt();
+    let (l1, l2) = (half_trace + disc, (half_trace - disc).max(0.0));
+    ((12.0 * l1).sqrt(), (12.0 * l2).sqrt(), 0.5 * (2.0 * cxy).atan2(cxx - cyy), [mx, my])
+}
+
+/// Whether a region's points (`members` of `flat`) form a bar: its principal axes give a
+/// uniform-width length and width (sqrt(12) x the standard deviation along each), within the
+/// limits, elongated, and filling its box.
+fn worn_region_is_marking(flat: &[[f32; 3]], members: &[u32], shape: &WornShape) -> bool {
+    let n = members.len() as f64;
+    let o = flat[members[0] as usize];
+    let (length, width, theta, [mx, my]) = principal_extents(flat, members);
+    if !(WORN_MIN_LENGTH..=shape.max_length).contains(&length)
+        || !(WORN_MIN_WIDTH..=shape.max_width).contains(&width)
+        || length < WORN_MIN_ASPECT * width
+    {
+        return false;
+    }
+    // Fill: the share of the box's cells that hold a point, cells sized for four points each.
+    let (c, s) = (theta.cos(), theta.sin());
+    let uv: Vec<(f64, f64)> = members
+        .iter()
+        .map(|&k| {
+            let (x, y) = ((flat[k as usize][0] - o[0]) as f64 - mx, (flat[k as usize][1] - o[1]) as f64 - my);
+            (x * c + y * s, -x * s + y * c)
+        })
+        .collect();
+    let (u0, u1, v0, v1) = uv.iter().fold((f64::MAX, f64::MIN, f64::MAX, f64::MIN), |(a, b, c2, d), (u, v)| {
+        (a.min(*u), b.max(*u), c2.min(*v), d.max(*v))
+    });
+    let cell = 2.0 * (length * width / n).sqrt();
+    let (nu, nv) = (((u1 - u0) / cell).floor() as usize + 1, ((v1 - v0) / cell).floor() as usize + 1);
+    let mut occupied = vec![false; nu * nv];
+    for (u, v) in &uv {
+        let (a, b) = (((u - u0) / cell) as usize, ((v - v0) / cell) as usize);
+        occupied[b.min(nv - 1) * nu + a.min(nu - 1)] = true;
+    }
+    let fill = occupied.iter().filter(|o| **o).count() as f64 / occupied.len() as f64;
+    fill >= WORN_MIN_FILL
+}
+
 impl Step for Intensity {
     fn info(&self) -> &'static StepInfo {
         &INFO
@@ -653,6 +937,9 @@ impl Step for Intensity {
                 ("separability".into(), model.separability),
                 ("tail_threshold_used".into(), f64::from(u8::from(model.method == "tail"))),
                 ("raised_points".into(), model.raised_points as f64),
+                ("worn_threshold".into(), model.worn_threshold),
+                ("worn_regions".into(), model.worn_regions as f64),
+                ("worn_points".into(), model.worn_points as f64),
             ],
         };
         Ok((out, report))
@@ -817,4 +1104,59 @@ mod tests {
         let expected: Vec<bool> = (0..4000u32).map(|i| (i / 40) % 10 == 3 && (i % 40) % 8 == 0).collect();
         assert_eq!(mask, expected);
     }
+
+    /// Worn paint comes back as whole regions shaped like a marking, and only such regions:
+    /// not a bright blob, not a long weak strip (a gutter), not the weak halo of a healthy line.
+    #[test]
+    fn worn_regions_shaped_like_marks_are_paint() {
+        use crate::scene::geom::SplitMix64;
+        let mut rng = SplitMix64::new(7);
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        // (x range, y range, reflectance ratio) of each surface; asphalt elsewhere (ratio 1).
+        let healthy = ([1.0, 13.0], [1.0, 1.12], 3.0);
+        let halo = ([1.0, 13.0], [1.12, 1.16], 1.6);
+        let worn = ([2.0, 5.0], [2.0, 2.15], 1.6);
+        let blob = ([6.0, 7.0], [2.3, 2.9], 1.6);
+        let gutter = ([0.5, 13.5], [3.2, 3.45], 1.6);
+        let inside = |r: &([f64; 2], [f64; 2], f64), x: f64, y: f64| {
+            (r.0[0]..r.0[1]).contains(&x) && (r.1[0]..r.1[1]).contains(&y)
+        };
+        let mut label = Vec::new();
+        for ix in 0..560 {
+            for iy in 0..120 {
+                let (x, y) = (ix as f64 * 0.025, 0.5 + iy as f64 * 0.025);
+                let (k, ratio) = [healthy, halo, worn, blob, gutter]
+                    .iter()
+                    .enumerate()
+                    .find(|(_, r)| inside(r, x, y))
+                    .map_or((5, 1.0), |(k, r)| (k, r.2));
+                let speckle = 1.0 + 0.08 * rng.normal();
+                c.push_world([x, y, 0.0], (1000.0 * ratio * speckle).max(1.0) as u16, None, class::ROAD_SURFACE);
+                label.push(k);
+            }
+        }
+        let traj = crate::model::Trajectory::straight_east([0.0, 0.0], 3, 10.0);
+        let idx = TrackIndex::new(&traj, [0.0; 3], 20.0);
+        let mut opts = Options::defaults("intensity", OPTIONS);
+        // The paint threshold above the worn reflectance, the worn levels reaching below it.
+        opts.set(OPTIONS, "min_ratio", crate::steps::options::RawValue::Float(2.2), "test").unwrap();
+        opts.set(OPTIONS, "worn_ratio", crate::steps::options::RawValue::Float(1.3), "test").unwrap();
+        let share = |mask: &[bool], k: usize| {
+            let of: Vec<bool> = mask.iter().zip(&label).filter(|(_, l)| **l == k).map(|(m, _)| *m).collect();
+            of.iter().filter(|m| **m).count() as f64 / of.len() as f64
+        };
+        let (model, mask) = analyse(&c, Some(&idx), &opts);
+        assert!(model.applied_threshold >= 2.2, "{}", model.applied_threshold);
+        assert!(share(&mask, 0) > 0.95, "healthy line {}", share(&mask, 0));
+        assert!(share(&mask, 2) > 0.9, "worn dash {}", share(&mask, 2));
+        for (k, what) in [(1, "halo"), (3, "blob"), (4, "gutter"), (5, "asphalt")] {
+            assert!(share(&mask, k) < 0.05, "{what} {}", share(&mask, k));
+        }
+        assert!(model.worn_regions >= 1 && model.worn_points > 0);
+        // Without the region pass the worn dash is lost.
+        opts.set(OPTIONS, "worn_paint", crate::steps::options::RawValue::Bool(false), "test").unwrap();
+        let (_, plain) = analyse(&c, Some(&idx), &opts);
+        assert!(share(&plain, 2) < 0.05, "worn dash without regions {}", share(&plain, 2));
+    }
+
 }
