@@ -40,6 +40,23 @@ const MIN_ROUGH_CELLS: usize = 3;
 /// A cell's log-variance is winsorised to this many of its standard errors about the window's
 /// median before averaging (Huber's k of about 3 standard errors).
 const WINSOR_SE: f64 = 3.0;
+/// Side of the square plan cells (in track coordinates) in which [`follow_road`] follows the
+/// carriageway: a few points a cell at survey density, fine enough to pass between a refuge
+/// island and a kerb corner.
+const FOLLOW_CELL: f64 = 0.25;
+/// Radius of the road around a candidate cell that its road plane and roughness come from
+/// (as [`REFERENCE_LENGTH`] across a profile).
+const FOLLOW_REFERENCE: f64 = 1.0;
+/// Radius of a candidate cell's surroundings whose roughness is compared with the road's: the
+/// metre across of [`ROUGH_LENGTH`].
+const FOLLOW_ROUGH_RADIUS: f64 = 0.5;
+/// Radius around a candidate cell within which the carriageway the profiles found must be at
+/// its level too (within `min_step` of the plane through that carriageway): wider than a
+/// driveway's ramp (the sidewalk falls to a dropped kerb over a metre or two), so a followed
+/// surface cannot climb a ramp onto the sidewalk beside the carriageway.
+const FOLLOW_CARRIAGEWAY: f64 = 2.0;
+/// Fewest road cells around a candidate to fit its road plane to.
+const MIN_FOLLOW_REFERENCE: usize = 6;
 /// Heights are summed in fixed point (0.1 mm) so the parallel sums are order-free.
 const Z_UNITS: f64 = 1e4;
 
@@ -153,6 +170,15 @@ static OPTIONS: &[OptionSpec] = &[
         doc: "A surface whose point-height spread (about each cell's along-track line) is at least this many times the road's just inside it, over a metre and beyond chance, ends the carriageway even without a rise: sidewalks, verges and islands flush with the road or behind kerbs lower than min_step are rougher than asphalt. The road's own spread only falls outward (range noise turns horizontal as incidence grows), so a rise of the spread is another surface; 0 turns the test off.",
     },
     OptionSpec {
+        name: "follow_road",
+        kind: OptKind::Bool,
+        unit: "",
+        default: OptValue::Bool(true),
+        min: 0.0,
+        max: 0.0,
+        doc: "Follow the carriageway in plan beyond the edges the cross-sections find: ground that joins it at road level (within half of min_step of the plane of the road around it) and no rougher than it (rough_ratio) is road surface too. A side road leaves through a junction mouth with no kerb across it, and its crossings lie behind refuge islands and kerb corners that a cross-section from the trajectory meets first; sidewalks, verges and islands stay out behind their kerbs and their texture. false keeps only what the cross-sections find.",
+    },
+    OptionSpec {
         name: "drop_outside",
         kind: OptKind::Bool,
         unit: "",
@@ -185,6 +211,7 @@ pub struct KerbParams {
     pub median_left: bool,
     pub median_right: bool,
     pub rough_ratio: f64,
+    pub follow_road: bool,
     pub drop_outside: bool,
 }
 
@@ -209,6 +236,7 @@ impl KerbParams {
             median_left: o.bool("median_left"),
             median_right: o.bool("median_right"),
             rough_ratio: o.f64("rough_ratio"),
+            follow_road: o.bool("follow_road"),
             drop_outside: o.bool("drop_outside"),
         }
     }
@@ -236,6 +264,10 @@ pub struct RoadEdges {
     /// along track: not road surface, though the road goes on behind it.
     pub median_left: Vec<Option<(f64, f64)>>,
     pub median_right: Vec<Option<(f64, f64)>>,
+    /// Per bin, whether that side's edge was seen (a detection, or a gap bridged between
+    /// detections) rather than the `max_half_width` fallback.
+    pub seen_left: Vec<bool>,
+    pub seen_right: Vec<bool>,
 }
 
 impl RoadEdges {
@@ -260,6 +292,13 @@ impl RoadEdges {
         let b = (((station - self.station0) / self.bin).floor().max(0.0) as usize).min(n - 1);
         let (bands, d) = if offset >= 0.0 { (&self.median_left, offset) } else { (&self.median_right, -offset) };
         !matches!(bands[b], Some((inner, outer)) if d >= inner && d < outer)
+    }
+
+    /// Whether the edge on the side of `offset` at `station` was seen (see `seen_left`).
+    pub fn seen(&self, station: f64, offset: f64) -> bool {
+        let n = self.left.len();
+        let b = (((station - self.station0) / self.bin).floor().max(0.0) as usize).min(n - 1);
+        if offset >= 0.0 { self.seen_left[b] } else { self.seen_right[b] }
     }
 }
 
@@ -365,37 +404,17 @@ impl Profile {
     fn set(&mut self, k: usize, n: u32, z: f64, (rss, dof): (f64, f64)) {
         self.n[k] = n;
         self.z[k] = if n == 0 { f64::NAN } else { z };
-        if dof > 0.0 {
-            // E[ln(χ²_d / d)] = ψ(d/2) − ln(d/2) ≈ −1/d − 1/(3d²); Var = ψ'(d/2) ≈ 2/d + 2/d².
-            let floor = MIN_POINT_NOISE * MIN_POINT_NOISE;
-            self.log_var[k] = (rss / dof).max(floor).ln() + 1.0 / dof + 1.0 / (3.0 * dof * dof);
-            self.log_var_var[k] = 2.0 / dof + 2.0 / (dof * dof);
-        } else {
-            self.log_var[k] = f64::NAN;
-            self.log_var_var[k] = 0.0;
-        }
+        (self.log_var[k], self.log_var_var[k]) = log_variance(rss, dof);
     }
 
     /// The roughness of cells `range`: a weighted mean of their log-variances, each winsorised
     /// to [`WINSOR_SE`] of its own standard error about the window's median (one cell holding a
     /// stray return, a kerb face or a pole's foot does not make a metre rough), and the
     /// variance of that mean. `None` with fewer than [`MIN_ROUGH_CELLS`] cells with spread.
-    fn roughness(&self, range: std::ops::Range<usize>, buf: &mut Vec<f64>) -> Option<(f64, f64)> {
-        buf.clear();
-        buf.extend(range.clone().map(|k| self.log_var[k]).filter(|v| !v.is_nan()));
-        if buf.len() < MIN_ROUGH_CELLS {
-            return None;
-        }
-        let mid = median(buf)?;
-        let (mut sum, mut weight) = (0.0, 0.0);
-        for k in range.filter(|&k| !self.log_var[k].is_nan()) {
-            let (v, var) = (self.log_var[k], self.log_var_var[k]);
-            let lim = WINSOR_SE * var.sqrt();
-            let w = 1.0 / var;
-            sum += w * v.clamp(mid - lim, mid + lim);
-            weight += w;
-        }
-        Some((sum / weight, 1.0 / weight))
+    fn roughness(&self, range: std::ops::Range<usize>, buf: &mut RoughBuf) -> Option<(f64, f64)> {
+        buf.cells.clear();
+        buf.cells.extend(range.map(|k| (self.log_var[k], self.log_var_var[k])).filter(|c| !c.0.is_nan()));
+        pooled_roughness(&buf.cells, &mut buf.values)
     }
 }
 
@@ -412,7 +431,7 @@ fn texture_edge(prof: &Profile, p: &KerbParams, start: usize, limit: usize) -> O
     let reference = ((REFERENCE_LENGTH / cell).round() as usize).max(3);
     let outer = ((ROUGH_LENGTH / cell).round() as usize).max(3);
     let min_contrast = 2.0 * p.rough_ratio.max(1.0).ln();
-    let mut buf = Vec::with_capacity(reference.max(outer));
+    let mut buf = RoughBuf::default();
     let mut contrast = |j: usize| -> Option<(f64, f64)> {
         let (inside, vi) = prof.roughness(j - reference..j, &mut buf)?;
         let (outside, vo) = prof.roughness(j..j + outer, &mut buf)?;
@@ -599,8 +618,8 @@ fn edge_from(z: &[f64], n: &[u32], p: &KerbParams, start: usize) -> Option<Edge>
 }
 
 /// Median filter (window in bins) over the detections, then linear bridging of gaps up to
-/// `max_gap_bins`, then the fallback.
-fn smooth_side(raw: &[Option<f64>], window: usize, max_gap_bins: usize, fallback: f64) -> Vec<f64> {
+/// `max_gap_bins`, then the fallback; with, per bin, whether it was not the fallback.
+fn smooth_side(raw: &[Option<f64>], window: usize, max_gap_bins: usize, fallback: f64) -> (Vec<f64>, Vec<bool>) {
     let half = window / 2;
     let filtered: Vec<Option<f64>> = (0..raw.len())
         .into_par_iter()
@@ -612,22 +631,25 @@ fn smooth_side(raw: &[Option<f64>], window: usize, max_gap_bins: usize, fallback
         })
         .collect();
     let mut out = vec![fallback; raw.len()];
+    let mut seen = vec![false; raw.len()];
     let mut last: Option<(usize, f64)> = None;
     for i in 0..raw.len() {
         if let Some(v) = filtered[i] {
             out[i] = v;
+            seen[i] = true;
             if let Some((j, w)) = last
                 && i - j > 1
                 && i - j - 1 <= max_gap_bins
             {
                 for (g, slot) in out.iter_mut().enumerate().take(i).skip(j + 1) {
                     *slot = w + (v - w) * (g - j) as f64 / (i - j) as f64;
+                    seen[g] = true;
                 }
             }
             last = Some((i, v));
         }
     }
-    out
+    (out, seen)
 }
 
 /// Median bands along track: a bin keeps a band when most of the bins with data in the
@@ -778,11 +800,15 @@ pub fn find_edges(cloud: &PointCloud, coords: &[[f32; 2]], p: &KerbParams) -> Re
     let median_left = smooth_medians(&medians_left, &has_data_left, window);
     let median_right = smooth_medians(&medians_right, &has_data_right, window);
     let max_gap_bins = (p.max_gap / p.station_bin).floor() as usize;
+    let (left, seen_left) = smooth_side(&raw_left, window, max_gap_bins, half);
+    let (right, seen_right) = smooth_side(&raw_right, window, max_gap_bins, half);
     Ok(Some(RoadEdges {
         station0: lo,
         bin: p.station_bin,
-        left: smooth_side(&raw_left, window, max_gap_bins, half),
-        right: smooth_side(&raw_right, window, max_gap_bins, half),
+        left,
+        right,
+        seen_left,
+        seen_right,
         raw_left,
         raw_right,
         has_data_left,
@@ -792,6 +818,325 @@ pub fn find_edges(cloud: &PointCloud, coords: &[[f32; 2]], p: &KerbParams) -> Re
         median_left,
         median_right,
     }))
+}
+
+/// One plan cell of [`follow_road`]: its ground points' count, mean height and height spread
+/// about a plane through them (log-variance and its sampling variance, as [`Profile::set`]).
+#[derive(Clone, Copy)]
+struct PlanCell {
+    /// Row-major index in the station × offset raster.
+    index: usize,
+    n: u32,
+    z: f64,
+    log_var: f64,
+    log_var_var: f64,
+    /// Most of its points are road surface by the cross-sections' edges, on a side whose
+    /// edge was seen: the fallback width is no evidence of road surface (where a row of
+    /// parked cars hides the kerb, it takes in the sidewalk behind them).
+    seed: bool,
+}
+
+/// The state of a plan cell while the carriageway is followed: not reached yet, road, off
+/// the road level (an island, a kerb, a sidewalk above it), or not followed for its texture.
+const UNSEEN: u8 = 0;
+const ROAD: u8 = 1;
+const OFF_LEVEL: u8 = 2;
+const ROUGH: u8 = 3;
+
+/// Per ground point, whether [`follow_road`] reached it: road surface joined to the carriageway
+/// that the cross-sections' `edges` leave out (`false` for every other point).
+///
+/// The ground within `max_half_width` of the track is rasterised into square plan cells of
+/// [`FOLLOW_CELL`] in track coordinates; the cells most of whose points lie between the edges
+/// are the carriageway, and it grows breadth-first (8 neighbours) into a cell when
+/// - its mean height lies within half of `min_step` of the plane fitted to the road cells
+///   within [`FOLLOW_REFERENCE`] of it (gradient clamped to [`MAX_CROSS_SLOPE`]): a kerb, an
+///   island or a driveway's ramp is a break, a side road's grade is not; and
+/// - with `rough_ratio` > 0, the surface around it (the cells not yet road within
+///   [`FOLLOW_ROUGH_RADIUS`]) is not rougher than that road by `rough_ratio` in σ: paving,
+///   grass and gravel behind a kerb lower than half of `min_step` stay out. Without enough
+///   cells with a spread to tell, the cell is not followed (a sparse scan keeps the
+///   cross-sections' answer).
+///
+/// Cells are decided once, in breadth-first order from the carriageway (seeds in raster
+/// order), so the result is deterministic.
+pub fn follow_road(cloud: &PointCloud, coords: &[[f32; 2]], edges: &RoadEdges, p: &KerbParams) -> Result<Vec<bool>> {
+    let half = p.max_half_width;
+    let g = FOLLOW_CELL;
+    let n_points = coords.len();
+    let lo = edges.station0;
+    let hi = lo + edges.left.len() as f64 * edges.bin;
+    let rows = ((hi - lo) / g).ceil().max(1.0);
+    let cols = (2.0 * half / g).ceil().max(1.0);
+    if rows * cols > MAX_PROFILE_CELLS as f64 {
+        return Err(Error::option(
+            "stage `kerb`",
+            "follow_road",
+            format!(
+                "following the road in plan over {:.0} m along the trajectory needs {:.0} cells of {g} m (limit {MAX_PROFILE_CELLS}); turn it off or process the survey in tiles",
+                hi - lo,
+                rows * cols
+            ),
+        ));
+    }
+    let (rows, cols) = (rows as usize, cols as usize);
+    let cell_of = |c: &[f32; 2]| -> Option<usize> {
+        if c[0].is_nan() || c[1].abs() as f64 >= half {
+            return None;
+        }
+        let r = (((c[0] as f64 - lo) / g).floor().max(0.0) as usize).min(rows - 1);
+        let k = (((c[1] as f64 + half) / g).floor().max(0.0) as usize).min(cols - 1);
+        Some(r * cols + k)
+    };
+    // Points sorted by cell (ties by index: the order, and every sum below, is deterministic).
+    let mut order: Vec<(u32, u32)> =
+        coords.par_iter().enumerate().filter_map(|(i, c)| cell_of(c).map(|k| (k as u32, i as u32))).collect();
+    order.par_sort_unstable();
+    let mut starts: Vec<usize> = (0..order.len()).filter(|&j| j == 0 || order[j].0 != order[j - 1].0).collect();
+    starts.push(order.len());
+    let cells: Vec<PlanCell> = starts
+        .par_windows(2)
+        .map(|w| {
+            let pts = &order[w[0]..w[1]];
+            let index = pts[0].0 as usize;
+            let (r, k) = (index / cols, index % cols);
+            let (cu, cv) = (lo + (r as f64 + 0.5) * g, -half + (k as f64 + 0.5) * g);
+            let n = pts.len() as f64;
+            let (mut su, mut sv, mut sz) = (0.0, 0.0, 0.0);
+            let mut road = 0usize;
+            for &(_, i) in pts {
+                let (c, z) = (coords[i as usize], cloud.xyz[i as usize][2] as f64);
+                su += c[0] as f64 - cu;
+                sv += c[1] as f64 - cv;
+                sz += z;
+                let (t, o) = (c[0] as f64, c[1] as f64);
+                road += usize::from(edges.is_road(t, o) && edges.seen(t, o));
+            }
+            let (mu, mv, mz) = (su / n, sv / n, sz / n);
+            let (mut uu, mut uv, mut vv, mut uz, mut vz, mut zz) = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+            for &(_, i) in pts {
+                let c = coords[i as usize];
+                let (u, v, z) = (c[0] as f64 - cu - mu, c[1] as f64 - cv - mv, cloud.xyz[i as usize][2] as f64 - mz);
+                uu += u * u;
+                uv += u * v;
+                vv += v * v;
+                uz += u * z;
+                vz += v * z;
+                zz += z * z;
+            }
+            // The spread about a plane through the cell's points (its grade is no roughness);
+            // about their mean when they do not span the cell in both directions.
+            let det = uu * vv - uv * uv;
+            let (rss, dof) = if n >= 4.0 && det > 1e-8 * n * n {
+                let (a, b) = ((vv * uz - uv * vz) / det, (uu * vz - uv * uz) / det);
+                ((zz - a * uz - b * vz).max(0.0), n - 3.0)
+            } else {
+                (zz, n - 1.0)
+            };
+            let (log_var, log_var_var) = log_variance(rss, dof);
+            PlanCell { index, n: pts.len() as u32, z: mz, log_var, log_var_var, seed: 2 * road > pts.len() }
+        })
+        .collect();
+    // Raster index → cell.
+    let mut at = vec![u32::MAX; rows * cols];
+    for (j, c) in cells.iter().enumerate() {
+        at[c.index] = j as u32;
+    }
+    let mut state: Vec<u8> = cells.iter().map(|c| if c.seed { ROAD } else { UNSEEN }).collect();
+    // The carriageway's roughness each road cell carries: its own spread on the carriageway the
+    // profiles found, inherited (the median around it) by the cells followed from there. Once
+    // the front had crept onto a sidewalk, the sidewalk around it would be its own reference.
+    let mut anchor: Vec<f64> = cells.iter().map(|c| if c.seed { c.log_var } else { f64::NAN }).collect();
+    let mut anchors: Vec<f64> = Vec::new();
+    let mut queue: std::collections::VecDeque<u32> =
+        (0..cells.len() as u32).filter(|&j| cells[j as usize].seed).collect();
+    let reach = (FOLLOW_REFERENCE / g).ceil() as isize;
+    let seed_reach = (FOLLOW_CARRIAGEWAY / g).ceil() as isize;
+    let mut carriageway: Vec<(f64, f64, f64, f64)> = Vec::new();
+    let rough_reach = (FOLLOW_ROUGH_RADIUS / g).ceil() as isize;
+    let min_contrast = 2.0 * p.rough_ratio.max(1.0).ln();
+    let tolerance = 0.5 * p.min_step;
+    let mut reference: Vec<(f64, f64, f64, f64)> = Vec::new();
+    let (mut rough_ref, mut rough_out, mut buf) = (Vec::new(), Vec::new(), Vec::new());
+    while let Some(a) = queue.pop_front() {
+        let ia = cells[a as usize].index;
+        let (ra, ka) = ((ia / cols) as isize, (ia % cols) as isize);
+        for (dr, dk) in [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)] {
+            let (r, k) = (ra + dr, ka + dk);
+            if r < 0 || k < 0 || r >= rows as isize || k >= cols as isize {
+                continue;
+            }
+            let b = at[r as usize * cols + k as usize];
+            if b == u32::MAX || state[b as usize] != UNSEEN {
+                continue;
+            }
+            // The road around the candidate: its cells' positions, heights and weights, and
+            // their spreads; the candidate's surroundings that are not road yet.
+            reference.clear();
+            rough_ref.clear();
+            rough_out.clear();
+            anchors.clear();
+            for rr in (r - reach).max(0)..=(r + reach).min(rows as isize - 1) {
+                for kk in (k - reach).max(0)..=(k + reach).min(cols as isize - 1) {
+                    let (du, dv) = ((rr - r) as f64, (kk - k) as f64);
+                    let d2 = du * du + dv * dv;
+                    if d2 > (reach * reach) as f64 {
+                        continue;
+                    }
+                    let j = at[rr as usize * cols + kk as usize];
+                    if j == u32::MAX {
+                        continue;
+                    }
+                    let c = &cells[j as usize];
+                    if state[j as usize] == ROAD {
+                        reference.push((du * g, dv * g, c.z, c.n as f64));
+                        if !c.log_var.is_nan() {
+                            rough_ref.push((c.log_var, c.log_var_var));
+                        }
+                        if !anchor[j as usize].is_nan() {
+                            anchors.push(anchor[j as usize]);
+                        }
+                    } else if d2 <= (rough_reach * rough_reach) as f64
+                        && state[j as usize] != OFF_LEVEL
+                        && !c.log_var.is_nan()
+                    {
+                        // Cells off the road level are no texture of this surface: the cells
+                        // straddling an island's or a kerb's face spread by its height.
+                        rough_out.push((c.log_var, c.log_var_var));
+                    }
+                }
+            }
+            let level = road_plane_at(&reference);
+            let cb = &cells[b as usize];
+            let mut road = matches!(level, Some(z) if (cb.z - z).abs() <= tolerance);
+            if road {
+                // The carriageway nearby, if any, is at the same level: a surface reached over
+                // a gentle ramp (a driveway's) that stands a kerb above it is a sidewalk.
+                carriageway.clear();
+                for rr in (r - seed_reach).max(0)..=(r + seed_reach).min(rows as isize - 1) {
+                    for kk in (k - seed_reach).max(0)..=(k + seed_reach).min(cols as isize - 1) {
+                        let (du, dv) = ((rr - r) as f64, (kk - k) as f64);
+                        if du * du + dv * dv > (seed_reach * seed_reach) as f64 {
+                            continue;
+                        }
+                        let j = at[rr as usize * cols + kk as usize];
+                        if j != u32::MAX && cells[j as usize].seed {
+                            let c = &cells[j as usize];
+                            carriageway.push((du * g, dv * g, c.z, c.n as f64));
+                        }
+                    }
+                }
+                if let Some(z) = road_plane_at(&carriageway) {
+                    road = (cb.z - z).abs() <= tolerance;
+                }
+            }
+            let level_ok = road;
+            let inherited = median(&mut anchors);
+            if road && p.rough_ratio > 0.0 {
+                // No rougher than the road around it, nor than the carriageway it came from.
+                road = match (pooled_roughness(&rough_ref, &mut buf), pooled_roughness(&rough_out, &mut buf), inherited)
+                {
+                    (Some(inside), Some(outside), Some(inherited)) => {
+                        outside.0 - inside.0 < min_contrast && outside.0 - inherited < min_contrast
+                    }
+                    _ => false,
+                };
+            }
+            anchor[b as usize] = inherited.unwrap_or(f64::NAN);
+            state[b as usize] = match (level_ok, road) {
+                (_, true) => ROAD,
+                (true, false) => ROUGH,
+                (false, _) => OFF_LEVEL,
+            };
+            if road {
+                queue.push_back(b);
+            }
+        }
+    }
+    let mut followed = vec![false; n_points];
+    for (c, w) in cells.iter().zip(starts.windows(2)) {
+        if !c.seed && state[at[c.index] as usize] == ROAD {
+            for &(_, i) in &order[w[0]..w[1]] {
+                followed[i as usize] = true;
+            }
+        }
+    }
+    Ok(followed)
+}
+
+/// The height at the origin of the point-weighted plane through `cells` (position along and
+/// across the track relative to the candidate, mean height, points), its gradient clamped to
+/// [`MAX_CROSS_SLOPE`]; `None` with fewer than [`MIN_FOLLOW_REFERENCE`] cells.
+fn road_plane_at(cells: &[(f64, f64, f64, f64)]) -> Option<f64> {
+    if cells.len() < MIN_FOLLOW_REFERENCE {
+        return None;
+    }
+    let w: f64 = cells.iter().map(|c| c.3).sum();
+    let (mu, mv, mz) = cells.iter().fold((0.0, 0.0, 0.0), |s, c| (s.0 + c.3 * c.0, s.1 + c.3 * c.1, s.2 + c.3 * c.2));
+    let (mu, mv, mz) = (mu / w, mv / w, mz / w);
+    let (mut uu, mut uv, mut vv, mut uz, mut vz) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for &(u, v, z, n) in cells {
+        let (u, v, z) = (u - mu, v - mv, z - mz);
+        uu += n * u * u;
+        uv += n * u * v;
+        vv += n * v * v;
+        uz += n * u * z;
+        vz += n * v * z;
+    }
+    let det = uu * vv - uv * uv;
+    let (mut a, mut b) = if det > 1e-9 * w * w {
+        ((vv * uz - uv * vz) / det, (uu * vz - uv * uz) / det)
+    } else if uu + vv > 0.0 {
+        // The cells lie on a line: the gradient along it only.
+        let t = (uz + vz) / (uu + vv);
+        (t * uu / (uu + vv), t * vv / (uu + vv))
+    } else {
+        (0.0, 0.0)
+    };
+    let slope = a.hypot(b);
+    if slope > MAX_CROSS_SLOPE {
+        (a, b) = (a * MAX_CROSS_SLOPE / slope, b * MAX_CROSS_SLOPE / slope);
+    }
+    Some(mz - a * mu - b * mv)
+}
+
+/// Scratch space of a roughness: the cells' (log-variance, its variance) and their values.
+#[derive(Default)]
+struct RoughBuf {
+    cells: Vec<(f64, f64)>,
+    values: Vec<f64>,
+}
+
+/// The roughness of a set of cells, (log-variance, its sampling variance) each: a weighted
+/// mean of the log-variances, each winsorised to [`WINSOR_SE`] of its own standard error about
+/// their median (one cell holding a stray return, a kerb face or a pole's foot does not make a
+/// metre rough), and the variance of that mean. `None` with fewer than [`MIN_ROUGH_CELLS`].
+fn pooled_roughness(cells: &[(f64, f64)], values: &mut Vec<f64>) -> Option<(f64, f64)> {
+    if cells.len() < MIN_ROUGH_CELLS {
+        return None;
+    }
+    values.clear();
+    values.extend(cells.iter().map(|c| c.0));
+    let mid = median(values)?;
+    let (mut sum, mut weight) = (0.0, 0.0);
+    for &(v, var) in cells {
+        let lim = WINSOR_SE * var.sqrt();
+        let w = 1.0 / var;
+        sum += w * v.clamp(mid - lim, mid + lim);
+        weight += w;
+    }
+    Some((sum / weight, 1.0 / weight))
+}
+
+/// Unbiased ln(σ²) of heights with residual sum of squares `rss` on `dof` degrees of freedom,
+/// σ floored at [`MIN_POINT_NOISE`], and its sampling variance; (NaN, 0) without freedom.
+fn log_variance(rss: f64, dof: f64) -> (f64, f64) {
+    if dof <= 0.0 {
+        return (f64::NAN, 0.0);
+    }
+    // E[ln(χ²_d / d)] = ψ(d/2) − ln(d/2) ≈ −1/d − 1/(3d²); Var = ψ'(d/2) ≈ 2/d + 2/d².
+    let floor = MIN_POINT_NOISE * MIN_POINT_NOISE;
+    ((rss / dof).max(floor).ln() + 1.0 / dof + 1.0 / (3.0 * dof * dof), 2.0 / dof + 2.0 / (dof * dof))
 }
 
 impl Step for Kerb {
@@ -831,16 +1176,22 @@ impl Kerb {
         let points_in = cloud.len();
         let coords = coords.unwrap_or_else(|| project_ground(&cloud, track));
         let edges = find_edges(&cloud, &coords, &p)?;
+        let followed = match &edges {
+            Some(e) if p.follow_road => follow_road(&cloud, &coords, e, &p)?,
+            _ => Vec::new(),
+        };
+        let followed_points = followed.iter().filter(|f| **f).count();
         let road_points = match &edges {
             Some(e) => cloud
                 .classification
                 .par_iter_mut()
                 .zip(coords.par_iter())
-                .map(|(c, t)| {
+                .enumerate()
+                .map(|(i, (c, t))| {
                     if t[0].is_nan() {
                         return 0;
                     }
-                    let road = e.is_road(t[0] as f64, t[1] as f64);
+                    let road = e.is_road(t[0] as f64, t[1] as f64) || followed.get(i).copied().unwrap_or(false);
                     *c = if road { class::ROAD_SURFACE } else { class::GROUND };
                     usize::from(road)
                 })
@@ -877,12 +1228,14 @@ impl Kerb {
             figures.push(("kerb_found_right".into(), fraction(e.kerbs_right, &e.has_data_right)));
             figures.push(("mean_width".into(), mean_width));
             figures.push(("stations".into(), e.left.len() as f64));
+            figures.push(("followed_points".into(), followed_points as f64));
         } else {
             figures.extend([
                 ("kerb_found_left".into(), 0.0),
                 ("kerb_found_right".into(), 0.0),
                 ("mean_width".into(), 0.0),
                 ("stations".into(), 0.0),
+                ("followed_points".into(), 0.0),
             ]);
         }
         let report = StepReport { points_in, points_out: cloud.len(), figures };
@@ -1024,6 +1377,8 @@ mod tests {
             kerbs_right: 0,
             median_left: vec![Some((6.2, 11.0)); 3],
             median_right: vec![None; 3],
+            seen_left: vec![false; 3],
+            seen_right: vec![true; 3],
         };
         assert!(edges.is_road(1.5, 5.0) && edges.is_road(1.5, 15.0) && edges.is_road(1.5, -4.0));
         assert!(!edges.is_road(1.5, 8.0) && !edges.is_road(1.5, -6.0) && !edges.is_road(1.5, 21.0));
