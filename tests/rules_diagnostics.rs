@@ -327,3 +327,24 @@ fn chain_feature_in_class_is_a_warning() {
     assert_eq!(out.diagnostics[0].code, "chain-feature");
     assert_eq!(out.sources.line_col(0, out.diagnostics[0].span.start), (2, 24));
 }
+
+#[test]
+fn group_clause_errors() {
+    // A misspelled word of the clause: the caret under it, the keyword suggested.
+    let src = format!("{HEAD}class text {{\n  when length < 3 m\n  group within 0.35 m maximum 2.7 m x 1.7 m\n}}\n");
+    expect("group_misspelled_max", &src, "syntax", 4, 23, "expected `max`");
+    let out = compile_str_diagnostics("test.rules", &src);
+    assert!(out.diagnostics[0].hint.as_deref().unwrap().contains("`group within DISTANCE max LENGTH x WIDTH`"));
+    let near = src.replace("maximum", "mx");
+    let out = compile_str_diagnostics("test.rules", &near);
+    assert_eq!(out.diagnostics[0].hint.as_deref(), Some("did you mean the keyword `max`?"));
+    // A bare number where a length belongs.
+    expect(
+        "group_unit_mismatch",
+        &format!("{HEAD}class text {{\n  when length < 3 m\n  group within 0.35 m max 2.7 m x 1.7\n}}\n"),
+        "unit-mismatch",
+        4,
+        35,
+        "a side of the largest group box must be a length",
+    );
+}

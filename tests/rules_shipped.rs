@@ -405,3 +405,57 @@ fn side_road_lane_lines_across_the_track() {
         assert!(r.derive(lane, &dash).contains(&("style".into(), "dashed".into())), "{name}");
     }
 }
+
+/// A Chinese glyph is one marking made of strokes, which TW-MOTC's `text` class groups; the
+/// Italian file's letters are markings each (scored per letter), so it-cds groups no text. Both
+/// group the fragments of a worn crossing stripe, along it and never across to the next one.
+#[test]
+fn tw_text_groups_its_strokes_and_it_cds_groups_no_text() {
+    let tw = load("tw-motc.rules");
+    let text = tw.class_index("text").unwrap();
+    let g = tw.group(text).expect("tw-motc text groups");
+    // the truth glyphs of karlsruhe_tw are 2.5 m x 1.5 m; strokes stand 0.1-0.3 m apart
+    assert!(g.max_length >= 2.5 && g.max_width >= 1.5 && g.within >= 0.3, "{g:?}");
+    // two glyphs in neighbouring lanes (~3 m apart) and two one after the other stay apart
+    assert!(g.within < 1.0 && g.max_length < 5.0, "{g:?}");
+    let stripes = |r: &RuleSet| r.class_index("crosswalk_line").unwrap();
+    for (i, c) in tw.classes().iter().enumerate() {
+        assert!(i == text || i == stripes(&tw) || tw.group(i).is_none(), "{} groups", c.name);
+    }
+    let it = load("it-cds.rules");
+    for (i, c) in it.classes().iter().enumerate() {
+        assert!(i == stripes(&it) || it.group(i).is_none(), "{} groups", c.name);
+    }
+    // A stripe's fragments join along it: the box is as long as a stripe (TW Art. 185: bars up
+    // to 8 m; it Art. 145 c.4: 2.5-4 m and more) and narrower than two stripes side by side with
+    // their gap (TW 0.4 + 0.4 + 0.4 m, it 0.5 + 0.5 + 0.5 m).
+    for (r, two_wide) in [(&tw, 1.2), (&it, 1.5)] {
+        let g = r.group(stripes(r)).expect("crosswalk_line groups");
+        assert!(g.max_length >= 8.0 && g.max_width < two_wide && g.max_width >= 0.6, "{g:?}");
+    }
+    assert!(render_doc(&tw).contains("- Parts of one marking: group: pieces within 0.35 m"));
+}
+
+/// A fragment of a worn crossing stripe (measured on karlsruhe_it: 0.44 m x 0.37 m, fill 0.53,
+/// in the slot of a missing stripe of an 8-stripe zebra) is a give-way tooth by its shape alone,
+/// and part of the crossing once `in_crossing` places it in a stripe slot; unknown (the first
+/// reading), it does not decide.
+#[test]
+fn a_fragment_in_a_stripe_slot_is_part_of_the_crossing() {
+    for name in ["it-cds.rules", "tw-motc.rules"] {
+        let r = load(name);
+        let mut f = bar(0.44, 0.37, 10.0);
+        f.values[idx::FILL] = 0.53;
+        f.values[idx::CORE_FILL] = 0.5;
+        f.values[idx::NARROW_FRACTION] = 0.3;
+        f.values[idx::IN_CROSSING] = f64::NAN;
+        let alone = class_of(&r, &f);
+        f.values[idx::IN_CROSSING] = 0.0;
+        assert_eq!(class_of(&r, &f), alone, "{name}: in no slot, as when unknown");
+        f.values[idx::IN_CROSSING] = 8.0;
+        assert_eq!(class_of(&r, &f).as_deref(), Some("crosswalk_line"), "{name}");
+        if name == "it-cds.rules" {
+            assert_eq!(alone.as_deref(), Some("give_way_tooth"), "{name}: its shape alone");
+        }
+    }
+}

@@ -21,6 +21,11 @@ pub trait RuleEngine: Sync {
     fn decide(&self, f: &FeatureVector) -> Option<(usize, f64)>;
     /// Derived attributes (e.g. `style`, `color`) of a piece of `class`.
     fn attributes(&self, class: usize, f: &FeatureVector) -> Vec<(String, String)>;
+    /// How pieces of `class` group into one marking (`group within …` in the rule file);
+    /// `None`: each piece stands alone.
+    fn group(&self, _class: usize) -> Option<crate::rules::GroupSpec> {
+        None
+    }
 }
 
 /// The compiled rule language is the engine the pipeline uses.
@@ -40,5 +45,8 @@ impl RuleEngine for crate::rules::RuleSet {
     }
     fn attributes(&self, class: usize, f: &FeatureVector) -> Vec<(String, String)> {
         self.derive(class, f)
+    }
+    fn group(&self, class: usize) -> Option<crate::rules::GroupSpec> {
+        crate::rules::RuleSet::group(self, class)
     }
 }

@@ -6,8 +6,10 @@
 pub mod chains;
 pub mod context;
 pub mod engine;
+pub mod group;
 pub mod rejoin;
 pub mod sparse_lines;
+pub mod worn_dashes;
 
 pub use engine::{ClassMeta, RuleEngine};
 
@@ -37,6 +39,8 @@ pub struct AssembleOptions {
     pub vertex_step: f64,
     /// The along-track search for lines too sparse to cluster.
     pub sparse: sparse_lines::SparseLineParams,
+    /// The search for worn dashes beyond the lane lines' ends.
+    pub worn_dash: worn_dashes::WornDashParams,
 }
 
 impl Default for AssembleOptions {
@@ -50,6 +54,7 @@ impl Default for AssembleOptions {
             bridge_gap: 14.0,
             vertex_step: 1.0,
             sparse: sparse_lines::SparseLineParams::default(),
+            worn_dash: worn_dashes::WornDashParams::default(),
         }
     }
 }
@@ -96,10 +101,11 @@ pub fn make_pieces(ctx: &PieceContext<'_>, labels: &[u32], n_clusters: usize, op
     pieces
 }
 
-fn piece(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>) -> Piece {
+pub(crate) fn piece(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>) -> Piece {
     let (mut features, shape) = compute(ctx.cloud, &members, ctx.track, ctx.model, ctx.fill_cell, ctx.line_spacing);
     features.set(idx::LINE_SPACING, ctx.line_spacing);
     features.set(idx::SPARSE_LINE, if cluster >= ctx.sparse_from { 1.0 } else { 0.0 });
+    features.set(idx::WORN_DASH, 0.0);
     features.set(idx::BAR_WIDTH, bar_width(ctx.cloud, &members, &shape));
     Piece { cluster, features, shape, members, decision: None }
 }
@@ -513,6 +519,11 @@ fn bar_with_line_ends(pts: &[[f32; 3]], parts: &[(usize, Vec<usize>)], dirs: [f6
 pub fn classify_pieces(pieces: &mut [Piece], rules: &dyn RuleEngine) {
     pieces.par_iter_mut().for_each(|p| p.decision = rules.decide(&p.features));
     let metas: Vec<ClassMeta> = (0..rules.class_count()).map(|c| rules.class_meta(c)).collect();
+    // `in_crossing` reads the crossings' stripes this pass found: classify once more when it
+    // changed (one more pass; a piece it turns into a stripe does not move the rows again).
+    if context::fill_crossing_slots(pieces, &is_crossing(&metas)) {
+        pieces.par_iter_mut().for_each(|p| p.decision = rules.decide(&p.features));
+    }
     let fragments = arrow_fragments(pieces, &metas);
     for (i, host) in fragment_hosts(pieces, &metas).into_iter().enumerate() {
         if fragments[i]
@@ -521,6 +532,12 @@ pub fn classify_pieces(pieces: &mut [Piece], rules: &dyn RuleEngine) {
             pieces[i].decision = pieces[h].decision;
         }
     }
+}
+
+/// Whether a piece is classified as a crossing's stripe (published as `crosswalk_line`): the
+/// stripes whose rows `in_crossing` is measured against.
+pub(crate) fn is_crossing(metas: &[ClassMeta]) -> impl Fn(&Piece) -> bool + '_ {
+    move |p: &Piece| p.decision.is_some_and(|(c, _)| metas[c].output == MarkingClass::CrosswalkLine)
 }
 
 /// How far outside an arrow's box a broken-off piece's centre may lie (m).
@@ -786,7 +803,8 @@ mod tests {
         c
     }
 
-    fn context(cloud: &PointCloud) -> PieceContext<'_> {
+    /// A context without trajectory or intensity model, as the module tests use.
+    pub(crate) fn context(cloud: &PointCloud) -> PieceContext<'_> {
         PieceContext {
             cloud,
             track: None,

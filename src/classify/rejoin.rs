@@ -43,7 +43,7 @@ pub fn rejoin_broken_arrows(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rul
         let mut members = [pieces[a].members.as_slice(), pieces[b].members.as_slice()].concat();
         members.sort_unstable();
         let mut joined = piece(ctx, pieces[a].cluster.min(pieces[b].cluster), members);
-        context::fill_replacement_features(pieces, &[a, b], &mut joined);
+        context::fill_replacement_features(pieces, &[a, b], &mut joined, &super::is_crossing(&metas));
         let is_arrow = rules.decide(&joined.features).is_some_and(|(c, _)| metas[c].output == MarkingClass::Arrow);
         if is_arrow {
             used[a] = true;
@@ -135,8 +135,8 @@ pub fn peel_touching_lines(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rule
                 }
                 let mut line = piece(ctx, p.cluster, band);
                 let mut other = piece(ctx, p.cluster, rest);
-                context::fill_replacement_features(pieces, &[i], &mut line);
-                context::fill_replacement_features(pieces, &[i], &mut other);
+                context::fill_replacement_features(pieces, &[i], &mut line, &super::is_crossing(&metas));
+                context::fill_replacement_features(pieces, &[i], &mut other, &super::is_crossing(&metas));
                 if output(&line) == Some(MarkingClass::LaneLine) && output(&other).is_some() {
                     return Some((i, line, other));
                 }

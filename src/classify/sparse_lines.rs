@@ -13,7 +13,10 @@
 //!
 //! What makes an alignment a line rather than chance or a bright patch (a verge, a worn area):
 //! enough points within the band, spread along the window, few points on the flanks beside
-//! the band, and agreement with the neighbouring windows.
+//! the band, agreement with the neighbouring windows, and (given the road surface) a share of
+//! the band's returns that paint has: a line is sparse because the scan samples it sparsely,
+//! so the asphalt around it is as sparse; a few bright returns along a densely sampled kerb lip
+//! or seam are a few percent of their band's returns.
 use crate::model::{PointCloud, TrackIndex};
 use rayon::prelude::*;
 use std::collections::BTreeMap;
@@ -30,11 +33,13 @@ pub struct SparseLineParams {
     pub band: f64,
     /// Fewest consecutive windows a track spans.
     pub min_windows: usize,
+    /// Least share of the surface returns within the band that are paint (0: no test).
+    pub min_share: f64,
 }
 
 impl Default for SparseLineParams {
     fn default() -> Self {
-        SparseLineParams { window: 10.0, min_points: 6, band: 0.1, min_windows: 3 }
+        SparseLineParams { window: 10.0, min_points: 6, band: 0.1, min_windows: 3, min_share: 0.1 }
     }
 }
 
@@ -76,12 +81,16 @@ struct WindowLine {
 /// Groups loose points of `cloud` (label `>= n_clusters`) into sparse-line tracks, labelled
 /// `n_clusters..`; returns the new cluster count. Deterministic: windows are searched in
 /// station order, candidates in a fixed order, ties broken by index.
+///
+/// `surface`: a cloud and the indices of its road-surface returns (paint included), for the
+/// share test of [`SparseLineParams::min_share`]; `None` skips that test.
 pub fn group(
     cloud: &PointCloud,
     labels: &mut [u32],
     n_clusters: usize,
     track: &TrackIndex,
     p: &SparseLineParams,
+    surface: Option<(&PointCloud, &[u32])>,
 ) -> usize {
     if p.window <= 0.0 || p.min_points < 3 {
         return n_clusters;
@@ -91,8 +100,28 @@ pub fn group(
     for c in coords_of(&loose, cloud, track) {
         windows.entry((c.1 / p.window).floor() as i64).or_default().push(c);
     }
-    let found: Vec<Vec<WindowLine>> =
-        windows.into_par_iter().map(|(k, pts)| search_window(k, &pts, p, ALONG_SLOPES)).collect::<Vec<_>>();
+    // The surface's returns by window of each frame (along: station, offset; across: swapped).
+    let surface_coords = match surface {
+        Some((s, idx)) if p.min_share > 0.0 => coords_of(idx, s, track),
+        _ => Vec::new(),
+    };
+    let by_window = |frame: fn(&(u32, f64, f64)) -> (f64, f64)| {
+        let mut w: BTreeMap<i64, Vec<(f64, f64)>> = BTreeMap::new();
+        for c in &surface_coords {
+            let (s, d) = frame(c);
+            w.entry((s / p.window).floor() as i64).or_default().push((s, d));
+        }
+        w
+    };
+    let (along_surface, across_surface) = (by_window(|c| (c.1, c.2)), by_window(|c| (c.2, c.1)));
+    let has_surface = surface.is_some() && p.min_share > 0.0;
+    let surface_of = |w: &BTreeMap<i64, Vec<(f64, f64)>>, k: i64| -> Option<Vec<(f64, f64)>> {
+        has_surface.then(|| w.get(&k).cloned().unwrap_or_default())
+    };
+    let found: Vec<Vec<WindowLine>> = windows
+        .into_par_iter()
+        .map(|(k, pts)| search_window(k, &pts, surface_of(&along_surface, k).as_deref(), p, ALONG_SLOPES))
+        .collect::<Vec<_>>();
     let tracks = link(found.into_iter().flatten().collect(), p);
     let mut next = n_clusters;
     let mut taken = vec![false; labels.len()];
@@ -116,8 +145,10 @@ pub fn group(
     for c in across {
         windows.entry((c.1 / p.window).floor() as i64).or_default().push(c);
     }
-    let found: Vec<Vec<WindowLine>> =
-        windows.into_par_iter().map(|(k, pts)| search_window(k, &pts, p, ACROSS_SLOPES)).collect::<Vec<_>>();
+    let found: Vec<Vec<WindowLine>> = windows
+        .into_par_iter()
+        .map(|(k, pts)| search_window(k, &pts, surface_of(&across_surface, k).as_deref(), p, ACROSS_SLOPES))
+        .collect::<Vec<_>>();
     let single = SparseLineParams { min_windows: 1, ..*p };
     for t in link(found.into_iter().flatten().collect(), &single) {
         // Without neighbouring windows to agree with, a lone window's line must span half of
@@ -152,8 +183,15 @@ fn spread(t: &[WindowLine], p: &SparseLineParams) -> f64 {
     t.iter().map(|w| w.spread as f64 * SPREAD_BIN).sum::<f64>().min(t.len() as f64 * p.window)
 }
 
-/// The alignments of one window, best first, each taking its points away from the next.
-fn search_window(window: i64, pts: &[(u32, f64, f64)], p: &SparseLineParams, slopes: Slopes) -> Vec<WindowLine> {
+/// The alignments of one window, best first, each taking its points away from the next;
+/// `surface`: the road surface's returns in the window (frame coordinates), if known.
+fn search_window(
+    window: i64,
+    pts: &[(u32, f64, f64)],
+    surface: Option<&[(f64, f64)]>,
+    p: &SparseLineParams,
+    slopes: Slopes,
+) -> Vec<WindowLine> {
     let mid = (window as f64 + 0.5) * p.window;
     let mut left: Vec<(u32, f64, f64)> = pts.to_vec();
     let mut out = Vec::new();
@@ -177,7 +215,13 @@ fn search_window(window: i64, pts: &[(u32, f64, f64)], p: &SparseLineParams, slo
         // quarter of the band's: flanks / (8 band) <= inside / (2 band) / 4.
         // Counted over all the window's points: spent points of an earlier search still count.
         let flanks = pts.iter().filter(|q| (p.band..FLANK_BANDS * p.band).contains(&resid(q).abs())).count();
-        if spread * 2 >= p.min_points && flanks <= inside.len() {
+        // Paint's share of the band's returns: the scan samples the line as densely as the
+        // asphalt beside it (see the module doc).
+        let share_ok = surface.is_none_or(|sf| {
+            let all = sf.iter().filter(|&&(s, d)| (d - centre - slope * (s - mid)).abs() <= p.band).count();
+            inside.len() as f64 >= p.min_share * all.max(inside.len()) as f64
+        });
+        if spread * 2 >= p.min_points && flanks <= inside.len() && share_ok {
             let members = inside.iter().map(|q| q.0).collect();
             out.push(WindowLine { window, centre, slope, members, spread, flanks });
         }
@@ -331,7 +375,7 @@ mod tests {
         }
         let c = cloud(&pts);
         let mut labels = vec![u32::MAX; c.len()];
-        let n = group(&c, &mut labels, 0, &track, &SparseLineParams::default());
+        let n = group(&c, &mut labels, 0, &track, &SparseLineParams::default(), None);
         assert!(n >= 1, "no track found");
         let on_line = labels[..line_points].iter().filter(|l| **l == labels[0]).count();
         assert!(on_line as f64 > 0.9 * line_points as f64, "{on_line} of {line_points} line points in its track");
@@ -358,7 +402,7 @@ mod tests {
         }
         let c = cloud(&pts);
         let mut labels = vec![u32::MAX; c.len()];
-        let n = group(&c, &mut labels, 0, &track, &SparseLineParams::default());
+        let n = group(&c, &mut labels, 0, &track, &SparseLineParams::default(), None);
         assert_eq!(n, 1, "one track expected");
         assert!(labels[..line_points].iter().filter(|l| **l == 0).count() >= line_points - 1);
         let scatter_taken = labels[line_points..].iter().filter(|l| **l != u32::MAX).count();
@@ -366,7 +410,7 @@ mod tests {
         // Half a window's spread is needed from a single window: 3 m of it is no line.
         let short = cloud(&pts[4..line_points]);
         let mut labels = vec![u32::MAX; short.len()];
-        assert_eq!(group(&short, &mut labels, 0, &track, &SparseLineParams::default()), 0);
+        assert_eq!(group(&short, &mut labels, 0, &track, &SparseLineParams::default(), None), 0);
     }
 
     #[test]
@@ -376,12 +420,47 @@ mod tests {
         let pts: Vec<[f64; 2]> = (0..15).map(|k| [40.0 + k as f64, 5.0]).collect();
         let c = cloud(&pts);
         let mut labels = vec![u32::MAX; c.len()];
-        assert_eq!(group(&c, &mut labels, 0, &track, &SparseLineParams::default()), 0);
+        assert_eq!(group(&c, &mut labels, 0, &track, &SparseLineParams::default(), None), 0);
         // Points already in cluster 0 are never relabelled.
         let long: Vec<[f64; 2]> = (0..80).map(|k| [k as f64, 5.0]).collect();
         let c = cloud(&long);
         let mut labels = vec![0u32; c.len()];
-        assert_eq!(group(&c, &mut labels, 1, &track, &SparseLineParams::default()), 1);
+        assert_eq!(group(&c, &mut labels, 1, &track, &SparseLineParams::default(), None), 1);
         assert!(labels.iter().all(|l| *l == 0));
+    }
+    /// The same sparse alignment (a point or two per metre) is a line where the scan samples
+    /// the road as sparsely (grazing range: the asphalt around it returns a few points per
+    /// square metre) and no line where the road around it is densely sampled (a few bright
+    /// returns along a kerb lip, 4 m from the track).
+    #[test]
+    fn a_sparse_alignment_on_densely_sampled_asphalt_is_no_line() {
+        let track = track_east(200.0);
+        let mut r = 5u64;
+        let mut line = Vec::new();
+        let mut s = 0.0;
+        while s < 100.0 {
+            s += 0.2 + 1.2 * lcg(&mut r);
+            line.push([s, 4.3 + 0.1 * (lcg(&mut r) - 0.5)]);
+        }
+        let c = cloud(&line);
+        // Asphalt around it, 3-6 m from the track, at `per_m2` returns per square metre; the
+        // line's own points are road surface too.
+        let surface_at = |per_m2: f64, r: &mut u64| {
+            let mut pts = line.clone();
+            for _ in 0..(per_m2 * 100.0 * 3.0) as usize {
+                pts.push([100.0 * lcg(r), 3.0 + 3.0 * lcg(r)]);
+            }
+            cloud(&pts)
+        };
+        for (per_m2, is_line) in [(4.0, true), (400.0, false)] {
+            let surface = surface_at(per_m2, &mut r);
+            let idx: Vec<u32> = (0..surface.len() as u32).collect();
+            let mut labels = vec![u32::MAX; c.len()];
+            let n = group(&c, &mut labels, 0, &track, &SparseLineParams::default(), Some((&surface, &idx)));
+            assert_eq!(n >= 1, is_line, "{per_m2} returns per m2: {n} tracks");
+            // Without the surface the share is not tested: a line either way.
+            let mut labels = vec![u32::MAX; c.len()];
+            assert!(group(&c, &mut labels, 0, &track, &SparseLineParams::default(), None) >= 1);
+        }
     }
 }

@@ -317,6 +317,8 @@ mod tests {
             // run.rs orchestrates the whole run; its own imports are the outputs' business.
             for path in own.iter().filter(|p| !p.ends_with("/run.rs")) {
                 let body = String::from_utf8_lossy(&files.iter().find(|(p, _)| p == path).unwrap().1).into_owned();
+                // A file's unit tests compute nothing a run caches.
+                let body = body.split("\n#[cfg(test)]\nmod tests").next().unwrap_or("").to_string();
                 for m in used_modules(path, &body) {
                     assert!(
                         listed(&m, &covered) || NOT_COMPUTING.contains(&m.as_str()),

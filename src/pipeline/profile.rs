@@ -61,6 +61,46 @@ pub static CLASSIFY_OPTIONS: &[OptionSpec] = &[
         "Half-width of a sparse line's band: the paint's half-width plus the lateral noise at range.",
     ),
     spec("sparse_min_windows", "", 3.0, 1.0, 1.0e6, "Fewest consecutive windows a sparse line spans."),
+    spec(
+        "sparse_min_share",
+        "",
+        0.1,
+        0.0,
+        1.0,
+        "Least share of the road-surface returns within a sparse line's band that are paint. Paint returns as densely as the asphalt around it, so a 10-15 cm line holds half or more of its 20 cm band's returns wherever the scan samples it, at grazing range too; a few bright returns along a densely sampled kerb lip or seam hold a few percent. 0.1 lets a line through that kept a fifth of its paint returns (worn); 0 turns the test off.",
+    ),
+    spec(
+        "worn_dash_reach",
+        "m",
+        12.0,
+        0.0,
+        100.0,
+        "How far beyond each end of a lane-line piece (along the track, at its offset and slope) the search for a worn dash looks: the longest dash module of the shipped standards, a gap and a dash (it-cds Art. 138: 7.5 m + 4.5 m; TW-MOTC Art. 182: 6 m + 4 m). A worn dash is a run of the line's band brighter than the asphalt on both flanks over its whole length, though its returns fell below the paint threshold one by one; 0 turns the search off.",
+    ),
+    spec(
+        "worn_dash_min_length",
+        "m",
+        1.5,
+        0.1,
+        100.0,
+        "Shortest run of a brighter band taken as a worn dash: half the shortest lane-line dash of the shipped standards (it-cds Art. 138: 3 m), so a worn dash seen over half its length is found; shorter brighter runs (a patch, a seam crossing the line) are not.",
+    ),
+    spec(
+        "worn_dash_min_contrast",
+        "",
+        1.2,
+        1.0,
+        10.0,
+        "Least contrast (geometric mean of the band's returns over the flanks') of a worn dash: the worn dashes measured on karlsruhe_tw stand 1.2-1.8 times above the asphalt along their length; slight brightenings of clean asphalt (1.1, measured on the presets) stay below.",
+    ),
+    spec(
+        "worn_dash_min_z",
+        "",
+        6.0,
+        1.0,
+        100.0,
+        "Least z-score of a worn dash's contrast against the asphalt's own spread on the flanks (its mean over n returns, sigma / sqrt(n)): far beyond chance over the few thousand bins one survey searches.",
+    ),
 ];
 
 /// Tiling options (`[tiling]` table).
@@ -323,6 +363,13 @@ impl Profile {
                 min_points: c.f64("sparse_min_points").round() as usize,
                 band: c.f64("sparse_band"),
                 min_windows: c.f64("sparse_min_windows").round() as usize,
+                min_share: c.f64("sparse_min_share"),
+            },
+            worn_dash: crate::classify::worn_dashes::WornDashParams {
+                reach: c.f64("worn_dash_reach"),
+                min_length: c.f64("worn_dash_min_length"),
+                min_contrast: c.f64("worn_dash_min_contrast"),
+                min_z: c.f64("worn_dash_min_z"),
             },
         }
     }

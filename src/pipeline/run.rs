@@ -730,7 +730,19 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     let mut mcloud = work.work.select(&work.marking);
     // Lines too sparse to cluster, grouped from the loose paint points.
     let mut labels = work.labels.clone();
-    let n_groups = classify::sparse_lines::group(&mcloud, &mut labels, work.clusters, track, &opts.sparse);
+    // The road surface's returns (paint included), for the sparse lines' share of their band.
+    let surface: Vec<u32> = (0..work.work.len() as u32)
+        .into_par_iter()
+        .filter(|&i| matches!(work.work.classification[i as usize], class::ROAD_SURFACE | class::GROUND))
+        .collect();
+    let n_groups = classify::sparse_lines::group(
+        &mcloud,
+        &mut labels,
+        work.clusters,
+        track,
+        &opts.sparse,
+        Some((&work.work, &surface)),
+    );
     mcloud.label = labels;
     let ctx = classify::PieceContext {
         cloud: &mcloud,
@@ -748,7 +760,12 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     classify::classify_pieces(&mut pieces, rules);
     classify::rejoin::rejoin_broken_arrows(&ctx, &mut pieces, rules);
     classify::rejoin::peel_touching_lines(&ctx, &mut pieces, rules);
+    classify::group::group_parts(&ctx, &mut pieces, rules);
     stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
+    let t = Instant::now();
+    let n_worn = worn_dashes(&work, &surface, &mut mcloud, &mut pieces, n_groups, track, rules, env.metas, &opts, tile);
+    drop(surface);
+    stats.add("worn_dashes", t.elapsed().as_secs_f64(), mcloud.len(), n_worn, None);
 
     // Full-resolution classes of the tile's core points.
     let t = Instant::now();
@@ -785,6 +802,153 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
         pieces,
         mcloud,
     }))
+}
+
+/// Worn dashes beyond the ends of the tile's lane-line pieces ([`classify::worn_dashes`]): their
+/// road-surface returns join the marking cloud as new pieces, which the rules classify; those
+/// they read as a lane line are kept and the set is classified again (its neighbourhood
+/// changed). Returns the number of pieces added.
+#[allow(clippy::too_many_arguments)]
+fn worn_dashes(
+    work: &TileWork,
+    surface: &[u32],
+    mcloud: &mut PointCloud,
+    pieces: &mut Vec<Piece>,
+    n_clusters: usize,
+    track: &TrackIndex,
+    rules: &dyn RuleEngine,
+    metas: &[classify::ClassMeta],
+    opts: &classify::AssembleOptions,
+    tile: &Tile,
+) -> usize {
+    use crate::features::registry::idx;
+    let p = &opts.worn_dash;
+    if p.reach <= 0.0 {
+        return 0;
+    }
+    let is_line =
+        |pc: &Piece| pc.decision.is_some_and(|(c, _)| metas[c].output == crate::model::MarkingClass::LaneLine);
+    let (mo, to) = (mcloud.origin, track.origin());
+    let seeds: Vec<classify::worn_dashes::LineSeed> = pieces
+        .iter()
+        .filter(|pc| {
+            is_line(pc)
+                && pc.features.get(idx::SPARSE_LINE) != 1.0
+                && pc.features.get(idx::ANGLE_TO_TRACK) < 30.0
+                && pc.features.get(idx::LENGTH) >= p.min_length
+        })
+        .filter_map(|pc| {
+            // The line's offset and slope along the track, from its points (least squares).
+            let st: Vec<(f64, f64)> = pc
+                .members
+                .iter()
+                .map(|&m| {
+                    let q = mcloud.xyz[m as usize];
+                    let t = track.project_local([q[0] as f64 + mo[0] - to[0], q[1] as f64 + mo[1] - to[1]]);
+                    (t.station, t.offset)
+                })
+                .filter(|c| c.0.is_finite() && c.1.is_finite())
+                .collect();
+            if st.len() < 3 {
+                return None;
+            }
+            let n = st.len() as f64;
+            let (ms, mo) = (st.iter().map(|c| c.0).sum::<f64>() / n, st.iter().map(|c| c.1).sum::<f64>() / n);
+            let (sss, sso) =
+                st.iter().fold((0.0, 0.0), |(a, b), c| (a + (c.0 - ms).powi(2), b + (c.0 - ms) * (c.1 - mo)));
+            let slope = if sss > 0.0 { (sso / sss).clamp(-0.1, 0.1) } else { 0.0 };
+            let (s_lo, s_hi) = st.iter().fold((f64::MAX, f64::MIN), |(a, b), c| (a.min(c.0), b.max(c.0)));
+            let w = pc.features.get(idx::BAR_WIDTH);
+            let w = if w.is_finite() { w } else { pc.features.get(idx::WIDTH) };
+            Some(classify::worn_dashes::LineSeed {
+                s_lo,
+                s_hi,
+                s0: ms,
+                offset0: mo,
+                slope,
+                half_width: (0.5 * w).clamp(0.04, 0.15),
+            })
+        })
+        .collect();
+    if seeds.is_empty() {
+        return 0;
+    }
+    use classify::worn_dashes::Seen;
+    // What each work point is: the marking cloud's first points are the work cloud's marking
+    // points, in order (`mcloud = work.select(marking)`).
+    let mut seen = vec![Seen::Surface; work.work.len()];
+    let mut in_mcloud = vec![u32::MAX; work.work.len()];
+    for (k, &m) in work.marking.iter().enumerate() {
+        seen[m as usize] = Seen::Loose;
+        in_mcloud[m as usize] = k as u32;
+    }
+    let n_marking = work.marking.len() as u32;
+    for pc in pieces.iter().filter(|pc| pc.decision.is_some()) {
+        for &m in pc.members.iter().filter(|&&m| m < n_marking) {
+            seen[work.marking[m as usize] as usize] = Seen::Marked;
+        }
+    }
+    let pts = classify::worn_dashes::surface_points(&work.work, surface, &seen, track);
+    let mut taken = vec![false; pts.len()];
+    let dashes = classify::worn_dashes::find(&pts, &seeds, p, &mut taken);
+    if dashes.is_empty() {
+        return 0;
+    }
+    // The dashes' returns join the marking cloud (loose paint is there already); each dash is a
+    // piece of its own cluster, and unclassified pieces give up the points it took.
+    let mut added = Vec::new();
+    let mut moved = vec![false; mcloud.len()];
+    for (k, dash) in dashes.iter().enumerate() {
+        let (there, new): (Vec<u32>, Vec<u32>) = dash.iter().partition(|&&i| in_mcloud[i as usize] != u32::MAX);
+        let mut members: Vec<u32> = there.iter().map(|&i| in_mcloud[i as usize]).collect();
+        for &m in &members {
+            moved[m as usize] = true;
+        }
+        let mut sel = work.work.select(&new);
+        sel.label = vec![u32::MAX; sel.len()];
+        let base = mcloud.len() as u32;
+        mcloud.extend(&sel);
+        members.extend(base..base + new.len() as u32);
+        members.sort_unstable();
+        added.push(((n_clusters + k) as u32, members));
+    }
+    // The tile's own context over the grown marking cloud.
+    let ctx = classify::PieceContext {
+        cloud: mcloud,
+        track: Some(track),
+        model: Some(&work.model),
+        fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
+        line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
+        sparse_from: work.clusters as u32,
+    };
+    // Unclassified pieces that gave up points to a dash go: they were fragments of it (what is
+    // left of one, re-read alone, would be some other marking's shape by chance).
+    pieces.retain(|pc| {
+        pc.decision.is_some() || !pc.members.iter().any(|&m| (m as usize) < moved.len() && moved[m as usize])
+    });
+    let mut n = 0;
+    for (cluster, members) in added {
+        let mut pc = classify::piece(&ctx, cluster, members);
+        // Its id follows the sparse lines', but the band search, not the sparse one, found it.
+        pc.features.set(idx::SPARSE_LINE, 0.0);
+        pc.features.set(idx::WORN_DASH, 1.0);
+        let s = pc.features.get(idx::STATION);
+        if !(s >= tile.core.0 && s < tile.core.1) {
+            continue;
+        }
+        classify::context::fill_replacement_features(pieces, &[], &mut pc, &classify::is_crossing(metas));
+        pc.decision = rules.decide(&pc.features);
+        if is_line(&pc) {
+            pieces.push(pc);
+            n += 1;
+        }
+    }
+    if n > 0 {
+        pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
+        classify::context::fill_neighbour_features(pieces);
+        classify::classify_pieces(pieces, rules);
+    }
+    n
 }
 
 /// The path as recorded in the project: absolute, so `review` finds the rule file from any

@@ -148,6 +148,16 @@ pub struct DeriveAst {
     pub span: Span,
 }
 
+/// `group within D max A x B`: the class's pieces are parts of one marking (a glyph's strokes),
+/// joined when their footprints lie within `D` of each other while the group's box fits `A × B`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GroupAst {
+    pub within: Expr,
+    /// The two sides of the largest box, as written (either order).
+    pub max: [Expr; 2],
+    pub span: Span,
+}
+
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct ClassAst {
     pub name: Option<Ident>,
@@ -158,6 +168,8 @@ pub struct ClassAst {
     pub when: Vec<Pred>,
     pub derives: Vec<DeriveAst>,
     pub confidence: Option<Expr>,
+    /// Every `group` clause (the compiler accepts one and reports the others).
+    pub groups: Vec<GroupAst>,
     pub span: Span,
     /// Span of the body between the braces (for `doc`, which quotes the class's comments).
     pub body: Span,

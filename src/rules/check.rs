@@ -417,6 +417,50 @@ pub fn check(rules: &RuleSet) -> CheckReport {
             }
         }
     }
+    // a group box against the class's own size bounds: the union is classified again, so a
+    // box longer than the class admits only lets groups form that the re-check then undoes, and
+    // a box shorter than one piece of the class can never hold two
+    for (i, k) in c.classes.iter().enumerate() {
+        let Some((g, span)) = k.group else { continue };
+        if empty[i] {
+            continue;
+        }
+        for (key, side, what) in [("length", g.max_length, "longer"), ("width", g.max_width, "shorter")] {
+            let iv = range_of(&boxes[i], key);
+            let m = |v: f64| fmt_quantity(v, Dims::LENGTH);
+            if side < iv.lo {
+                out.push(
+                    Diag::warning(
+                        "group-never-joins",
+                        span,
+                        format!(
+                            "class `{}` never groups: the box's {what} side {} is below the class's least `{key}` {}",
+                            infos[i].name,
+                            m(side),
+                            m(iv.lo)
+                        ),
+                    )
+                    .label("no two pieces fit this box")
+                    .hint("the box bounds the whole marking: give it the size of the largest one"),
+                );
+            } else if iv.hi.is_finite() && side > iv.hi {
+                out.push(
+                    Diag::warning(
+                        "group-exceeds-class",
+                        span,
+                        format!(
+                            "class `{}`: the group box's {what} side {} exceeds the class's `{key}` bound {}",
+                            infos[i].name,
+                            m(side),
+                            m(iv.hi)
+                        ),
+                    )
+                    .label("larger groups are classified again and fail")
+                    .hint(format!("a joined piece must still match the class: a box up to {} says the same", m(iv.hi))),
+                );
+            }
+        }
+    }
     // gaps between neighbouring classes along one feature
     let mut keys: Vec<String> = boxes.iter().flat_map(|b| b.dims.keys().cloned()).collect();
     keys.sort();

@@ -7,7 +7,7 @@ use super::diag::{Diag, SourceMap};
 use super::eval::{AOp, BOp, MAX_BOOL_STACK, MAX_STACK, Operand, Predicate, Term};
 use super::parser::parse_file;
 use super::units::{self, Dims, fmt_quantity};
-use super::{ClassInfo, Standard};
+use super::{ClassInfo, GroupSpec, Standard};
 use crate::features::registry::{FEATURES, Scope, lookup};
 use crate::model::MarkingClass;
 use std::path::{Path, PathBuf};
@@ -65,6 +65,8 @@ pub struct CClass {
     pub derives: Vec<CDerive>,
     pub name_span: Span,
     pub body: Span,
+    /// The `group` clause, with its span (for `check` and `doc`).
+    pub group: Option<(GroupSpec, Span)>,
     /// Position in declaration order (after merging).
     pub declared: usize,
 }
@@ -1085,6 +1087,31 @@ impl Cx<'_> {
                 None => derives.push(CDerive { attr: d.attr.name.clone(), rules: vec![(cond, d.value.value.clone())] }),
             }
         }
+        let group = match c.groups.split_first() {
+            None => None,
+            Some((first, rest)) => {
+                for g in rest {
+                    self.diags.push(
+                        Diag::error(
+                            "duplicate-group",
+                            g.span,
+                            format!("class `{}` has more than one `group` clause", name.name),
+                        )
+                        .label("second `group`")
+                        .related(first.span, "first `group` here")
+                        .hint("a class groups its pieces one way: keep one clause"),
+                    );
+                    ok = false;
+                }
+                match self.group_clause(first, output) {
+                    Some(g) => Some((g, first.span)),
+                    None => {
+                        ok = false;
+                        None
+                    }
+                }
+            }
+        };
         let (pred, output) = (pred?, output?);
         if !ok {
             return None;
@@ -1092,7 +1119,51 @@ impl Cx<'_> {
         let layer = c.layer.as_ref().map(|l| l.value.clone()).unwrap_or_else(|| format!("{}s", output.as_str()));
         let info =
             ClassInfo { name: name.name.clone(), output, layer, rule_id: format!("{}/{}", standard.id, name.name) };
-        Some((CClass { pred, steepness, priority, attrs, derives, name_span: name.span, body: c.body, declared }, info))
+        Some((
+            CClass { pred, steepness, priority, attrs, derives, name_span: name.span, body: c.body, group, declared },
+            info,
+        ))
+    }
+
+    /// Checks a `group` clause: three constant lengths, the distance at least 0 and the box's
+    /// sides positive; not on a lane-line class, whose pieces are joined by chaining instead.
+    fn group_clause(&mut self, g: &GroupAst, output: Option<MarkingClass>) -> Option<GroupSpec> {
+        let within = self.constant_of(&g.within, Dims::LENGTH, "the grouping distance");
+        let a = self.constant_of(&g.max[0], Dims::LENGTH, "a side of the largest group box");
+        let b = self.constant_of(&g.max[1], Dims::LENGTH, "a side of the largest group box");
+        let mut ok = true;
+        if output == Some(MarkingClass::LaneLine) {
+            self.diags.push(
+                Diag::error("bad-group", g.span, "a lane-line class cannot group its pieces")
+                    .label("lane-line pieces are linked into chains")
+                    .hint("chaining joins a line's pieces along the track; `group` is for markings made of parts (a glyph's strokes)"),
+            );
+            ok = false;
+        }
+        if let Some(w) = within
+            && w < 0.0
+        {
+            self.diags.push(
+                Diag::error("bad-group", g.within.span(), "the grouping distance must not be negative")
+                    .label(fmt_quantity(w, Dims::LENGTH))
+                    .hint("`within 0 m` joins footprints that touch; a gap between parts needs its width"),
+            );
+            ok = false;
+        }
+        for (v, e) in [(a, &g.max[0]), (b, &g.max[1])] {
+            if let Some(v) = v
+                && v <= 0.0
+            {
+                self.diags.push(
+                    Diag::error("bad-group", e.span(), "a side of the largest group box must be positive")
+                        .label(fmt_quantity(v, Dims::LENGTH))
+                        .hint("e.g. `max 2.7 m x 1.7 m` (length and width, in either order)"),
+                );
+                ok = false;
+            }
+        }
+        let (within, a, b) = (within?, a?, b?);
+        ok.then(|| GroupSpec { within, max_length: a.max(b), max_width: a.min(b) })
     }
 
     fn window(&mut self, r: &Range) -> Option<(f64, f64)> {
@@ -1318,4 +1389,119 @@ pub fn tree_terms(t: &PredTree) -> Vec<u32> {
     }
     walk(t, &mut out);
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::rules::{GroupSpec, Severity, compile_str_diagnostics};
+
+    const HEAD: &str = "standard \"T\"\n";
+
+    fn text_class(clause: &str) -> String {
+        format!("{HEAD}class text {{\n  when length in 0.5 m .. 6 m\n  {clause}\n}}\n")
+    }
+
+    /// The first error's code, `line:col`, message and hint.
+    fn first_error(src: &str) -> (String, (usize, usize), String, Option<String>) {
+        let out = compile_str_diagnostics("t.rules", src);
+        let d = out
+            .diagnostics
+            .iter()
+            .find(|d| d.severity == Severity::Error)
+            .unwrap_or_else(|| panic!("no error in:\n{src}"));
+        (d.code.to_string(), out.sources.line_col(0, d.span.start), d.message.clone(), d.hint.clone())
+    }
+
+    #[test]
+    fn group_clause_compiles_to_metres_with_the_longer_side_first() {
+        let out = compile_str_diagnostics("t.rules", &text_class("group within 35 cm max 1700 mm × 2.7 m"));
+        assert!(!out.has_errors(), "{}", out.render());
+        let r = out.rules.unwrap();
+        let g = r.group(r.class_index("text").unwrap()).unwrap();
+        assert!((g.within - 0.35).abs() < 1e-12 && g.max_length == 2.7 && (g.max_width - 1.7).abs() < 1e-12, "{g:?}");
+        // `max` and `x` stay free as names elsewhere.
+        let src = format!(
+            "{HEAD}const max = 2.7 m\nconst x = 1.7 m\nclass text {{ when length < max\n group within 0 m max max x x }}\n"
+        );
+        let out = compile_str_diagnostics("t.rules", &src);
+        assert!(!out.has_errors(), "{}", out.render());
+        let r = out.rules.unwrap();
+        assert_eq!(r.group(0), Some(GroupSpec { within: 0.0, max_length: 2.7, max_width: 1.7 }));
+        // A class without the clause does not group; the top-level node `group` still parses.
+        let src = format!("{HEAD}class text {{ when length < 2 m }}\n");
+        assert_eq!(crate::rules::RuleSet::compile_str("t.rules", &src).unwrap().group(0), None);
+    }
+
+    #[test]
+    fn group_syntax_errors_point_at_the_word_and_suggest() {
+        let (code, at, msg, _) = first_error(&text_class("group within 0.35 m 2.7 m x 1.7 m"));
+        assert_eq!((code.as_str(), at), ("syntax", (4, 23)), "{msg}");
+        assert!(msg.contains("`max`"), "{msg}");
+        let (code, at, _, hint) = first_error(&text_class("group within 0.35 m maxi 2.7 m x 1.7 m"));
+        assert_eq!((code.as_str(), at), ("syntax", (4, 23)));
+        assert_eq!(hint.as_deref(), Some("did you mean the keyword `max`?"));
+        let (code, at, _, hint) = first_error(&text_class("grup within 0.35 m max 2.7 m x 1.7 m"));
+        assert_eq!((code.as_str(), at), ("syntax", (4, 3)));
+        assert_eq!(hint.as_deref(), Some("did you mean the keyword `group`?"));
+        // One mistake in a class is one error: the class's `group within` line is no place to
+        // resynchronise at (it would be read as a top-level `group` and fail again).
+        let src = format!("{HEAD}class text {{\n  when length <\n  group within 0.3 m max 2 m x 1 m\n}}\n");
+        let out = compile_str_diagnostics("t.rules", &src);
+        assert_eq!(out.diagnostics.iter().filter(|d| d.severity == Severity::Error).count(), 1, "{}", out.render());
+    }
+
+    #[test]
+    fn group_units_signs_and_place_are_checked() {
+        let (code, at, msg, hint) = first_error(&text_class("group within 0.35 max 2.7 m x 1.7 m"));
+        assert_eq!((code.as_str(), at), ("unit-mismatch", (4, 16)), "{msg}");
+        assert!(msg.contains("the grouping distance must be a length"), "{msg}");
+        assert!(hint.unwrap().contains("0.35 m"));
+        let (code, at, msg, _) = first_error(&text_class("group within 0.35 m max 2.7 m x 30 deg"));
+        assert_eq!((code.as_str(), at), ("unit-mismatch", (4, 35)), "{msg}");
+        let (code, at, _, _) = first_error(&text_class("group within -0.1 m max 2.7 m x 1.7 m"));
+        assert_eq!((code.as_str(), at), ("bad-group", (4, 16)));
+        let (code, at, _, _) = first_error(&text_class("group within 0.1 m max 2.7 m x 0 m"));
+        assert_eq!((code.as_str(), at), ("bad-group", (4, 34)));
+        let (code, at, msg, _) = first_error(&text_class("group within glyph_gap max 2.7 m x 1.7 m"));
+        assert_eq!((code.as_str(), at), ("unknown-name", (4, 16)), "{msg}");
+        let (code, at, _, _) = first_error(&text_class("group within width max 2.7 m x 1.7 m"));
+        assert_eq!((code.as_str(), at), ("non-constant-bound", (4, 16)));
+        let src = format!(
+            "{HEAD}class text {{\n  when length < 2 m\n  group within 0.3 m max 2 m x 1 m\n  group within 0.2 m max 2 m x 1 m\n}}\n"
+        );
+        let (code, at, _, _) = first_error(&src);
+        assert_eq!((code.as_str(), at), ("duplicate-group", (5, 3)));
+        let src = format!("{HEAD}class lane_line {{\n  when width < 0.3 m\n  group within 0.3 m max 2 m x 1 m\n}}\n");
+        let (code, at, msg, _) = first_error(&src);
+        assert_eq!((code.as_str(), at), ("bad-group", (4, 3)), "{msg}");
+    }
+
+    #[test]
+    fn check_explain_doc_and_diff_show_the_group() {
+        let src = text_class("group within 0.35 m max 7 m x 1.7 m");
+        let r = crate::rules::RuleSet::compile_str("t.rules", &src).unwrap();
+        let report = crate::rules::check(&r);
+        let d = report.diagnostics.iter().find(|d| d.code == "group-exceeds-class").expect("warning");
+        assert_eq!(report.sources.line_col(0, d.span.start), (4, 3));
+        assert!(d.message.contains("7 m") && d.message.contains("6 m"), "{}", d.message);
+        let src = text_class("group within 0.35 m max 0.4 m x 0.3 m");
+        let r = crate::rules::RuleSet::compile_str("t.rules", &src).unwrap();
+        assert!(crate::rules::check(&r).diagnostics.iter().any(|d| d.code == "group-never-joins"));
+        let r = crate::rules::RuleSet::compile_str("t.rules", &text_class("group within 0.35 m max 2.7 m x 1.7 m"))
+            .unwrap();
+        assert!(crate::rules::check(&r).diagnostics.is_empty());
+        let mut f = crate::features::FeatureVector::default();
+        f.set(crate::features::registry::idx::LENGTH, 2.0);
+        let e = crate::rules::explain(&r, &f);
+        assert!(e.render(&r).contains("group: pieces within 0.35 m"), "{}", e.render(&r));
+        assert!(serde_json::to_string(&e).unwrap().contains("\"max_length\":2.7"));
+        assert!(
+            crate::rules::render_doc(&r)
+                .contains("within 0.35 m of each other join into one (box up to 2.7 m × 1.7 m)")
+        );
+        let old = crate::rules::RuleSet::compile_str("t.rules", &text_class("")).unwrap();
+        let changes = crate::rules::diff::class_changes(&old, &r);
+        let details: Vec<&String> = changes.iter().flat_map(|c| &c.details).collect();
+        assert!(details.iter().any(|d| d.contains("group: none → within 0.35 m max 2.7 m x 1.7 m")), "{details:?}");
+    }
 }

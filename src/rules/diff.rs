@@ -413,7 +413,7 @@ fn predicate_details(what: &str, old: (&Compiled, &CompiledPred), new: (&Compile
     }
 }
 
-fn class_changes(old: &RuleSet, new: &RuleSet) -> Vec<ClassChange> {
+pub(super) fn class_changes(old: &RuleSet, new: &RuleSet) -> Vec<ClassChange> {
     let (oc, nc) = (old.compiled(), new.compiled());
     let mut out = Vec::new();
     for (ni, info) in new.classes().iter().enumerate() {
@@ -443,6 +443,20 @@ fn class_changes(old: &RuleSet, new: &RuleSet) -> Vec<ClassChange> {
         details.extend(predicate_details("when", (oc, &o.pred), (nc, &n.pred)));
         if o.steepness != n.steepness {
             details.push(format!("confidence steepness {} → {}", fmt_num(o.steepness), fmt_num(n.steepness)));
+        }
+        if o.group.map(|g| g.0) != n.group.map(|g| g.0) {
+            let show = |g: Option<(super::GroupSpec, super::ast::Span)>| match g {
+                None => "none".to_string(),
+                Some((g, _)) => format!(
+                    "within {} max {} x {}",
+                    fmt_quantity(g.within, Dims::LENGTH),
+                    fmt_quantity(g.max_length, Dims::LENGTH),
+                    fmt_quantity(g.max_width, Dims::LENGTH)
+                ),
+            };
+            // The records are the pieces the run grouped; which pieces join is decided on the
+            // points, so re-classifying the records cannot show it.
+            details.push(format!("group: {} → {} (re-run to see which pieces join)", show(o.group), show(n.group)));
         }
         if o.attrs != n.attrs {
             let show =

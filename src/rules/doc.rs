@@ -74,6 +74,9 @@ pub fn render_doc(rules: &RuleSet) -> String {
             };
             s.push_str(&format!("  - `{}` {}\n", m.key, range));
         }
+        if let Some((g, _)) = &k.group {
+            s.push_str(&format!("- Parts of one marking: {}\n", super::explain::group_text(g)));
+        }
         for (a, v) in &k.attrs {
             s.push_str(&format!("- Attribute `{a}` = `{v}`\n"));
         }

@@ -36,6 +36,10 @@ pub struct ClassExplain {
     pub terms: Vec<TermExplain>,
     /// Derived attributes (for matching classes only; empty otherwise).
     pub derives: Vec<DeriveExplain>,
+    /// The class's `group` clause: its pieces join with their neighbours into one marking
+    /// after classification (so a run's grouped piece was explained as the union).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub group: Option<super::GroupSpec>,
 }
 
 /// One `derive NAME = "VALUE" when …` rule as evaluated.
@@ -141,6 +145,7 @@ pub fn explain(rules: &RuleSet, f: &FeatureVector) -> Explanation {
             confidence: if matched { confidence_from_margin(margin, k.steepness) } else { 0.0 },
             terms,
             derives: if matched { explain_derives(rules, k, f) } else { Vec::new() },
+            group: k.group.map(|(g, _)| g),
         });
     }
     let winner = classes.iter().position(|x| x.matched);
@@ -180,6 +185,17 @@ pub fn explain(rules: &RuleSet, f: &FeatureVector) -> Explanation {
     }
 }
 
+/// One line on a `group` clause, for `explain` and `doc`.
+pub fn group_text(g: &super::GroupSpec) -> String {
+    let m = |v: f64| fmt_quantity(v, super::units::Dims::LENGTH);
+    format!(
+        "group: pieces within {} of each other join into one (box up to {} × {}), classified again as the union",
+        m(g.within),
+        m(g.max_length),
+        m(g.max_width)
+    )
+}
+
 impl Explanation {
     /// Human-readable report.
     pub fn render(&self, rules: &RuleSet) -> String {
@@ -207,6 +223,9 @@ impl Explanation {
             ));
             for (t, ti) in x.terms.iter().zip(tree_terms(&k.pred.tree)) {
                 term_line(&mut s, "    ", t, c.meta[ti as usize].dims);
+            }
+            if let Some(g) = &x.group {
+                s.push_str(&format!("    {}\n", group_text(g)));
             }
             for (d, cd) in x.derives.iter().zip(&k.derives) {
                 s.push_str(&format!(

@@ -52,6 +52,21 @@ pub struct ClassInfo {
     pub rule_id: String,
 }
 
+/// A class's `group within D max L x W` clause, in metres: after classification, pieces of the
+/// class whose footprints lie within `within` of each other are parts of one marking and join
+/// (transitively, closest first) while the group's oriented box stays within `max_length` ×
+/// `max_width`; the union is classified again and kept only when it comes out as the same class
+/// (`classify::group`, `docs/rule-language.md`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct GroupSpec {
+    /// Largest clear distance between two members' footprints (m).
+    pub within: f64,
+    /// Longer side of the largest group box (m).
+    pub max_length: f64,
+    /// Shorter side of the largest group box (m).
+    pub max_width: f64,
+}
+
 /// The class a feature vector was given.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Decision {
@@ -210,6 +225,11 @@ impl RuleSet {
             }
         }
         None
+    }
+
+    /// The `group` clause of class `class`, if it has one.
+    pub fn group(&self, class: usize) -> Option<GroupSpec> {
+        self.inner.classes.get(class).and_then(|k| k.group.map(|(g, _)| g))
     }
 
     /// Whether class `class`'s predicate holds (regardless of order).

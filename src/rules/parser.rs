@@ -54,6 +54,7 @@ pub const KEYWORDS: &[&str] = &[
     "within",
     "place",
     "window",
+    "max",
 ];
 
 /// Deepest parenthesis nesting accepted (keeps recursion bounded for any input).
@@ -177,7 +178,7 @@ fn resync(src: &str, item_start: usize, err_at: usize) -> Option<usize> {
         if ls > item_start {
             let first = skip_trivia_inline(src, ls);
             let word: String = src[first..].chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_').collect();
-            if TOP_LEVEL.contains(&word.as_str()) {
+            if TOP_LEVEL.contains(&word.as_str()) && !is_class_group(&src[first..]) {
                 return Some(first);
             }
         }
@@ -187,6 +188,14 @@ fn resync(src: &str, item_start: usize, err_at: usize) -> Option<usize> {
             return None;
         }
     }
+}
+
+/// Whether `rest` starts with a class's `group within` clause, which shares its first word with
+/// the top-level `group NAME = …` (resynchronising there would report the class's next line as a
+/// second error).
+fn is_class_group(rest: &str) -> bool {
+    let mut words = rest.split_whitespace();
+    words.next() == Some("group") && words.next() == Some("within")
 }
 
 fn skip_trivia_inline(src: &str, mut pos: usize) -> usize {
@@ -259,6 +268,9 @@ fn friendly(rule: &Rule) -> String {
         unless_c | k_unless => "`unless`",
         k_within => "`within`",
         place_c | k_place => "`place`",
+        group_c => "`group within D max L x W`",
+        k_max => "`max`",
+        k_by => "`x` (as in `2.7 m x 1.7 m`)",
         window_c | k_window => "`window`",
         other => return format!("{other:?}"),
     };
@@ -286,11 +298,15 @@ fn syntax_diag(file: usize, src: &str, base: usize, e: pest::error::Error<Rule>)
     {
         d = d.hint(format!("did you mean the keyword `{k}`?"));
     }
+    // Inside a `group` clause the words are fixed: say how the clause goes.
+    if d.hint.is_none() && (message.contains("expected `max`") || message.contains("expected `x`")) {
+        d = d.hint("a class's group clause reads `group within DISTANCE max LENGTH x WIDTH`, e.g. `group within 0.35 m max 2.7 m x 1.7 m`");
+    }
     // A block whose closing brace is missing runs into the next top-level item.
     let item_word: String = src[base..].chars().take_while(|c| c.is_ascii_alphanumeric() || *c == '_').collect();
     if (item_word == "class" || item_word == "node") && d.hint.is_none() {
         let at_line_start = skip_trivia_inline(src, line_start(src, start)) == start;
-        if at_line_start && TOP_LEVEL.contains(&word.as_str()) {
+        if at_line_start && TOP_LEVEL.contains(&word.as_str()) && !is_class_group(&src[start..]) {
             if let Some(b) = src[base..start].find('{') {
                 d = d.related(Span { file, start: base + b, end: base + b + 1 }, "this `{` is never closed");
             }
@@ -455,6 +471,15 @@ impl Cx<'_> {
                     c.derives.push(DeriveAst { attr, value, when, span: dspan });
                 }
                 Rule::confidence_c => c.confidence = Some(self.arith(children(q).nth(1)?)?),
+                Rule::group_c => {
+                    let gspan = self.span(&q);
+                    // k_group k_within D k_max A k_by B
+                    let mut i = children(q).skip(2);
+                    let within = self.arith(i.next()?)?;
+                    let a = self.arith(i.nth(1)?)?;
+                    let b = self.arith(i.nth(1)?)?;
+                    c.groups.push(GroupAst { within, max: [a, b], span: gspan });
+                }
                 _ => {}
             }
         }

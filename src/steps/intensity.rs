@@ -1158,5 +1158,4 @@ mod tests {
         let (_, plain) = analyse(&c, Some(&idx), &opts);
         assert!(share(&plain, 2) < 0.05, "worn dash without regions {}", share(&plain, 2));
     }
-
 }

@@ -1,0 +1,344 @@
+//! Worn dashes: a dashed line whose paint has worn down to a few tens of percent above the
+//! asphalt comes back from the intensity split as nothing, or as scattered points no cluster
+//! holds, though the dash is still there: over its whole footprint the returns are brighter than
+//! the asphalt beside it. Point by point that contrast drowns in the asphalt's own spread (a
+//! third of its mean on the foreign surveys); summed over the hundreds of returns a dash holds it
+//! is plain.
+//!
+//! So the search starts from the lane-line pieces the rules found and looks where the line goes
+//! on: along the track, at the piece's offset and slope, beyond each end up to `reach` (the
+//! longest dash module of the standards: a gap and a dash). There it compares, in 25 cm bins, the
+//! returns in the line's band with those on both flanks of it: a run of bins at least
+//! `min_length` long whose band is brighter than the flanks beyond chance (a z-score over the
+//! run's returns) and by a contrast of at least `min_contrast` is a dash, and the returns of the
+//! band over the run are its points. The rules then classify the new piece like any other: the
+//! search only offers them the footprint.
+use crate::model::{PointCloud, TrackIndex};
+use rayon::prelude::*;
+
+/// Parameters (the `worn_dash_*` options of the `[classify]` table).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct WornDashParams {
+    /// How far beyond a line piece's end the search looks (m); 0 disables it.
+    pub reach: f64,
+    /// Shortest run taken as a dash (m).
+    pub min_length: f64,
+    /// Least contrast of the band's median over the flanks' (a ratio).
+    pub min_contrast: f64,
+    /// Least z-score of the run's mean log-contrast.
+    pub min_z: f64,
+}
+
+impl Default for WornDashParams {
+    fn default() -> Self {
+        WornDashParams { reach: 12.0, min_length: 1.5, min_contrast: 1.2, min_z: 6.0 }
+    }
+}
+
+/// Shortest gap between two dashes of a line (m): the shipped standards' dash modules leave at
+/// least a metre (TW-MOTC Art. 182 4 m / 6 m, Art. 189-1 1 m / 2 m; it-cds Art. 138 3 m / 4.5 m).
+const MIN_GAP: f64 = 1.0;
+/// Bin length along the line (m).
+const BIN: f64 = 0.25;
+/// The band is the line's half-width plus this (m): the points' scatter.
+const BAND_MARGIN: f64 = 0.03;
+/// The flanks run from this far outside the band (m) ...
+const FLANK_FROM: f64 = 0.15;
+/// ... to this far (m): asphalt of the same lane, short of a neighbouring line.
+const FLANK_TO: f64 = 0.6;
+/// A bin's contrast is taken against the flanks within this many bins each side (the flanks'
+/// median needs a few tens of returns).
+const FLANK_BINS: usize = 2;
+/// Fewest returns in a bin's band for it to count: a 25 cm bin of a 10-15 cm line holds tens
+/// of returns where the scan samples densely enough to tell a worn dash; at far range, a few
+/// returns a bin cannot (their contrast is the range fall-off's as much as the paint's).
+const MIN_BAND_POINTS: usize = 8;
+/// A run may bridge this many bins that fall short (a bare spot).
+const MAX_HOLE_BINS: usize = 1;
+/// A bin belongs to a run when its log-contrast reaches this share of ln(min_contrast).
+const BIN_SHARE: f64 = 0.5;
+
+/// Share of the returns dropped at each end for a trimmed mean (a stray bright return, a
+/// dark hole).
+const TRIM: f64 = 0.1;
+
+/// Mean of sorted `v` without its `TRIM` share at each end.
+fn trimmed_mean(v: &[f64]) -> f64 {
+    let k = (TRIM * v.len() as f64).floor() as usize;
+    let core = &v[k..v.len() - k];
+    core.iter().sum::<f64>() / core.len() as f64
+}
+
+/// A line piece to search beyond: station range, offset at `s0` and slope, band half-width.
+#[derive(Debug, Clone, Copy)]
+pub struct LineSeed {
+    pub s_lo: f64,
+    pub s_hi: f64,
+    pub s0: f64,
+    pub offset0: f64,
+    pub slope: f64,
+    pub half_width: f64,
+}
+
+impl LineSeed {
+    fn offset_at(&self, s: f64) -> f64 {
+        self.offset0 + self.slope * (s - self.s0)
+    }
+}
+
+/// What a surface return is before the search.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Seen {
+    /// Asphalt to the intensity split.
+    Surface,
+    /// Paint no rule classified (loose, or in an unclassified piece): a worn dash's brighter
+    /// parts, which its run takes with the rest.
+    Loose,
+    /// Paint of a classified piece: the line (or another marking) is seen there.
+    Marked,
+}
+
+/// One surface return in track coordinates: index into the surface cloud, station, offset,
+/// ln(intensity), what it is already (paint is never a flank).
+#[derive(Debug, Clone, Copy)]
+pub struct SurfacePoint {
+    pub index: u32,
+    pub station: f64,
+    pub offset: f64,
+    pub log_i: f64,
+    pub seen: Seen,
+}
+
+/// Surface returns sorted by station (ties by index), for the band searches.
+pub fn surface_points(cloud: &PointCloud, indices: &[u32], seen: &[Seen], track: &TrackIndex) -> Vec<SurfacePoint> {
+    let (o, to) = (cloud.origin, track.origin());
+    let mut pts: Vec<SurfacePoint> = indices
+        .par_iter()
+        .filter_map(|&i| {
+            let q = cloud.xyz[i as usize];
+            let t = track.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]]);
+            let intensity = cloud.intensity[i as usize];
+            (t.station.is_finite() && t.offset.is_finite() && intensity > 0).then(|| SurfacePoint {
+                index: i,
+                station: t.station,
+                offset: t.offset,
+                log_i: (intensity as f64).ln(),
+                seen: seen[i as usize],
+            })
+        })
+        .collect();
+    pts.par_sort_unstable_by(|a, b| a.station.total_cmp(&b.station).then(a.index.cmp(&b.index)));
+    pts
+}
+
+/// The worn dashes beyond the ends of `seeds`: per dash, the indices (into the surface cloud)
+/// of its returns. `taken` marks returns already given to a dash (updated). Deterministic:
+/// seeds in order, each end in turn.
+pub fn find(surface: &[SurfacePoint], seeds: &[LineSeed], p: &WornDashParams, taken: &mut [bool]) -> Vec<Vec<u32>> {
+    if p.reach <= 0.0 || surface.is_empty() {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    for seed in seeds {
+        for dir in [1.0f64, -1.0] {
+            // A gap clear of the piece's end: the next dash begins after one.
+            let start = if dir > 0.0 { seed.s_hi + MIN_GAP } else { seed.s_lo - MIN_GAP };
+            if let Some(dash) = search(surface, seed, start, dir, p, taken) {
+                for &k in &dash {
+                    taken[k] = true;
+                }
+                out.push(dash.iter().map(|&k| surface[k].index).collect());
+            }
+        }
+    }
+    out
+}
+
+/// Searches from `start` in direction `dir` for the first run that is a dash; returns the
+/// positions (in `surface`) of its band's returns.
+fn search(
+    surface: &[SurfacePoint],
+    seed: &LineSeed,
+    start: f64,
+    dir: f64,
+    p: &WornDashParams,
+    taken: &[bool],
+) -> Option<Vec<usize>> {
+    let n_bins = (p.reach / BIN).ceil() as usize;
+    let (lo, hi) = if dir > 0.0 { (start, start + p.reach) } else { (start - p.reach, start) };
+    let first = surface.partition_point(|q| q.station < lo);
+    let last = surface.partition_point(|q| q.station <= hi);
+    let hw = seed.half_width + BAND_MARGIN;
+    // Per bin (counted from the piece's end outward): band returns, flank log-intensities.
+    let mut band: Vec<Vec<usize>> = vec![Vec::new(); n_bins];
+    let mut flank: Vec<Vec<f64>> = vec![Vec::new(); n_bins];
+    for (k, q) in surface[first..last].iter().enumerate() {
+        let b = ((q.station - start) * dir / BIN).floor();
+        if b < 0.0 || b >= n_bins as f64 {
+            continue;
+        }
+        let d = (q.offset - seed.offset_at(q.station)).abs();
+        if d <= hw {
+            band[b as usize].push(first + k);
+        } else if (hw + FLANK_FROM..=hw + FLANK_TO).contains(&d) && q.seen == Seen::Surface {
+            flank[b as usize].push(q.log_i);
+        }
+    }
+    // Per bin: mean log-contrast of its band over the flanks' median around it, the flanks'
+    // spread (for the z-score), and whether paint already lies in it.
+    let mut contrast = vec![f64::NAN; n_bins];
+    let mut spread = vec![f64::NAN; n_bins];
+    let mut seen = vec![false; n_bins];
+    let mut buf: Vec<f64> = Vec::new();
+    for b in 0..n_bins {
+        seen[b] = band[b].iter().any(|&k| surface[k].seen == Seen::Marked || taken[k]);
+        buf.clear();
+        for f in &flank[b.saturating_sub(FLANK_BINS)..(b + FLANK_BINS + 1).min(n_bins)] {
+            buf.extend_from_slice(f);
+        }
+        let free: Vec<f64> = band[b]
+            .iter()
+            .filter(|&&k| surface[k].seen != Seen::Marked && !taken[k])
+            .map(|&k| surface[k].log_i)
+            .collect();
+        if buf.len() < 2 * MIN_BAND_POINTS || free.len() < MIN_BAND_POINTS {
+            continue;
+        }
+        buf.sort_by(f64::total_cmp);
+        let med = buf[buf.len() / 2];
+        // 1.4826 MAD: the asphalt's spread, robust to a stray bright return on a flank.
+        let mut dev: Vec<f64> = buf.iter().map(|v| (v - med).abs()).collect();
+        dev.sort_by(f64::total_cmp);
+        spread[b] = 1.4826 * dev[dev.len() / 2];
+        // Trimmed means of both (the same estimator on both sides: log-intensities are skewed,
+        // so a mean against a median would read bare asphalt as darker).
+        let mut free = free;
+        free.sort_by(f64::total_cmp);
+        contrast[b] = trimmed_mean(&free) - trimmed_mean(&buf);
+    }
+    let min_log = p.min_contrast.ln();
+    let hot = |b: usize| !seen[b] && contrast[b] >= BIN_SHARE * min_log;
+    // The first run of hot bins (bare spots of one bin bridged) that passes the tests.
+    let mut b = 0;
+    while b < n_bins {
+        if seen[b] {
+            // A classified piece in the band: the line's next piece is seen there, nothing
+            // worn between.
+            return None;
+        }
+        if !hot(b) {
+            b += 1;
+            continue;
+        }
+        let mut end = b;
+        let mut hole = 0;
+        let mut k = b + 1;
+        while k < n_bins && !seen[k] {
+            if hot(k) {
+                end = k;
+                hole = 0;
+            } else {
+                hole += 1;
+                if hole > MAX_HOLE_BINS {
+                    break;
+                }
+            }
+            k += 1;
+        }
+        let bins = b..end + 1;
+        let length = (end + 1 - b) as f64 * BIN;
+        // The run's returns, their mean log-contrast and its z-score against the flanks' spread.
+        let (mut sum, mut n, mut var) = (0.0, 0usize, 0.0);
+        for j in bins.clone().filter(|&j| !contrast[j].is_nan()) {
+            let m = band[j].iter().filter(|&&q| surface[q].seen != Seen::Marked && !taken[q]).count();
+            sum += contrast[j] * m as f64;
+            var += spread[j] * spread[j] * m as f64;
+            n += m;
+        }
+        if n > 0 && length >= p.min_length {
+            let mean = sum / n as f64;
+            let z = mean / (var / n as f64).sqrt() * (n as f64).sqrt();
+            if mean >= min_log && z >= p.min_z {
+                let pts: Vec<usize> = bins
+                    .flat_map(|j| band[j].iter().copied())
+                    .filter(|&q| surface[q].seen != Seen::Marked && !taken[q])
+                    .collect();
+                return Some(pts);
+            }
+        }
+        b = end + 1;
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Asphalt returns (intensity ~ 4000, spread a third) on a 2 m wide strip along 0..30 m,
+    /// with a worn dash (`contrast` times brighter) at offset 0, stations 14-18.
+    fn strip(contrast: f64, seed: u64) -> Vec<SurfacePoint> {
+        let mut rng = crate::scene::geom::SplitMix64::new(seed);
+        let mut pts = Vec::new();
+        let mut i = 0u32;
+        for ks in 0..600 {
+            for kd in 0..40 {
+                let (s, d) = (ks as f64 * 0.05, -1.0 + kd as f64 * 0.05);
+                let dash = (14.0..18.0).contains(&s) && d.abs() <= 0.075;
+                let base = 4000.0 * (1.0 + 0.33 * rng.normal()).max(0.05);
+                let intensity = if dash { base * contrast } else { base };
+                let seen = if s < 8.0 && d.abs() <= 0.075 { Seen::Marked } else { Seen::Surface };
+                pts.push(SurfacePoint { index: i, station: s, offset: d, log_i: intensity.ln(), seen });
+                i += 1;
+            }
+        }
+        pts.sort_by(|a, b| a.station.total_cmp(&b.station).then(a.index.cmp(&b.index)));
+        pts
+    }
+
+    fn seed() -> LineSeed {
+        LineSeed { s_lo: 4.0, s_hi: 8.0, s0: 6.0, offset0: 0.0, slope: 0.0, half_width: 0.075 }
+    }
+
+    #[test]
+    fn a_worn_dash_beyond_a_line_is_found_and_bare_asphalt_is_not() {
+        let p = WornDashParams::default();
+        for s in [1, 2, 3] {
+            // 1.45 times brighter: the band (paint and the asphalt at its edges) reads ~1.25.
+            let mut pts = strip(1.45, s);
+            // A few of its returns passed the paint threshold and lie loose: the run takes them.
+            for q in pts.iter_mut().filter(|q| (15.0..15.5).contains(&q.station) && q.offset.abs() < 0.03) {
+                q.seen = Seen::Loose;
+            }
+            let loose: Vec<u32> = pts.iter().filter(|q| q.seen == Seen::Loose).map(|q| q.index).collect();
+            assert!(!loose.is_empty());
+            let mut taken = vec![false; pts.len()];
+            let dashes = find(&pts, &[seed()], &p, &mut taken);
+            assert_eq!(dashes.len(), 1, "seed {s}");
+            let stations: Vec<f64> =
+                dashes[0].iter().map(|&i| pts.iter().find(|q| q.index == i).unwrap().station).collect();
+            let (lo, hi) = stations.iter().fold((f64::MAX, f64::MIN), |(a, b), v| (a.min(*v), b.max(*v)));
+            // The run's ends by a bin or so: noise brightens a bin beyond the dash now and then.
+            assert!((13.25..14.5).contains(&lo) && (17.5..19.0).contains(&hi), "seed {s}: {lo}..{hi}");
+            assert!(loose.iter().all(|i| dashes[0].contains(i)), "seed {s}: the loose returns are the dash's");
+            // Without the dash (contrast 1): nothing.
+            let bare = strip(1.0, s);
+            let mut taken = vec![false; bare.len()];
+            assert!(find(&bare, &[seed()], &p, &mut taken).is_empty(), "seed {s}");
+        }
+    }
+
+    #[test]
+    fn the_search_stops_at_the_lines_next_piece() {
+        // Paint of the line's next piece at 10-11 m, before the worn dash: the line is seen
+        // there, so nothing worn lies between.
+        let mut pts = strip(1.45, 4);
+        for q in &mut pts {
+            if (10.0..11.0).contains(&q.station) && q.offset.abs() <= 0.075 {
+                q.seen = Seen::Marked;
+            }
+        }
+        let mut taken = vec![false; pts.len()];
+        assert!(find(&pts, &[seed()], &WornDashParams::default(), &mut taken).is_empty());
+    }
+}
