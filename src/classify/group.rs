@@ -58,14 +58,7 @@ pub fn group_parts(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rules: &dyn 
             gone[i] = true;
         }
     }
-    let mut k = 0;
-    pieces.retain(|_| {
-        k += 1;
-        !gone[k - 1]
-    });
-    pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
-    context::fill_neighbour_features(pieces);
-    super::classify_pieces(pieces, rules);
+    super::drop_and_reclassify(pieces, &gone, rules);
     n
 }
 

@@ -534,6 +534,20 @@ pub fn classify_pieces(pieces: &mut [Piece], rules: &dyn RuleEngine) {
     }
 }
 
+/// After a repair replaced some pieces: drops those marked in `gone` (indexed as `pieces`),
+/// restores the pieces' order, refreshes the neighbourhood features and classifies every piece
+/// again, so the result is what classifying the repaired set gives.
+pub(crate) fn drop_and_reclassify(pieces: &mut Vec<Piece>, gone: &[bool], rules: &dyn RuleEngine) {
+    let mut k = 0;
+    pieces.retain(|_| {
+        k += 1;
+        !gone[k - 1]
+    });
+    pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
+    context::fill_neighbour_features(pieces);
+    classify_pieces(pieces, rules);
+}
+
 /// Whether a piece is classified as a crossing's stripe (published as `crosswalk_line`): the
 /// stripes whose rows `in_crossing` is measured against.
 pub(crate) fn is_crossing(metas: &[ClassMeta]) -> impl Fn(&Piece) -> bool + '_ {

@@ -61,14 +61,7 @@ pub fn rejoin_broken_arrows(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rul
         pieces[a] = joined;
         second[b] = true;
     }
-    let mut k = 0;
-    pieces.retain(|_| {
-        k += 1;
-        !second[k - 1]
-    });
-    pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
-    context::fill_neighbour_features(pieces);
-    super::classify_pieces(pieces, rules);
+    super::drop_and_reclassify(pieces, &second, rules);
     n
 }
 
@@ -152,9 +145,8 @@ pub fn peel_touching_lines(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rule
         pieces[i] = other;
         pieces.push(line);
     }
-    pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
-    context::fill_neighbour_features(pieces);
-    super::classify_pieces(pieces, rules);
+    let keep_all = vec![false; pieces.len()];
+    super::drop_and_reclassify(pieces, &keep_all, rules);
     n
 }
 

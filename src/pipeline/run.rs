@@ -944,9 +944,8 @@ fn worn_dashes(
         }
     }
     if n > 0 {
-        pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
-        classify::context::fill_neighbour_features(pieces);
-        classify::classify_pieces(pieces, rules);
+        let keep_all = vec![false; pieces.len()];
+        classify::drop_and_reclassify(pieces, &keep_all, rules);
     }
     n
 }
