@@ -82,15 +82,16 @@ struct WindowLine {
 /// `n_clusters..`; returns the new cluster count. Deterministic: windows are searched in
 /// station order, candidates in a fixed order, ties broken by index.
 ///
-/// `surface`: a cloud and the indices of its road-surface returns (paint included), for the
-/// share test of [`SparseLineParams::min_share`]; `None` skips that test.
+/// `surface`: the road-surface returns (paint included) in track coordinates, as
+/// [`track_coords`] gives them, for the share test of [`SparseLineParams::min_share`]; `None`
+/// skips that test.
 pub fn group(
     cloud: &PointCloud,
     labels: &mut [u32],
     n_clusters: usize,
     track: &TrackIndex,
     p: &SparseLineParams,
-    surface: Option<(&PointCloud, &[u32])>,
+    surface: Option<&[(u32, f64, f64)]>,
 ) -> usize {
     if p.window <= 0.0 || p.min_points < 3 {
         return n_clusters;
@@ -101,13 +102,13 @@ pub fn group(
         windows.entry((c.1 / p.window).floor() as i64).or_default().push(c);
     }
     // The surface's returns by window of each frame (along: station, offset; across: swapped).
-    let surface_coords = match surface {
-        Some((s, idx)) if p.min_share > 0.0 => coords_of(idx, s, track),
-        _ => Vec::new(),
+    let surface_coords: &[(u32, f64, f64)] = match surface {
+        Some(s) if p.min_share > 0.0 => s,
+        _ => &[],
     };
     let by_window = |frame: fn(&(u32, f64, f64)) -> (f64, f64)| {
         let mut w: BTreeMap<i64, Vec<(f64, f64)>> = BTreeMap::new();
-        for c in &surface_coords {
+        for c in surface_coords {
             let (s, d) = frame(c);
             w.entry((s / p.window).floor() as i64).or_default().push((s, d));
         }
@@ -163,6 +164,12 @@ pub fn group(
         next += 1;
     }
     next
+}
+
+/// (index, station, offset) of the points `idx` of `cloud` with finite track coordinates, in
+/// the order of `idx`.
+pub fn track_coords(idx: &[u32], cloud: &PointCloud, track: &TrackIndex) -> Vec<(u32, f64, f64)> {
+    coords_of(idx, cloud, track)
 }
 
 /// (index, station, offset) of the points `idx` with finite track coordinates.
@@ -455,8 +462,9 @@ mod tests {
         for (per_m2, is_line) in [(4.0, true), (400.0, false)] {
             let surface = surface_at(per_m2, &mut r);
             let idx: Vec<u32> = (0..surface.len() as u32).collect();
+            let coords = track_coords(&idx, &surface, &track);
             let mut labels = vec![u32::MAX; c.len()];
-            let n = group(&c, &mut labels, 0, &track, &SparseLineParams::default(), Some((&surface, &idx)));
+            let n = group(&c, &mut labels, 0, &track, &SparseLineParams::default(), Some(&coords));
             assert_eq!(n >= 1, is_line, "{per_m2} returns per m2: {n} tracks");
             // Without the surface the share is not tested: a line either way.
             let mut labels = vec![u32::MAX; c.len()];

@@ -13,7 +13,7 @@
 //! run's returns) and by a contrast of at least `min_contrast` is a dash, and the returns of the
 //! band over the run are its points. The rules then classify the new piece like any other: the
 //! search only offers them the footprint.
-use crate::model::{PointCloud, TrackIndex};
+use crate::model::PointCloud;
 use rayon::prelude::*;
 
 /// Parameters (the `worn_dash_*` options of the `[classify]` table).
@@ -109,19 +109,18 @@ pub struct SurfacePoint {
     pub seen: Seen,
 }
 
-/// Surface returns sorted by station (ties by index), for the band searches.
-pub fn surface_points(cloud: &PointCloud, indices: &[u32], seen: &[Seen], track: &TrackIndex) -> Vec<SurfacePoint> {
-    let (o, to) = (cloud.origin, track.origin());
-    let mut pts: Vec<SurfacePoint> = indices
+/// Surface returns sorted by station (ties by index), for the band searches, from their
+/// (index into `cloud`, station, offset) (`sparse_lines::track_coords`; returns without
+/// intensity are left out).
+pub fn surface_points(cloud: &PointCloud, coords: &[(u32, f64, f64)], seen: &[Seen]) -> Vec<SurfacePoint> {
+    let mut pts: Vec<SurfacePoint> = coords
         .par_iter()
-        .filter_map(|&i| {
-            let q = cloud.xyz[i as usize];
-            let t = track.project_local([q[0] as f64 + o[0] - to[0], q[1] as f64 + o[1] - to[1]]);
+        .filter_map(|&(i, station, offset)| {
             let intensity = cloud.intensity[i as usize];
-            (t.station.is_finite() && t.offset.is_finite() && intensity > 0).then(|| SurfacePoint {
+            (intensity > 0).then(|| SurfacePoint {
                 index: i,
-                station: t.station,
-                offset: t.offset,
+                station,
+                offset,
                 log_i: (intensity as f64).ln(),
                 seen: seen[i as usize],
             })

@@ -730,19 +730,15 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     let mut mcloud = work.work.select(&work.marking);
     // Lines too sparse to cluster, grouped from the loose paint points.
     let mut labels = work.labels.clone();
-    // The road surface's returns (paint included), for the sparse lines' share of their band.
+    // The road surface's returns (paint included) in track coordinates, projected once for the
+    // sparse lines' share of their band and the worn-dash search.
     let surface: Vec<u32> = (0..work.work.len() as u32)
         .into_par_iter()
         .filter(|&i| matches!(work.work.classification[i as usize], class::ROAD_SURFACE | class::GROUND))
         .collect();
-    let n_groups = classify::sparse_lines::group(
-        &mcloud,
-        &mut labels,
-        work.clusters,
-        track,
-        &opts.sparse,
-        Some((&work.work, &surface)),
-    );
+    let surface = classify::sparse_lines::track_coords(&surface, &work.work, track);
+    let n_groups =
+        classify::sparse_lines::group(&mcloud, &mut labels, work.clusters, track, &opts.sparse, Some(&surface));
     mcloud.label = labels;
     let ctx = classify::PieceContext {
         cloud: &mcloud,
@@ -811,7 +807,7 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
 #[allow(clippy::too_many_arguments)]
 fn worn_dashes(
     work: &TileWork,
-    surface: &[u32],
+    surface: &[(u32, f64, f64)],
     mcloud: &mut PointCloud,
     pieces: &mut Vec<Piece>,
     n_clusters: usize,
@@ -888,7 +884,7 @@ fn worn_dashes(
             seen[work.marking[m as usize] as usize] = Seen::Marked;
         }
     }
-    let pts = classify::worn_dashes::surface_points(&work.work, surface, &seen, track);
+    let pts = classify::worn_dashes::surface_points(&work.work, surface, &seen);
     let mut taken = vec![false; pts.len()];
     let dashes = classify::worn_dashes::find(&pts, &seeds, p, &mut taken);
     if dashes.is_empty() {
