@@ -543,6 +543,12 @@ pub(crate) fn drop_and_reclassify(pieces: &mut Vec<Piece>, gone: &[bool], rules:
         k += 1;
         !gone[k - 1]
     });
+    reclassify(pieces, rules);
+}
+
+/// After a repair added or replaced pieces: restores the pieces' order, refreshes the
+/// neighbourhood features and classifies every piece again.
+pub(crate) fn reclassify(pieces: &mut [Piece], rules: &dyn RuleEngine) {
     pieces.sort_by(|a, b| (a.cluster, a.members[0]).cmp(&(b.cluster, b.members[0])));
     context::fill_neighbour_features(pieces);
     classify_pieces(pieces, rules);

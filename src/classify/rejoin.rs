@@ -145,8 +145,7 @@ pub fn peel_touching_lines(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rule
         pieces[i] = other;
         pieces.push(line);
     }
-    let keep_all = vec![false; pieces.len()];
-    super::drop_and_reclassify(pieces, &keep_all, rules);
+    super::reclassify(pieces, rules);
     n
 }
 

@@ -940,8 +940,7 @@ fn worn_dashes(
         }
     }
     if n > 0 {
-        let keep_all = vec![false; pieces.len()];
-        classify::drop_and_reclassify(pieces, &keep_all, rules);
+        classify::reclassify(pieces, rules);
     }
     n
 }
