@@ -8,6 +8,7 @@ pub mod context;
 pub mod engine;
 pub mod group;
 pub mod rejoin;
+pub mod road_edge;
 pub mod sparse_lines;
 pub mod worn_dashes;
 
@@ -84,6 +85,8 @@ pub struct PieceContext<'a> {
     /// Clusters from this label on were grouped by the sparse-line search
     /// ([`sparse_lines::group`]), not by clustering.
     pub sparse_from: u32,
+    /// Distance to the carriageway's edge (`edge_distance`); `None` without a kerb stage.
+    pub edge: Option<&'a road_edge::EdgeDistance>,
 }
 
 /// Cuts clusters into pieces and computes their features.
@@ -107,6 +110,7 @@ pub(crate) fn piece(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>) -> 
     features.set(idx::SPARSE_LINE, if cluster >= ctx.sparse_from { 1.0 } else { 0.0 });
     features.set(idx::WORN_DASH, 0.0);
     features.set(idx::BAR_WIDTH, bar_width(ctx.cloud, &members, &shape));
+    features.set(idx::EDGE_DISTANCE, ctx.edge.map_or(f64::NAN, |e| e.of_members(ctx.cloud, &members)));
     Piece { cluster, features, shape, members, decision: None }
 }
 
@@ -832,6 +836,7 @@ mod tests {
             fill_cell: crate::features::compute::FILL_CELL,
             line_spacing: f64::NAN,
             sparse_from: u32::MAX,
+            edge: None,
         }
     }
 

@@ -288,6 +288,7 @@ mod tests {
             fill_cell: 0.05,
             line_spacing: f64::NAN,
             sparse_from: u32::MAX,
+            edge: None,
         };
         let mut pieces = vec![piece(&ctx, 0, shaft), piece(&ctx, 1, head)];
         context::fill_neighbour_features(&mut pieces);
@@ -359,6 +360,7 @@ mod tests {
             fill_cell: 0.05,
             line_spacing: f64::NAN,
             sparse_from: u32::MAX,
+            edge: None,
         };
         let mut pieces = vec![piece(&ctx, 0, all)];
         context::fill_neighbour_features(&mut pieces);

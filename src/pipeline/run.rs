@@ -246,6 +246,9 @@ struct TileWork {
     /// Voxel keys of the points the outlier and kerb stages removed, with the last stage they
     /// survived (`export::las::stage`), sorted: for the classified cloud's stage sidecar.
     dropped: Vec<(u64, u8)>,
+    /// The plan cells the kerb stage left off the carriageway (`road_edge::off_road_cells`,
+    /// anchored at `anchor`), taken before its `drop_outside`; `None` without a kerb stage.
+    off_road: Option<Vec<u64>>,
 }
 
 impl TileWork {
@@ -264,6 +267,12 @@ impl TileWork {
             e.u64(k);
         }
         e.bytes(&codes);
+        e.u64(u64::from(self.off_road.is_some()));
+        let off_road = self.off_road.as_deref().unwrap_or_default();
+        e.u64(off_road.len() as u64);
+        for k in off_road {
+            e.u64(*k);
+        }
         e.0
     }
     fn decode(bytes: &[u8], origin: [f64; 3], crs: Option<Crs>) -> Option<Self> {
@@ -292,6 +301,10 @@ impl TileWork {
             return None;
         }
         let dropped = keys.into_iter().zip(codes).collect();
+        let has_off_road = d.u64()? == 1;
+        let n_off_road = d.u64()? as usize;
+        let off_road = (0..n_off_road).map(|_| d.u64()).collect::<Option<Vec<u64>>>()?;
+        let off_road = has_off_road.then_some(off_road);
         let n = work.xyz.len();
         (work.intensity.len() == n
             && work.classification.len() == n
@@ -309,6 +322,7 @@ impl TileWork {
             model,
             projected: None,
             dropped,
+            off_road,
         })
     }
 }
@@ -728,6 +742,10 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     // Marking indices ascend (they are filtered in order), so the labels line up with them.
     debug_assert!(work.marking.windows(2).all(|w| w[0] < w[1]));
     let mut mcloud = work.work.select(&work.marking);
+    // Each plan cell's distance to the ground the kerb left off the road (`edge_distance`).
+    let edge = work.off_road.as_deref().and_then(|cells| {
+        classify::road_edge::EdgeDistance::new(cells, &work.work, [work.anchor[0], work.anchor[1]])
+    });
     // Lines too sparse to cluster, grouped from the loose paint points.
     let mut labels = work.labels.clone();
     // The road surface's returns (paint included) in track coordinates, projected once for the
@@ -747,6 +765,7 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
         fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
         line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
         sparse_from: work.clusters as u32,
+        edge: edge.as_ref(),
     };
     let mut pieces = classify::make_pieces(&ctx, &mcloud.label, n_groups, opts);
     pieces.retain(|p| {
@@ -759,7 +778,7 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     classify::group::group_parts(&ctx, &mut pieces, rules);
     stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
     let t = Instant::now();
-    let n_worn = worn_dashes(&work, &surface, &mut mcloud, &mut pieces, n_groups, track, rules, env.metas, &opts, tile);
+    let n_worn = worn_dashes(&work, &surface, &mut mcloud, &mut pieces, n_groups, track, rules, env.metas, &opts, tile, edge.as_ref());
     drop(surface);
     stats.add("worn_dashes", t.elapsed().as_secs_f64(), mcloud.len(), n_worn, None);
 
@@ -816,6 +835,7 @@ fn worn_dashes(
     metas: &[classify::ClassMeta],
     opts: &classify::AssembleOptions,
     tile: &Tile,
+    edge: Option<&classify::road_edge::EdgeDistance>,
 ) -> usize {
     use crate::features::registry::idx;
     let p = &opts.worn_dash;
@@ -916,6 +936,7 @@ fn worn_dashes(
         fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
         line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
         sparse_from: work.clusters as u32,
+        edge,
     };
     // Unclassified pieces that gave up points to a dash go: they were fragments of it (what is
     // left of one, re-read alone, would be some other marking's shape by chance).
@@ -994,6 +1015,7 @@ fn point_stages(
     use crate::export::las::stage;
     let mut dropped: Vec<(u64, u8)> = Vec::new();
     let mut last_stage = stage::GROUND;
+    let mut off_road: Option<Vec<u64>> = None;
     let mut drop_keys = |work: &PointCloud, keep: &[bool], code: u8| {
         dropped.extend(keep.iter().zip(&work.xyz).filter(|(k, _)| !**k).filter_map(|(_, p)| {
             (p[0] >= anchor[0] && p[1] >= anchor[1] && p[2] >= anchor[2])
@@ -1072,6 +1094,7 @@ fn point_stages(
                 work = steps::kerb::Kerb
                     .run_projected(StepInput { cloud: work, track: Some(track) }, Some(coords), &keep_all)?
                     .0;
+                off_road = Some(classify::road_edge::off_road_cells(&work, [anchor[0], anchor[1]]));
                 if options.bool("drop_outside") {
                     let keep: Vec<bool> = work.classification.par_iter().map(|c| *c == class::ROAD_SURFACE).collect();
                     drop_keys(&work, &keep, last_stage);
@@ -1118,6 +1141,7 @@ fn point_stages(
         model,
         projected,
         dropped,
+        off_road,
     })
 }
 
