@@ -173,3 +173,33 @@ fn a_json_report_to_a_reader_that_hung_up_ends_without_a_panic() {
     assert!(!stderr.contains("panicked"), "{stderr}");
     assert_eq!(out.status.code(), Some(0), "{stderr}");
 }
+
+#[test]
+fn rules_calibrate_fits_knots_and_names_a_bad_report() {
+    let dir = tempfile::tempdir().unwrap();
+    // 60 lane-line predictions: the low-confidence third half right, the rest all right.
+    let preds: Vec<String> = (0..60)
+        .map(|i| {
+            let c = 0.5 + 0.008 * i as f64;
+            let ok = i >= 20 || i % 2 == 0;
+            format!(r#"{{"id":"p{i}","class":"lane_line","confidence":{c},"correct":{ok}}}"#)
+        })
+        .collect();
+    let good = dir.path().join("eval.json");
+    std::fs::write(&good, format!(r#"{{"reliability":{{"predictions":[{}]}}}}"#, preds.join(","))).unwrap();
+    let out = bin().args(["rules", "calibrate", "--min-block", "20"]).arg(&good).output().unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("lane_line (60 predictions): calibrate 0.5 -> 0.5, 0.652 -> 0.5, 0.66 -> 0.976, 0.972 -> 0.976"), "{text}");
+    // The knots compile as a clause.
+    let clause = text.lines().find(|l| l.starts_with("lane_line")).unwrap().split(": ").nth(1).unwrap();
+    let src = format!("standard \"T\" version \"1\"\nclass lane_line {{\n  when length > 1 m\n  {clause}\n}}\n");
+    roadcode::rules::RuleSet::compile_str("t.rules", &src).unwrap();
+    // A file that is no eval report: exit 2, named.
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "{\"overall\": 1}").unwrap();
+    let out = bin().args(["rules", "calibrate"]).arg(&bad).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad.json") && err.contains("reliability.predictions"), "{err}");
+}

@@ -348,3 +348,25 @@ fn group_clause_errors() {
         "a side of the largest group box must be a length",
     );
 }
+
+#[test]
+fn calibrate_clause_errors() {
+    // Knots must ascend in confidence with precision never falling.
+    expect(
+        "calibrate_falling_precision",
+        &format!("{HEAD}class text {{\n  when length < 3 m\n  calibrate 0.5 -> 0.9, 0.7 -> 0.8\n}}\n"),
+        "bad-calibration",
+        4,
+        25,
+        "precision never falling",
+    );
+    // A knot is a plain number in [0, 1].
+    expect(
+        "calibrate_out_of_range",
+        &format!("{HEAD}class text {{\n  when length < 3 m\n  calibrate 0.5 -> 1.2\n}}\n"),
+        "bad-calibration",
+        4,
+        20,
+        "a number in [0, 1]",
+    );
+}

@@ -512,6 +512,48 @@ fn export(a: ExportArgs, quiet: bool) -> Result<i32> {
     Ok(0)
 }
 
+/// `rules calibrate`: one `calibrate` clause per class from the scored predictions of eval reports.
+fn calibrate(evals: &[PathBuf], min_block: usize, format: Format) -> Result<i32> {
+    use roadcode::eval::reliability::{Outcome, fit_calibration};
+    let mut by_class: std::collections::BTreeMap<String, Vec<Outcome>> = Default::default();
+    for path in evals {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| Error::usage(format!("{}: not an eval JSON report: {e}", path.display())))?;
+        let preds = v.pointer("/reliability/predictions").and_then(|p| p.as_array()).ok_or_else(|| {
+            Error::usage(format!("{}: no reliability.predictions (write it with `roadcode eval --format json`)", path.display()))
+        })?;
+        for (k, p) in preds.iter().enumerate() {
+            let (Some(class), Some(confidence), Some(correct)) =
+                (p["class"].as_str(), p["confidence"].as_f64(), p["correct"].as_bool())
+            else {
+                return Err(Error::usage(format!(
+                    "{}: reliability.predictions[{k}] needs class, confidence and correct",
+                    path.display()
+                )));
+            };
+            by_class.entry(class.to_string()).or_default().push(Outcome { confidence, correct });
+        }
+    }
+    let fits: Vec<(String, usize, Vec<(f64, f64)>)> =
+        by_class.into_iter().map(|(c, o)| (c, o.len(), fit_calibration(&o, min_block.max(1)))).collect();
+    match format {
+        Format::Json => print_json(&serde_json::json!(fits
+            .iter()
+            .map(|(c, n, k)| serde_json::json!({"class": c, "predictions": n, "knots": k}))
+            .collect::<Vec<_>>())),
+        Format::Text => {
+            let files: Vec<String> = evals.iter().map(|p| p.display().to_string()).collect();
+            println!("# fitted by `roadcode rules calibrate --min-block {min_block}` on {}", files.join(", "));
+            for (c, n, k) in &fits {
+                let knots: Vec<String> = k.iter().map(|(r, p)| format!("{r} -> {p}")).collect();
+                println!("{c} ({n} predictions): calibrate {}", knots.join(", "));
+            }
+        }
+    }
+    Ok(0)
+}
+
 fn rules(cmd: RulesCommand) -> Result<i32> {
     match cmd {
         RulesCommand::List { format } => list_builtins(format),
@@ -532,6 +574,7 @@ fn rules(cmd: RulesCommand) -> Result<i32> {
             print!("{}", asset.text);
             Ok(0)
         }
+        RulesCommand::Calibrate { evals, min_block, format } => calibrate(&evals, min_block, format),
         RulesCommand::Check { files, format } => {
             if files.is_empty() {
                 return Err(Error::usage("rules check: name at least one rule file"));

@@ -355,6 +355,23 @@ pub enum RulesCommand {
         #[arg(long, value_enum, default_value_t = Format::Text)]
         format: Format,
     },
+    /// Fit each class's `calibrate` clause from scored runs: `roadcode eval --format json` outputs
+    /// of labelled surveys, run with rules that have no `calibrate` clause (their confidences are
+    /// the rules' own).
+    ///
+    /// Per class, the predictions are sorted by confidence and pooled into blocks of at least
+    /// --min-block whose precision never falls (isotonic regression); each block is one knot.
+    /// Paste the lines into the rule file's classes, with a comment naming the surveys.
+    Calibrate {
+        /// `roadcode eval --format json` outputs (their `reliability.predictions`).
+        #[arg(value_name = "EVAL.json", required = true)]
+        evals: Vec<PathBuf>,
+        /// Fewest predictions a knot stands for.
+        #[arg(long, default_value_t = 25)]
+        min_block: usize,
+        #[arg(long, value_enum, default_value_t = Format::Text)]
+        format: Format,
+    },
     /// Render a Markdown summary of a rule file (into docs/standards/ by default).
     Doc {
         /// Rule file or built-in name.

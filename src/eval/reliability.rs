@@ -384,8 +384,82 @@ impl Reliability {
     }
 }
 
+/// Fits a monotone map from rule confidence to observed precision (isotonic regression by
+/// pool-adjacent-violators; Zadrozny & Elkan 2002) to one class's scored predictions, for its
+/// `calibrate` clause: sorted by confidence, neighbouring blocks are pooled while a block's
+/// precision is above the next one's or it holds fewer than `min_block` predictions. Each block
+/// gives knots at its lowest and highest confidence with its precision smoothed as
+/// (correct + 1) / (n + 2) (Laplace: 20 of 20 right is 0.95, not a certainty), so the map is the
+/// isotonic step function, ramped linearly only between blocks. Empty for no predictions.
+pub fn fit_calibration(outcomes: &[Outcome], min_block: usize) -> Vec<(f64, f64)> {
+    let mut sorted: Vec<Outcome> = outcomes.iter().copied().filter(|o| o.confidence.is_finite()).collect();
+    sorted.sort_by(|a, b| a.confidence.total_cmp(&b.confidence).then(a.correct.cmp(&b.correct)));
+    // Blocks: (n, correct, lowest confidence, highest confidence).
+    let mut blocks: Vec<(usize, usize, f64, f64)> = Vec::new();
+    let precision = |b: &(usize, usize, f64, f64)| (b.1 as f64 + 1.0) / (b.0 as f64 + 2.0);
+    for o in sorted {
+        blocks.push((1, usize::from(o.correct), o.confidence, o.confidence));
+        // Pool backwards while the order is violated or the last block is too small to stand.
+        while blocks.len() >= 2 {
+            let (a, b) = (blocks[blocks.len() - 2], blocks[blocks.len() - 1]);
+            if precision(&a) >= precision(&b) || a.0 < min_block {
+                blocks.pop();
+                let last = blocks.last_mut().expect("two blocks");
+                *last = (a.0 + b.0, a.1 + b.1, a.2, b.3);
+            } else {
+                break;
+            }
+        }
+    }
+    // A last block below the minimum joins its predecessor (then the order may need pooling).
+    while blocks.len() >= 2 && (blocks[blocks.len() - 1].0 < min_block || {
+        let (a, b) = (blocks[blocks.len() - 2], blocks[blocks.len() - 1]);
+        precision(&a) >= precision(&b)
+    }) {
+        let b = blocks.pop().expect("block");
+        let a = blocks.last_mut().expect("block");
+        *a = (a.0 + b.0, a.1 + b.1, a.2, b.3);
+    }
+    let round = |v: f64| (v * 1000.0).round() / 1000.0;
+    let mut knots: Vec<(f64, f64)> = Vec::new();
+    for b in &blocks {
+        let p = round(precision(b));
+        for r in [round(b.2), round(b.3)] {
+            // Knots ascend strictly in confidence and never fall in precision (rounding may tie).
+            match knots.last() {
+                Some(&(r0, _)) if r <= r0 => {}
+                Some(&(_, p0)) => knots.push((r, p.max(p0))),
+                None => knots.push((r, p)),
+            }
+        }
+    }
+    knots
+}
+
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn calibration_fit_is_monotone_pools_small_blocks_and_smooths() {
+        let o = |c: f64, ok: bool| Outcome { confidence: c, correct: ok };
+        // Low confidences right half the time, high ones always: two blocks.
+        let mut v: Vec<Outcome> = (0..20).map(|i| o(0.5 + i as f64 * 0.005, i % 2 == 0)).collect();
+        v.extend((0..20).map(|i| o(0.8 + i as f64 * 0.005, true)));
+        let k = fit_calibration(&v, 10);
+        assert_eq!(k.len(), 4, "each block's lowest and highest confidence: {k:?}");
+        assert!((k[0].1 - 11.0 / 22.0).abs() < 1e-3 && (k[1].1 - 11.0 / 22.0).abs() < 1e-3, "{k:?}");
+        assert!((k[2].1 - 21.0 / 22.0).abs() < 1e-3 && (k[3].1 - 21.0 / 22.0).abs() < 1e-3, "{k:?}");
+        assert_eq!((k[0].0, k[1].0, k[2].0, k[3].0), (0.5, 0.595, 0.8, 0.895));
+        // A violation (the higher block less precise) pools into one knot.
+        let mut w: Vec<Outcome> = (0..20).map(|i| o(0.5 + i as f64 * 0.005, true)).collect();
+        w.extend((0..20).map(|i| o(0.8 + i as f64 * 0.005, i % 2 == 0)));
+        let k = fit_calibration(&w, 10);
+        assert_eq!(k.len(), 2, "{k:?}");
+        assert!(k.iter().all(|(_, p)| (p - 31.0 / 42.0).abs() < 1e-3));
+        // Fewer predictions than a block: one block still.
+        assert_eq!(fit_calibration(&[o(0.6, true), o(0.7, true)], 10), [(0.6, 0.75), (0.7, 0.75)]);
+        assert!(fit_calibration(&[], 10).is_empty());
+    }
     use super::*;
 
     fn o(confidence: f64, correct: bool) -> Outcome {

@@ -168,6 +168,10 @@ pub struct ClassAst {
     pub when: Vec<Pred>,
     pub derives: Vec<DeriveAst>,
     pub confidence: Option<Expr>,
+    /// The `support N` of the class's `confidence` clause.
+    pub support: Option<Expr>,
+    /// The `calibrate` clause's knots (rule confidence, observed precision), with its span.
+    pub calibrate: Option<(Vec<(Expr, Expr)>, Span)>,
     /// Every `group` clause (the compiler accepts one and reports the others).
     pub groups: Vec<GroupAst>,
     pub span: Span,
@@ -201,7 +205,8 @@ pub enum Item {
     Include(StringLit),
     Extends(StringLit),
     Const { name: Ident, value: Expr, span: Span },
-    DefaultConfidence(Expr, Span),
+    /// `confidence K [support N]`.
+    DefaultConfidence(Expr, Option<Expr>, Span),
     Class(ClassAst),
     Tier { name: Ident, rank: Expr, confidence: Expr, span: Span },
     Evidence { name: Ident, tier: Option<Ident>, advance_tolerance: Option<Expr>, span: Span },

@@ -60,6 +60,10 @@ pub struct CDerive {
 pub struct CClass {
     pub pred: CompiledPred,
     pub steepness: f64,
+    /// The `support` of the `confidence` clause (points at which the evidence counts 63 %).
+    pub support: Option<f64>,
+    /// The `calibrate` knots (rule confidence, observed precision), ascending; empty: none.
+    pub calibration: Vec<(f64, f64)>,
     pub priority: i64,
     pub attrs: Vec<(String, String)>,
     pub derives: Vec<CDerive>,
@@ -105,7 +109,7 @@ struct Merged {
     standard: Option<StandardAst>,
     consts: Vec<Entry<Expr>>,
     classes: Vec<Entry<ClassAst>>,
-    default_conf: Option<Expr>,
+    default_conf: Option<(Expr, Option<Expr>)>,
     tiers: Vec<Entry<(Expr, Expr)>>,
     evidence: Vec<Entry<(Option<Ident>, Option<Expr>)>>,
     groups: Vec<Entry<Vec<Ident>>>,
@@ -329,7 +333,7 @@ impl Loader {
                         d,
                     )
                 }
-                Item::DefaultConfidence(e, _) => own.default_conf = Some(e),
+                Item::DefaultConfidence(e, s, _) => own.default_conf = Some((e, s)),
                 Item::SupportGain(e, _) => own.gain = Some(e),
                 Item::Include(_) | Item::Extends(_) => {}
             }
@@ -403,13 +407,17 @@ fn finish(loader: &mut Loader, m: Merged) -> Option<Compiled> {
         }
     };
     let default_steepness = match &m.default_conf {
-        Some(e) => cx.positive_number(e, "confidence steepness").unwrap_or(DEFAULT_STEEPNESS),
+        Some((e, _)) => cx.positive_number(e, "confidence steepness").unwrap_or(DEFAULT_STEEPNESS),
         None => DEFAULT_STEEPNESS,
+    };
+    let default_support = match &m.default_conf {
+        Some((_, Some(s))) => cx.positive_number(s, "confidence support"),
+        _ => None,
     };
     // ---- classes
     let mut classes: Vec<(CClass, ClassInfo)> = Vec::new();
     for (declared, e) in m.classes.iter().enumerate() {
-        if let Some(c) = cx.class(&e.item, &standard, default_steepness, declared) {
+        if let Some(c) = cx.class(&e.item, &standard, (default_steepness, default_support), declared) {
             classes.push(c);
         }
     }
@@ -699,6 +707,49 @@ impl Cx<'_> {
         );
     }
 
+    /// The knots of a `calibrate` clause: plain numbers in [0, 1], rule confidences strictly
+    /// ascending and precisions never falling (a calibration is monotone: a piece deeper inside
+    /// the rule is never less likely right).
+    fn calibration(&mut self, knots: &[(Expr, Expr)], span: Span) -> Option<Vec<(f64, f64)>> {
+        let mut out: Vec<(f64, f64)> = Vec::new();
+        for (raw, precision) in knots {
+            let mut number = |e: &Expr| {
+                let v = self.expr(e, None).and_then(|(ce, d)| if d.is_none() { ce.constant() } else { None });
+                match v {
+                    Some(v) if (0.0..=1.0).contains(&v) => Some(v),
+                    _ => {
+                        self.diags.push(
+                            Diag::error("bad-calibration", e.span(), "a calibration knot is a number in [0, 1] without unit")
+                                .label("here")
+                                .hint("e.g. `calibrate 0.5 -> 0.93, 0.8 -> 0.97` (rule confidence -> observed precision)"),
+                        );
+                        None
+                    }
+                }
+            };
+            let (r, p) = (number(raw)?, number(precision)?);
+            if let Some(&(r0, p0)) = out.last()
+                && (r <= r0 || p < p0)
+            {
+                self.diags.push(
+                    Diag::error(
+                        "bad-calibration",
+                        raw.span(),
+                        format!("calibration knots must ascend in confidence with precision never falling ({r0} -> {p0} comes before)"),
+                    )
+                    .label("here"),
+                );
+                return None;
+            }
+            out.push((r, p));
+        }
+        if out.is_empty() {
+            self.diags.push(Diag::error("bad-calibration", span, "`calibrate` needs at least one knot").label("here"));
+            return None;
+        }
+        Some(out)
+    }
+
     fn positive_number(&mut self, e: &Expr, what: &str) -> Option<f64> {
         let (ce, d) = self.expr(e, None)?;
         match ce.constant() {
@@ -937,7 +988,7 @@ impl Cx<'_> {
         &mut self,
         c: &ClassAst,
         standard: &Standard,
-        default_steepness: f64,
+        (default_steepness, default_support): (f64, Option<f64>),
         declared: usize,
     ) -> Option<(CClass, ClassInfo)> {
         let name = c.name.clone()?;
@@ -1024,6 +1075,14 @@ impl Cx<'_> {
         let steepness = match &c.confidence {
             Some(e) => self.positive_number(e, "confidence steepness")?,
             None => default_steepness,
+        };
+        let support = match &c.support {
+            Some(e) => Some(self.positive_number(e, "confidence support")?),
+            None => default_support,
+        };
+        let calibration = match &c.calibrate {
+            Some((knots, span)) => self.calibration(knots, *span)?,
+            None => Vec::new(),
         };
         let mut attrs: Vec<(String, String)> = Vec::new();
         let mut attr_spans: Vec<Span> = Vec::new();
@@ -1120,7 +1179,19 @@ impl Cx<'_> {
         let info =
             ClassInfo { name: name.name.clone(), output, layer, rule_id: format!("{}/{}", standard.id, name.name) };
         Some((
-            CClass { pred, steepness, priority, attrs, derives, name_span: name.span, body: c.body, group, declared },
+            CClass {
+                pred,
+                steepness,
+                support,
+                calibration,
+                priority,
+                attrs,
+                derives,
+                name_span: name.span,
+                body: c.body,
+                group,
+                declared,
+            },
             info,
         ))
     }

@@ -444,6 +444,20 @@ pub(super) fn class_changes(old: &RuleSet, new: &RuleSet) -> Vec<ClassChange> {
         if o.steepness != n.steepness {
             details.push(format!("confidence steepness {} → {}", fmt_num(o.steepness), fmt_num(n.steepness)));
         }
+        if o.support != n.support {
+            let show = |s: Option<f64>| s.map_or("none".to_string(), |v| format!("{} points", fmt_num(v)));
+            details.push(format!("confidence support {} → {}", show(o.support), show(n.support)));
+        }
+        if o.calibration != n.calibration {
+            let show = |k: &[(f64, f64)]| {
+                if k.is_empty() {
+                    "none".to_string()
+                } else {
+                    k.iter().map(|(r, p)| format!("{} -> {}", fmt_num(*r), fmt_num(*p))).collect::<Vec<_>>().join(", ")
+                }
+            };
+            details.push(format!("calibrate {} → {}", show(&o.calibration), show(&n.calibration)));
+        }
         if o.group.map(|g| g.0) != n.group.map(|g| g.0) {
             let show = |g: Option<(super::GroupSpec, super::ast::Span)>| match g {
                 None => "none".to_string(),

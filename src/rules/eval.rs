@@ -233,6 +233,42 @@ impl Predicate {
     }
 }
 
+/// The share of a classification's confidence its evidence supports: 1 − e^(−points / support)
+/// (63 % at `support` points, 95 % at three times as many); 1 without a `support`. A shape read
+/// from a dozen returns may be anything the scan happened to cut; one read from hundreds is what
+/// it looks like.
+pub fn evidence_share(points: f64, support: Option<f64>) -> f64 {
+    match support {
+        Some(s) if points.is_finite() => 1.0 - (-points.max(0.0) / s).exp(),
+        Some(_) => 0.0,
+        None => 1.0,
+    }
+}
+
+/// A class's confidence in a piece: the logistic of its margin, times the share its evidence
+/// supports, through its `calibrate` knots.
+pub fn class_confidence(margin: f64, points: f64, steepness: f64, support: Option<f64>, knots: &[(f64, f64)]) -> f64 {
+    calibrated(confidence_from_margin(margin, steepness) * evidence_share(points, support), knots)
+}
+
+/// A rule confidence mapped through a class's `calibrate` knots (rule confidence, observed
+/// precision): linear between knots, the nearest knot's precision beyond them; unchanged
+/// without knots.
+pub fn calibrated(raw: f64, knots: &[(f64, f64)]) -> f64 {
+    let (Some(first), Some(last)) = (knots.first(), knots.last()) else {
+        return raw;
+    };
+    if raw <= first.0 {
+        return first.1;
+    }
+    if raw >= last.0 {
+        return last.1;
+    }
+    let k = knots.partition_point(|(r, _)| *r <= raw);
+    let ((r0, p0), (r1, p1)) = (knots[k - 1], knots[k]);
+    p0 + (p1 - p0) * (raw - r0) / (r1 - r0)
+}
+
 /// Confidence from a margin: the logistic `1 / (1 + e^(−k·m))`, so 0.5 at a threshold and
 /// approaching 1 deep inside every range; `k` is the class's `confidence` steepness.
 pub fn confidence_from_margin(margin: f64, steepness: f64) -> f64 {

@@ -5,7 +5,6 @@
 //! fallback) is as traceable as the class.
 use super::RuleSet;
 use super::compile::tree_terms;
-use super::eval::confidence_from_margin;
 use super::units::{fmt_num, fmt_quantity};
 use crate::features::FeatureVector;
 use serde::Serialize;
@@ -142,7 +141,7 @@ pub fn explain(rules: &RuleSet, f: &FeatureVector) -> Explanation {
             rule_id: info.rule_id.clone(),
             matched,
             margin: finite(margin),
-            confidence: if matched { confidence_from_margin(margin, k.steepness) } else { 0.0 },
+            confidence: if matched { super::eval::class_confidence(margin, f.values[crate::features::registry::idx::POINTS], k.steepness, k.support, &k.calibration) } else { 0.0 },
             terms,
             derives: if matched { explain_derives(rules, k, f) } else { Vec::new() },
             group: k.group.map(|(g, _)| g),

@@ -221,7 +221,9 @@ impl RuleSet {
         for (i, class) in c.classes.iter().enumerate() {
             if class.pred.pred.holds(&c.terms, &c.code, &f.values) {
                 let m = class.pred.pred.margin(&c.terms, &c.code, &f.values);
-                return Some(Decision { class: i, confidence: eval::confidence_from_margin(m, class.steepness) });
+                let points = f.values[crate::features::registry::idx::POINTS];
+                let confidence = eval::class_confidence(m, points, class.steepness, class.support, &class.calibration);
+                return Some(Decision { class: i, confidence });
             }
         }
         None

@@ -34,6 +34,7 @@ pub const KEYWORDS: &[&str] = &[
     "derive",
     "otherwise",
     "confidence",
+    "calibrate",
     "and",
     "or",
     "not",
@@ -242,6 +243,9 @@ fn friendly(rule: &Rule) -> String {
         extends | k_extends => "`extends`",
         const_def | k_const => "`const`",
         default_confidence | k_confidence | confidence_c => "`confidence`",
+        confidence_support => "`support`",
+        calibrate_c | k_calibrate | knot => "`calibrate`",
+        maps_to => "`->`",
         tier_def | k_tier => "`tier`",
         evidence_def | k_evidence => "`evidence`",
         group_def | k_group => "`group`",
@@ -394,7 +398,15 @@ impl Cx<'_> {
                 let value = self.arith(inner.next()?)?;
                 Item::Const { name, value, span }
             }
-            Rule::default_confidence => Item::DefaultConfidence(self.arith(children(p).nth(1)?)?, span),
+            Rule::default_confidence => {
+                let mut i = children(p).skip(1);
+                let steepness = self.arith(i.next()?)?;
+                let support = match i.next() {
+                    Some(s) => Some(self.arith(children(s).nth(1)?)?),
+                    None => None,
+                };
+                Item::DefaultConfidence(steepness, support, span)
+            }
             Rule::gain_def => Item::SupportGain(self.arith(children(p).nth(2)?)?, span),
             Rule::class_def => Item::Class(self.class(p)?),
             Rule::node_def => Item::Node(self.node(p)?),
@@ -470,7 +482,24 @@ impl Cx<'_> {
                     let when = if next.as_rule() == Rule::k_when { Some(self.pred(i.next()?)?) } else { None };
                     c.derives.push(DeriveAst { attr, value, when, span: dspan });
                 }
-                Rule::confidence_c => c.confidence = Some(self.arith(children(q).nth(1)?)?),
+                Rule::confidence_c => {
+                    let mut i = children(q).skip(1);
+                    c.confidence = Some(self.arith(i.next()?)?);
+                    if let Some(s) = i.next() {
+                        c.support = Some(self.arith(children(s).nth(1)?)?);
+                    }
+                }
+                Rule::calibrate_c => {
+                    let cspan = self.span(&q);
+                    let mut knots = Vec::new();
+                    for k in children(q).filter(|k| k.as_rule() == Rule::knot) {
+                        let mut i = children(k);
+                        let raw = self.arith(i.next()?)?;
+                        let precision = self.arith(i.nth(1)?)?;
+                        knots.push((raw, precision));
+                    }
+                    c.calibrate = Some((knots, cspan));
+                }
                 Rule::group_c => {
                     let gspan = self.span(&q);
                     // k_group k_within D k_max A k_by B
