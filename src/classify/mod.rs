@@ -87,6 +87,8 @@ pub struct PieceContext<'a> {
     pub sparse_from: u32,
     /// Distance to the carriageway's edge (`edge_distance`); `None` without a kerb stage.
     pub edge: Option<&'a road_edge::EdgeDistance>,
+    /// The road surface's level (`lift`); `None` when unknown.
+    pub level: Option<&'a road_edge::RoadLevel>,
 }
 
 /// Cuts clusters into pieces and computes their features.
@@ -111,6 +113,7 @@ pub(crate) fn piece(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>) -> 
     features.set(idx::WORN_DASH, 0.0);
     features.set(idx::BAR_WIDTH, bar_width(ctx.cloud, &members, &shape));
     features.set(idx::EDGE_DISTANCE, ctx.edge.map_or(f64::NAN, |e| e.of_members(ctx.cloud, &members)));
+    features.set(idx::LIFT, ctx.level.map_or(f64::NAN, |l| l.lift(ctx.cloud, &members)));
     Piece { cluster, features, shape, members, decision: None }
 }
 
@@ -837,6 +840,7 @@ mod tests {
             line_spacing: f64::NAN,
             sparse_from: u32::MAX,
             edge: None,
+            level: None,
         }
     }
 

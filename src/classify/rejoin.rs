@@ -289,6 +289,7 @@ mod tests {
             line_spacing: f64::NAN,
             sparse_from: u32::MAX,
             edge: None,
+            level: None,
         };
         let mut pieces = vec![piece(&ctx, 0, shaft), piece(&ctx, 1, head)];
         context::fill_neighbour_features(&mut pieces);
@@ -361,6 +362,7 @@ mod tests {
             line_spacing: f64::NAN,
             sparse_from: u32::MAX,
             edge: None,
+            level: None,
         };
         let mut pieces = vec![piece(&ctx, 0, all)];
         context::fill_neighbour_features(&mut pieces);

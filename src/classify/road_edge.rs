@@ -129,6 +129,94 @@ impl EdgeDistance {
     }
 }
 
+/// The road surface's level on the [`CELL`] grid (feature `lift`): per cell the 25th-percentile
+/// height of the ground returns in it (paint lies in the surface, a kerb face above it; the lower
+/// quartile is the asphalt's level where a cell holds both).
+pub struct RoadLevel {
+    anchor: [f32; 2],
+    x0: i64,
+    y0: i64,
+    nx: usize,
+    ny: usize,
+    low: Vec<f32>,
+}
+
+impl RoadLevel {
+    /// From the ground and road-surface returns of `cloud` (classes 2 and 11). `None` for a
+    /// cloud without them or a raster above [`MAX_CELLS`].
+    pub fn new(cloud: &PointCloud, anchor: [f32; 2]) -> Option<Self> {
+        let mut keyed: Vec<(u64, f32)> = cloud
+            .xyz
+            .par_iter()
+            .zip(&cloud.classification)
+            .filter(|(_, c)| matches!(**c, class::ROAD_SURFACE | class::GROUND))
+            .filter_map(|(p, _)| cell_of(p, anchor).map(|(ix, iy)| (key(ix, iy), p[2])))
+            .collect();
+        if keyed.is_empty() {
+            return None;
+        }
+        keyed.par_sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        let (mut xmin, mut xmax, mut ymin, mut ymax) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
+        for (k, _) in &keyed {
+            let (x, y) = ((*k & 0xffff_ffff) as i64, (*k >> 32) as i64);
+            (xmin, xmax, ymin, ymax) = (xmin.min(x), xmax.max(x), ymin.min(y), ymax.max(y));
+        }
+        let (nx, ny) = ((xmax - xmin + 1) as usize, (ymax - ymin + 1) as usize);
+        if nx.saturating_mul(ny) > MAX_CELLS {
+            return None;
+        }
+        let mut low = vec![f32::NAN; nx * ny];
+        let mut i = 0;
+        while i < keyed.len() {
+            let k = keyed[i].0;
+            let j = i + keyed[i..].partition_point(|e| e.0 == k);
+            let (x, y) = ((k & 0xffff_ffff) as i64 - xmin, (k >> 32) as i64 - ymin);
+            // Heights ascend within the cell: the lower quartile is an index away.
+            low[y as usize * nx + x as usize] = keyed[i + (j - i - 1) / 4].1;
+            i = j;
+        }
+        Some(RoadLevel { anchor, x0: xmin, y0: ymin, nx, ny, low })
+    }
+
+    /// The road's level beside `p`: the lowest cell level among the 3 x 3 cells around it.
+    fn level_at(&self, p: &[f32; 3]) -> Option<f32> {
+        let (ix, iy) = cell_of(p, self.anchor)?;
+        let (cx, cy) = (ix as i64 - self.x0, iy as i64 - self.y0);
+        let mut best: Option<f32> = None;
+        for dy in -1..=1 {
+            for dx in -1..=1 {
+                let (x, y) = (cx + dx, cy + dy);
+                if x < 0 || y < 0 || x as usize >= self.nx || y as usize >= self.ny {
+                    continue;
+                }
+                let v = self.low[y as usize * self.nx + x as usize];
+                if !v.is_nan() {
+                    best = Some(best.map_or(v, |b| b.min(v)));
+                }
+            }
+        }
+        best
+    }
+
+    /// Median height of the members above the road's level beside each (m); NaN when none has
+    /// road around it.
+    pub fn lift(&self, cloud: &PointCloud, members: &[u32]) -> f64 {
+        let mut h: Vec<f32> = members
+            .iter()
+            .filter_map(|&m| {
+                let p = &cloud.xyz[m as usize];
+                self.level_at(p).map(|l| p[2] - l)
+            })
+            .collect();
+        if h.is_empty() {
+            return f64::NAN;
+        }
+        let mid = h.len() / 2;
+        let (_, v, _) = h.select_nth_unstable_by(mid, f32::total_cmp);
+        *v as f64
+    }
+}
+
 /// Two-pass 8-neighbour chamfer transform in cell units (weights 1 and √2: within 8 % of the
 /// Euclidean distance), in place over a row-major `nx` x `ny` raster whose sources are 0.
 fn chamfer(d: &mut [f32], nx: usize, ny: usize) {
@@ -200,5 +288,31 @@ mod tests {
         let only_road = c.filtered(&road);
         let e = EdgeDistance::new(&off_road_cells(&only_road, [0.0, 0.0]), &only_road, [0.0, 0.0]).expect("raster");
         assert_eq!(e.at(&[5.9, 1.0, 0.0]), REACH);
+    }
+
+    #[test]
+    fn lift_is_zero_on_the_surface_and_centimetres_on_a_kerb_face() {
+        // Road at z = 0 with a 2 % crossfall for x in [0, 6) m, a 12 cm kerb face at x = 6.0-6.05 m.
+        let mut c = PointCloud::with_origin([0.0; 3]);
+        for i in 0..120 {
+            for j in 0..40 {
+                let (x, y) = (i as f64 * 0.05, j as f64 * 0.05);
+                c.push_world([x, y, 0.02 * x], 100, None, 11);
+            }
+        }
+        let first_face = c.len() as u32;
+        for j in 0..40 {
+            for k in 1..=6 {
+                c.push_world([6.02, j as f64 * 0.05, 0.12 + 0.02 * k as f64], 100, None, 11);
+            }
+        }
+        let level = RoadLevel::new(&c, [0.0, 0.0]).expect("level");
+        let paint: Vec<u32> = (0..c.len() as u32).filter(|&i| (c.xyz[i as usize][0] - 3.0).abs() < 0.06).collect();
+        let lift = level.lift(&c, &paint);
+        assert!(lift.abs() < 0.01, "paint on a 2 % crossfall: {lift}");
+        let face: Vec<u32> = (first_face..c.len() as u32).collect();
+        let lift = level.lift(&c, &face);
+        // Face returns 2-12 cm above the asphalt at its foot: the median, 8 cm.
+        assert!((0.06..0.10).contains(&lift), "kerb face: {lift}");
     }
 }

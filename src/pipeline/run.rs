@@ -746,6 +746,7 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     let edge = work.off_road.as_deref().and_then(|cells| {
         classify::road_edge::EdgeDistance::new(cells, &work.work, [work.anchor[0], work.anchor[1]])
     });
+    let level = classify::road_edge::RoadLevel::new(&work.work, [work.anchor[0], work.anchor[1]]);
     // Lines too sparse to cluster, grouped from the loose paint points.
     let mut labels = work.labels.clone();
     // The road surface's returns (paint included) in track coordinates, projected once for the
@@ -766,6 +767,7 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
         line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
         sparse_from: work.clusters as u32,
         edge: edge.as_ref(),
+        level: level.as_ref(),
     };
     let mut pieces = classify::make_pieces(&ctx, &mcloud.label, n_groups, opts);
     pieces.retain(|p| {
@@ -778,7 +780,7 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     classify::group::group_parts(&ctx, &mut pieces, rules);
     stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
     let t = Instant::now();
-    let n_worn = worn_dashes(&work, &surface, &mut mcloud, &mut pieces, n_groups, track, rules, env.metas, &opts, tile, edge.as_ref());
+    let n_worn = worn_dashes(&work, &surface, &mut mcloud, &mut pieces, n_groups, track, rules, env.metas, &opts, tile, edge.as_ref(), level.as_ref());
     drop(surface);
     stats.add("worn_dashes", t.elapsed().as_secs_f64(), mcloud.len(), n_worn, None);
 
@@ -836,6 +838,7 @@ fn worn_dashes(
     opts: &classify::AssembleOptions,
     tile: &Tile,
     edge: Option<&classify::road_edge::EdgeDistance>,
+    level: Option<&classify::road_edge::RoadLevel>,
 ) -> usize {
     use crate::features::registry::idx;
     let p = &opts.worn_dash;
@@ -937,6 +940,7 @@ fn worn_dashes(
         line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
         sparse_from: work.clusters as u32,
         edge,
+        level,
     };
     // Unclassified pieces that gave up points to a dash go: they were fragments of it (what is
     // left of one, re-read alone, would be some other marking's shape by chance).
