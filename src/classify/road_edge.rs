@@ -145,37 +145,64 @@ impl RoadLevel {
     /// From the ground and road-surface returns of `cloud` (classes 2 and 11). `None` for a
     /// cloud without them or a raster above [`MAX_CELLS`].
     pub fn new(cloud: &PointCloud, anchor: [f32; 2]) -> Option<Self> {
-        let mut keyed: Vec<(u64, f32)> = cloud
+        // Each ground return's cell (a counting sort by cell: linear, no comparison sort of the
+        // tile's million returns).
+        let cells: Vec<(u32, u32, f32)> = cloud
             .xyz
             .par_iter()
             .zip(&cloud.classification)
             .filter(|(_, c)| matches!(**c, class::ROAD_SURFACE | class::GROUND))
-            .filter_map(|(p, _)| cell_of(p, anchor).map(|(ix, iy)| (key(ix, iy), p[2])))
+            .filter_map(|(p, _)| cell_of(p, anchor).map(|(ix, iy)| (ix, iy, p[2])))
             .collect();
-        if keyed.is_empty() {
+        if cells.is_empty() {
             return None;
         }
-        keyed.par_sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
-        let (mut xmin, mut xmax, mut ymin, mut ymax) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
-        for (k, _) in &keyed {
-            let (x, y) = ((*k & 0xffff_ffff) as i64, (*k >> 32) as i64);
-            (xmin, xmax, ymin, ymax) = (xmin.min(x), xmax.max(x), ymin.min(y), ymax.max(y));
-        }
+        let (xmin, xmax, ymin, ymax) = cells
+            .par_iter()
+            .fold(
+                || (u32::MAX, 0, u32::MAX, 0),
+                |(a, b, c, d), &(x, y, _)| (a.min(x), b.max(x), c.min(y), d.max(y)),
+            )
+            .reduce(|| (u32::MAX, 0, u32::MAX, 0), |l, r| (l.0.min(r.0), l.1.max(r.1), l.2.min(r.2), l.3.max(r.3)));
         let (nx, ny) = ((xmax - xmin + 1) as usize, (ymax - ymin + 1) as usize);
         if nx.saturating_mul(ny) > MAX_CELLS {
             return None;
         }
-        let mut low = vec![f32::NAN; nx * ny];
-        let mut i = 0;
-        while i < keyed.len() {
-            let k = keyed[i].0;
-            let j = i + keyed[i..].partition_point(|e| e.0 == k);
-            let (x, y) = ((k & 0xffff_ffff) as i64 - xmin, (k >> 32) as i64 - ymin);
-            // Heights ascend within the cell: the lower quartile is an index away.
-            low[y as usize * nx + x as usize] = keyed[i + (j - i - 1) / 4].1;
-            i = j;
+        let index = |x: u32, y: u32| (y - ymin) as usize * nx + (x - xmin) as usize;
+        let mut start = vec![0u32; nx * ny + 1];
+        for &(x, y, _) in &cells {
+            start[index(x, y) + 1] += 1;
         }
-        Some(RoadLevel { anchor, x0: xmin, y0: ymin, nx, ny, low })
+        for k in 1..start.len() {
+            start[k] += start[k - 1];
+        }
+        let mut fill = start.clone();
+        let mut heights = vec![0f32; cells.len()];
+        for &(x, y, z) in &cells {
+            let k = index(x, y);
+            heights[fill[k] as usize] = z;
+            fill[k] += 1;
+        }
+        drop((cells, fill));
+        // Each cell's lower-quartile height (the value of that rank, whatever the input order).
+        let mut slices: Vec<&mut [f32]> = Vec::with_capacity(nx * ny);
+        let mut rest = heights.as_mut_slice();
+        for k in 0..nx * ny {
+            let (cell, tail) = rest.split_at_mut((start[k + 1] - start[k]) as usize);
+            slices.push(cell);
+            rest = tail;
+        }
+        let low: Vec<f32> = slices
+            .into_par_iter()
+            .map(|cell| {
+                if cell.is_empty() {
+                    return f32::NAN;
+                }
+                let q = (cell.len() - 1) / 4;
+                *cell.select_nth_unstable_by(q, f32::total_cmp).1
+            })
+            .collect();
+        Some(RoadLevel { anchor, x0: xmin as i64, y0: ymin as i64, nx, ny, low })
     }
 
     /// The road's level beside `p`: the lowest cell level among the 3 x 3 cells around it.

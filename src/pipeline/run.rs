@@ -737,25 +737,29 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     };
     drop(near);
 
-    // Pieces of this tile, kept by centroid station in the core range.
+    // The road surface around the pieces (its cost follows the tile's returns, not its pieces):
+    // each plan cell's distance to the ground the kerb left off the road (`edge_distance`), its
+    // level (`lift`), and its returns (paint included) in track coordinates, projected once for
+    // the sparse lines' share of their band and the worn-dash search.
     let t = Instant::now();
-    // Marking indices ascend (they are filtered in order), so the labels line up with them.
-    debug_assert!(work.marking.windows(2).all(|w| w[0] < w[1]));
-    let mut mcloud = work.work.select(&work.marking);
-    // Each plan cell's distance to the ground the kerb left off the road (`edge_distance`).
     let edge = work.off_road.as_deref().and_then(|cells| {
         classify::road_edge::EdgeDistance::new(cells, &work.work, [work.anchor[0], work.anchor[1]])
     });
     let level = classify::road_edge::RoadLevel::new(&work.work, [work.anchor[0], work.anchor[1]]);
-    // Lines too sparse to cluster, grouped from the loose paint points.
-    let mut labels = work.labels.clone();
-    // The road surface's returns (paint included) in track coordinates, projected once for the
-    // sparse lines' share of their band and the worn-dash search.
     let surface: Vec<u32> = (0..work.work.len() as u32)
         .into_par_iter()
         .filter(|&i| matches!(work.work.classification[i as usize], class::ROAD_SURFACE | class::GROUND))
         .collect();
     let surface = classify::sparse_lines::track_coords(&surface, &work.work, track);
+    stats.add("road_surface", t.elapsed().as_secs_f64(), work.work.len(), surface.len(), None);
+
+    // Pieces of this tile, kept by centroid station in the core range.
+    let t = Instant::now();
+    // Marking indices ascend (they are filtered in order), so the labels line up with them.
+    debug_assert!(work.marking.windows(2).all(|w| w[0] < w[1]));
+    let mut mcloud = work.work.select(&work.marking);
+    // Lines too sparse to cluster, grouped from the loose paint points.
+    let mut labels = work.labels.clone();
     let n_groups =
         classify::sparse_lines::group(&mcloud, &mut labels, work.clusters, track, &opts.sparse, Some(&surface));
     mcloud.label = labels;
