@@ -19,7 +19,7 @@
 //! or seam are a few percent of their band's returns.
 use crate::model::{PointCloud, TrackIndex};
 use rayon::prelude::*;
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 
 /// Parameters of the search (the `sparse_*` options of the `[classify]` table).
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
@@ -57,6 +57,14 @@ const ALONG_SLOPES: Slopes = Slopes { max: 0.03, steps: 6 };
 /// within 30° of a right angle (tan 30° = 0.58), in steps that keep a 10 m window's ends within
 /// the band.
 const ACROSS_SLOPES: Slopes = Slopes { max: 0.6, steps: 30 };
+/// Diagonal to the track (frames turned 45° either way): a side road's lines that meet the road
+/// at 30-60°, which neither family above reaches (tan 15° = 0.27 either side of 45°), in the
+/// across family's steps.
+const DIAGONAL_SLOPES: Slopes = Slopes { max: 0.27, steps: 14 };
+/// Clear gap along a diagonal track that ends a piece (m): below every dash module's gap
+/// (Art. 138 c.3 module f, 1.0 m; TW-MOTC's dashes leave 6 m), above the spacing of a sparse
+/// line's returns.
+const DASH_GAP_MIN: f64 = 1.0;
 /// Most lines accepted in one window (a far carriageway holds 4-5 lines).
 const MAX_LINES_PER_WINDOW: usize = 8;
 /// Outer edge of the flanks beside the band, in band half-widths.
@@ -115,6 +123,7 @@ pub fn group(
         w
     };
     let (along_surface, across_surface) = (by_window(|c| (c.1, c.2)), by_window(|c| (c.2, c.1)));
+    let (left_surface, right_surface) = (by_window(|c| diagonal(c, 1.0)), by_window(|c| diagonal(c, -1.0)));
     let has_surface = surface.is_some() && p.min_share > 0.0;
     let surface_of = |w: &BTreeMap<i64, Vec<(f64, f64)>>, k: i64| -> Option<Vec<(f64, f64)>> {
         has_surface.then(|| w.get(&k).cloned().unwrap_or_default())
@@ -151,19 +160,71 @@ pub fn group(
         .map(|(k, pts)| search_window(k, &pts, surface_of(&across_surface, k).as_deref(), p, ACROSS_SLOPES))
         .collect::<Vec<_>>();
     let single = SparseLineParams { min_windows: 1, ..*p };
-    for t in link(found.into_iter().flatten().collect(), &single) {
-        // Without neighbouring windows to agree with, a lone window's line must span half of
-        // it and stand on clean asphalt: flanks at most half as dense as the rule above allows.
-        let lone = t.len() < p.min_windows;
-        if lone && (spread(&t, p) < 0.5 * p.window || t.iter().any(|w| 2 * w.flanks > w.members.len())) {
-            continue;
+    // `along`: each point's coordinate along its frame, when a track is to be cut at its gaps.
+    let accept = |found: Vec<Vec<WindowLine>>,
+                  along: Option<&HashMap<u32, f64>>,
+                  labels: &mut [u32],
+                  taken: &mut [bool],
+                  next: &mut usize| {
+        for t in link(found.into_iter().flatten().collect(), &single) {
+            // Without neighbouring windows to agree with, a lone window's line must span half of
+            // it and stand on clean asphalt: flanks at most half as dense as the rule above allows.
+            let lone = t.len() < p.min_windows;
+            // Diagonally (`along` given) the search tries twice the headings in both frames: its
+            // flanks must be cleaner still, at most a third as dense.
+            let flank_share = if along.is_some() { 3 } else { 2 };
+            if lone && (spread(&t, p) < 0.5 * p.window || t.iter().any(|w| flank_share * w.flanks > w.members.len())) {
+                continue;
+            }
+            let mut members: Vec<u32> = t.iter().flat_map(|w| w.members.iter().copied()).collect();
+            if let Some(along) = along {
+                members.sort_by(|a, b| along[a].total_cmp(&along[b]).then(a.cmp(b)));
+            }
+            for (k, m) in members.iter().enumerate() {
+                // A gap along the line wider than any dash module's ends the piece: the line's
+                // next dash is a piece of its own, as clustering would have made it.
+                if let Some(along) = along
+                    && k > 0
+                    && along[m] - along[&members[k - 1]] > DASH_GAP_MIN
+                {
+                    *next += 1;
+                }
+                labels[*m as usize] = *next as u32;
+                taken[*m as usize] = true;
+            }
+            *next += 1;
         }
-        for m in t.iter().flat_map(|w| &w.members) {
-            labels[*m as usize] = next as u32;
+    };
+    accept(found, None, labels, &mut taken, &mut next);
+    // Diagonal to the track: a side road meeting the road at 30-60°, the same search in frames
+    // turned 45° either way, on what the other searches left. Only with the road surface known:
+    // across 30-60° of headings and offsets, chance alignments in bright scatter (a verge) are
+    // many, and the share of the band's returns that are paint is what tells a line from them.
+    let diagonal_frames: &[(f64, &BTreeMap<i64, Vec<(f64, f64)>>)] =
+        if has_surface { &[(1.0, &left_surface), (-1.0, &right_surface)] } else { &[] };
+    for &(sign, frame_surface) in diagonal_frames {
+        let mut windows: BTreeMap<i64, Vec<(u32, f64, f64)>> = BTreeMap::new();
+        let mut along: HashMap<u32, f64> = HashMap::new();
+        for c in coords_of(&loose, cloud, track).into_iter().filter(|c| !taken[c.0 as usize]) {
+            let (u, v) = diagonal(&c, sign);
+            windows.entry((u / p.window).floor() as i64).or_default().push((c.0, u, v));
+            along.insert(c.0, u);
         }
-        next += 1;
+        let found: Vec<Vec<WindowLine>> = windows
+            .into_par_iter()
+            .map(|(k, pts)| search_window(k, &pts, surface_of(frame_surface, k).as_deref(), p, DIAGONAL_SLOPES))
+            .collect::<Vec<_>>();
+        accept(found, Some(&along), labels, &mut taken, &mut next);
     }
     next
+}
+
+/// (along, across) of a point in track coordinates in the frame turned 45° towards the left
+/// (`sign` 1) or the right (-1) of the track.
+fn diagonal(c: &(u32, f64, f64), sign: f64) -> (f64, f64) {
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    let (s, d) = (c.1, sign * c.2);
+    (h * (s + d), h * (d - s))
 }
 
 /// (index, station, offset) of the points `idx` of `cloud` with finite track coordinates, in
@@ -418,6 +479,56 @@ mod tests {
         let short = cloud(&pts[4..line_points]);
         let mut labels = vec![u32::MAX; short.len()];
         assert_eq!(group(&short, &mut labels, 0, &track, &SparseLineParams::default(), None), 0);
+    }
+
+    #[test]
+    fn a_side_roads_dashes_at_45_degrees_are_found_and_a_bright_verge_is_not() {
+        let track = track_east(200.0);
+        let mut r = 3u64;
+        // A side road's dashed line at 45° to the track, 8-16 m out: 4 m dashes, 6 m gaps, a
+        // return every 0.3 m along them (grazing range), lateral noise ±3 cm.
+        let mut pts: Vec<[f64; 2]> = Vec::new();
+        for dash in 0..2 {
+            let mut t = 10.0 * dash as f64;
+            while t < 10.0 * dash as f64 + 4.0 {
+                let (u, n) = (t * std::f64::consts::FRAC_1_SQRT_2, 0.06 * (lcg(&mut r) - 0.5));
+                pts.push([100.0 + u - n, 8.0 + u + n]);
+                t += 0.3;
+            }
+        }
+        let line_points = pts.len();
+        // A bright verge on the other side (a strip 2.5 m wide along the road, as verges are):
+        // 2 returns per square metre among 25 of grass.
+        for _ in 0..200 {
+            pts.push([50.0 + 40.0 * lcg(&mut r), -10.0 - 2.5 * lcg(&mut r)]);
+        }
+        let c = cloud(&pts);
+        // The road surface: the paint, the verge's bright returns and asphalt around both
+        // (grazing range by the line: 3 returns per square metre; 25 on the verge).
+        let mut surface_pts = pts.clone();
+        for _ in 0..(3.0 * 30.0 * 30.0) as usize {
+            surface_pts.push([85.0 + 30.0 * lcg(&mut r), 2.0 + 30.0 * lcg(&mut r)]);
+        }
+        for _ in 0..(25.0 * 40.0 * 2.5) as usize {
+            surface_pts.push([50.0 + 40.0 * lcg(&mut r), -10.0 - 2.5 * lcg(&mut r)]);
+        }
+        let sc = cloud(&surface_pts);
+        let idx: Vec<u32> = (0..sc.len() as u32).collect();
+        let surface = track_coords(&idx, &sc, &track);
+        let mut labels = vec![u32::MAX; c.len()];
+        let n = group(&c, &mut labels, 0, &track, &SparseLineParams::default(), Some(&surface));
+        assert!(n >= 2, "the dashes found");
+        let found = labels[..line_points].iter().filter(|l| **l != u32::MAX).count();
+        assert!(found as f64 >= 0.9 * line_points as f64, "{found} of {line_points} dash returns");
+        // The dashes are two pieces, cut at the 6 m gap.
+        assert!(labels[..line_points / 2 - 1].iter().all(|l| *l == labels[0]));
+        assert!(labels[line_points / 2 + 1..line_points].iter().all(|l| *l == labels[line_points - 1]));
+        assert_ne!(labels[0], labels[line_points - 1]);
+        // No chance alignment in the verge: across its 2.5 m no heading of 30-90° spans half a
+        // window, and along it the share of paint among the returns is too low.
+        let scatter_taken = labels[line_points..].iter().filter(|l| **l != u32::MAX).count();
+        assert_eq!(scatter_taken, 0, "verge returns made into lines");
+        assert_eq!(n, 2, "one piece a dash");
     }
 
     #[test]
