@@ -1038,7 +1038,11 @@ impl Cx<'_> {
         let when = if c.when.len() == 1 {
             c.when[0].clone()
         } else {
-            let span = c.when.first().map(|p| p.span()).unwrap_or(name.span);
+            // From the first clause's predicate to the last's (the `when`s between are keywords).
+            let span = match (c.when.first(), c.when.last()) {
+                (Some(a), Some(b)) => a.span().to(b.span()),
+                _ => name.span,
+            };
             Pred::And(c.when.clone(), span)
         };
         let pred = if ok { self.compile_pred(&when) } else { None };

@@ -10,11 +10,15 @@ use super::units::fmt_quantity;
 /// sits between two clauses (`#` never occurs in rule code outside comments and strings, and
 /// predicates hold no strings).
 fn code_text(text: &str) -> String {
-    text.lines()
-        .map(|l| l.find('#').map_or(l, |i| &l[..i]))
-        .flat_map(str::split_whitespace)
-        .collect::<Vec<_>>()
-        .join(" ")
+    let words: Vec<&str> =
+        text.lines().map(|l| l.find('#').map_or(l, |i| &l[..i])).flat_map(str::split_whitespace).collect();
+    // A class's several `when` clauses must all hold: they join with `and`, each clause with an
+    // `or` in parentheses so the joined text reads as the compiled predicate.
+    let clauses: Vec<String> = words.split(|w| *w == "when").map(|c| c.join(" ")).filter(|c| !c.is_empty()).collect();
+    if clauses.len() < 2 {
+        return clauses.join(" ");
+    }
+    clauses.iter().map(|c| if c.contains(" or ") { format!("({c})") } else { c.clone() }).collect::<Vec<_>>().join(" and ")
 }
 
 fn comments(text: &str) -> Vec<String> {

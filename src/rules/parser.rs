@@ -600,7 +600,8 @@ impl Cx<'_> {
                     return None;
                 }
                 for s in nots.into_iter().rev() {
-                    let sp = s.to(e.span());
+                    // To the end of the whole `not (...)`, its closing parenthesis included.
+                    let sp = s.to(e.span()).to(Span { start: s.start, ..span });
                     e = Pred::Not(Box::new(e), sp);
                 }
                 Some(e)
