@@ -190,7 +190,10 @@ fn rules_calibrate_fits_knots_and_names_a_bad_report() {
     let out = bin().args(["rules", "calibrate", "--min-block", "20"]).arg(&good).output().unwrap();
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.contains("lane_line (60 predictions): calibrate 0.5 -> 0.5, 0.652 -> 0.5, 0.66 -> 0.976, 0.972 -> 0.976"), "{text}");
+    assert!(
+        text.contains("lane_line (60 predictions): calibrate 0.5 -> 0.5, 0.652 -> 0.5, 0.66 -> 0.976, 0.972 -> 0.976"),
+        "{text}"
+    );
     // The knots compile as a clause.
     let clause = text.lines().find(|l| l.starts_with("lane_line")).unwrap().split(": ").nth(1).unwrap();
     let src = format!("standard \"T\" version \"1\"\nclass lane_line {{\n  when length > 1 m\n  {clause}\n}}\n");

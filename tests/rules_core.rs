@@ -61,18 +61,22 @@ fn nan_never_matches_and_confidence_grows_with_margin() {
 
 #[test]
 fn calibrate_maps_rule_confidence_to_observed_precision() {
-    let calibrated = SMALL.replace(
-        "  attr kind = \"line\"\n",
-        "  attr kind = \"line\"\n  calibrate 0.5 -> 0.9, 0.9 -> 0.98\n",
-    );
-    let (r, c) = (RuleSet::compile_str("small.rules", SMALL).unwrap(), RuleSet::compile_str("c.rules", &calibrated).unwrap());
+    let calibrated =
+        SMALL.replace("  attr kind = \"line\"\n", "  attr kind = \"line\"\n  calibrate 0.5 -> 0.9, 0.9 -> 0.98\n");
+    let (r, c) =
+        (RuleSet::compile_str("small.rules", SMALL).unwrap(), RuleSet::compile_str("c.rules", &calibrated).unwrap());
     for width in [0.09, 0.12, 0.175] {
         let f = fv(&[(idx::WIDTH, width), (idx::LENGTH, 40.0)]);
         let (raw, cal) = (r.classify(&f).unwrap(), c.classify(&f).unwrap());
         assert_eq!(raw.class, cal.class, "calibration never changes the class");
         // Linear between the knots, the last knot's precision beyond it.
         let want = if raw.confidence >= 0.9 { 0.98 } else { 0.9 + 0.08 * (raw.confidence - 0.5) / 0.4 };
-        assert!((cal.confidence - want).abs() < 1e-9, "{width}: {} -> {} (want {want})", raw.confidence, cal.confidence);
+        assert!(
+            (cal.confidence - want).abs() < 1e-9,
+            "{width}: {} -> {} (want {want})",
+            raw.confidence,
+            cal.confidence
+        );
     }
     // The classes without a clause keep the rules' own confidence.
     let stop = fv(&[(idx::ACROSS, 3.5), (idx::ALONG, 0.35), (idx::ANGLE_TO_TRACK, 85.0)]);

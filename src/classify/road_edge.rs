@@ -159,10 +159,7 @@ impl RoadLevel {
         }
         let (xmin, xmax, ymin, ymax) = cells
             .par_iter()
-            .fold(
-                || (u32::MAX, 0, u32::MAX, 0),
-                |(a, b, c, d), &(x, y, _)| (a.min(x), b.max(x), c.min(y), d.max(y)),
-            )
+            .fold(|| (u32::MAX, 0, u32::MAX, 0), |(a, b, c, d), &(x, y, _)| (a.min(x), b.max(x), c.min(y), d.max(y)))
             .reduce(|| (u32::MAX, 0, u32::MAX, 0), |l, r| (l.0.min(r.0), l.1.max(r.1), l.2.min(r.2), l.3.max(r.3)));
         let (nx, ny) = ((xmax - xmin + 1) as usize, (ymax - ymin + 1) as usize);
         if nx.saturating_mul(ny) > MAX_CELLS {

@@ -521,7 +521,10 @@ fn calibrate(evals: &[PathBuf], min_block: usize, format: Format) -> Result<i32>
         let v: serde_json::Value = serde_json::from_str(&text)
             .map_err(|e| Error::usage(format!("{}: not an eval JSON report: {e}", path.display())))?;
         let preds = v.pointer("/reliability/predictions").and_then(|p| p.as_array()).ok_or_else(|| {
-            Error::usage(format!("{}: no reliability.predictions (write it with `roadcode eval --format json`)", path.display()))
+            Error::usage(format!(
+                "{}: no reliability.predictions (write it with `roadcode eval --format json`)",
+                path.display()
+            ))
         })?;
         for (k, p) in preds.iter().enumerate() {
             let (Some(class), Some(confidence), Some(correct)) =
@@ -538,10 +541,11 @@ fn calibrate(evals: &[PathBuf], min_block: usize, format: Format) -> Result<i32>
     let fits: Vec<(String, usize, Vec<(f64, f64)>)> =
         by_class.into_iter().map(|(c, o)| (c, o.len(), fit_calibration(&o, min_block.max(1)))).collect();
     match format {
-        Format::Json => print_json(&serde_json::json!(fits
-            .iter()
-            .map(|(c, n, k)| serde_json::json!({"class": c, "predictions": n, "knots": k}))
-            .collect::<Vec<_>>())),
+        Format::Json => print_json(&serde_json::json!(
+            fits.iter()
+                .map(|(c, n, k)| serde_json::json!({"class": c, "predictions": n, "knots": k}))
+                .collect::<Vec<_>>()
+        )),
         Format::Text => {
             let files: Vec<String> = evals.iter().map(|p| p.display().to_string()).collect();
             println!("# fitted by `roadcode rules calibrate --min-block {min_block}` on {}", files.join(", "));

@@ -412,10 +412,12 @@ pub fn fit_calibration(outcomes: &[Outcome], min_block: usize) -> Vec<(f64, f64)
         }
     }
     // A last block below the minimum joins its predecessor (then the order may need pooling).
-    while blocks.len() >= 2 && (blocks[blocks.len() - 1].0 < min_block || {
-        let (a, b) = (blocks[blocks.len() - 2], blocks[blocks.len() - 1]);
-        precision(&a) >= precision(&b)
-    }) {
+    while blocks.len() >= 2
+        && (blocks[blocks.len() - 1].0 < min_block || {
+            let (a, b) = (blocks[blocks.len() - 2], blocks[blocks.len() - 1]);
+            precision(&a) >= precision(&b)
+        })
+    {
         let b = blocks.pop().expect("block");
         let a = blocks.last_mut().expect("block");
         *a = (a.0 + b.0, a.1 + b.1, a.2, b.3);

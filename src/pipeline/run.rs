@@ -742,9 +742,10 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     // level (`lift`), and its returns (paint included) in track coordinates, projected once for
     // the sparse lines' share of their band and the worn-dash search.
     let t = Instant::now();
-    let edge = work.off_road.as_deref().and_then(|cells| {
-        classify::road_edge::EdgeDistance::new(cells, &work.work, [work.anchor[0], work.anchor[1]])
-    });
+    let edge = work
+        .off_road
+        .as_deref()
+        .and_then(|cells| classify::road_edge::EdgeDistance::new(cells, &work.work, [work.anchor[0], work.anchor[1]]));
     let level = classify::road_edge::RoadLevel::new(&work.work, [work.anchor[0], work.anchor[1]]);
     let surface: Vec<u32> = (0..work.work.len() as u32)
         .into_par_iter()
@@ -784,7 +785,20 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     classify::group::group_parts(&ctx, &mut pieces, rules);
     stats.add("features", t.elapsed().as_secs_f64(), mcloud.len(), pieces.len(), None);
     let t = Instant::now();
-    let n_worn = worn_dashes(&work, &surface, &mut mcloud, &mut pieces, n_groups, track, rules, env.metas, &opts, tile, edge.as_ref(), level.as_ref());
+    let n_worn = worn_dashes(
+        &work,
+        &surface,
+        &mut mcloud,
+        &mut pieces,
+        n_groups,
+        track,
+        rules,
+        env.metas,
+        &opts,
+        tile,
+        edge.as_ref(),
+        level.as_ref(),
+    );
     drop(surface);
     stats.add("worn_dashes", t.elapsed().as_secs_f64(), mcloud.len(), n_worn, None);
 

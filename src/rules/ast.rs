@@ -204,13 +204,31 @@ pub enum Item {
     Standard(StandardAst),
     Include(StringLit),
     Extends(StringLit),
-    Const { name: Ident, value: Expr, span: Span },
+    Const {
+        name: Ident,
+        value: Expr,
+        span: Span,
+    },
     /// `confidence K [support N]`.
     DefaultConfidence(Expr, Option<Expr>, Span),
     Class(ClassAst),
-    Tier { name: Ident, rank: Expr, confidence: Expr, span: Span },
-    Evidence { name: Ident, tier: Option<Ident>, advance_tolerance: Option<Expr>, span: Span },
-    Group { name: Ident, members: Vec<Ident>, span: Span },
+    Tier {
+        name: Ident,
+        rank: Expr,
+        confidence: Expr,
+        span: Span,
+    },
+    Evidence {
+        name: Ident,
+        tier: Option<Ident>,
+        advance_tolerance: Option<Expr>,
+        span: Span,
+    },
+    Group {
+        name: Ident,
+        members: Vec<Ident>,
+        span: Span,
+    },
     SupportGain(Expr, Span),
     Node(NodeAst),
 }

@@ -719,9 +719,13 @@ impl Cx<'_> {
                     Some(v) if (0.0..=1.0).contains(&v) => Some(v),
                     _ => {
                         self.diags.push(
-                            Diag::error("bad-calibration", e.span(), "a calibration knot is a number in [0, 1] without unit")
-                                .label("here")
-                                .hint("e.g. `calibrate 0.5 -> 0.93, 0.8 -> 0.97` (rule confidence -> observed precision)"),
+                            Diag::error(
+                                "bad-calibration",
+                                e.span(),
+                                "a calibration knot is a number in [0, 1] without unit",
+                            )
+                            .label("here")
+                            .hint("e.g. `calibrate 0.5 -> 0.93, 0.8 -> 0.97` (rule confidence -> observed precision)"),
                         );
                         None
                     }

@@ -18,7 +18,11 @@ fn code_text(text: &str) -> String {
     if clauses.len() < 2 {
         return clauses.join(" ");
     }
-    clauses.iter().map(|c| if c.contains(" or ") { format!("({c})") } else { c.clone() }).collect::<Vec<_>>().join(" and ")
+    clauses
+        .iter()
+        .map(|c| if c.contains(" or ") { format!("({c})") } else { c.clone() })
+        .collect::<Vec<_>>()
+        .join(" and ")
 }
 
 fn comments(text: &str) -> Vec<String> {

@@ -141,7 +141,17 @@ pub fn explain(rules: &RuleSet, f: &FeatureVector) -> Explanation {
             rule_id: info.rule_id.clone(),
             matched,
             margin: finite(margin),
-            confidence: if matched { super::eval::class_confidence(margin, f.values[crate::features::registry::idx::POINTS], k.steepness, k.support, &k.calibration) } else { 0.0 },
+            confidence: if matched {
+                super::eval::class_confidence(
+                    margin,
+                    f.values[crate::features::registry::idx::POINTS],
+                    k.steepness,
+                    k.support,
+                    &k.calibration,
+                )
+            } else {
+                0.0
+            },
             terms,
             derives: if matched { explain_derives(rules, k, f) } else { Vec::new() },
             group: k.group.map(|(g, _)| g),
