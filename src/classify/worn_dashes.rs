@@ -58,6 +58,10 @@ const MAX_HOLE_BINS: usize = 1;
 /// A bin belongs to a run when its log-contrast reaches this share of ln(min_contrast).
 const BIN_SHARE: f64 = 0.5;
 
+/// A run is a dash of the seed's line only when its shoulders (between the band and the
+/// flanks) are brighter than the flanks by less than this share of the band's own contrast.
+const SHOULDER_SHARE: f64 = 0.5;
+
 /// Share of the returns dropped at each end for a trimmed mean (a stray bright return, a
 /// dark hole).
 const TRIM: f64 = 0.1;
@@ -153,6 +157,151 @@ pub fn find(surface: &[SurfacePoint], seeds: &[LineSeed], p: &WornDashParams, ta
     out
 }
 
+/// Length of the stretches (m) over which the band's lateral correction is chosen: long enough
+/// to hold a few hundred returns of a line's band, short enough that the line drifts by less
+/// than a centimetre or two within one.
+const CHUNK: f64 = 1.0;
+/// Largest lateral correction of the band (m): the seed's line, extrapolated up to a dash module
+/// ahead at its own offset and slope, drifts from the paint by several centimetres where the
+/// track is not parallel to it (a lane change, a curve's chord) — enough to put half of a
+/// 10 cm line outside a band only a few centimetres wider than it.
+const MAX_SHIFT: f64 = 0.12;
+/// The correction allowed at a distance `d` from the seed's end: `SHIFT_BASE + SHIFT_RATE * d`
+/// (m), up to `MAX_SHIFT`: near its end the seed's own fit holds; a line departs from it
+/// gradually (2 cm a metre: a lane widening by a metre over 50 m).
+const SHIFT_BASE: f64 = 0.02;
+const SHIFT_RATE: f64 = 0.02;
+/// Step of the lateral correction (m).
+/// A chunk's brightest shift counts only when its band mean exceeds the seed band's by this
+/// many standard errors.
+const SHIFT_MIN_Z: f64 = 3.0;
+const SHIFT_STEP: f64 = 0.01;
+
+/// Width of the flanks each side of a shifted band (m), from `FLANK_FROM` outside it: the
+/// band's contrast is measured against its own flanks, so a brightness gradient across the
+/// road (intensity falls with range) does not pull the band towards the trajectory.
+const SHIFT_FLANK: f64 = 0.2;
+
+/// Per `CHUNK` of the search range (counted from `start` in direction `dir`): the lateral
+/// correction of the band (m) that gives its free returns the most contrast over its flanks,
+/// among shifts up to the chunk's limit whose band and shoulders hold no paint of a
+/// classified piece (the next line over is not this one's continuation) and at least a
+/// chunk's worth of returns; chunks where no shift stands out take the nearest one's. The
+/// z-score and contrast tests of the run that follows guard against a noise chunk's best
+/// shift: over a metre its contrast exceeds the asphalt's by a few hundredths of a log unit,
+/// far short of a dash's (`min_log`, which a chunk's shift must reach to count).
+#[allow(clippy::too_many_arguments)]
+fn band_shifts(
+    window: &[SurfacePoint],
+    seed: &LineSeed,
+    start: f64,
+    dir: f64,
+    reach: f64,
+    hw: f64,
+    taken: &[bool],
+    first: usize,
+    min_log: f64,
+) -> Vec<f64> {
+    let n_chunks = (reach / CHUNK).ceil().max(1.0) as usize;
+    let reach_across = MAX_SHIFT + hw + FLANK_FROM + SHIFT_FLANK;
+    // Per chunk: free returns (offset from the seed's line, ln intensity, asphalt to the
+    // intensity split) and the offsets of paint already classified or taken.
+    let mut free: Vec<Vec<(f64, f64, bool)>> = vec![Vec::new(); n_chunks];
+    let mut marked: Vec<Vec<f64>> = vec![Vec::new(); n_chunks];
+    for (k, q) in window.iter().enumerate() {
+        let c = ((q.station - start) * dir / CHUNK).floor();
+        if c < 0.0 || c >= n_chunks as f64 {
+            continue;
+        }
+        let d = q.offset - seed.offset_at(q.station);
+        if d.abs() > reach_across {
+            continue;
+        }
+        if q.seen == Seen::Marked || taken[first + k] {
+            marked[c as usize].push(d);
+        } else {
+            free[c as usize].push((d, q.log_i, q.seen == Seen::Surface));
+        }
+    }
+    let limit_of = |c: usize| (SHIFT_BASE + SHIFT_RATE * (MIN_GAP + (c as f64 + 0.5) * CHUNK)).min(MAX_SHIFT);
+    // Per chunk: the best allowed shift and whether it stands out of the noise.
+    let chosen: Vec<(f64, bool)> = free
+        .iter_mut()
+        .zip(&mut marked)
+        .enumerate()
+        .map(|(c, (f, m))| {
+            let steps = (limit_of(c) / SHIFT_STEP).round() as i32;
+            f.sort_by(|a, b| a.0.total_cmp(&b.0));
+            m.sort_by(f64::total_cmp);
+            // Prefix sums over all free returns (the band) and over the asphalt ones (flanks).
+            let (mut all, mut asphalt) = (vec![(0.0, 0usize)], vec![(0.0, 0usize)]);
+            let (mut sum, mut sum2) = (0.0, 0.0);
+            for &(_, v, surface) in f.iter() {
+                sum += v;
+                sum2 += v * v;
+                let (a, n) = *all.last().unwrap_or(&(0.0, 0));
+                all.push((a + v, n + 1));
+                let (a, n) = *asphalt.last().unwrap_or(&(0.0, 0));
+                asphalt.push(if surface { (a + v, n + 1) } else { (a, n) });
+            }
+            let n = f.len().max(1) as f64;
+            let sd = (sum2 / n - (sum / n).powi(2)).max(0.0).sqrt();
+            let span = |prefix: &[(f64, usize)], lo: f64, hi: f64| {
+                let (a, b) = (f.partition_point(|p| p.0 < lo), f.partition_point(|p| p.0 <= hi));
+                (prefix[b].0 - prefix[a].0, prefix[b].1 - prefix[a].1)
+            };
+            // Band mean over the mean of its two flanks' means (each needs returns).
+            let contrast_at = |delta: f64| -> Option<(f64, usize)> {
+                let (bs, bn) = span(&all, delta - hw, delta + hw);
+                let (ls, ln) = span(&asphalt, delta - hw - FLANK_FROM - SHIFT_FLANK, delta - hw - FLANK_FROM);
+                let (rs, rn) = span(&asphalt, delta + hw + FLANK_FROM, delta + hw + FLANK_FROM + SHIFT_FLANK);
+                (bn >= 4 * MIN_BAND_POINTS && ln >= MIN_BAND_POINTS && rn >= MIN_BAND_POINTS)
+                    .then(|| (bs / bn as f64 - 0.5 * (ls / ln as f64 + rs / rn as f64), bn))
+            };
+            let Some((base, _)) = contrast_at(0.0) else { return (0.0, false) };
+            let mut best = (0.0, base, 0usize);
+            // From the seed's own band outward, so a tie keeps the smaller correction.
+            for k in 1..=steps {
+                for delta in [k as f64 * SHIFT_STEP, -(k as f64) * SHIFT_STEP] {
+                    // Not even at its shoulders: a shift towards a marking the rules took
+                    // would read that marking's unclassified edge as this line.
+                    let (lo, hi) = (delta - hw - FLANK_FROM, delta + hw + FLANK_FROM);
+                    let a = m.partition_point(|&d| d < lo);
+                    if a < m.len() && m[a] <= hi {
+                        continue;
+                    }
+                    if let Some((v, count)) = contrast_at(delta)
+                        && v > best.1
+                    {
+                        best = (delta, v, count);
+                    }
+                }
+            }
+            // Significant: a dash's contrast (`min_log`, the run's own test), and more than the
+            // seed's own band by `SHIFT_MIN_Z` standard errors of a band mean. Asphalt texture
+            // alone gives some shift a few hundredths more than the seed's band now and then;
+            // carried to the chunks around, it would pull the band off the line.
+            let significant =
+                best.2 > 0 && best.1 >= min_log && best.1 - base >= SHIFT_MIN_Z * sd / (best.2 as f64).sqrt();
+            (best.0, significant)
+        })
+        .collect();
+    // A line is continuous: a chunk without a significant shift (asphalt beyond the dash, a bare
+    // spot) takes the nearest significant chunk's (the one nearer the seed on a tie), clamped to
+    // its own limit; none at all: the seed's band.
+    (0..chosen.len())
+        .map(|c| {
+            if chosen[c].1 {
+                return chosen[c].0;
+            }
+            let near = (1..chosen.len()).find_map(|k| {
+                [c.checked_sub(k), Some(c + k)].into_iter().flatten().find(|&j| j < chosen.len() && chosen[j].1)
+            });
+            near.map_or(0.0, |j| chosen[j].0.clamp(-limit_of(c), limit_of(c)))
+        })
+        .collect()
+}
+
 /// Searches from `start` in direction `dir` for the first run that is a dash; returns the
 /// positions (in `surface`) of its band's returns.
 fn search(
@@ -168,19 +317,25 @@ fn search(
     let first = surface.partition_point(|q| q.station < lo);
     let last = surface.partition_point(|q| q.station <= hi);
     let hw = seed.half_width + BAND_MARGIN;
+    let shift = band_shifts(&surface[first..last], seed, start, dir, p.reach, hw, taken, first, p.min_contrast.ln());
     // Per bin (counted from the piece's end outward): band returns, flank log-intensities.
     let mut band: Vec<Vec<usize>> = vec![Vec::new(); n_bins];
     let mut flank: Vec<Vec<f64>> = vec![Vec::new(); n_bins];
+    // Per bin: the free returns between the band and its flanks (the line's shoulders).
+    let mut shoulder: Vec<Vec<f64>> = vec![Vec::new(); n_bins];
     for (k, q) in surface[first..last].iter().enumerate() {
         let b = ((q.station - start) * dir / BIN).floor();
         if b < 0.0 || b >= n_bins as f64 {
             continue;
         }
-        let d = (q.offset - seed.offset_at(q.station)).abs();
+        let chunk = ((b as usize) as f64 * BIN / CHUNK) as usize;
+        let d = (q.offset - seed.offset_at(q.station) - shift[chunk.min(shift.len() - 1)]).abs();
         if d <= hw {
             band[b as usize].push(first + k);
         } else if (hw + FLANK_FROM..=hw + FLANK_TO).contains(&d) && q.seen == Seen::Surface {
             flank[b as usize].push(q.log_i);
+        } else if d < hw + FLANK_FROM && q.seen != Seen::Marked && !taken[first + k] {
+            shoulder[b as usize].push(q.log_i);
         }
     }
     // Per bin: mean log-contrast of its band over the flanks' median around it, the flanks'
@@ -188,6 +343,7 @@ fn search(
     let mut contrast = vec![f64::NAN; n_bins];
     let mut spread = vec![f64::NAN; n_bins];
     let mut seen = vec![false; n_bins];
+    let mut shoulder_contrast = vec![f64::NAN; n_bins];
     let mut buf: Vec<f64> = Vec::new();
     for b in 0..n_bins {
         seen[b] = band[b].iter().any(|&k| surface[k].seen == Seen::Marked || taken[k]);
@@ -213,7 +369,12 @@ fn search(
         // so a mean against a median would read bare asphalt as darker).
         let mut free = free;
         free.sort_by(f64::total_cmp);
-        contrast[b] = trimmed_mean(&free) - trimmed_mean(&buf);
+        let flank_level = trimmed_mean(&buf);
+        contrast[b] = trimmed_mean(&free) - flank_level;
+        if !shoulder[b].is_empty() {
+            shoulder[b].sort_by(f64::total_cmp);
+            shoulder_contrast[b] = trimmed_mean(&shoulder[b]) - flank_level;
+        }
     }
     let min_log = p.min_contrast.ln();
     let hot = |b: usize| !seen[b] && contrast[b] >= BIN_SHARE * min_log;
@@ -257,7 +418,16 @@ fn search(
         if n > 0 && length >= p.min_length {
             let mean = sum / n as f64;
             let z = mean / (var / n as f64).sqrt() * (n as f64).sqrt();
-            if mean >= min_log && z >= p.min_z {
+            // The shoulders' contrast over the run: a line as wide as the seed has asphalt
+            // there; a wider marking the band lies inside (a crossing's stripe, an arrow's
+            // shaft) is as bright at its shoulders as in it.
+            let (mut s_sum, mut s_n) = (0.0, 0usize);
+            for j in bins.clone().filter(|&j| !shoulder_contrast[j].is_nan()) {
+                s_sum += shoulder_contrast[j] * shoulder[j].len() as f64;
+                s_n += shoulder[j].len();
+            }
+            let shoulders_dark = s_n == 0 || s_sum / (s_n as f64) < SHOULDER_SHARE * mean;
+            if mean >= min_log && z >= p.min_z && shoulders_dark {
                 let pts: Vec<usize> = bins
                     .flat_map(|j| band[j].iter().copied())
                     .filter(|&q| surface[q].seen != Seen::Marked && !taken[q])
@@ -277,12 +447,17 @@ mod tests {
     /// Asphalt returns (intensity ~ 4000, spread a third) on a 2 m wide strip along 0..30 m,
     /// with a worn dash (`contrast` times brighter) at offset 0, stations 14-18.
     fn strip(contrast: f64, seed: u64) -> Vec<SurfacePoint> {
+        strip_spaced(contrast, seed, 0.05)
+    }
+
+    /// [`strip`] with returns `across` apart across the strip (0.05 m along it).
+    fn strip_spaced(contrast: f64, seed: u64, across: f64) -> Vec<SurfacePoint> {
         let mut rng = crate::scene::geom::SplitMix64::new(seed);
         let mut pts = Vec::new();
         let mut i = 0u32;
         for ks in 0..600 {
-            for kd in 0..40 {
-                let (s, d) = (ks as f64 * 0.05, -1.0 + kd as f64 * 0.05);
+            for kd in 0..(2.0 / across).round() as usize {
+                let (s, d) = (ks as f64 * 0.05, -1.0 + kd as f64 * across);
                 let dash = (14.0..18.0).contains(&s) && d.abs() <= 0.075;
                 let base = 4000.0 * (1.0 + 0.33 * rng.normal()).max(0.05);
                 let intensity = if dash { base * contrast } else { base };
@@ -325,6 +500,57 @@ mod tests {
             let mut taken = vec![false; bare.len()];
             assert!(find(&bare, &[seed()], &p, &mut taken).is_empty(), "seed {s}");
         }
+    }
+
+    #[test]
+    fn the_band_follows_a_line_that_drifts_from_the_seeds_extrapolation() {
+        // The seed's fit puts the line 10 cm beside the worn dash 6-10 m ahead of its end (the
+        // track is not parallel to the paint): at the seed's own offset the band holds under
+        // half of the dash, too little contrast; shifted, it holds it whole.
+        let p = WornDashParams::default();
+        for s in [1, 2, 3] {
+            let pts = strip_spaced(1.45, s, 0.025);
+            let drifted = LineSeed { offset0: 0.1, ..seed() };
+            let mut taken = vec![false; pts.len()];
+            let dashes = find(&pts, &[drifted], &p, &mut taken);
+            assert_eq!(dashes.len(), 1, "seed {s}");
+            let offsets: Vec<f64> =
+                dashes[0].iter().map(|&i| pts.iter().find(|q| q.index == i).unwrap().offset).collect();
+            assert!(offsets.iter().all(|o| o.abs() <= 0.11), "seed {s}: the band is centred on the dash");
+        }
+    }
+
+    #[test]
+    fn a_brightness_gradient_across_the_road_does_not_pull_the_band_off_the_line() {
+        // Intensity rising across the strip (returns nearer the scanner are brighter) and the
+        // line where the seed says: the band stays on it.
+        let p = WornDashParams::default();
+        for s in [1, 2, 3] {
+            let mut pts = strip_spaced(1.45, s, 0.025);
+            for q in &mut pts {
+                q.log_i += 0.6 * q.offset;
+            }
+            let mut taken = vec![false; pts.len()];
+            let dashes = find(&pts, &[seed()], &p, &mut taken);
+            assert_eq!(dashes.len(), 1, "seed {s}");
+            let offsets: Vec<f64> =
+                dashes[0].iter().map(|&i| pts.iter().find(|q| q.index == i).unwrap().offset).collect();
+            assert!(offsets.iter().all(|o| o.abs() <= 0.11), "seed {s}: the band is centred on the dash");
+        }
+    }
+
+    #[test]
+    fn a_band_inside_a_wider_marking_is_no_dash() {
+        // A 50 cm bright bar (a crossing's stripe) along the line ahead: the band over it is
+        // bright, but so are its shoulders: no dash of a 15 cm line.
+        let mut pts = strip(1.0, 5);
+        for q in &mut pts {
+            if (14.0..18.0).contains(&q.station) && q.offset.abs() <= 0.25 {
+                q.log_i += 1.45f64.ln();
+            }
+        }
+        let mut taken = vec![false; pts.len()];
+        assert!(find(&pts, &[seed()], &WornDashParams::default(), &mut taken).is_empty());
     }
 
     #[test]

@@ -934,12 +934,12 @@ fn worn_dashes(
     // The dashes' returns join the marking cloud (loose paint is there already); each dash is a
     // piece of its own cluster, and unclassified pieces give up the points it took.
     let mut added = Vec::new();
-    let mut moved = vec![false; mcloud.len()];
+    let mut moved = vec![u32::MAX; mcloud.len()]; // the dash (index into `added`) that took a point
     for (k, dash) in dashes.iter().enumerate() {
         let (there, new): (Vec<u32>, Vec<u32>) = dash.iter().partition(|&&i| in_mcloud[i as usize] != u32::MAX);
         let mut members: Vec<u32> = there.iter().map(|&i| in_mcloud[i as usize]).collect();
         for &m in &members {
-            moved[m as usize] = true;
+            moved[m as usize] = k as u32;
         }
         let mut sel = work.work.select(&new);
         sel.label = vec![u32::MAX; sel.len()];
@@ -960,13 +960,28 @@ fn worn_dashes(
         edge,
         level,
     };
-    // Unclassified pieces that gave up points to a dash go: they were fragments of it (what is
-    // left of one, re-read alone, would be some other marking's shape by chance).
-    pieces.retain(|pc| {
-        pc.decision.is_some() || !pc.members.iter().any(|&m| (m as usize) < moved.len() && moved[m as usize])
-    });
-    let mut n = 0;
-    for (cluster, members) in added {
+    // Unclassified pieces that gave up points to a dash step aside while the dashes are read:
+    // they were fragments of it (what is left of one, re-read alone, would be some other
+    // marking's shape by chance). Those whose dash the rules then reject come back whole.
+    let gave = |pc: &Piece| -> Vec<u32> {
+        let mut ks: Vec<u32> =
+            pc.members.iter().filter_map(|&m| moved.get(m as usize).copied()).filter(|&k| k != u32::MAX).collect();
+        ks.sort_unstable();
+        ks.dedup();
+        ks
+    };
+    let mut aside = Vec::new();
+    let mut k = 0;
+    while k < pieces.len() {
+        if pieces[k].decision.is_none() && !gave(&pieces[k]).is_empty() {
+            aside.push(pieces.remove(k));
+        } else {
+            k += 1;
+        }
+    }
+    let mut kept_dash = vec![false; added.len()];
+    let mut read = Vec::new();
+    for (k, (cluster, members)) in added.into_iter().enumerate() {
         let mut pc = classify::piece(&ctx, cluster, members);
         // Its id follows the sparse lines', but the band search, not the sparse one, found it.
         pc.features.set(idx::SPARSE_LINE, 0.0);
@@ -978,10 +993,17 @@ fn worn_dashes(
         classify::context::fill_replacement_features(pieces, &[], &mut pc, &classify::is_crossing(metas));
         pc.decision = rules.decide(&pc.features);
         if is_line(&pc) {
-            pieces.push(pc);
-            n += 1;
+            kept_dash[k] = true;
+            read.push(pc);
         }
     }
+    for pc in aside {
+        if !gave(&pc).iter().any(|&k| kept_dash[k as usize]) {
+            pieces.push(pc);
+        }
+    }
+    let n = read.len();
+    pieces.extend(read);
     if n > 0 {
         classify::reclassify(pieces, rules);
     }
