@@ -141,12 +141,13 @@ pub fn find(surface: &[SurfacePoint], seeds: &[LineSeed], p: &WornDashParams, ta
     if p.reach <= 0.0 || surface.is_empty() {
         return Vec::new();
     }
+    let lanes = OffsetLanes::new(surface);
     let mut out = Vec::new();
     for seed in seeds {
         for dir in [1.0f64, -1.0] {
             // A gap clear of the piece's end: the next dash begins after one.
             let start = if dir > 0.0 { seed.s_hi + MIN_GAP } else { seed.s_lo - MIN_GAP };
-            if let Some(dash) = search(surface, seed, start, dir, p, taken) {
+            if let Some(dash) = search(surface, &lanes, seed, start, dir, p, taken) {
                 for &k in &dash {
                     taken[k] = true;
                 }
@@ -155,6 +156,69 @@ pub fn find(surface: &[SurfacePoint], seeds: &[LineSeed], p: &WornDashParams, ta
         }
     }
     out
+}
+
+/// Width of the strips of offset the surface returns are indexed by (m).
+const LANE_STRIP: f64 = 1.0;
+
+/// The surface returns' positions (in the station-sorted surface) grouped by strip of offset
+/// (`LANE_STRIP` m), each strip in station order: a search visits the strips within a metre of
+/// its line instead of every return across the road over its reach.
+struct OffsetLanes {
+    /// Positions, strip by strip.
+    order: Vec<u32>,
+    /// Per strip (ascending): its number (floor(offset / LANE_STRIP)) and its range in `order`.
+    strips: Vec<(i64, usize, usize)>,
+}
+
+impl OffsetLanes {
+    fn new(surface: &[SurfacePoint]) -> Self {
+        let strip_of = |q: &SurfacePoint| (q.offset / LANE_STRIP).floor() as i64;
+        let (lo, hi) = surface.iter().fold((i64::MAX, i64::MIN), |(a, b), q| (a.min(strip_of(q)), b.max(strip_of(q))));
+        if lo > hi {
+            return OffsetLanes { order: Vec::new(), strips: Vec::new() };
+        }
+        // A counting sort by strip: within a strip the station order (and its tie order) stays.
+        let n_strips = (hi - lo + 1) as usize;
+        let mut starts = vec![0usize; n_strips + 1];
+        for q in surface {
+            starts[(strip_of(q) - lo) as usize + 1] += 1;
+        }
+        for k in 0..n_strips {
+            starts[k + 1] += starts[k];
+        }
+        let mut next = starts.clone();
+        let mut order = vec![0u32; surface.len()];
+        for (k, q) in surface.iter().enumerate() {
+            let slot = &mut next[(strip_of(q) - lo) as usize];
+            order[*slot] = k as u32;
+            *slot += 1;
+        }
+        let strips = (0..n_strips)
+            .filter(|&k| starts[k + 1] > starts[k])
+            .map(|k| (lo + k as i64, starts[k], starts[k + 1]))
+            .collect();
+        OffsetLanes { order, strips }
+    }
+
+    /// Calls `visit` with the position of every return with station in `lo..=hi` in the strips
+    /// that `off_lo..=off_hi` spans, strip by strip, each in station order.
+    fn for_each_within(
+        &self,
+        surface: &[SurfacePoint],
+        (lo, hi): (f64, f64),
+        (off_lo, off_hi): (f64, f64),
+        mut visit: impl FnMut(usize),
+    ) {
+        let (s0, s1) = ((off_lo / LANE_STRIP).floor() as i64, (off_hi / LANE_STRIP).floor() as i64);
+        let from = self.strips.partition_point(|s| s.0 < s0);
+        for &(_, a, b) in self.strips[from..].iter().take_while(|s| s.0 <= s1) {
+            let strip = &self.order[a..b];
+            let i = strip.partition_point(|&k| surface[k as usize].station < lo);
+            let j = strip.partition_point(|&k| surface[k as usize].station <= hi);
+            strip[i..j].iter().for_each(|&k| visit(k as usize));
+        }
+    }
 }
 
 /// Length of the stretches (m) over which the band's lateral correction is chosen: long enough
@@ -172,10 +236,13 @@ const MAX_SHIFT: f64 = 0.12;
 const SHIFT_BASE: f64 = 0.02;
 const SHIFT_RATE: f64 = 0.02;
 /// Step of the lateral correction (m).
+const SHIFT_STEP: f64 = 0.01;
+/// Resolution of the offset histograms the corrections are chosen on (m): band and flank edges
+/// fall on its bins.
+const SHIFT_RES: f64 = 0.005;
 /// A chunk's brightest shift counts only when its band mean exceeds the seed band's by this
 /// many standard errors.
 const SHIFT_MIN_Z: f64 = 3.0;
-const SHIFT_STEP: f64 = 0.01;
 
 /// Width of the flanks each side of a shifted band (m), from `FLANK_FROM` outside it: the
 /// band's contrast is measured against its own flanks, so a brightness gradient across the
@@ -192,71 +259,97 @@ const SHIFT_FLANK: f64 = 0.2;
 /// far short of a dash's (`min_log`, which a chunk's shift must reach to count).
 #[allow(clippy::too_many_arguments)]
 fn band_shifts(
-    window: &[SurfacePoint],
-    seed: &LineSeed,
+    surface: &[SurfacePoint],
+    near: &[(usize, f64)],
     start: f64,
     dir: f64,
     reach: f64,
     hw: f64,
     taken: &[bool],
-    first: usize,
     min_log: f64,
 ) -> Vec<f64> {
     let n_chunks = (reach / CHUNK).ceil().max(1.0) as usize;
     let reach_across = MAX_SHIFT + hw + FLANK_FROM + SHIFT_FLANK;
-    // Per chunk: free returns (offset from the seed's line, ln intensity, asphalt to the
-    // intensity split) and the offsets of paint already classified or taken.
-    let mut free: Vec<Vec<(f64, f64, bool)>> = vec![Vec::new(); n_chunks];
-    let mut marked: Vec<Vec<f64>> = vec![Vec::new(); n_chunks];
-    for (k, q) in window.iter().enumerate() {
+    // Per chunk, histograms over the offset from the seed's line in `SHIFT_RES` bins: the free
+    // returns' count and sum of ln intensity (the band), the same over the asphalt ones (the
+    // flanks), and the count of paint already classified or taken.
+    let n_res = (2.0 * reach_across / SHIFT_RES).ceil() as usize + 1;
+    let res_of = |d: f64| (((d + reach_across) / SHIFT_RES).floor().max(0.0) as usize).min(n_res - 1);
+    #[derive(Clone, Copy, Default)]
+    struct Cell {
+        all_n: u32,
+        all_sum: f64,
+        asphalt_n: u32,
+        asphalt_sum: f64,
+        marked: u32,
+    }
+    let mut cells = vec![Cell::default(); n_chunks * n_res];
+    let mut sum_sq = vec![(0.0f64, 0u32); n_chunks];
+    for &(k, d) in near {
+        let q = &surface[k];
         let c = ((q.station - start) * dir / CHUNK).floor();
-        if c < 0.0 || c >= n_chunks as f64 {
+        if c < 0.0 || c >= n_chunks as f64 || d.abs() > reach_across {
             continue;
         }
-        let d = q.offset - seed.offset_at(q.station);
-        if d.abs() > reach_across {
-            continue;
-        }
-        if q.seen == Seen::Marked || taken[first + k] {
-            marked[c as usize].push(d);
+        let cell = &mut cells[c as usize * n_res + res_of(d)];
+        if q.seen == Seen::Marked || taken[k] {
+            cell.marked += 1;
         } else {
-            free[c as usize].push((d, q.log_i, q.seen == Seen::Surface));
+            cell.all_n += 1;
+            cell.all_sum += q.log_i;
+            sum_sq[c as usize].0 += q.log_i * q.log_i;
+            sum_sq[c as usize].1 += 1;
+            if q.seen == Seen::Surface {
+                cell.asphalt_n += 1;
+                cell.asphalt_sum += q.log_i;
+            }
         }
     }
     let limit_of = |c: usize| (SHIFT_BASE + SHIFT_RATE * (MIN_GAP + (c as f64 + 0.5) * CHUNK)).min(MAX_SHIFT);
     // Per chunk: the best allowed shift and whether it stands out of the noise.
-    let chosen: Vec<(f64, bool)> = free
-        .iter_mut()
-        .zip(&mut marked)
+    let chosen: Vec<(f64, bool)> = cells
+        .chunks_mut(n_res)
         .enumerate()
-        .map(|(c, (f, m))| {
+        .map(|(c, row)| {
             let steps = (limit_of(c) / SHIFT_STEP).round() as i32;
-            f.sort_by(|a, b| a.0.total_cmp(&b.0));
-            m.sort_by(f64::total_cmp);
-            // Prefix sums over all free returns (the band) and over the asphalt ones (flanks).
-            let (mut all, mut asphalt) = (vec![(0.0, 0usize)], vec![(0.0, 0usize)]);
-            let (mut sum, mut sum2) = (0.0, 0.0);
-            for &(_, v, surface) in f.iter() {
-                sum += v;
-                sum2 += v * v;
-                let (a, n) = *all.last().unwrap_or(&(0.0, 0));
-                all.push((a + v, n + 1));
-                let (a, n) = *asphalt.last().unwrap_or(&(0.0, 0));
-                asphalt.push(if surface { (a + v, n + 1) } else { (a, n) });
+            // Prefix sums in place: row[i] becomes the total over bins 0..=i.
+            for i in 1..row.len() {
+                let p = row[i - 1];
+                let r = &mut row[i];
+                r.all_n += p.all_n;
+                r.all_sum += p.all_sum;
+                r.asphalt_n += p.asphalt_n;
+                r.asphalt_sum += p.asphalt_sum;
+                r.marked += p.marked;
             }
-            let n = f.len().max(1) as f64;
-            let sd = (sum2 / n - (sum / n).powi(2)).max(0.0).sqrt();
-            let span = |prefix: &[(f64, usize)], lo: f64, hi: f64| {
-                let (a, b) = (f.partition_point(|p| p.0 < lo), f.partition_point(|p| p.0 <= hi));
-                (prefix[b].0 - prefix[a].0, prefix[b].1 - prefix[a].1)
+            let row = &*row;
+            let span = |lo: f64, hi: f64| -> Cell {
+                let (a, b) = (res_of(lo), res_of(hi));
+                let top = row[b];
+                if a == 0 {
+                    return top;
+                }
+                let low = row[a - 1];
+                Cell {
+                    all_n: top.all_n - low.all_n,
+                    all_sum: top.all_sum - low.all_sum,
+                    asphalt_n: top.asphalt_n - low.asphalt_n,
+                    asphalt_sum: top.asphalt_sum - low.asphalt_sum,
+                    marked: top.marked - low.marked,
+                }
             };
+            let (sum, n) = (row[n_res - 1].all_sum, row[n_res - 1].all_n.max(1) as f64);
+            let sd = (sum_sq[c].0 / n - (sum / n).powi(2)).max(0.0).sqrt();
             // Band mean over the mean of its two flanks' means (each needs returns).
             let contrast_at = |delta: f64| -> Option<(f64, usize)> {
-                let (bs, bn) = span(&all, delta - hw, delta + hw);
-                let (ls, ln) = span(&asphalt, delta - hw - FLANK_FROM - SHIFT_FLANK, delta - hw - FLANK_FROM);
-                let (rs, rn) = span(&asphalt, delta + hw + FLANK_FROM, delta + hw + FLANK_FROM + SHIFT_FLANK);
-                (bn >= 4 * MIN_BAND_POINTS && ln >= MIN_BAND_POINTS && rn >= MIN_BAND_POINTS)
-                    .then(|| (bs / bn as f64 - 0.5 * (ls / ln as f64 + rs / rn as f64), bn))
+                let band = span(delta - hw, delta + hw);
+                let left = span(delta - hw - FLANK_FROM - SHIFT_FLANK, delta - hw - FLANK_FROM);
+                let right = span(delta + hw + FLANK_FROM, delta + hw + FLANK_FROM + SHIFT_FLANK);
+                let (bn, ln, rn) = (band.all_n as usize, left.asphalt_n as usize, right.asphalt_n as usize);
+                (bn >= 4 * MIN_BAND_POINTS && ln >= MIN_BAND_POINTS && rn >= MIN_BAND_POINTS).then(|| {
+                    let flanks = 0.5 * (left.asphalt_sum / ln as f64 + right.asphalt_sum / rn as f64);
+                    (band.all_sum / bn as f64 - flanks, bn)
+                })
             };
             let Some((base, _)) = contrast_at(0.0) else { return (0.0, false) };
             let mut best = (0.0, base, 0usize);
@@ -265,9 +358,7 @@ fn band_shifts(
                 for delta in [k as f64 * SHIFT_STEP, -(k as f64) * SHIFT_STEP] {
                     // Not even at its shoulders: a shift towards a marking the rules took
                     // would read that marking's unclassified edge as this line.
-                    let (lo, hi) = (delta - hw - FLANK_FROM, delta + hw + FLANK_FROM);
-                    let a = m.partition_point(|&d| d < lo);
-                    if a < m.len() && m[a] <= hi {
+                    if span(delta - hw - FLANK_FROM, delta + hw + FLANK_FROM).marked > 0 {
                         continue;
                     }
                     if let Some((v, count)) = contrast_at(delta)
@@ -306,6 +397,7 @@ fn band_shifts(
 /// positions (in `surface`) of its band's returns.
 fn search(
     surface: &[SurfacePoint],
+    lanes: &OffsetLanes,
     seed: &LineSeed,
     start: f64,
     dir: f64,
@@ -314,27 +406,42 @@ fn search(
 ) -> Option<Vec<usize>> {
     let n_bins = (p.reach / BIN).ceil() as usize;
     let (lo, hi) = if dir > 0.0 { (start, start + p.reach) } else { (start - p.reach, start) };
-    let first = surface.partition_point(|q| q.station < lo);
-    let last = surface.partition_point(|q| q.station <= hi);
     let hw = seed.half_width + BAND_MARGIN;
-    let shift = band_shifts(&surface[first..last], seed, start, dir, p.reach, hw, taken, first, p.min_contrast.ln());
+    // The returns near the line (position in `surface`, offset from the seed's line): every
+    // later step looks within a metre of the line only.
+    let across = MAX_SHIFT + hw + FLANK_TO.max(FLANK_FROM + SHIFT_FLANK);
+    let (o_lo, o_hi) = {
+        let (a, b) = (seed.offset_at(lo), seed.offset_at(hi));
+        (a.min(b) - across, a.max(b) + across)
+    };
+    let mut near: Vec<(usize, f64)> = Vec::new();
+    lanes.for_each_within(surface, (lo, hi), (o_lo, o_hi), |k| {
+        let q = &surface[k];
+        let d = q.offset - seed.offset_at(q.station);
+        if d.abs() <= across {
+            near.push((k, d));
+        }
+    });
+
+    let shift = band_shifts(surface, &near, start, dir, p.reach, hw, taken, p.min_contrast.ln());
     // Per bin (counted from the piece's end outward): band returns, flank log-intensities.
     let mut band: Vec<Vec<usize>> = vec![Vec::new(); n_bins];
     let mut flank: Vec<Vec<f64>> = vec![Vec::new(); n_bins];
     // Per bin: the free returns between the band and its flanks (the line's shoulders).
     let mut shoulder: Vec<Vec<f64>> = vec![Vec::new(); n_bins];
-    for (k, q) in surface[first..last].iter().enumerate() {
+    for &(k, d0) in &near {
+        let q = &surface[k];
         let b = ((q.station - start) * dir / BIN).floor();
         if b < 0.0 || b >= n_bins as f64 {
             continue;
         }
         let chunk = ((b as usize) as f64 * BIN / CHUNK) as usize;
-        let d = (q.offset - seed.offset_at(q.station) - shift[chunk.min(shift.len() - 1)]).abs();
+        let d = (d0 - shift[chunk.min(shift.len() - 1)]).abs();
         if d <= hw {
-            band[b as usize].push(first + k);
+            band[b as usize].push(k);
         } else if (hw + FLANK_FROM..=hw + FLANK_TO).contains(&d) && q.seen == Seen::Surface {
             flank[b as usize].push(q.log_i);
-        } else if d < hw + FLANK_FROM && q.seen != Seen::Marked && !taken[first + k] {
+        } else if d < hw + FLANK_FROM && q.seen != Seen::Marked && !taken[k] {
             shoulder[b as usize].push(q.log_i);
         }
     }
