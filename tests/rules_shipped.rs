@@ -316,6 +316,12 @@ fn doc_lists_classes_thresholds_and_sources() {
     assert!(d.contains("### `crosswalk_line`"));
     assert!(d.contains("Art. 185"));
     assert!(d.contains("`width` 0.25 m … 0.45 m"), "stop line width with tolerance:\n{d}");
+    // How each class's confidence is made, as the file states it (steepness, support, knots).
+    assert!(
+        d.contains("- Confidence: steepness 4, support 20 points")
+            && d.contains("calibrated to observed precision: 0.091 → 0.955"),
+        "confidence clauses:\n{d}"
+    );
     let it = render_doc(&load("it-cds.rules"));
     assert!(it.contains("| `stop_at_traffic_light` | stop_line | -6 m | -7 .. 5 m | stop |"), "{it}");
 }

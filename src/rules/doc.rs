@@ -29,6 +29,24 @@ fn comments(text: &str) -> Vec<String> {
     text.lines().filter_map(|l| l.find('#').map(|i| l[i + 1..].trim().to_string())).filter(|l| !l.is_empty()).collect()
 }
 
+/// How a class's confidence is made: the logistic steepness over the margin, the evidence
+/// support (points at which the evidence counts 63 %) and the calibration knots to observed
+/// precision, as the rule file states them.
+fn confidence_text(k: &super::compile::CClass) -> String {
+    use super::units::fmt_num;
+    let mut t = format!("- Confidence: steepness {}", fmt_num(k.steepness));
+    if let Some(n) = k.support {
+        t.push_str(&format!(", support {} points (the evidence counts 63 % at that many returns)", fmt_num(n)));
+    }
+    if !k.calibration.is_empty() {
+        let knots: Vec<String> =
+            k.calibration.iter().map(|(r, p)| format!("{} → {}", fmt_num(*r), fmt_num(*p))).collect();
+        t.push_str(&format!("; calibrated to observed precision: {}", knots.join(", ")));
+    }
+    t.push('\n');
+    t
+}
+
 /// Renders the Markdown summary of `rules`.
 pub fn render_doc(rules: &RuleSet) -> String {
     let c = rules.compiled();
@@ -88,6 +106,7 @@ pub fn render_doc(rules: &RuleSet) -> String {
         for (a, v) in &k.attrs {
             s.push_str(&format!("- Attribute `{a}` = `{v}`\n"));
         }
+        s.push_str(&confidence_text(k));
         for d in &k.derives {
             let rules_txt: Vec<String> = d
                 .rules
