@@ -284,7 +284,7 @@ fn band_shifts(
         marked: u32,
     }
     let mut cells = vec![Cell::default(); n_chunks * n_res];
-    let mut sum_sq = vec![(0.0f64, 0u32); n_chunks];
+    let mut sum_sq = vec![0.0f64; n_chunks];
     for &(k, d) in near {
         let q = &surface[k];
         let c = ((q.station - start) * dir / CHUNK).floor();
@@ -297,8 +297,7 @@ fn band_shifts(
         } else {
             cell.all_n += 1;
             cell.all_sum += q.log_i;
-            sum_sq[c as usize].0 += q.log_i * q.log_i;
-            sum_sq[c as usize].1 += 1;
+            sum_sq[c as usize] += q.log_i * q.log_i;
             if q.seen == Seen::Surface {
                 cell.asphalt_n += 1;
                 cell.asphalt_sum += q.log_i;
@@ -339,7 +338,7 @@ fn band_shifts(
                 }
             };
             let (sum, n) = (row[n_res - 1].all_sum, row[n_res - 1].all_n.max(1) as f64);
-            let sd = (sum_sq[c].0 / n - (sum / n).powi(2)).max(0.0).sqrt();
+            let sd = (sum_sq[c] / n - (sum / n).powi(2)).max(0.0).sqrt();
             // Band mean over the mean of its two flanks' means (each needs returns).
             let contrast_at = |delta: f64| -> Option<(f64, usize)> {
                 let band = span(delta - hw, delta + hw);
@@ -422,7 +421,6 @@ fn search(
             near.push((k, d));
         }
     });
-
     let shift = band_shifts(surface, &near, start, dir, p.reach, hw, taken, p.min_contrast.ln());
     // Per bin (counted from the piece's end outward): band returns, flank log-intensities.
     let mut band: Vec<Vec<usize>> = vec![Vec::new(); n_bins];
@@ -609,21 +607,24 @@ mod tests {
         }
     }
 
+    /// `find` from `line` takes one dash, all of its returns on the dash's rows (|offset| <= 0.11).
+    fn assert_one_dash_on_the_line(pts: &[SurfacePoint], line: LineSeed, s: u64) {
+        let mut taken = vec![false; pts.len()];
+        let dashes = find(pts, &[line], &WornDashParams::default(), &mut taken);
+        assert_eq!(dashes.len(), 1, "seed {s}");
+        let offsets: Vec<f64> = dashes[0].iter().map(|&i| pts.iter().find(|q| q.index == i).unwrap().offset).collect();
+        assert!(offsets.iter().all(|o| o.abs() <= 0.11), "seed {s}: the band is centred on the dash");
+    }
+
     #[test]
     fn the_band_follows_a_line_that_drifts_from_the_seeds_extrapolation() {
         // The seed's fit puts the line 10 cm beside the worn dash 6-10 m ahead of its end (the
         // track is not parallel to the paint): at the seed's own offset the band holds under
         // half of the dash, too little contrast; shifted, it holds it whole.
-        let p = WornDashParams::default();
         for s in [1, 2, 3] {
             let pts = strip_spaced(1.45, s, 0.025);
             let drifted = LineSeed { offset0: 0.1, ..seed() };
-            let mut taken = vec![false; pts.len()];
-            let dashes = find(&pts, &[drifted], &p, &mut taken);
-            assert_eq!(dashes.len(), 1, "seed {s}");
-            let offsets: Vec<f64> =
-                dashes[0].iter().map(|&i| pts.iter().find(|q| q.index == i).unwrap().offset).collect();
-            assert!(offsets.iter().all(|o| o.abs() <= 0.11), "seed {s}: the band is centred on the dash");
+            assert_one_dash_on_the_line(&pts, drifted, s);
         }
     }
 
@@ -631,18 +632,12 @@ mod tests {
     fn a_brightness_gradient_across_the_road_does_not_pull_the_band_off_the_line() {
         // Intensity rising across the strip (returns nearer the scanner are brighter) and the
         // line where the seed says: the band stays on it.
-        let p = WornDashParams::default();
         for s in [1, 2, 3] {
             let mut pts = strip_spaced(1.45, s, 0.025);
             for q in &mut pts {
                 q.log_i += 0.6 * q.offset;
             }
-            let mut taken = vec![false; pts.len()];
-            let dashes = find(&pts, &[seed()], &p, &mut taken);
-            assert_eq!(dashes.len(), 1, "seed {s}");
-            let offsets: Vec<f64> =
-                dashes[0].iter().map(|&i| pts.iter().find(|q| q.index == i).unwrap().offset).collect();
-            assert!(offsets.iter().all(|o| o.abs() <= 0.11), "seed {s}: the band is centred on the dash");
+            assert_one_dash_on_the_line(&pts, seed(), s);
         }
     }
 

@@ -963,22 +963,13 @@ fn worn_dashes(
     // Unclassified pieces that gave up points to a dash step aside while the dashes are read:
     // they were fragments of it (what is left of one, re-read alone, would be some other
     // marking's shape by chance). Those whose dash the rules then reject come back whole.
-    let gave = |pc: &Piece| -> Vec<u32> {
-        let mut ks: Vec<u32> =
-            pc.members.iter().filter_map(|&m| moved.get(m as usize).copied()).filter(|&k| k != u32::MAX).collect();
-        ks.sort_unstable();
-        ks.dedup();
-        ks
-    };
-    let mut aside = Vec::new();
-    let mut k = 0;
-    while k < pieces.len() {
-        if pieces[k].decision.is_none() && !gave(&pieces[k]).is_empty() {
-            aside.push(pieces.remove(k));
-        } else {
-            k += 1;
-        }
+    // The dashes a piece gave points to (indices into `added`).
+    fn gave<'a>(pc: &'a Piece, moved: &'a [u32]) -> impl Iterator<Item = u32> + 'a {
+        pc.members.iter().filter_map(|&m| moved.get(m as usize).copied()).filter(|&k| k != u32::MAX)
     }
+    let (aside, kept): (Vec<Piece>, Vec<Piece>) =
+        std::mem::take(pieces).into_iter().partition(|pc| pc.decision.is_none() && gave(pc, &moved).next().is_some());
+    *pieces = kept;
     let mut kept_dash = vec![false; added.len()];
     let mut read = Vec::new();
     for (k, (cluster, members)) in added.into_iter().enumerate() {
@@ -997,11 +988,7 @@ fn worn_dashes(
             read.push(pc);
         }
     }
-    for pc in aside {
-        if !gave(&pc).iter().any(|&k| kept_dash[k as usize]) {
-            pieces.push(pc);
-        }
-    }
+    pieces.extend(aside.into_iter().filter(|pc| !gave(pc, &moved).any(|k| kept_dash[k as usize])));
     let n = read.len();
     pieces.extend(read);
     if n > 0 {
