@@ -10,6 +10,7 @@ pub mod group;
 pub mod rejoin;
 pub mod road_edge;
 pub mod sparse_lines;
+pub mod strays;
 pub mod worn_dashes;
 
 pub use engine::{ClassMeta, RuleEngine};
@@ -149,6 +150,7 @@ fn split_cluster(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>, opts: 
     if members.is_empty() {
         return Vec::new();
     }
+    let members = strays::trim_lateral_strays(ctx, members);
     // A line along the track longer than a curve keeps straight (joined over tens of metres,
     // curving through more than the orientation split's 50°) is cut on the station grid first:
     // stroke directions are compared within one piece, not along the whole bend.
