@@ -35,11 +35,13 @@ pub struct SparseLineParams {
     pub min_windows: usize,
     /// Least share of the surface returns within the band that are paint (0: no test).
     pub min_share: f64,
+    /// Least span along its window (m) of a line found in fewer than `min_windows` windows.
+    pub lone_span: f64,
 }
 
 impl Default for SparseLineParams {
     fn default() -> Self {
-        SparseLineParams { window: 10.0, min_points: 6, band: 0.1, min_windows: 3, min_share: 0.1 }
+        SparseLineParams { window: 10.0, min_points: 6, band: 0.1, min_windows: 3, min_share: 0.1, lone_span: 3.0 }
     }
 }
 
@@ -145,7 +147,7 @@ pub fn group(
     // Across the track: a side road's lane and edge lines beyond the carriageway's edge, seen
     // over the junction mouth at grazing range. The same search in the swapped frame (windows
     // along the offset, lines at a near-constant station); the corridor shows only their first
-    // metres, so one window suffices when the line spans at least half of it.
+    // metres, so one window suffices when the line spans a dash (`lone_span`).
     let across: Vec<(u32, f64, f64)> = coords_of(&loose, cloud, track)
         .into_iter()
         .filter(|c| !taken[c.0 as usize])
@@ -167,13 +169,21 @@ pub fn group(
                   taken: &mut [bool],
                   next: &mut usize| {
         for t in link(found.into_iter().flatten().collect(), &single) {
-            // Without neighbouring windows to agree with, a lone window's line must span half of
-            // it and stand on clean asphalt: flanks at most half as dense as the rule above allows.
+            // Without neighbouring windows to agree with, a lone window's line must span a dash
+            // (`lone_span`) and stand on clean asphalt: flanks at most half as dense as the rule
+            // above allows.
             let lone = t.len() < p.min_windows;
             // Diagonally (`along` given) the search tries twice the headings in both frames: its
             // flanks must be cleaner still, at most a third as dense.
             let flank_share = if along.is_some() { 3 } else { 2 };
-            if lone && (spread(&t, p) < 0.5 * p.window || t.iter().any(|w| flank_share * w.flanks > w.members.len())) {
+            // ... and hold twice the points a window's line needs: no neighbour's agreement
+            // backs a few chance returns in a row.
+            let points: usize = t.iter().map(|w| w.members.len()).sum();
+            if lone
+                && (spread(&t, p) < p.lone_span.min(p.window)
+                    || points < 2 * p.min_points
+                    || t.iter().any(|w| flank_share * w.flanks > w.members.len()))
+            {
                 continue;
             }
             let mut members: Vec<u32> = t.iter().flat_map(|w| w.members.iter().copied()).collect();
@@ -475,10 +485,19 @@ mod tests {
         assert!(labels[..line_points].iter().filter(|l| **l == 0).count() >= line_points - 1);
         let scatter_taken = labels[line_points..].iter().filter(|l| **l != u32::MAX).count();
         assert_eq!(scatter_taken, 0);
-        // Half a window's spread is needed from a single window: 3 m of it is no line.
-        let short = cloud(&pts[4..line_points]);
+        // A single window's line must span a dash (`lone_span`, 3 m): 8 returns over 2 m, as
+        // many as a sparse dash holds, are no line.
+        let short: Vec<[f64; 2]> = (0..8).map(|k| [101.9, 15.2 + 0.25 * k as f64]).collect();
+        let short = cloud(&short);
         let mut labels = vec![u32::MAX; short.len()];
         assert_eq!(group(&short, &mut labels, 0, &track, &SparseLineParams::default(), None), 0);
+        // A 3 m stretch of the line is found alone; not where a lone line must span 5 m.
+        let dash = cloud(&pts[4..line_points]);
+        let mut labels = vec![u32::MAX; dash.len()];
+        assert_eq!(group(&dash, &mut labels, 0, &track, &SparseLineParams::default(), None), 1);
+        let longer = SparseLineParams { lone_span: 5.0, ..SparseLineParams::default() };
+        let mut labels = vec![u32::MAX; dash.len()];
+        assert_eq!(group(&dash, &mut labels, 0, &track, &longer, None), 0);
     }
 
     #[test]

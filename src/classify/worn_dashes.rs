@@ -74,6 +74,8 @@ fn trimmed_mean(v: &[f64]) -> f64 {
 }
 
 /// A line piece to search beyond: station range, offset at `s0` and slope, band half-width.
+/// With a `frame`, these are in the seed's own frame (along and across the line) instead of
+/// the track's.
 #[derive(Debug, Clone, Copy)]
 pub struct LineSeed {
     pub s_lo: f64,
@@ -82,9 +84,55 @@ pub struct LineSeed {
     pub offset0: f64,
     pub slope: f64,
     pub half_width: f64,
+    pub frame: Option<SeedFrame>,
+}
+
+/// The own frame of a seed at an angle to the track (a side road's line across the junction
+/// mouth): its origin and unit direction in (station, offset) coordinates. Near the track these
+/// are a plane's coordinates, so the line runs straight in them as on the ground.
+#[derive(Debug, Clone, Copy)]
+pub struct SeedFrame {
+    pub origin: (f64, f64),
+    pub dir: (f64, f64),
+}
+
+impl SeedFrame {
+    /// (along, across) of a (station, offset).
+    fn to_local(&self, s: f64, d: f64) -> (f64, f64) {
+        let (ds, dd) = (s - self.origin.0, d - self.origin.1);
+        (ds * self.dir.0 + dd * self.dir.1, -ds * self.dir.1 + dd * self.dir.0)
+    }
+    /// (station, offset) of an (along, across).
+    fn to_track(&self, u: f64, v: f64) -> (f64, f64) {
+        (self.origin.0 + u * self.dir.0 - v * self.dir.1, self.origin.1 + u * self.dir.1 + v * self.dir.0)
+    }
 }
 
 impl LineSeed {
+    /// The seed of a line with points `st` (station, offset), in its own frame: origin at
+    /// their mean, along their principal direction. `None` for fewer than 3 points.
+    pub fn in_own_frame(st: &[(f64, f64)], half_width: f64) -> Option<LineSeed> {
+        if st.len() < 3 {
+            return None;
+        }
+        let n = st.len() as f64;
+        let (ms, md) = (st.iter().map(|c| c.0).sum::<f64>() / n, st.iter().map(|c| c.1).sum::<f64>() / n);
+        let (mut sss, mut sdd, mut ssd) = (0.0, 0.0, 0.0);
+        for c in st {
+            let (a, b) = (c.0 - ms, c.1 - md);
+            sss += a * a;
+            sdd += b * b;
+            ssd += a * b;
+        }
+        let theta = 0.5 * (2.0 * ssd).atan2(sss - sdd);
+        let frame = SeedFrame { origin: (ms, md), dir: (theta.cos(), theta.sin()) };
+        let (u_lo, u_hi) = st.iter().fold((f64::MAX, f64::MIN), |(a, b), c| {
+            let u = frame.to_local(c.0, c.1).0;
+            (a.min(u), b.max(u))
+        });
+        Some(LineSeed { s_lo: u_lo, s_hi: u_hi, s0: 0.0, offset0: 0.0, slope: 0.0, half_width, frame: Some(frame) })
+    }
+
     fn offset_at(&self, s: f64) -> f64 {
         self.offset0 + self.slope * (s - self.s0)
     }
@@ -144,18 +192,66 @@ pub fn find(surface: &[SurfacePoint], seeds: &[LineSeed], p: &WornDashParams, ta
     let lanes = OffsetLanes::new(surface);
     let mut out = Vec::new();
     for seed in seeds {
-        for dir in [1.0f64, -1.0] {
-            // A gap clear of the piece's end: the next dash begins after one.
-            let start = if dir > 0.0 { seed.s_hi + MIN_GAP } else { seed.s_lo - MIN_GAP };
-            if let Some(dash) = search(surface, &lanes, seed, start, dir, p, taken) {
-                for &k in &dash {
-                    taken[k] = true;
+        match seed.frame {
+            None => {
+                for dir in [1.0f64, -1.0] {
+                    // A gap clear of the piece's end: the next dash begins after one.
+                    let start = if dir > 0.0 { seed.s_hi + MIN_GAP } else { seed.s_lo - MIN_GAP };
+                    if let Some(dash) = search(surface, &lanes, seed, start, dir, p, taken) {
+                        for &k in &dash {
+                            taken[k] = true;
+                        }
+                        out.push(dash.iter().map(|&k| surface[k].index).collect());
+                    }
                 }
-                out.push(dash.iter().map(|&k| surface[k].index).collect());
+            }
+            Some(frame) => {
+                // The same search over the returns around the line, in its own frame.
+                let (local, global) = local_surface(surface, &lanes, seed, &frame, p.reach);
+                let local_lanes = OffsetLanes::new(&local);
+                let mut local_taken: Vec<bool> = global.iter().map(|&g| taken[g]).collect();
+                for dir in [1.0f64, -1.0] {
+                    let start = if dir > 0.0 { seed.s_hi + MIN_GAP } else { seed.s_lo - MIN_GAP };
+                    if let Some(dash) = search(&local, &local_lanes, seed, start, dir, p, &local_taken) {
+                        for &k in &dash {
+                            local_taken[k] = true;
+                            taken[global[k]] = true;
+                        }
+                        out.push(dash.iter().map(|&k| local[k].index).collect());
+                    }
+                }
             }
         }
     }
     out
+}
+
+/// The surface returns within reach of a seed with its own frame, in that frame (station =
+/// along the line, offset = across it), sorted along it (ties by index), and each one's
+/// position in `surface`.
+fn local_surface(
+    surface: &[SurfacePoint],
+    lanes: &OffsetLanes,
+    seed: &LineSeed,
+    frame: &SeedFrame,
+    reach: f64,
+) -> (Vec<SurfacePoint>, Vec<usize>) {
+    let (u_lo, u_hi) = (seed.s_lo - MIN_GAP - reach, seed.s_hi + MIN_GAP + reach);
+    let v_max = MAX_SHIFT + seed.half_width + BAND_MARGIN + FLANK_TO.max(FLANK_FROM + SHIFT_FLANK);
+    let corners = [(u_lo, -v_max), (u_lo, v_max), (u_hi, -v_max), (u_hi, v_max)].map(|(u, v)| frame.to_track(u, v));
+    let (s_lo, s_hi, d_lo, d_hi) = corners.iter().fold((f64::MAX, f64::MIN, f64::MAX, f64::MIN), |(a, b, c, d), q| {
+        (a.min(q.0), b.max(q.0), c.min(q.1), d.max(q.1))
+    });
+    let mut found: Vec<(SurfacePoint, usize)> = Vec::new();
+    lanes.for_each_within(surface, (s_lo, s_hi), (d_lo, d_hi), |k| {
+        let q = surface[k];
+        let (u, v) = frame.to_local(q.station, q.offset);
+        if (u_lo..=u_hi).contains(&u) && v.abs() <= v_max {
+            found.push((SurfacePoint { station: u, offset: v, ..q }, k));
+        }
+    });
+    found.sort_by(|a, b| a.0.station.total_cmp(&b.0.station).then(a.0.index.cmp(&b.0.index)));
+    found.into_iter().unzip()
 }
 
 /// Width of the strips of offset the surface returns are indexed by (m).
@@ -576,7 +672,7 @@ mod tests {
     }
 
     fn seed() -> LineSeed {
-        LineSeed { s_lo: 4.0, s_hi: 8.0, s0: 6.0, offset0: 0.0, slope: 0.0, half_width: 0.075 }
+        LineSeed { s_lo: 4.0, s_hi: 8.0, s0: 6.0, offset0: 0.0, slope: 0.0, half_width: 0.075, frame: None }
     }
 
     #[test]
@@ -604,6 +700,40 @@ mod tests {
             let bare = strip(1.0, s);
             let mut taken = vec![false; bare.len()];
             assert!(find(&bare, &[seed()], &p, &mut taken).is_empty(), "seed {s}");
+        }
+    }
+
+    #[test]
+    fn a_side_roads_worn_dash_is_found_in_its_lines_own_frame() {
+        // The strip of the test above turned 60° to the track (a side road's line across the
+        // junction mouth): searched along the track nothing lines up; in the seed's own frame
+        // (from its points, the classified paint at 4-8 m along the strip) the dash is found.
+        let (sin, cos) = 60f64.to_radians().sin_cos();
+        let turn = |(u, v): (f64, f64)| (100.0 + u * cos - v * sin, 5.0 + u * sin + v * cos);
+        let p = WornDashParams::default();
+        for s in [1, 2] {
+            let mut pts = strip(1.45, s);
+            let along: Vec<(u32, f64)> = pts.iter().map(|q| (q.index, q.station)).collect();
+            for q in pts.iter_mut() {
+                (q.station, q.offset) = turn((q.station, q.offset));
+            }
+            pts.sort_by(|a, b| a.station.total_cmp(&b.station).then(a.index.cmp(&b.index)));
+            let seed_points: Vec<(f64, f64)> =
+                pts.iter().filter(|q| q.seen == Seen::Marked).map(|q| (q.station, q.offset)).collect();
+            let own = LineSeed::in_own_frame(&seed_points, 0.075).unwrap();
+            let mut taken = vec![false; pts.len()];
+            let dashes = find(&pts, &[own], &p, &mut taken);
+            assert_eq!(dashes.len(), 1, "seed {s}");
+            let along_of = |i: u32| along.iter().find(|a| a.0 == i).unwrap().1;
+            let (lo, hi) =
+                dashes[0].iter().fold((f64::MAX, f64::MIN), |(a, b), &i| (a.min(along_of(i)), b.max(along_of(i))));
+            assert!((13.25..14.5).contains(&lo) && (17.5..19.0).contains(&hi), "seed {s}: {lo}..{hi}");
+            // The same seed in the track's frame looks along the track, off the line.
+            let (s_lo, s_hi) = seed_points.iter().fold((f64::MAX, f64::MIN), |(a, b), c| (a.min(c.0), b.max(c.0)));
+            let offset0 = seed_points.iter().map(|c| c.1).sum::<f64>() / seed_points.len() as f64;
+            let along_track = LineSeed { s_lo, s_hi, s0: 0.5 * (s_lo + s_hi), offset0, slope: 0.0, ..seed() };
+            let mut taken = vec![false; pts.len()];
+            assert!(find(&pts, &[along_track], &p, &mut taken).is_empty(), "seed {s}");
         }
     }
 

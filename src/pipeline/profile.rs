@@ -62,6 +62,14 @@ pub static CLASSIFY_OPTIONS: &[OptionSpec] = &[
     ),
     spec("sparse_min_windows", "", 3.0, 1.0, 1.0e6, "Fewest consecutive windows a sparse line spans."),
     spec(
+        "sparse_lone_span",
+        "m",
+        3.0,
+        0.0,
+        1000.0,
+        "Least length a sparse line found in one window alone (fewer than `sparse_min_windows`: a side road's dash across the junction mouth) must span, in 1 m bins holding a point: the shortest lane-line dash of the shipped standards (it-cds Art. 138 c.3: 3 m; TW-MOTC Art. 182: 4 m), so one side-road dash is found; shorter alignments of a few points are too often chance.",
+    ),
+    spec(
         "sparse_min_share",
         "",
         0.1,
@@ -364,6 +372,7 @@ impl Profile {
                 band: c.f64("sparse_band"),
                 min_windows: c.f64("sparse_min_windows").round() as usize,
                 min_share: c.f64("sparse_min_share"),
+                lone_span: c.f64("sparse_lone_span"),
             },
             worn_dash: crate::classify::worn_dashes::WornDashParams {
                 reach: c.f64("worn_dash_reach"),

@@ -869,10 +869,7 @@ fn worn_dashes(
     let seeds: Vec<classify::worn_dashes::LineSeed> = pieces
         .iter()
         .filter(|pc| {
-            is_line(pc)
-                && pc.features.get(idx::SPARSE_LINE) != 1.0
-                && pc.features.get(idx::ANGLE_TO_TRACK) < 30.0
-                && pc.features.get(idx::LENGTH) >= p.min_length
+            is_line(pc) && pc.features.get(idx::SPARSE_LINE) != 1.0 && pc.features.get(idx::LENGTH) >= p.min_length
         })
         .filter_map(|pc| {
             // The line's offset and slope along the track, from its points (least squares).
@@ -889,22 +886,20 @@ fn worn_dashes(
             if st.len() < 3 {
                 return None;
             }
+            let w = pc.features.get(idx::BAR_WIDTH);
+            let w = if w.is_finite() { w } else { pc.features.get(idx::WIDTH) };
+            let half_width = (0.5 * w).clamp(0.04, 0.15);
+            if pc.features.get(idx::ANGLE_TO_TRACK) >= 30.0 {
+                // A side road's line at an angle to the track: searched in its own frame.
+                return classify::worn_dashes::LineSeed::in_own_frame(&st, half_width);
+            }
             let n = st.len() as f64;
             let (ms, mo) = (st.iter().map(|c| c.0).sum::<f64>() / n, st.iter().map(|c| c.1).sum::<f64>() / n);
             let (sss, sso) =
                 st.iter().fold((0.0, 0.0), |(a, b), c| (a + (c.0 - ms).powi(2), b + (c.0 - ms) * (c.1 - mo)));
             let slope = if sss > 0.0 { (sso / sss).clamp(-0.1, 0.1) } else { 0.0 };
             let (s_lo, s_hi) = st.iter().fold((f64::MAX, f64::MIN), |(a, b), c| (a.min(c.0), b.max(c.0)));
-            let w = pc.features.get(idx::BAR_WIDTH);
-            let w = if w.is_finite() { w } else { pc.features.get(idx::WIDTH) };
-            Some(classify::worn_dashes::LineSeed {
-                s_lo,
-                s_hi,
-                s0: ms,
-                offset0: mo,
-                slope,
-                half_width: (0.5 * w).clamp(0.04, 0.15),
-            })
+            Some(classify::worn_dashes::LineSeed { s_lo, s_hi, s0: ms, offset0: mo, slope, half_width, frame: None })
         })
         .collect();
     if seeds.is_empty() {
