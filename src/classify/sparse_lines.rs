@@ -466,10 +466,10 @@ mod tests {
         let track = track_east(200.0);
         let mut r = 11u64;
         // A side road's edge line at 80° to the track: 15-20 m out (the corridor's last metres),
-        // one point per 0.5 m on a single scan line, near-constant station 101.9.
-        let mut pts: Vec<[f64; 2]> = (0..10)
+        // one point per 0.35 m on a single scan line, near-constant station 101.9.
+        let mut pts: Vec<[f64; 2]> = (0..14)
             .map(|k| {
-                let d = 15.2 + 0.5 * k as f64;
+                let d = 15.2 + 0.35 * k as f64;
                 [101.9 + 0.176 * (d - 15.0) + 0.04 * (lcg(&mut r) - 0.5), d]
             })
             .collect();
@@ -491,11 +491,15 @@ mod tests {
         let short = cloud(&short);
         let mut labels = vec![u32::MAX; short.len()];
         assert_eq!(group(&short, &mut labels, 0, &track, &SparseLineParams::default(), None), 0);
-        // A 3 m stretch of the line is found alone; not where a lone line must span 5 m.
-        let dash = cloud(&pts[4..line_points]);
+        // A 4 m stretch of the line (12 returns, twice a window's least) is found alone; not
+        // where a lone line must span 7 m; 11 returns are too few alone.
+        let dash = cloud(&pts[2..line_points]);
         let mut labels = vec![u32::MAX; dash.len()];
         assert_eq!(group(&dash, &mut labels, 0, &track, &SparseLineParams::default(), None), 1);
-        let longer = SparseLineParams { lone_span: 5.0, ..SparseLineParams::default() };
+        let fewer = cloud(&pts[3..line_points]);
+        let mut labels = vec![u32::MAX; fewer.len()];
+        assert_eq!(group(&fewer, &mut labels, 0, &track, &SparseLineParams::default(), None), 0);
+        let longer = SparseLineParams { lone_span: 7.0, ..SparseLineParams::default() };
         let mut labels = vec![u32::MAX; dash.len()];
         assert_eq!(group(&dash, &mut labels, 0, &track, &longer, None), 0);
     }
