@@ -413,10 +413,11 @@ fn side_road_lane_lines_across_the_track() {
 }
 
 /// A Chinese glyph is one marking made of strokes, which TW-MOTC's `text` class groups; the
-/// Italian file's letters are markings each (scored per letter), so it-cds groups no text. Both
-/// group the fragments of a worn crossing stripe, along it and never across to the next one.
+/// Italian file's letters are markings each (scored per letter), so it-cds groups only the pieces
+/// of one worn letter, never two letters. Both group the fragments of a worn crossing stripe,
+/// along it and never across to the next one.
 #[test]
-fn tw_text_groups_its_strokes_and_it_cds_groups_no_text() {
+fn tw_text_groups_its_strokes_and_it_cds_groups_one_letters_pieces() {
     let tw = load("tw-motc.rules");
     let text = tw.class_index("text").unwrap();
     let g = tw.group(text).expect("tw-motc text groups");
@@ -429,9 +430,18 @@ fn tw_text_groups_its_strokes_and_it_cds_groups_no_text() {
         assert!(i == text || i == stripes(&tw) || tw.group(i).is_none(), "{} groups", c.name);
     }
     let it = load("it-cds.rules");
+    let letter = it.class_index("text").unwrap();
     for (i, c) in it.classes().iter().enumerate() {
-        assert!(i == stripes(&it) || it.group(i).is_none(), "{} groups", c.name);
+        assert!(i == letter || i == stripes(&it) || it.group(i).is_none(), "{} groups", c.name);
     }
+    // karlsruhe_it's letters are 1.6 m x 0.5 m, side by side 14 cm apart: a worn S came back in
+    // two halves 0.9 m and 0.8 m long that touch; two letters side by side (1.14 m wide) or one
+    // after the other (3.2 m long) stay apart.
+    let g = it.group(letter).expect("it-cds text groups a letter's pieces");
+    assert!(g.within >= 0.1 && g.max_length >= 1.8 && g.max_width >= 0.6, "{g:?}");
+    assert!(g.max_width < 1.14 && g.max_length < 3.2, "{g:?}");
+    // A worn stripe's pieces stand up to one stripe period (50 cm stripe + 50 cm gap) apart.
+    assert!(it.group(stripes(&it)).is_some_and(|g| g.within >= 1.0));
     // A stripe's fragments join along it: the box is as long as a stripe (TW Art. 185: bars up
     // to 8 m; it Art. 145 c.4: 2.5-4 m and more) and narrower than two stripes side by side with
     // their gap (TW 0.4 + 0.4 + 0.4 m, it 0.5 + 0.5 + 0.5 m).

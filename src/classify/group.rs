@@ -4,8 +4,8 @@
 //! footprints lie within `D` of each other join into one piece, transitively and closest pair
 //! first, as long as the group's oriented box fits `L × W`. Whether the parts of a class are one
 //! marking is a fact of the standard, so it is written in the rule file, not here: Italian
-//! letters (it-cds, Art. 148) stand as close but are each a marking of their own, and that file
-//! has no `group` clause.
+//! letters (it-cds, Art. 148) stand as close but are each a marking of their own, and that file's
+//! `group` box holds one letter (a worn letter's pieces), never two.
 //!
 //! The union's features are computed from all its points (as any piece's), and the rule program
 //! classifies it again: the group is kept only when the union comes out as the same class (its
