@@ -78,6 +78,19 @@ impl Tmux {
             std::thread::sleep(Duration::from_millis(30));
         }
     }
+    /// Waits until the review screen is drawn with a selected feature in its side panel (a capture
+    /// can catch the terminal between the title and the panel while the machine is busy).
+    fn wait_selected(&self) -> String {
+        let start = Instant::now();
+        loop {
+            let s = self.capture();
+            if s.contains("roadcode review") && s.contains('#') {
+                return s;
+            }
+            assert!(start.elapsed() < Duration::from_secs(60), "timed out waiting for a selection; screen:\n{s}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
     /// Presses `n` and waits until the selection moved off `from`; returns the new id.
     fn next_from(&self, from: i64) -> i64 {
         self.keys(&["n"]);
@@ -131,7 +144,7 @@ fn tmux_confirm_relabel_move_undo_quit_then_database_shapefile_and_log_agree() {
     let t = Tmux::start("e2e", &review_command(&run, ""));
     let mut confirmed = Vec::new();
     for _ in 0..3 {
-        let s = t.wait_for("roadcode review");
+        let s = t.wait_selected();
         let id = selected_id(&s);
         t.keys(&["c"]);
         t.wait_for(&format!("confirmed {id}"));
@@ -265,7 +278,7 @@ fn kill_9_after_n_actions_loses_nothing_and_reopening_resumes() {
     let n = 5;
     let mut done = Vec::new();
     for k in 0..n {
-        let s = t.wait_for("roadcode review");
+        let s = t.wait_selected();
         let id = selected_id(&s);
         if k % 2 == 0 {
             t.keys(&["c"]);
@@ -276,7 +289,7 @@ fn kill_9_after_n_actions_loses_nothing_and_reopening_resumes() {
         }
         done.push(id);
     }
-    let resume_at = selected_id(&t.capture());
+    let resume_at = selected_id(&t.wait_selected());
     let pid = t.pane_pid().expect("pane pid");
     assert!(Command::new("kill").args(["-9", &pid.to_string()]).status().unwrap().success());
     std::thread::sleep(Duration::from_millis(300));
@@ -294,7 +307,7 @@ fn kill_9_after_n_actions_loses_nothing_and_reopening_resumes() {
     drop(t);
     // Reopen in a new terminal: the stale lock is taken over, the queue resumes where it was.
     let t = Tmux::start("crash2", &review_command(&run, ""));
-    let s = t.wait_for("roadcode review");
+    let s = t.wait_selected();
     assert_eq!(selected_id(&s), resume_at, "{s}");
     t.keys(&["q"]);
 }
