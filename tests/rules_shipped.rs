@@ -91,6 +91,13 @@ fn tw_table1_lane_stop_guiding() {
     assert_eq!(class_of(&r, &bar(3.5, 0.35, 65.0)).as_deref(), Some("stop_line"));
     // Art. 189-1 merge dash 1 m x 0.30 m: Table 1 guiding line (L/W 3.3)
     assert_eq!(class_of(&r, &bar(1.0, 0.30, 0.0)).as_deref(), Some("guiding_line"));
+    // A short thick dash, 1.2 m x 0.28 m (a 25 cm dash widened by scatter, L/W 4.3): too long for
+    // Table 1's guiding line (L/W <= 4), within its lane-line width: a lane line ...
+    assert_eq!(class_of(&r, &bar(1.2, 0.28, 1.0)).as_deref(), Some("lane_line"));
+    // ... when it is a solid dash: with a hollow centre (a glyph's or an arrow's piece) it is none
+    let mut hollow = bar(1.2, 0.28, 1.0);
+    hollow.values[idx::CORE_FILL] = 0.6;
+    assert_eq!(class_of(&r, &hollow), None);
     // Art. 165 double line merged into one cluster: 30 cm, two stripes
     let mut double = bar(12.0, 0.30, 0.0);
     double.values[idx::STRIPES] = 2.0;
