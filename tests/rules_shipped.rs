@@ -155,6 +155,12 @@ fn tw_shape_tells_arrows_glyphs_and_dashes_apart() {
     // The same box with strokes everywhere across it (a glyph) is text.
     turn.values[idx::NARROW_FRACTION] = 0.2;
     assert_eq!(class_of(&r, &turn).as_deref(), Some("text"));
+    // The glyph's box over asphalt no brighter than around it (a clump of the asphalt's bright
+    // tail: footprint_z about 0) is no paint; worn paint a few standard errors above is.
+    turn.values[idx::FOOTPRINT_Z] = -2.1;
+    assert_eq!(class_of(&r, &turn), None);
+    turn.values[idx::FOOTPRINT_Z] = 3.8;
+    assert_eq!(class_of(&r, &turn).as_deref(), Some("text"));
     // A digit 0 sampled coarsely: fills its box like a dash, but its centre is empty.
     let mut zero = bar(2.1, 0.93, 1.0);
     zero.values[idx::FILL] = 0.72;

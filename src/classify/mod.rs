@@ -6,6 +6,7 @@
 pub mod chains;
 pub mod context;
 pub mod engine;
+pub mod footprint;
 pub mod group;
 pub mod rejoin;
 pub mod road_edge;
@@ -90,6 +91,8 @@ pub struct PieceContext<'a> {
     pub edge: Option<&'a road_edge::EdgeDistance>,
     /// The road surface's level (`lift`); `None` when unknown.
     pub level: Option<&'a road_edge::RoadLevel>,
+    /// The road surface's brightness per plan cell (`footprint_z`); `None` when unknown.
+    pub brightness: Option<&'a footprint::SurfaceBrightness>,
 }
 
 /// Cuts clusters into pieces and computes their features.
@@ -115,6 +118,7 @@ pub(crate) fn piece(ctx: &PieceContext<'_>, cluster: u32, members: Vec<u32>) -> 
     features.set(idx::BAR_WIDTH, bar_width(ctx.cloud, &members, &shape));
     features.set(idx::EDGE_DISTANCE, ctx.edge.map_or(f64::NAN, |e| e.of_members(ctx.cloud, &members)));
     features.set(idx::LIFT, ctx.level.map_or(f64::NAN, |l| l.lift(ctx.cloud, &members)));
+    features.set(idx::FOOTPRINT_Z, ctx.brightness.map_or(f64::NAN, |b| b.z_of_members(ctx.cloud, &members)));
     Piece { cluster, features, shape, members, decision: None }
 }
 
@@ -843,6 +847,7 @@ mod tests {
             sparse_from: u32::MAX,
             edge: None,
             level: None,
+            brightness: None,
         }
     }
 

@@ -290,6 +290,7 @@ mod tests {
             sparse_from: u32::MAX,
             edge: None,
             level: None,
+            brightness: None,
         };
         let mut pieces = vec![piece(&ctx, 0, shaft), piece(&ctx, 1, head)];
         context::fill_neighbour_features(&mut pieces);
@@ -363,6 +364,7 @@ mod tests {
             sparse_from: u32::MAX,
             edge: None,
             level: None,
+            brightness: None,
         };
         let mut pieces = vec![piece(&ctx, 0, all)];
         context::fill_neighbour_features(&mut pieces);

@@ -151,6 +151,7 @@ mod tests {
             sparse_from: u32::MAX,
             edge: None,
             level: None,
+            brightness: None,
         }
     }
 

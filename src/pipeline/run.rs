@@ -747,6 +747,7 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
         .as_deref()
         .and_then(|cells| classify::road_edge::EdgeDistance::new(cells, &work.work, [work.anchor[0], work.anchor[1]]));
     let level = classify::road_edge::RoadLevel::new(&work.work, [work.anchor[0], work.anchor[1]]);
+    let brightness = classify::footprint::SurfaceBrightness::new(&work.work, [work.anchor[0], work.anchor[1]]);
     let surface: Vec<u32> = (0..work.work.len() as u32)
         .into_par_iter()
         .filter(|&i| matches!(work.work.classification[i as usize], class::ROAD_SURFACE | class::GROUND))
@@ -773,6 +774,7 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
         sparse_from: work.clusters as u32,
         edge: edge.as_ref(),
         level: level.as_ref(),
+        brightness: brightness.as_ref(),
     };
     let mut pieces = classify::make_pieces(&ctx, &mcloud.label, n_groups, opts);
     pieces.retain(|p| {
@@ -798,6 +800,7 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
         tile,
         edge.as_ref(),
         level.as_ref(),
+        brightness.as_ref(),
     );
     drop(surface);
     stats.add("worn_dashes", t.elapsed().as_secs_f64(), mcloud.len(), n_worn, None);
@@ -857,6 +860,7 @@ fn worn_dashes(
     tile: &Tile,
     edge: Option<&classify::road_edge::EdgeDistance>,
     level: Option<&classify::road_edge::RoadLevel>,
+    brightness: Option<&classify::footprint::SurfaceBrightness>,
 ) -> usize {
     use crate::features::registry::idx;
     let p = &opts.worn_dash;
@@ -954,6 +958,7 @@ fn worn_dashes(
         sparse_from: work.clusters as u32,
         edge,
         level,
+        brightness,
     };
     // Unclassified pieces that gave up points to a dash step aside while the dashes are read:
     // they were fragments of it (what is left of one, re-read alone, would be some other
