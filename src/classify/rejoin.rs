@@ -73,13 +73,20 @@ const PEEL_BIN: f64 = 0.05;
 /// A peeled line spans at least this along the track (m), and holds this many points.
 const PEEL_MIN_SPAN: f64 = 2.0;
 const PEEL_MIN_POINTS: usize = 15;
-/// Pieces shorter than this are never peeled: no room for a line and a marking (m).
+/// Pieces shorter than this are not split into a line and a marking: no room for both (m).
 const PEEL_MIN_LENGTH: f64 = 4.0;
+/// A line holding at least this share of the piece's points is peeled whatever the rest is
+/// (and from pieces down to `PEEL_MIN_SPAN` long): the piece was the line with a remnant on it
+/// (a crossing line's fragment, strays), no marking beside a line.
+const PEEL_LINE_SHARE: f64 = 0.75;
+/// ... on a piece at least this far from the ground off the road (`edge_distance`, m; the rule
+/// files' kerb clearance for text and arrows).
+const PEEL_KERB_CLEARANCE: f64 = 0.1;
 
 /// Splits, out of every unclassified piece, the densest band of points at one offset from the
 /// track (the two densest bands are tried; each first only where it runs on beyond the rest of
 /// the piece, then whole), when the rules then read that line as a lane line and the rest as a
-/// marking. Then refreshes the neighbourhood features and classifies every
+/// marking, or the line holds most of the piece (`PEEL_LINE_SHARE`). Then refreshes the neighbourhood features and classifies every
 /// piece again. Returns the number of pieces split.
 pub fn peel_touching_lines(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rules: &dyn RuleEngine) -> usize {
     use rayon::prelude::*;
@@ -94,7 +101,7 @@ pub fn peel_touching_lines(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rule
             let p = &pieces[i];
             p.decision.is_none()
                 && p.members.len() >= 2 * PEEL_MIN_POINTS
-                && p.features.get(idx::LENGTH) >= PEEL_MIN_LENGTH
+                && p.features.get(idx::LENGTH) >= PEEL_MIN_SPAN
                 && p.features.get(idx::SPARSE_LINE) != 1.0
         })
         .filter_map(|i| {
@@ -126,11 +133,17 @@ pub fn peel_touching_lines(ctx: &PieceContext<'_>, pieces: &mut Vec<Piece>, rule
                 if band.len() < PEEL_MIN_POINTS || rest.len() < MIN_PART_POINTS || span < PEEL_MIN_SPAN {
                     continue;
                 }
+                let band_len = band.len();
                 let mut line = piece(ctx, p.cluster, band);
                 let mut other = piece(ctx, p.cluster, rest);
                 context::fill_replacement_features(pieces, &[i], &mut line, &super::is_crossing(&metas));
                 context::fill_replacement_features(pieces, &[i], &mut other, &super::is_crossing(&metas));
-                if output(&line) == Some(MarkingClass::LaneLine) && output(&other).is_some() {
+                // ... but not on a piece reaching onto the ground the kerb left off the road: there
+                // a bright band is a kerb lip or a sidewalk's edge as often as a line.
+                let mostly_line = band_len as f64 >= PEEL_LINE_SHARE * p.members.len() as f64
+                    && !(p.features.get(idx::EDGE_DISTANCE) < PEEL_KERB_CLEARANCE);
+                let line_and_marking = p.features.get(idx::LENGTH) >= PEEL_MIN_LENGTH && output(&other).is_some();
+                if output(&line) == Some(MarkingClass::LaneLine) && (mostly_line || line_and_marking) {
                     return Some((i, line, other));
                 }
             }
@@ -378,6 +391,64 @@ mod tests {
         assert!(pieces.iter().any(|p| p.decision.map(|d| d.0) == Some(0)), "the rest is the marking");
         // A classified piece is left alone.
         assert_eq!(peel_touching_lines(&ctx, &mut pieces, &LineOrBlob), 0);
+    }
+
+    /// A 3 m x 15 cm line along the track (60 x 3 points) with `remnant` points of a thin line
+    /// running off its edge at 60 degrees (a side road's dash touching it): one piece, which no rule
+    /// takes.
+    fn line_with_remnant(remnant: usize) -> (Vec<Piece>, usize) {
+        let mut cloud = PointCloud::default();
+        let mut push = |x: f64, y: f64| {
+            cloud.xyz.push([x as f32, y as f32, 0.0]);
+            cloud.intensity.push(1000);
+        };
+        for i in 0..60 {
+            for j in 0..3 {
+                push(i as f64 * 0.05, 2.0 + j as f64 * 0.05);
+            }
+        }
+        for k in 0..remnant {
+            let t = k as f64 / remnant as f64 * 0.6;
+            push(1.5 + t * 0.5, 2.2 + t * 0.866);
+        }
+        let traj = crate::model::Trajectory::straight_east([-10.0, 0.0], 10, 5.0);
+        let track = crate::model::TrackIndex::new(&traj, [0.0; 3], 30.0);
+        let ctx = PieceContext {
+            cloud: &cloud,
+            track: Some(&track),
+            model: None,
+            fill_cell: 0.05,
+            line_spacing: f64::NAN,
+            sparse_from: u32::MAX,
+            edge: None,
+            level: None,
+            brightness: None,
+        };
+        let mut pieces = vec![piece(&ctx, 0, (0..cloud.xyz.len() as u32).collect())];
+        context::fill_neighbour_features(&mut pieces);
+        super::super::classify_pieces(&mut pieces, &LineOrBlob);
+        assert!(pieces[0].decision.is_none(), "the glued piece matches no rule");
+        let n = peel_touching_lines(&ctx, &mut pieces, &LineOrBlob);
+        (pieces, n)
+    }
+
+    #[test]
+    fn a_short_line_with_a_remnant_on_it_is_peeled_and_a_line_beside_as_much_again_is_not() {
+        // 180 line points and 20 of the crossing line: the line holds 90 % of the piece.
+        let (pieces, n) = line_with_remnant(20);
+        assert_eq!(n, 1);
+        let lane = pieces.iter().find(|p| p.decision.map(|d| d.0) == Some(1)).expect("a lane line");
+        // the line's points (the first 180; those beside the remnant may stay with it: the line is
+        // first taken where it runs beyond the rest), and of the crossing line only what lies on
+        // the band
+        assert!((0..180).filter(|m| lane.members.contains(m)).count() >= 160, "{:?}", lane.members);
+        assert!(lane.members.len() < 190, "{}", lane.members.len());
+        let rest = pieces.iter().find(|p| p.decision.is_none()).expect("the remnant stays unread");
+        assert_eq!(rest.members.len() + lane.members.len(), 200);
+        // 180 and 90 (67 %): a 3 m piece is no line with a remnant, nor room for a line and a marking.
+        let (pieces, n) = line_with_remnant(90);
+        assert_eq!(n, 0);
+        assert_eq!(pieces.len(), 1);
     }
 
     #[test]
