@@ -13,6 +13,7 @@ pub mod road_edge;
 pub mod sparse_lines;
 pub mod strays;
 pub mod worn_dashes;
+pub mod worn_stripes;
 
 pub use engine::{ClassMeta, RuleEngine};
 

@@ -804,6 +804,20 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     );
     drop(surface);
     stats.add("worn_dashes", t.elapsed().as_secs_f64(), mcloud.len(), n_worn, None);
+    let t = Instant::now();
+    let n_stripes = worn_stripes(
+        &work,
+        &mut mcloud,
+        &mut pieces,
+        track,
+        rules,
+        env.metas,
+        tile,
+        edge.as_ref(),
+        level.as_ref(),
+        brightness.as_ref(),
+    );
+    stats.add("worn_stripes", t.elapsed().as_secs_f64(), mcloud.len(), n_stripes, None);
 
     // Full-resolution classes of the tile's core points.
     let t = Instant::now();
@@ -991,6 +1005,136 @@ fn worn_dashes(
     pieces.extend(aside.into_iter().filter(|pc| !gave(pc, &moved).any(|k| kept_dash[k as usize])));
     let n = read.len();
     pieces.extend(read);
+    if n > 0 {
+        classify::reclassify(pieces, rules);
+    }
+    n
+}
+
+/// Worn stripes in the empty slots of the tile's crossings ([`classify::worn_stripes`]): each
+/// slot's road-surface returns (none of them paint the split kept) join the marking cloud as a
+/// new piece, kept when the rules read it as a crossing stripe. Returns the number kept.
+#[allow(clippy::too_many_arguments)]
+fn worn_stripes(
+    work: &TileWork,
+    mcloud: &mut PointCloud,
+    pieces: &mut Vec<Piece>,
+    track: &TrackIndex,
+    rules: &dyn RuleEngine,
+    metas: &[classify::ClassMeta],
+    tile: &Tile,
+    edge: Option<&classify::road_edge::EdgeDistance>,
+    level: Option<&classify::road_edge::RoadLevel>,
+    brightness: Option<&classify::footprint::SurfaceBrightness>,
+) -> usize {
+    use crate::features::registry::idx;
+    use classify::worn_stripes::{Bar, empty_slots, in_box, is_worn_stripe};
+    let is_stripe = classify::is_crossing(metas);
+    let bars: Vec<Bar> = pieces
+        .iter()
+        .filter(|p| is_stripe(p))
+        .map(|p| {
+            let c = &p.shape.corners;
+            let centre = [(c[0][0] + c[1][0] + c[2][0] + c[3][0]) / 4.0, (c[0][1] + c[1][1] + c[2][1] + c[3][1]) / 4.0];
+            let e1 = [c[1][0] - c[0][0], c[1][1] - c[0][1]];
+            let e2 = [c[2][0] - c[1][0], c[2][1] - c[1][1]];
+            let (l1, l2) = (e1[0].hypot(e1[1]), e2[0].hypot(e2[1]));
+            let (long, l, w) = if l1 >= l2 { (e1, l1, l2) } else { (e2, l2, l1) };
+            let l_safe = l.max(1e-9);
+            Bar { centre, axis: [long[0] / l_safe, long[1] / l_safe], half_length: l / 2.0, half_width: w / 2.0 }
+        })
+        .collect();
+    let mut slots = empty_slots(&bars);
+    if slots.is_empty() {
+        return 0;
+    }
+    // A slot another marking reaches into (a line through the crossing) is not tested.
+    for p in pieces.iter().filter(|p| p.decision.is_some()) {
+        let inside = |b: &Bar| {
+            p.members.iter().any(|&m| {
+                let q = mcloud.xyz[m as usize];
+                in_box(b, [q[0] as f64, q[1] as f64])
+            })
+        };
+        slots.retain(|(slot, _)| !inside(slot));
+    }
+    let mut in_marking = vec![false; work.work.len()];
+    for &m in &work.marking {
+        in_marking[m as usize] = true;
+    }
+    // The road-surface returns of each slot and of its gaps.
+    let mut slot_pts: Vec<Vec<u32>> = vec![Vec::new(); slots.len()];
+    let mut slot_log: Vec<Vec<f64>> = vec![Vec::new(); slots.len()];
+    let mut gap_log: Vec<Vec<f64>> = vec![Vec::new(); slots.len()];
+    let reach: Vec<f64> = slots.iter().map(|(s, _)| s.half_length + 2.0 * s.half_width + 1.0).collect();
+    for i in 0..work.work.len() {
+        if work.work.classification[i] != class::ROAD_SURFACE || work.work.intensity[i] == 0 {
+            continue;
+        }
+        let q = work.work.xyz[i];
+        let q = [q[0] as f64, q[1] as f64];
+        for (k, (slot, gaps)) in slots.iter().enumerate() {
+            if (q[0] - slot.centre[0]).abs() > reach[k] || (q[1] - slot.centre[1]).abs() > reach[k] {
+                continue;
+            }
+            let v = (work.work.intensity[i] as f64).ln();
+            if in_box(slot, q) {
+                slot_log[k].push(v);
+                if !in_marking[i] {
+                    slot_pts[k].push(i as u32);
+                }
+            } else if gaps.iter().any(|g| in_box(g, q)) {
+                gap_log[k].push(v);
+            }
+        }
+    }
+    let mut next_cluster = pieces.iter().map(|p| p.cluster).max().map_or(0, |c| c + 1);
+    let mut found: Vec<(Vec<u32>, u32)> = Vec::new();
+    for k in 0..slots.len() {
+        if slot_pts[k].is_empty() || !is_worn_stripe(&slot_log[k], &gap_log[k]) {
+            continue;
+        }
+        found.push((std::mem::take(&mut slot_pts[k]), next_cluster));
+        next_cluster += 1;
+    }
+    if found.is_empty() {
+        return 0;
+    }
+    // Each slot's returns join the marking cloud; the piece's members are their new indices.
+    let mut read = Vec::new();
+    for (idx_pts, cluster) in found {
+        let base = mcloud.len() as u32;
+        let mut sel = work.work.select(&idx_pts);
+        sel.label = vec![u32::MAX; sel.len()];
+        mcloud.extend(&sel);
+        read.push((cluster, (base..base + idx_pts.len() as u32).collect::<Vec<u32>>()));
+    }
+    let ctx = classify::PieceContext {
+        cloud: mcloud,
+        track: Some(track),
+        model: Some(&work.model),
+        fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
+        line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
+        sparse_from: u32::MAX,
+        edge,
+        level,
+        brightness,
+    };
+    let mut kept = Vec::new();
+    for (cluster, members) in read {
+        let mut pc = classify::piece(&ctx, cluster, members);
+        let s = pc.features.get(idx::STATION);
+        if !(s >= tile.core.0 && s < tile.core.1) {
+            continue;
+        }
+        classify::context::fill_replacement_features(pieces, &[], &mut pc, &classify::is_crossing(metas));
+        pc.decision = rules.decide(&pc.features);
+        if is_stripe(&pc) {
+            kept.push(pc);
+        }
+    }
+    let n = kept.len();
+    pieces.extend(kept);
     if n > 0 {
         classify::reclassify(pieces, rules);
     }
