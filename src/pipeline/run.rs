@@ -765,17 +765,8 @@ fn work_tile(env: &TileEnv<'_>, tile: &Tile) -> Result<Option<TileProduct>> {
     let n_groups =
         classify::sparse_lines::group(&mcloud, &mut labels, work.clusters, track, &opts.sparse, Some(&surface));
     mcloud.label = labels;
-    let ctx = classify::PieceContext {
-        cloud: &mcloud,
-        track: Some(track),
-        model: Some(&work.model),
-        fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
-        line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
-        sparse_from: work.clusters as u32,
-        edge: edge.as_ref(),
-        level: level.as_ref(),
-        brightness: brightness.as_ref(),
-    };
+    let ctx =
+        tile_context(&work, &mcloud, track, work.clusters as u32, edge.as_ref(), level.as_ref(), brightness.as_ref());
     let mut pieces = classify::make_pieces(&ctx, &mcloud.label, n_groups, opts);
     pieces.retain(|p| {
         let s = p.features.get(crate::features::registry::idx::STATION);
@@ -963,17 +954,7 @@ fn worn_dashes(
         added.push(((n_clusters + k) as u32, members));
     }
     // The tile's own context over the grown marking cloud.
-    let ctx = classify::PieceContext {
-        cloud: mcloud,
-        track: Some(track),
-        model: Some(&work.model),
-        fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
-        line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
-        sparse_from: work.clusters as u32,
-        edge,
-        level,
-        brightness,
-    };
+    let ctx = tile_context(work, mcloud, track, work.clusters as u32, edge, level, brightness);
     // Unclassified pieces that gave up points to a dash step aside while the dashes are read:
     // they were fragments of it (what is left of one, re-read alone, would be some other
     // marking's shape by chance). Those whose dash the rules then reject come back whole.
@@ -987,16 +968,13 @@ fn worn_dashes(
     let mut kept_dash = vec![false; added.len()];
     let mut read = Vec::new();
     for (k, (cluster, members)) in added.into_iter().enumerate() {
-        let mut pc = classify::piece(&ctx, cluster, members);
-        // Its id follows the sparse lines', but the band search, not the sparse one, found it.
-        pc.features.set(idx::SPARSE_LINE, 0.0);
-        pc.features.set(idx::WORN_DASH, 1.0);
-        let s = pc.features.get(idx::STATION);
-        if !(s >= tile.core.0 && s < tile.core.1) {
+        let Some(pc) = read_found_piece(&ctx, pieces, cluster, members, tile, metas, rules, |f| {
+            // Its id follows the sparse lines', but the band search, not the sparse one, found it.
+            f.set(idx::SPARSE_LINE, 0.0);
+            f.set(idx::WORN_DASH, 1.0);
+        }) else {
             continue;
-        }
-        classify::context::fill_replacement_features(pieces, &[], &mut pc, &classify::is_crossing(metas));
-        pc.decision = rules.decide(&pc.features);
+        };
         if is_line(&pc) {
             kept_dash[k] = true;
             read.push(pc);
@@ -1009,6 +987,55 @@ fn worn_dashes(
         classify::reclassify(pieces, rules);
     }
     n
+}
+
+/// The tile's piece context over `mcloud` (the marking cloud, grown by the searches after
+/// classification); clusters from `sparse_from` on were grouped by the sparse-line search.
+fn tile_context<'a>(
+    work: &'a TileWork,
+    mcloud: &'a PointCloud,
+    track: &'a TrackIndex,
+    sparse_from: u32,
+    edge: Option<&'a classify::road_edge::EdgeDistance>,
+    level: Option<&'a classify::road_edge::RoadLevel>,
+    brightness: Option<&'a classify::footprint::SurfaceBrightness>,
+) -> classify::PieceContext<'a> {
+    classify::PieceContext {
+        cloud: mcloud,
+        track: Some(track),
+        model: Some(&work.model),
+        fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
+        line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
+        sparse_from,
+        edge,
+        level,
+        brightness,
+    }
+}
+
+/// A piece a search found after classification (a worn dash, a worn stripe), read as the rules
+/// read any: features (`mark` sets the search's own flags), the neighbourhood's, a decision.
+/// `None` when its centroid lies outside the tile's core (the neighbouring tile reads it).
+#[allow(clippy::too_many_arguments)]
+fn read_found_piece(
+    ctx: &classify::PieceContext<'_>,
+    pieces: &[Piece],
+    cluster: u32,
+    members: Vec<u32>,
+    tile: &Tile,
+    metas: &[classify::ClassMeta],
+    rules: &dyn RuleEngine,
+    mark: impl FnOnce(&mut crate::features::FeatureVector),
+) -> Option<Piece> {
+    let mut pc = classify::piece(ctx, cluster, members);
+    mark(&mut pc.features);
+    let s = pc.features.get(crate::features::registry::idx::STATION);
+    if !(s >= tile.core.0 && s < tile.core.1) {
+        return None;
+    }
+    classify::context::fill_replacement_features(pieces, &[], &mut pc, &classify::is_crossing(metas));
+    pc.decision = rules.decide(&pc.features);
+    Some(pc)
 }
 
 /// Worn stripes in the empty slots of the tile's crossings ([`classify::worn_stripes`]): each
@@ -1027,7 +1054,6 @@ fn worn_stripes(
     level: Option<&classify::road_edge::RoadLevel>,
     brightness: Option<&classify::footprint::SurfaceBrightness>,
 ) -> usize {
-    use crate::features::registry::idx;
     use classify::worn_stripes::{Bar, empty_slots, in_box, is_worn_stripe};
     let is_stripe = classify::is_crossing(metas);
     let bars: Vec<Bar> = pieces
@@ -1109,26 +1135,12 @@ fn worn_stripes(
         mcloud.extend(&sel);
         read.push((cluster, (base..base + idx_pts.len() as u32).collect::<Vec<u32>>()));
     }
-    let ctx = classify::PieceContext {
-        cloud: mcloud,
-        track: Some(track),
-        model: Some(&work.model),
-        fill_cell: (1.25 * work.line_spacing).max(crate::features::compute::FILL_CELL),
-        line_spacing: if work.line_spacing > 0.0 { work.line_spacing } else { f64::NAN },
-        sparse_from: u32::MAX,
-        edge,
-        level,
-        brightness,
-    };
+    let ctx = tile_context(work, mcloud, track, u32::MAX, edge, level, brightness);
     let mut kept = Vec::new();
     for (cluster, members) in read {
-        let mut pc = classify::piece(&ctx, cluster, members);
-        let s = pc.features.get(idx::STATION);
-        if !(s >= tile.core.0 && s < tile.core.1) {
+        let Some(pc) = read_found_piece(&ctx, pieces, cluster, members, tile, metas, rules, |_| {}) else {
             continue;
-        }
-        classify::context::fill_replacement_features(pieces, &[], &mut pc, &classify::is_crossing(metas));
-        pc.decision = rules.decide(&pc.features);
+        };
         if is_stripe(&pc) {
             kept.push(pc);
         }
